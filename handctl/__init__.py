@@ -1,6 +1,6 @@
 """handctl: in-hand manipulation of unknown objects with a multi-fingered hand.
 
-A controller library after Sommer & Haschke-style grasp point optimisation by online exploration
+A controller library implementing grasp point optimisation by online exploration
 of an unknown object surface (see ``README.md`` and the paper in the repository's references).
 """
 
