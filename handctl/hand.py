@@ -1,0 +1,515 @@
+"""Hand models on Pinocchio: a URDF plus a small hand description, and a configuration wrapper.
+
+:class:`HandModel` turns a URDF and a :class:`HandDescription` (fingers, their tip frames, the
+fingertip radius, which joints are locked) into a Pinocchio model. Nothing here is specific to one
+hand: :func:`shadow_hand` (our URDF in ``urdf/``) and :func:`allegro_hand` (the URDF shipped by
+``example-robot-data``) are two descriptions of the same kind.
+
+:class:`HandConfiguration` wraps model, data and q in the manner of pink and mink: kinematics runs
+once per :meth:`HandConfiguration.update`, and every query after that (fingertip poses, the
+translational Jacobian of a contact point, the manipulability of eq. (3) of the paper) reads the
+cached result.
+
+Frames: ``world`` is the frame the hand is mounted in (``T_world_base`` places the URDF root in
+it). Contact Jacobians are expressed in ``world`` and map joint velocities [rad/s] to the
+velocity [m/s] of the finger's material point at the contact.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from handctl.errors import HandModelError
+
+FloatArray = np.ndarray
+
+
+@dataclass(frozen=True)
+class FingerSpec:
+    """One finger of a hand description.
+
+    name: short name used everywhere in handctl (``"th"``, ``"ff"``, ...).
+    tip_frame: URDF frame at the centre of the fingertip's pad sphere.
+    tip_radius: radius of the fingertip's pad sphere [m].
+    """
+
+    name: str
+    tip_frame: str
+    tip_radius: float
+
+
+@dataclass(frozen=True)
+class JointCoupling:
+    """A linear joint coupling ``q[follower] = ratio * q[leader]`` (e.g. the Shadow J1/J2 tendon).
+
+    Declared in the description, not in the URDF, so one URDF serves coupled and independent modes.
+    Couplings are recorded and checked by :class:`HandModel`; the controller's inverse kinematics
+    currently treats all joints as independent, as the paper's simulation does.
+    """
+
+    leader: str
+    follower: str
+    ratio: float = 1.0
+
+
+@dataclass(frozen=True)
+class HandDescription:
+    """What handctl needs to know about a hand beyond its URDF.
+
+    name: a label (``"shadow"``, ``"allegro"``).
+    urdf_path: path of the URDF file.
+    fingers: the fingers, in the order handctl reports them.
+    locked_joints: joints removed from the model, held at the given value [rad].
+    couplings: joint couplings (empty: all joints independent).
+    """
+
+    name: str
+    urdf_path: Path
+    fingers: tuple[FingerSpec, ...]
+    locked_joints: Mapping[str, float] = field(default_factory=dict)
+    couplings: tuple[JointCoupling, ...] = ()
+
+
+# --------------------------------------------------------------------------------------------
+# Shipped descriptions
+# --------------------------------------------------------------------------------------------
+
+SHADOW_FINGERS = ("th", "ff", "mf", "rf", "lf")
+#: Fingertip pad radius of our Shadow URDF [m] (the distal capsule's radius, see urdf/README.md).
+SHADOW_TIP_RADIUS = {"th": 0.00705, "ff": 0.00705, "mf": 0.00705, "rf": 0.00705, "lf": 0.00705}
+SHADOW_WRIST_JOINTS = ("rh_WRJ2", "rh_WRJ1")
+
+
+def urdf_dir() -> Path:
+    """The folder of the URDFs we author (``$HANDCTL_URDF_DIR`` overrides it)."""
+    env = os.environ.get("HANDCTL_URDF_DIR")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parent.parent / "urdf"
+
+
+def shadow_description(free_wrist: bool = False, coupled: bool = False) -> HandDescription:
+    """The right Shadow Dexterous Hand of ``urdf/shadow_hand.urdf``.
+
+    free_wrist: keep ``rh_WRJ2`` and ``rh_WRJ1`` in the model (default: locked at 0, leaving the
+        paper's 22 finger joints).
+    coupled: declare the J1/J2 tendon coupling of FF, MF, RF and LF (ratio 1).
+    """
+    fingers = tuple(
+        FingerSpec(name, f"rh_{name}tip", SHADOW_TIP_RADIUS[name]) for name in SHADOW_FINGERS
+    )
+    locked = {} if free_wrist else dict.fromkeys(SHADOW_WRIST_JOINTS, 0.0)
+    couplings = ()
+    if coupled:
+        couplings = tuple(JointCoupling(f"rh_{f}J2", f"rh_{f}J1") for f in ("FF", "MF", "RF", "LF"))
+    return HandDescription("shadow", urdf_dir() / "shadow_hand.urdf", fingers, locked, couplings)
+
+
+def example_robot_data_file(relative: str) -> Path:
+    """A file of the installed ``example-robot-data`` package, by its path below ``robots/``."""
+    try:
+        dist = metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError as exc:
+        raise HandModelError(
+            "the Allegro hand needs the package example-robot-data (pip install example-robot-data)"
+        ) from exc
+    suffix = "example-robot-data/robots/" + relative
+    for entry in dist.files or ():
+        if str(entry).replace(os.sep, "/").endswith(suffix):
+            return Path(dist.locate_file(entry))
+    raise HandModelError(f"example-robot-data {dist.version} has no file robots/{relative}")
+
+
+#: Allegro fingertip collision sphere radius in example-robot-data's URDF [m].
+ALLEGRO_TIP_RADIUS = 0.012
+
+
+def allegro_description() -> HandDescription:
+    """The right Allegro hand of ``example-robot-data`` (16 joints, fingers th, ff, mf, rf)."""
+    path = example_robot_data_file("allegro_hand_description/urdf/allegro_right_hand.urdf")
+    tips = {
+        "th": "link_15.0_tip",
+        "ff": "link_3.0_tip",
+        "mf": "link_7.0_tip",
+        "rf": "link_11.0_tip",
+    }
+    fingers = tuple(FingerSpec(n, f, ALLEGRO_TIP_RADIUS) for n, f in tips.items())
+    return HandDescription("allegro", path, fingers)
+
+
+# --------------------------------------------------------------------------------------------
+# The model
+# --------------------------------------------------------------------------------------------
+
+
+def _as_se3(T: FloatArray | pin.SE3 | None) -> pin.SE3:
+    if T is None:
+        return pin.SE3.Identity()
+    if isinstance(T, pin.SE3):
+        return T
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise HandModelError(f"T_world_base must be a finite (4, 4) transform, got shape {T.shape}")
+    R = T[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
+        raise HandModelError("T_world_base[:3, :3] is not a rotation matrix")
+    return pin.SE3(R, T[:3, 3])
+
+
+class HandModel:
+    """A hand: Pinocchio model of the URDF (locked joints removed), fingers and their tips.
+
+    description: the hand description (URDF path, fingers, locked joints).
+    T_world_base: pose (4, 4) of the URDF root in the world frame (the hand mount); identity
+        by default.
+    """
+
+    def __init__(self, description: HandDescription, T_world_base: FloatArray | None = None):
+        self.description = description
+        self.T_world_base = _as_se3(T_world_base)
+        full = self._load_urdf(Path(description.urdf_path))
+        self.full_model = full
+        self.model = self._reduce(full, description.locked_joints)
+        self._mount(self.model, self.T_world_base)
+        m = self.model
+        self.joint_names: tuple[str, ...] = tuple(m.names[j] for j in range(1, m.njoints))
+        if m.nq != m.nv or any(m.joints[j].nq != 1 for j in range(1, m.njoints)):
+            raise HandModelError(
+                f"{description.urdf_path}: only revolute/prismatic joints are supported"
+            )
+        self.lower = np.array(m.lowerPositionLimit, dtype=float)
+        self.upper = np.array(m.upperPositionLimit, dtype=float)
+        self.fingers: tuple[FingerSpec, ...] = description.fingers
+        self.finger_names: tuple[str, ...] = tuple(f.name for f in description.fingers)
+        if len(set(self.finger_names)) != len(self.finger_names):
+            raise HandModelError(f"finger names repeat: {self.finger_names}")
+        self.tip_frame_ids = np.array([self._frame_id(f.tip_frame) for f in self.fingers])
+        self.tip_radii = np.array([f.tip_radius for f in self.fingers], dtype=float)
+        self._finger_joints = tuple(self._chain(fid) for fid in self.tip_frame_ids)
+        self._check_couplings(description.couplings)
+        # Padded index table for batched contact Jacobians: row i lists finger i's velocity
+        # indices, padded with index nv, which points at a column of zeros appended to J.
+        width = max(len(c) for c in self._finger_joints)
+        self.finger_v_index = np.full((len(self.fingers), width), m.nv, dtype=np.intp)
+        for i, chain in enumerate(self._finger_joints):
+            self.finger_v_index[i, : len(chain)] = chain
+
+    # -- construction helpers ---------------------------------------------------------------
+
+    @staticmethod
+    def _load_urdf(path: Path) -> pin.Model:
+        if not path.is_file():
+            raise HandModelError(f"URDF not found: {path}")
+        try:
+            return pin.buildModelFromUrdf(str(path))
+        except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with the parser text
+            raise HandModelError(f"cannot parse URDF {path}: {exc}") from exc
+
+    @staticmethod
+    def _reduce(full: pin.Model, locked: Mapping[str, float]) -> pin.Model:
+        if not locked:
+            return full
+        names = list(full.names)
+        unknown = [j for j in locked if j not in names]
+        if unknown:
+            raise HandModelError(
+                f"locked joints {unknown} are not in the URDF; joints: {', '.join(names[1:])}"
+            )
+        q_ref = pin.neutral(full)
+        ids = []
+        for name, value in locked.items():
+            jid = full.getJointId(name)
+            q_ref[full.joints[jid].idx_q] = value
+            ids.append(jid)
+        return pin.buildReducedModel(full, sorted(ids), q_ref)
+
+    @staticmethod
+    def _mount(model: pin.Model, T_world_base: pin.SE3) -> None:
+        """Pre-multiply the placements of everything attached to the universe by the mount."""
+        for j in range(1, model.njoints):
+            if model.parents[j] == 0:
+                model.jointPlacements[j] = T_world_base * model.jointPlacements[j]
+        for frame in model.frames:
+            if frame.parentJoint == 0 and frame.name != "universe":
+                frame.placement = T_world_base * frame.placement
+
+    def _frame_id(self, name: str) -> int:
+        if not self.model.existFrame(name):
+            valid = sorted({f.name for f in self.model.frames})
+            raise HandModelError(f"unknown frame {name!r}; frames: {', '.join(valid)}")
+        return self.model.getFrameId(name)
+
+    def _chain(self, frame_id: int) -> tuple[int, ...]:
+        """Velocity indices of the joints that move a frame, root first."""
+        joint = self.model.frames[int(frame_id)].parentJoint
+        chain = []
+        while joint > 0:
+            chain.append(self.model.joints[joint].idx_v)
+            joint = self.model.parents[joint]
+        return tuple(reversed(chain))
+
+    def _check_couplings(self, couplings: Sequence[JointCoupling]) -> None:
+        for c in couplings:
+            for name in (c.leader, c.follower):
+                if name not in self.joint_names:
+                    raise HandModelError(
+                        f"coupled joint {name!r} is not in the model; joints: "
+                        f"{', '.join(self.joint_names)}"
+                    )
+
+    # -- queries ----------------------------------------------------------------------------
+
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        return self.model.nv
+
+    @property
+    def name(self) -> str:
+        return self.description.name
+
+    def finger_index(self, finger: str) -> int:
+        """Index of ``finger`` in :attr:`finger_names`."""
+        try:
+            return self.finger_names.index(finger)
+        except ValueError:
+            raise HandModelError(
+                f"unknown finger {finger!r}; fingers: {', '.join(self.finger_names)}"
+            ) from None
+
+    def finger(self, finger: str) -> FingerSpec:
+        return self.fingers[self.finger_index(finger)]
+
+    def finger_joint_indices(self, finger: str) -> np.ndarray:
+        """Indices into q (= v) of the joints of ``finger``, root first, shape (n_i,)."""
+        return np.array(self._finger_joints[self.finger_index(finger)], dtype=np.intp)
+
+    def finger_joint_names(self, finger: str) -> tuple[str, ...]:
+        return tuple(self.joint_names[i] for i in self.finger_joint_indices(finger))
+
+    def joint_index(self, joint: str) -> int:
+        """Index into q of the joint called ``joint``."""
+        if joint not in self.joint_names:
+            raise HandModelError(f"unknown joint {joint!r}; joints: {', '.join(self.joint_names)}")
+        return self.model.joints[self.model.getJointId(joint)].idx_q
+
+    def neutral(self) -> np.ndarray:
+        """The middle of the joint ranges, shape (nq,) [rad]."""
+        return 0.5 * (self.lower + self.upper)
+
+    def check_q(self, q: FloatArray, name: str = "q") -> np.ndarray:
+        """``q`` as a float64 array of shape (nq,), or a :class:`HandModelError` saying why not."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.nq,):
+            raise HandModelError(
+                f"{name} must have shape ({self.nq},) for the {self.name} hand, got {q.shape}"
+            )
+        # q @ q is finite iff every entry is finite (and below 1e154 [rad], far beyond any
+        # joint); it is the cheapest full check, and this runs every control cycle.
+        if not math.isfinite(q @ q):
+            bad = [self.joint_names[i] for i in np.flatnonzero(~(np.abs(q) < 1e150))]
+            raise HandModelError(f"{name} is not finite at joints {bad}")
+        return q
+
+    def within_limits(self, q: FloatArray, tol: float = 1e-9) -> bool:
+        q = self.check_q(q)
+        return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
+
+    def clamp(self, q: FloatArray) -> np.ndarray:
+        """``q`` clamped into the joint limits, shape (nq,)."""
+        return np.clip(self.check_q(q), self.lower, self.upper)
+
+    def random_q(self, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
+        """A uniformly random q within the limits shrunk by ``margin`` [rad] on each side."""
+        return rng.uniform(self.lower + margin, self.upper - margin)
+
+    def configuration(self, q: FloatArray | None = None) -> HandConfiguration:
+        return HandConfiguration(self, q)
+
+    def __repr__(self) -> str:
+        return (
+            f"HandModel({self.name!r}, nq={self.nq}, fingers={self.finger_names}, "
+            f"urdf={str(self.description.urdf_path)!r})"
+        )
+
+
+def shadow_hand(
+    free_wrist: bool = False, coupled: bool = False, T_world_base: FloatArray | None = None
+) -> HandModel:
+    """The Shadow Hand model (see :func:`shadow_description`)."""
+    return HandModel(shadow_description(free_wrist, coupled), T_world_base)
+
+
+def allegro_hand(T_world_base: FloatArray | None = None) -> HandModel:
+    """The Allegro hand model of example-robot-data."""
+    return HandModel(allegro_description(), T_world_base)
+
+
+HANDS = {"shadow": shadow_hand, "allegro": allegro_hand}
+
+
+def load_hand(name: str, **kwargs) -> HandModel:
+    """A shipped hand by name (``"shadow"`` or ``"allegro"``)."""
+    if name not in HANDS:
+        raise HandModelError(f"unknown hand {name!r}; hands: {', '.join(HANDS)}")
+    return HANDS[name](**kwargs)
+
+
+# --------------------------------------------------------------------------------------------
+# The configuration
+# --------------------------------------------------------------------------------------------
+
+
+class HandConfiguration:
+    """Model + data + q; kinematics and joint Jacobians computed once per :meth:`update`.
+
+    hand: the hand model.
+    q: joint positions (nq,) [rad]; the middle of the ranges if None.
+    """
+
+    def __init__(self, hand: HandModel, q: FloatArray | None = None):
+        self.hand = hand
+        self.model = hand.model
+        self.data = hand.model.createData()
+        nv = hand.nv
+        # _JT_ext is data.J transposed (nv x 6, WORLD frame: rows [v_origin, omega] per joint)
+        # plus one zero row, which the padded index table of HandModel points at.
+        self._JT_ext = np.zeros((nv + 1, 6))
+        self._frames_fresh = False
+        self.update(hand.neutral() if q is None else q)
+
+    def update(self, q: FloatArray) -> None:
+        """Set q (nq,) [rad] and run forward kinematics and the joint Jacobians once."""
+        q = self.hand.check_q(q)
+        self.q = q.copy()
+        pin.computeJointJacobians(self.model, self.data, self.q)
+        self._JT_ext[:-1] = self.data.J.T
+        self._frames_fresh = False
+
+    # -- poses ------------------------------------------------------------------------------
+
+    def _frames(self) -> None:
+        if not self._frames_fresh:
+            pin.updateFramePlacements(self.model, self.data)
+            self._frames_fresh = True
+
+    def frame_pose(self, frame: str) -> np.ndarray:
+        """``T_world_frame`` (4, 4) of any frame of the model."""
+        fid = self.hand._frame_id(frame)
+        self._frames()
+        return self.data.oMf[fid].homogeneous
+
+    def tip_pose(self, finger: str) -> np.ndarray:
+        """``T_world_tip`` (4, 4): the pad sphere's centre and the distal link's orientation."""
+        return self.frame_pose(self.hand.finger(finger).tip_frame)
+
+    def tip_position(self, finger: str) -> np.ndarray:
+        """``p_world_tip`` (3,) [m]: centre of the fingertip's pad sphere."""
+        i = self.hand.finger_index(finger)
+        self._frames()
+        return self.data.oMf[int(self.hand.tip_frame_ids[i])].translation.copy()
+
+    def tip_positions(self) -> np.ndarray:
+        """``p_world_tip`` (nf, 3) [m] of all fingers, in the order of ``hand.finger_names``."""
+        self._frames()
+        oMf = self.data.oMf
+        return np.array([oMf[int(f)].translation for f in self.hand.tip_frame_ids])
+
+    # -- Jacobians --------------------------------------------------------------------------
+
+    def point_jacobian(self, finger: str, p_world: FloatArray | None = None) -> np.ndarray:
+        """``J_world_point`` (3, nv): velocity [m/s] of ``finger``'s material point at ``p_world``.
+
+        p_world: a point (3,) [m] rigidly attached to the finger's distal link (e.g. the contact);
+            the pad sphere's centre if None.
+        """
+        i = self.hand.finger_index(finger)
+        p = self.tip_position(finger) if p_world is None else _check_point(p_world, "p_world")
+        cols = self.hand.finger_joint_indices(finger)
+        X = self._JT_ext[cols]  # (n_i, 6)
+        J = np.zeros((3, self.hand.nv))
+        # v_point = v_origin + omega x p (WORLD convention: the twist is expressed at the world
+        # origin); as rows: v_origin^T + omega^T skew(p).
+        J[:, cols] = (X[:, :3] + X[:, 3:] @ _skew(p)).T
+        return J
+
+    def finger_jacobian(self, finger: str, p_world: FloatArray | None = None) -> np.ndarray:
+        """``J_i`` (3, n_i): :meth:`point_jacobian` restricted to the finger's own joints."""
+        return self.point_jacobian(finger, p_world)[:, self.hand.finger_joint_indices(finger)]
+
+    def contact_jacobians(self, p_world_contact: FloatArray | None = None) -> np.ndarray:
+        """Translational Jacobians of all fingers at their contact points, batched.
+
+        p_world_contact: (nf, 3) [m] one point per finger (order of ``hand.finger_names``);
+            the pad sphere centres if None. Not validated (hot path): pass finite (nf, 3).
+        Returns (nf, 3, w): row i's columns are ``hand.finger_v_index[i]`` (zero where padded).
+        """
+        return self._contact_jacobians_T(p_world_contact).transpose(0, 2, 1)
+
+    def _contact_jacobians_T(self, p_world_contact: FloatArray | None) -> np.ndarray:
+        """Transposed batched contact Jacobians (nf, w, 3); see :meth:`contact_jacobians`."""
+        p = self.tip_positions() if p_world_contact is None else p_world_contact
+        X = self._JT_ext[self.hand.finger_v_index]  # (nf, w, 6)
+        # v_point = v_origin + omega x p = v_origin - skew(p) omega; as rows: v^T + omega^T skew(p)
+        return X[..., :3] + X[..., 3:] @ (p @ _SKEW_BASIS).reshape(-1, 3, 3)
+
+    # -- manipulability (paper eq. 3) -------------------------------------------------------
+
+    def manipulabilities(self, p_world_contact: FloatArray | None = None) -> np.ndarray:
+        """``sqrt(det(J_i J_i^T))`` (nf,) of every finger at its contact point (or tip centre)."""
+        return self.contact_kinematics(p_world_contact)[1]
+
+    def contact_kinematics(
+        self, p_world_contact: FloatArray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Contact Jacobians (nf, 3, w) and manipulabilities (nf,) in one pass (the hot path).
+
+        See :meth:`contact_jacobians` for the layout; the Jacobians are computed once for both.
+        """
+        JT = self._contact_jacobians_T(p_world_contact)
+        J = JT.transpose(0, 2, 1)
+        return J, _sqrt_det(J @ JT)
+
+    def manipulability(self, finger: str, p_world: FloatArray | None = None) -> float:
+        """``sqrt(det(J_i J_i^T))`` of one finger at ``p_world`` (its pad centre if None)."""
+        return float(manipulability_of(self.finger_jacobian(finger, p_world)[None])[0])
+
+
+def manipulability_of(J: np.ndarray) -> np.ndarray:
+    """Yoshikawa's measure ``sqrt(det(J J^T))`` of a stack of Jacobians (k, 3, n) -> (k,)."""
+    return _sqrt_det(J @ J.transpose(0, 2, 1))
+
+
+def _sqrt_det(M: np.ndarray) -> np.ndarray:
+    # det(J J^T) >= 0; abs() only folds round-off negatives of a singular J into ~0.
+    return np.sqrt(np.abs(np.linalg.det(M)))
+
+
+#: p @ _SKEW_BASIS, reshaped to (3, 3), is the cross-product matrix skew(p).
+_SKEW_BASIS = np.zeros((3, 9))
+_SKEW_BASIS[2, 1], _SKEW_BASIS[1, 2] = -1.0, 1.0
+_SKEW_BASIS[2, 3], _SKEW_BASIS[0, 5] = 1.0, -1.0
+_SKEW_BASIS[1, 6], _SKEW_BASIS[0, 7] = -1.0, 1.0
+
+
+def _skew(p: np.ndarray) -> np.ndarray:
+    """The cross-product matrix (3, 3) of p (3,): skew(p) @ x == cross(p, x)."""
+    return (p @ _SKEW_BASIS).reshape(3, 3)
+
+
+def _check_point(p: FloatArray, name: str) -> np.ndarray:
+    p = np.asarray(p, dtype=float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise HandModelError(f"{name} must be a finite point of shape (3,), got {p!r}")
+    return p
