@@ -434,7 +434,6 @@ class HandConfiguration:
         p_world: a point (3,) [m] rigidly attached to the finger's distal link (e.g. the contact);
             the pad sphere's centre if None.
         """
-        i = self.hand.finger_index(finger)
         p = self.tip_position(finger) if p_world is None else _check_point(p_world, "p_world")
         cols = self.hand.finger_joint_indices(finger)
         X = self._JT_ext[cols]  # (n_i, 6)
