@@ -288,6 +288,10 @@ class HandModel:
                 f"unknown finger {finger!r}; fingers: {', '.join(self.finger_names)}"
             ) from None
 
+    def finger_indices(self, fingers: Sequence[str]) -> np.ndarray:
+        """Indices (k,) of several fingers in :attr:`finger_names`, for the batched queries."""
+        return np.array([self.finger_index(f) for f in fingers], dtype=np.intp)
+
     def finger(self, finger: str) -> FingerSpec:
         return self.fingers[self.finger_index(finger)]
 
@@ -447,36 +451,49 @@ class HandConfiguration:
         """``J_i`` (3, n_i): :meth:`point_jacobian` restricted to the finger's own joints."""
         return self.point_jacobian(finger, p_world)[:, self.hand.finger_joint_indices(finger)]
 
-    def contact_jacobians(self, p_world_contact: FloatArray | None = None) -> np.ndarray:
-        """Translational Jacobians of all fingers at their contact points, batched.
+    def contact_jacobians(
+        self, p_world_contact: FloatArray | None = None, rows: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Translational Jacobians of fingers at their contact points, batched.
 
-        p_world_contact: (nf, 3) [m] one point per finger (order of ``hand.finger_names``);
-            the pad sphere centres if None. Not validated (hot path): pass finite (nf, 3).
-        Returns (nf, 3, w): row i's columns are ``hand.finger_v_index[i]`` (zero where padded).
+        p_world_contact: (nc, 3) [m] one point per finger of ``rows`` (all fingers, in the order
+            of ``hand.finger_names``, if ``rows`` is None); the pad sphere centres if None.
+            Not validated (hot path): pass finite (nc, 3).
+        rows: finger indices (nc,) from :meth:`HandModel.finger_indices`, or None for all.
+        Returns (nc, 3, w): block k's columns are ``hand.finger_v_index[rows[k]]`` (zero where
+        padded).
         """
-        return self._contact_jacobians_T(p_world_contact).transpose(0, 2, 1)
+        return self._contact_jacobians_T(p_world_contact, rows).transpose(0, 2, 1)
 
-    def _contact_jacobians_T(self, p_world_contact: FloatArray | None) -> np.ndarray:
-        """Transposed batched contact Jacobians (nf, w, 3); see :meth:`contact_jacobians`."""
-        p = self.tip_positions() if p_world_contact is None else p_world_contact
-        X = self._JT_ext[self.hand.finger_v_index]  # (nf, w, 6)
+    def _contact_jacobians_T(
+        self, p_world_contact: FloatArray | None, rows: np.ndarray | None
+    ) -> np.ndarray:
+        """Transposed batched contact Jacobians (nc, w, 3); see :meth:`contact_jacobians`."""
+        index = self.hand.finger_v_index if rows is None else self.hand.finger_v_index[rows]
+        if p_world_contact is None:
+            p_world_contact = self.tip_positions()
+            if rows is not None:
+                p_world_contact = p_world_contact[rows]
+        X = self._JT_ext[index]  # (nc, w, 6)
         # v_point = v_origin + omega x p = v_origin - skew(p) omega; as rows: v^T + omega^T skew(p)
-        return X[..., :3] + X[..., 3:] @ (p @ _SKEW_BASIS).reshape(-1, 3, 3)
+        return X[..., :3] + X[..., 3:] @ (p_world_contact @ _SKEW_BASIS).reshape(-1, 3, 3)
 
     # -- manipulability (paper eq. 3) -------------------------------------------------------
 
-    def manipulabilities(self, p_world_contact: FloatArray | None = None) -> np.ndarray:
-        """``sqrt(det(J_i J_i^T))`` (nf,) of every finger at its contact point (or tip centre)."""
-        return self.contact_kinematics(p_world_contact)[1]
+    def manipulabilities(
+        self, p_world_contact: FloatArray | None = None, rows: np.ndarray | None = None
+    ) -> np.ndarray:
+        """``sqrt(det(J_i J_i^T))`` (nc,) of fingers at their contact points (or tip centres)."""
+        return self.contact_kinematics(p_world_contact, rows)[1]
 
     def contact_kinematics(
-        self, p_world_contact: FloatArray | None = None
+        self, p_world_contact: FloatArray | None = None, rows: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Contact Jacobians (nf, 3, w) and manipulabilities (nf,) in one pass (the hot path).
+        """Contact Jacobians (nc, 3, w) and manipulabilities (nc,) in one pass (the hot path).
 
-        See :meth:`contact_jacobians` for the layout; the Jacobians are computed once for both.
+        See :meth:`contact_jacobians` for the arguments and the layout.
         """
-        JT = self._contact_jacobians_T(p_world_contact)
+        JT = self._contact_jacobians_T(p_world_contact, rows)
         J = JT.transpose(0, 2, 1)
         return J, _sqrt_det(J @ JT)
 

@@ -59,6 +59,10 @@ def test_batched_contact_jacobians_equal_per_finger(hand, rng):
     cfg = hand.configuration(hand.random_q(rng))
     p = cfg.tip_positions() + rng.normal(scale=0.005, size=(len(hand.finger_names), 3))
     J_batch, m_batch = cfg.contact_kinematics(p)
+    rows = hand.finger_indices(hand.finger_names[1:])
+    J_sub, m_sub = cfg.contact_kinematics(p[1:], rows)
+    np.testing.assert_array_equal(J_sub, J_batch[1:])
+    np.testing.assert_array_equal(m_sub, m_batch[1:])
     for i, finger in enumerate(hand.finger_names):
         cols = hand.finger_v_index[i]
         real = cols < hand.nv
