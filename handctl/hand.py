@@ -469,14 +469,17 @@ class HandConfiguration:
         self, p_world_contact: FloatArray | None, rows: np.ndarray | None
     ) -> np.ndarray:
         """Transposed batched contact Jacobians (nc, w, 3); see :meth:`contact_jacobians`."""
-        index = self.hand.finger_v_index if rows is None else self.hand.finger_v_index[rows]
+        table = self.hand.finger_v_index
+        index = table if rows is None else table.take(rows, axis=0)
         if p_world_contact is None:
             p_world_contact = self.tip_positions()
             if rows is not None:
                 p_world_contact = p_world_contact[rows]
-        X = self._JT_ext[index]  # (nc, w, 6)
+        X = self._JT_ext.take(index, axis=0)  # (nc, w, 6); take() is ~4x faster than X[index]
         # v_point = v_origin + omega x p = v_origin - skew(p) omega; as rows: v^T + omega^T skew(p)
-        return X[..., :3] + X[..., 3:] @ (p_world_contact @ _SKEW_BASIS).reshape(-1, 3, 3)
+        JT = X[..., 3:] @ (p_world_contact @ _SKEW_BASIS).reshape(-1, 3, 3)
+        JT += X[..., :3]
+        return JT
 
     # -- manipulability (paper eq. 3) -------------------------------------------------------
 
