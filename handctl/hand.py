@@ -39,11 +39,14 @@ class FingerSpec:
     name: short name used everywhere in handctl (``"th"``, ``"ff"``, ...).
     tip_frame: URDF frame at the centre of the fingertip's pad sphere.
     tip_radius: radius of the fingertip's pad sphere [m].
+    pad_normal: unit vector (3,) in the tip frame from the pad sphere's centre out through the
+        middle of the tactile pad (the side that touches an object in a fingertip grasp).
     """
 
     name: str
     tip_frame: str
     tip_radius: float
+    pad_normal: tuple[float, float, float] = (0.0, -1.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -84,8 +87,17 @@ class HandDescription:
 
 SHADOW_FINGERS = ("th", "ff", "mf", "rf", "lf")
 #: Fingertip pad radius of our Shadow URDF [m] (the distal capsule's radius, see urdf/README.md).
-SHADOW_TIP_RADIUS = {"th": 0.00705, "ff": 0.00705, "mf": 0.00705, "rf": 0.00705, "lf": 0.00705}
+SHADOW_TIP_RADIUS = {"th": 0.00918, "ff": 0.00705, "mf": 0.00705, "rf": 0.00705, "lf": 0.00705}
 SHADOW_WRIST_JOINTS = ("rh_WRJ2", "rh_WRJ1")
+#: Pad normal in the tip frame: fingers flex towards -y of their distal link; the thumb's distal
+#: joint (rh_THJ1, range [-pi/2, 0]) flexes its tip towards -x of its distal link.
+SHADOW_PAD_NORMAL = {
+    "th": (-1.0, 0.0, 0.0),
+    "ff": (0.0, -1.0, 0.0),
+    "mf": (0.0, -1.0, 0.0),
+    "rf": (0.0, -1.0, 0.0),
+    "lf": (0.0, -1.0, 0.0),
+}
 
 
 def urdf_dir() -> Path:
@@ -104,7 +116,8 @@ def shadow_description(free_wrist: bool = False, coupled: bool = False) -> HandD
     coupled: declare the J1/J2 tendon coupling of FF, MF, RF and LF (ratio 1).
     """
     fingers = tuple(
-        FingerSpec(name, f"rh_{name}tip", SHADOW_TIP_RADIUS[name]) for name in SHADOW_FINGERS
+        FingerSpec(name, f"rh_{name}tip", SHADOW_TIP_RADIUS[name], SHADOW_PAD_NORMAL[name])
+        for name in SHADOW_FINGERS
     )
     locked = {} if free_wrist else dict.fromkeys(SHADOW_WRIST_JOINTS, 0.0)
     couplings = ()
@@ -179,6 +192,7 @@ class HandModel:
         self.full_model = full
         self.model = self._reduce(full, description.locked_joints)
         self._mount(self.model, self.T_world_base)
+        self._collision_model: pin.GeometryModel | None = None
         m = self.model
         self.joint_names: tuple[str, ...] = tuple(m.names[j] for j in range(1, m.njoints))
         if m.nq != m.nv or any(m.joints[j].nq != 1 for j in range(1, m.njoints)):
@@ -264,6 +278,27 @@ class HandModel:
                         f"coupled joint {name!r} is not in the model; joints: "
                         f"{', '.join(self.joint_names)}"
                     )
+
+    def collision_model(self) -> pin.GeometryModel:
+        """The URDF's collision geometry on :attr:`model` (locked joints removed, mounted)."""
+        if self._collision_model is None:
+            path = str(self.description.urdf_path)
+            try:
+                geom = pin.buildGeomFromUrdf(self.full_model, path, pin.COLLISION)
+            except Exception as exc:
+                raise HandModelError(f"cannot read collision geometry of {path}: {exc}") from exc
+            locked = self.description.locked_joints
+            if locked:
+                ids = sorted(self.full_model.getJointId(j) for j in locked)
+                q_ref = pin.neutral(self.full_model)
+                for name, value in locked.items():
+                    q_ref[self.full_model.joints[self.full_model.getJointId(name)].idx_q] = value
+                _, (geom,) = pin.buildReducedModel(self.full_model, [geom], ids, q_ref)
+            for obj in geom.geometryObjects:
+                if obj.parentJoint == 0:
+                    obj.placement = self.T_world_base * obj.placement
+            self._collision_model = geom
+        return self._collision_model
 
     # -- queries ----------------------------------------------------------------------------
 

@@ -161,3 +161,22 @@ def test_inf_q_names_the_joint(shadow):
     q[shadow.joint_index("rh_MFJ2")] = np.inf
     with pytest.raises(HandModelError, match="rh_MFJ2"):
         shadow.configuration(q)
+
+
+def test_declared_tip_radius_is_the_urdf_pad_sphere(hand):
+    geom = hand.collision_model()
+    cfg = hand.configuration()
+    import pinocchio as pin
+
+    gdata = pin.GeometryData(geom)
+    pin.updateGeometryPlacements(hand.model, cfg.data, geom, gdata)
+    tips = cfg.tip_positions()
+    for i, finger in enumerate(hand.fingers):
+        spheres = [
+            (k, o)
+            for k, o in enumerate(geom.geometryObjects)
+            if type(o.geometry).__name__ == "Sphere"
+            and np.linalg.norm(gdata.oMg[k].translation - tips[i]) < 1e-9
+        ]
+        assert len(spheres) == 1, finger.name
+        assert spheres[0][1].geometry.radius == pytest.approx(finger.tip_radius)
