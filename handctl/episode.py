@@ -1,0 +1,162 @@
+"""The closed loop of a controller and any :class:`~handctl.plant.Plant`, with its log and run folder.
+
+The loop runs at the plant's control period. Every cycle: observe, let the scenario's schedule set
+roles and targets, run the controller, apply the command, step the plant, and log what the
+controller decided next to what the plant's ground truth says (truth is logged, never fed back).
+
+A run folder (DESIGN.md): ``summary.json`` (the figures), PNG plots and ``log.npz`` (one row per
+cycle); it is written under a temporary name and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import shutil
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+
+from handctl.control import LocalManipulationController
+from handctl.errors import ExperimentError
+from handctl.plant import Observation, Plant
+
+
+class CycleLog:
+    """Per-cycle records, column-wise: ``log.add(name=value, ...)`` each cycle, then ``arrays()``."""
+
+    def __init__(self):
+        self._columns: dict[str, list] = {}
+
+    def add(self, **values) -> None:
+        for key, value in values.items():
+            self._columns.setdefault(key, []).append(np.array(value, copy=True))
+
+    def __len__(self) -> int:
+        return max((len(v) for v in self._columns.values()), default=0)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return np.array(self._columns[key])
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._columns
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.array(v) for k, v in self._columns.items()}
+
+    def save(self, path: Path) -> None:
+        np.savez_compressed(path, **self.arrays())
+
+
+Schedule = Callable[[float, Observation, LocalManipulationController], str]
+
+
+class Episode:
+    """A closed loop of ``controller`` and ``plant``.
+
+    schedule: called every cycle with (time since start [s], observation, controller); it sets
+        roles, targets and velocities on the controller and returns the phase name it is in.
+    """
+
+    def __init__(self, plant: Plant, controller: LocalManipulationController, schedule: Schedule):
+        if tuple(plant.joint_names) != tuple(controller.hand.joint_names):
+            raise ExperimentError(
+                "plant and controller disagree on the joint order: "
+                f"{plant.joint_names} vs {controller.hand.joint_names}"
+            )
+        if tuple(plant.fingers) != tuple(controller.hand.finger_names):
+            raise ExperimentError(
+                f"plant fingers {plant.fingers} differ from the hand's {controller.hand.finger_names}"
+            )
+        self.plant = plant
+        self.controller = controller
+        self.schedule = schedule
+        self.log = CycleLog()
+        self.t0: float | None = None
+        self.wall_time_s = 0.0
+        self.sim_time_s = 0.0
+        self.dropped_at: float | None = None
+
+    def run(self, duration: float, progress: Callable[[float], None] | None = None) -> CycleLog:
+        """Run for ``duration`` [s] of plant time (stops early when the object is dropped)."""
+        plant, ctrl = self.plant, self.controller
+        n = int(round(duration / plant.control_dt))
+        wall0 = time.perf_counter()
+        for _ in range(n):
+            obs = plant.observe()
+            if self.t0 is None:
+                self.t0 = obs.t
+            t = obs.t - self.t0
+            phase = self.schedule(t, obs, ctrl)
+            command = ctrl.step(obs)
+            plant.apply(command)
+            plant.step()
+            truth = plant.truth()
+            rec = ctrl.last_record
+            self.log.add(
+                t=t,
+                phase=phase,
+                q=obs.q,
+                q_target=command.q_target,
+                in_contact=obs.in_contact,
+                f_measured_raw=obs.f_normal,
+                f_measured=ctrl.estimator.force,
+                f_desired=ctrl.f_desired,
+                valid=ctrl.estimator.valid,
+                roles=ctrl.roles,
+                p_world_contact=ctrl.estimator.p_world,
+                T_estimate=ctrl.T_object if ctrl.T_object is not None else np.eye(4),
+                T_target=ctrl.T_target if ctrl.T_target is not None else np.eye(4),
+                T_true=truth.T_world_object,
+                true_in_contact=truth.in_contact,
+                true_contact_force=truth.f_world_contact,
+                other_contacts=truth.other_contacts,
+                dropped=truth.dropped,
+                plan_status=rec.plan_status if rec is not None else "none",
+            )
+            if progress is not None:
+                progress(t)
+            if truth.dropped:
+                self.dropped_at = t
+                break
+        self.wall_time_s += time.perf_counter() - wall0
+        self.sim_time_s = float(self.log["t"][-1] + plant.control_dt) if len(self.log) else 0.0
+        return self.log
+
+
+@contextlib.contextmanager
+def run_folder(out: str | Path) -> Iterator[Path]:
+    """Yield a temporary folder next to ``out``; rename it to ``out`` when the block completes.
+
+    An existing ``out`` is replaced only by a completed run.
+    """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".partial")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    yield tmp
+    if out.exists():
+        shutil.rmtree(out)
+    tmp.rename(out)
+
+
+def write_summary(folder: Path, summary: dict) -> Path:
+    path = folder / "summary.json"
+    path.write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
+    return path
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, np.generic):
+        return x.item()
+    return x

@@ -1,0 +1,388 @@
+"""Surface exploration: Algorithm 1 of the paper and a faster gradient estimator (section IV).
+
+While the passive fingers hold the object, the active finger slides over the unknown surface.
+It never knows the gradient of the objective φ it climbs: it estimates it from the values of φ
+it measures along its own path, and follows the estimate in the contact's tangent plane.
+
+Units. φ is normalised by its value when the exploration starts (φ/φ₀, dimensionless), and
+lengths in gradients are in ``length_scale`` units (1 cm by default), so a gradient of 0.2 reads
+"20 % better per centimetre". This makes the paper's dimensionless constants (σ = 0.15 of the
+random initial gradient, ∇max, ε) meaningful on a 5 cm object; the paper does not state its units.
+
+Frames. The contact frame ``c`` has z along the contact normal (object → finger) and x, y in the
+tangent plane; ``T_c^r`` (here a rotation ``R_world_contact``, translation irrelevant for
+directions) maps it to the world (the paper's time-constant reference frame ``r``), where the
+estimate ∇̃φ lives. ``P = diag(1, 1, 0)`` projects onto the tangent plane.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from handctl.errors import ParameterError
+from handctl.grasp import _grasp_matrix_unchecked, sigma_min, stability
+
+P_TANGENT = np.diag([1.0, 1.0, 0.0])
+
+
+@dataclass(frozen=True)
+class ExplorationParams:
+    """Parameters of Algorithm 1 (defaults from the paper where it gives them).
+
+    sigma_init: std. dev. of the random initial gradient (paper: 0.15) [1/length_scale].
+    smoothing: λ of the sliding average of line 8 (paper: 0.9) [-].
+    update_every: n, cycles between gradient updates (not given in the paper; ours) [-].
+    gain: η, contact speed per unit gradient [m/s] (ours).
+    grad_max: ∇max, the norm limit of line 7 (ours) [1/length_scale].
+    epsilon: ε, the convergence threshold on the projected gradient (ours) [1/length_scale].
+    max_cycles: N_max (ours) [-].
+    length_scale: length unit of gradients [m] (ours: 1 cm).
+    min_step: a displacement component below this does not give a slope (avoids 0/0) [m].
+    """
+
+    sigma_init: float = 0.15
+    smoothing: float = 0.9
+    update_every: int = 10
+    gain: float = 0.02
+    grad_max: float = 1.0
+    epsilon: float = 0.01
+    max_cycles: int = 800
+    length_scale: float = 0.01
+    min_step: float = 1e-5
+
+    def __post_init__(self):
+        if not 0.0 <= self.smoothing < 1.0:
+            raise ParameterError(f"smoothing λ must be in [0, 1), got {self.smoothing!r}")
+        if self.update_every < 1 or self.max_cycles < 1:
+            raise ParameterError("update_every and max_cycles must be >= 1")
+        for name in ("sigma_init", "gain", "grad_max", "epsilon", "length_scale", "min_step"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0:
+                raise ParameterError(f"ExplorationParams.{name} must be >= 0, got {value!r}")
+
+
+def contact_rotation(n_world: np.ndarray, hint: np.ndarray | None = None) -> np.ndarray:
+    """``R_world_contact`` (3, 3): z along the normal n (3,), x as close to ``hint`` as possible.
+
+    A stable x axis (the previous one, projected) keeps the contact frame from spinning between
+    cycles; it does not matter for the algorithm, which works in the world frame.
+    """
+    z = n_world / np.linalg.norm(n_world)
+    if hint is None or abs(hint @ z) > 0.99 * np.linalg.norm(hint):
+        hint = np.eye(3)[np.argmin(np.abs(z))]
+    x = hint - (hint @ z) * z
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+# -- objectives ----------------------------------------------------------------------------
+
+
+@dataclass
+class ExplorationState:
+    """What an objective may look at: the controller's estimates (never the simulator's truth).
+
+    cfg: the hand configuration at the measured q.
+    p_world_contact: estimated contact points (nf, 3) [m] (NaN where none).
+    n_world_contact: estimated normals (nf, 3), object to finger.
+    valid: (nf,) contact believed to exist.
+    active: index of the exploring finger.
+    next_passive: indices of the fingers that will hold in the next phase.
+    """
+
+    cfg: object
+    p_world_contact: np.ndarray
+    n_world_contact: np.ndarray
+    valid: np.ndarray
+    active: int
+    next_passive: np.ndarray
+
+
+def manipulability_value(state: ExplorationState) -> float:
+    """Eq. (3): ``sqrt(det(J_i J_i^T))`` of the active finger at its contact [m^3/rad^... ]."""
+    i = state.active
+    rows = np.array([i])
+    return float(state.cfg.manipulabilities(state.p_world_contact[rows], rows)[0])
+
+
+def stability_value(state: ExplorationState) -> float:
+    """Eq. (2): ``sqrt(det(G G^T))`` of the next passive grasp, about its contact centroid."""
+    p = state.p_world_contact[state.next_passive]
+    if not np.all(np.isfinite(p)):
+        return 0.0
+    G = _grasp_matrix_unchecked(p, p.mean(axis=0))
+    return stability(G, check=False)
+
+
+def sigma_min_value(state: ExplorationState) -> float:
+    """Smallest singular value of the next passive grasp's G (the worst-case measure)."""
+    p = state.p_world_contact[state.next_passive]
+    if not np.all(np.isfinite(p)):
+        return 0.0
+    return sigma_min(_grasp_matrix_unchecked(p, p.mean(axis=0)), check=False)
+
+
+class Objective:
+    """An objective φ ≥ 0 to maximise; ``mode`` names which criterion is being followed."""
+
+    name = "objective"
+
+    def value(self, state: ExplorationState) -> tuple[float, str]:
+        raise NotImplementedError
+
+
+class ManipulabilityObjective(Objective):
+    name = "manipulability"
+
+    def value(self, state):
+        return manipulability_value(state), "manipulability"
+
+
+class StabilityObjective(Objective):
+    name = "stability"
+
+    def value(self, state):
+        return stability_value(state), "stability"
+
+
+class HierarchicalObjective(Objective):
+    """The paper's switch: manipulability while the next grasp's stability ≥ ``threshold``,
+    otherwise the stability gradient first.
+
+    threshold: stability level [same unit as eq. (2)]; ``relative=True`` reads it as a fraction
+        of the stability at the exploration's start (the paper gives no value).
+    """
+
+    name = "hierarchical"
+
+    def __init__(self, threshold: float, relative: bool = False):
+        self.threshold = float(threshold)
+        self.relative = relative
+        self._ref: float | None = None
+
+    def reset(self):
+        self._ref = None
+
+    def value(self, state):
+        s = stability_value(state)
+        if self._ref is None:
+            self._ref = s
+        level = self.threshold * self._ref if self.relative else self.threshold
+        if s >= level:
+            return manipulability_value(state), "manipulability"
+        return s, "stability"
+
+
+class SuperpositionObjective(Objective):
+    """½ manipulability/m₀ + ½ stability/s₀ (the linear superposition the paper argues against)."""
+
+    name = "superposition"
+
+    def __init__(self, weights=(0.5, 0.5)):
+        self.weights = tuple(float(w) for w in weights)
+        self._ref: tuple[float, float] | None = None
+
+    def reset(self):
+        self._ref = None
+
+    def value(self, state):
+        m, s = manipulability_value(state), stability_value(state)
+        if self._ref is None:
+            self._ref = (max(m, 1e-12), max(s, 1e-12))
+        return self.weights[0] * m / self._ref[0] + self.weights[1] * s / self._ref[
+            1
+        ], "superposition"
+
+
+OBJECTIVES = {
+    "manipulability": ManipulabilityObjective,
+    "stability": StabilityObjective,
+    "hierarchical": HierarchicalObjective,
+    "superposition": SuperpositionObjective,
+}
+
+
+# -- gradient estimators ----------------------------------------------------------------------
+
+
+class Algorithm1:
+    """Algorithm 1 exactly as written: a slope per tangent axis every n cycles, clipped, averaged.
+
+    All state in the world frame; lengths in ``length_scale`` units, φ normalised by φ₀.
+    """
+
+    name = "algorithm1"
+
+    def __init__(self, params: ExplorationParams, rng: np.random.Generator):
+        self.params = params
+        self.grad = rng.normal(0.0, params.sigma_init, size=3)  # line 2
+        self.i = 0
+        self.phi_prev: float | None = None
+        self.c_prev: np.ndarray | None = None
+
+    def restart_slope(self, c_world: np.ndarray, phi: float) -> None:
+        """Forget the last sample (after the objective switched criterion)."""
+        self.phi_prev, self.c_prev = phi, c_world.copy()
+
+    def update(self, c_world: np.ndarray, phi: float, R_world_contact: np.ndarray) -> None:
+        """One cycle of lines 4-10 at contact ``c_world`` (3,) [m] with value ``phi``."""
+        p = self.params
+        self.i += 1
+        if self.phi_prev is None:
+            self.restart_slope(c_world, phi)
+            return
+        if self.i % p.update_every:
+            return
+        # line 5: Δc_c = P T_r^c (c' - c), in length_scale units
+        dc = P_TANGENT @ (R_world_contact.T @ (self.c_prev - c_world)) / p.length_scale
+        grad_c = np.zeros(3)
+        dphi = self.phi_prev - phi  # line 6: (φ' - φ) / Δc
+        small = p.min_step / p.length_scale
+        for axis in (0, 1):
+            if abs(dc[axis]) > small:
+                grad_c[axis] = dphi / dc[axis]
+        norm = np.linalg.norm(grad_c)  # line 7
+        if norm > p.grad_max:
+            grad_c *= p.grad_max / norm
+        lam = p.smoothing  # line 8
+        self.grad = lam * self.grad + (1.0 - lam) * (R_world_contact @ grad_c)
+        self.restart_slope(c_world, phi)  # line 9
+
+    def tangent_gradient(self, R_world_contact: np.ndarray) -> np.ndarray:
+        """``T P T^-1 ∇̃φ`` (3,), world frame [1/length_scale]."""
+        return R_world_contact @ (P_TANGENT @ (R_world_contact.T @ self.grad))
+
+
+class RecursiveLeastSquares:
+    """Faster estimator: a recursive least-squares fit of φ ≈ φ₀ + gᵀ(c − c₀) along the path.
+
+    Every cycle (not every n) the sample (c, φ) refines the plane fit with forgetting factor
+    ``forgetting``; all samples inform both tangent components, instead of one slope per
+    component every n cycles and a 0.9 sliding average. A small dither across the direction of
+    travel keeps the fit observable in both tangent directions.
+
+    forgetting: RLS forgetting factor per cycle [-].
+    dither: amplitude of the transverse dither as a fraction of the speed [-].
+    dither_period: period of the dither [cycles].
+    """
+
+    name = "rls"
+
+    def __init__(
+        self,
+        params: ExplorationParams,
+        rng: np.random.Generator,
+        forgetting: float = 0.985,
+        dither: float = 0.5,
+        dither_period: int = 40,
+    ):
+        self.params = params
+        self.grad = rng.normal(0.0, params.sigma_init, size=3)
+        self.forgetting = forgetting
+        self.dither = dither
+        self.dither_period = dither_period
+        self.i = 0
+        self._origin: np.ndarray | None = None
+        self._theta = np.zeros(4)  # [φ offset, g_x, g_y, g_z] in the world frame
+        self._P = np.eye(4)
+        self._prior = 1.0  # weight of the initial guess, decays as samples arrive
+
+    def restart_slope(self, c_world: np.ndarray, phi: float) -> None:
+        self._origin = c_world.copy()
+        self._theta = np.r_[phi, self.grad]
+        self._P = np.diag([1.0, 10.0, 10.0, 10.0])
+
+    def update(self, c_world: np.ndarray, phi: float, R_world_contact: np.ndarray) -> None:
+        self.i += 1
+        if self._origin is None:
+            self.restart_slope(c_world, phi)
+            return
+        x = np.r_[1.0, (c_world - self._origin) / self.params.length_scale]
+        lam = self.forgetting
+        Px = self._P @ x
+        k = Px / (lam + x @ Px)
+        self._theta = self._theta + k * (phi - x @ self._theta)
+        self._P = (self._P - np.outer(k, Px)) / lam
+        g = self._theta[1:]
+        norm = np.linalg.norm(g)
+        if norm > self.params.grad_max:
+            g = g * (self.params.grad_max / norm)
+        self.grad = g
+
+    def tangent_gradient(self, R_world_contact: np.ndarray) -> np.ndarray:
+        g = R_world_contact @ (P_TANGENT @ (R_world_contact.T @ self.grad))
+        if self.dither > 0:
+            side = np.cross(R_world_contact[:, 2], g)
+            n = np.linalg.norm(side)
+            if n > 1e-12:
+                phase = np.sin(2 * np.pi * self.i / self.dither_period)
+                g = g + self.dither * phase * side  # |side| = |g|: dither scales with speed
+        return g
+
+
+ESTIMATORS = {"algorithm1": Algorithm1, "rls": RecursiveLeastSquares}
+
+
+class SurfaceExplorer:
+    """Drives the active finger: estimate ∇φ, command ``ċ = η T P T⁻¹ ∇̃φ`` (line 11).
+
+    objective: what to maximise.
+    estimator: ``"algorithm1"`` (the reference) or ``"rls"``.
+    """
+
+    def __init__(
+        self,
+        objective: Objective,
+        params: ExplorationParams | None = None,
+        estimator: str = "algorithm1",
+        rng: np.random.Generator | None = None,
+    ):
+        if estimator not in ESTIMATORS:
+            raise ParameterError(f"unknown estimator {estimator!r}; valid: {', '.join(ESTIMATORS)}")
+        self.params = params or ExplorationParams()
+        self.objective = objective
+        if hasattr(objective, "reset"):
+            objective.reset()
+        self.rng = rng or np.random.default_rng(0)
+        self.estimator = ESTIMATORS[estimator](self.params, self.rng)
+        self.cycles = 0
+        self.phi0: float | None = None
+        self.mode: str | None = None
+        self.R: np.ndarray | None = None
+        self.done = False
+        self.reason = ""
+        self.history: list[tuple[float, str]] = []
+
+    def step(self, state: ExplorationState) -> np.ndarray:
+        """One cycle: returns the commanded tangential contact velocity (3,) [m/s], world frame."""
+        p = self.params
+        i = state.active
+        if self.done or not state.valid[i]:
+            return np.zeros(3)
+        c = state.p_world_contact[i]
+        self.R = contact_rotation(
+            state.n_world_contact[i], None if self.R is None else self.R[:, 0]
+        )
+        raw, mode = self.objective.value(state)
+        if self.phi0 is None or mode != self.mode:
+            self.phi0 = max(raw, 1e-12)
+            if self.mode is not None:
+                self.estimator.restart_slope(c, 1.0)
+            self.mode = mode
+        phi = raw / self.phi0
+        self.history.append((raw, mode))
+        self.cycles += 1
+        self.estimator.update(c, phi, self.R)
+        g_t = self.estimator.tangent_gradient(self.R)
+        if self.cycles >= p.max_cycles:
+            self.done, self.reason = True, "max_cycles"
+        elif (
+            self.cycles > p.update_every
+            and np.linalg.norm(P_TANGENT @ (self.R.T @ self.estimator.grad)) <= p.epsilon
+        ):
+            self.done, self.reason = True, "converged"
+        if self.done:
+            return np.zeros(3)
+        return p.gain * g_t
