@@ -218,6 +218,13 @@ class LocalManipulationController:
             raise ControlError(f"tangent velocity must be finite with shape (3,), got {v!r}")
         self.tangent_velocity[self.hand.finger_index(finger)] = v
 
+    def set_approach(self, finger: str, n_world: np.ndarray) -> None:
+        """The direction (3,) (object to finger) along which ``finger`` seeks a contact it lacks."""
+        n = np.asarray(n_world, dtype=float)
+        if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) < 1e-9:
+            raise ControlError(f"approach normal must be a finite non-zero (3,), got {n!r}")
+        self.estimator.n_last[self.hand.finger_index(finger)] = n / np.linalg.norm(n)
+
     @property
     def T_object(self) -> np.ndarray | None:
         """The filtered object pose estimate (4, 4)."""

@@ -40,6 +40,13 @@ class ExplorationParams:
     max_cycles: N_max (ours) [-].
     length_scale: length unit of gradients [m] (ours: 1 cm).
     min_step: a displacement component below this does not give a slope (avoids 0/0) [m].
+
+    Line 6 as printed divides one change of φ by each displacement component. Moving along a
+    unit direction u it returns ``(g·u) (1/u_x, 1/u_y)``: its component along the motion has the
+    sign of the true slope g·u (so the finger climbs), but it is parallel to u only at 45° to
+    the contact frame's axes, so the estimate does not settle on the true gradient's direction.
+    Any estimator fed by one path sees only the slope along that path; :class:`RecursiveLeastSquares`
+    adds a transverse dither to observe both tangent components.
     """
 
     sigma_init: float = 0.15

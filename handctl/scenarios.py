@@ -1,0 +1,168 @@
+"""The paper's manipulation phases as schedules for :class:`~handctl.episode.Episode`.
+
+Fig. 5 (section V-a): (1) grasp the object while it is frozen in the world, (2) release it and
+stabilise the grasp with active force control, (3) relax one finger to 0.1 N (the force planner
+re-distributes over the other three) and rotate the object with the three passive fingers.
+
+A schedule only sets roles and targets on the controller; it reads the controller's estimates,
+never the plant's truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from handctl.control import LocalManipulationController
+from handctl.errors import ParameterError
+from handctl.hand import HandModel
+from handctl.plant import Observation
+
+
+def min_jerk(s: float) -> float:
+    """Minimum-jerk profile 0 -> 1 over s in [0, 1]."""
+    s = min(max(s, 0.0), 1.0)
+    return s**3 * (10 - 15 * s + 6 * s**2)
+
+
+def rotation_about(T_start: np.ndarray, axis_world: np.ndarray, angle: float) -> np.ndarray:
+    """``T_start`` rotated by ``angle`` [rad] about ``axis_world`` through its own origin."""
+    T = T_start.copy()
+    T[:3, :3] = pin.exp3(np.asarray(axis_world, float) * angle) @ T_start[:3, :3]
+    return T
+
+
+def palm_axis(hand: HandModel, axis: str | np.ndarray) -> np.ndarray:
+    """A unit axis (3,) in the world given in the hand's base frame (``"x"``, ``"y"``, ``"z"``)."""
+    if isinstance(axis, str):
+        if axis not in ("x", "y", "z"):
+            raise ParameterError(f"axis must be 'x', 'y', 'z' or a 3-vector, got {axis!r}")
+        axis = np.eye(3)["xyz".index(axis)]
+    a = np.asarray(axis, dtype=float)
+    if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) < 1e-9:
+        raise ParameterError(f"axis must be a finite non-zero 3-vector, got {axis!r}")
+    return hand.T_world_base.rotation @ (a / np.linalg.norm(a))
+
+
+@dataclass(frozen=True)
+class Fig5Params:
+    """Timing and motion of the Fig. 5 experiment.
+
+    grasp_time: phase 1, object frozen [s].
+    stabilise_time: phase 2, released, four fingers [s].
+    relax_time: phase 3a, the relaxing finger goes to ``f_active`` [s].
+    rotate_time: phase 3b, the rotation (minimum jerk) [s].
+    hold_time: phase 3c, holding the rotated pose [s].
+    angle: rotation [rad] (paper: 5 deg).
+    axis: rotation axis in the hand's base frame (paper: x, the fingers' flexion axis).
+    relax_finger: the finger that relaxes (paper: R).
+    """
+
+    grasp_time: float = 0.5
+    stabilise_time: float = 0.7
+    relax_time: float = 0.5
+    rotate_time: float = 1.0
+    hold_time: float = 0.5
+    angle: float = np.deg2rad(5.0)
+    axis: str | tuple[float, float, float] = "x"
+    relax_finger: str = "rf"
+    grasp_fingers: tuple[str, ...] = ("th", "ff", "mf", "rf")
+
+    @property
+    def duration(self) -> float:
+        return (
+            self.grasp_time
+            + self.stabilise_time
+            + self.relax_time
+            + self.rotate_time
+            + self.hold_time
+        )
+
+
+class Fig5Schedule:
+    """The phases of Fig. 5 as a schedule; ``plant`` is used only to freeze/release the object."""
+
+    PHASES = ("grasp", "stabilise", "relax", "rotate", "hold")
+
+    def __init__(self, plant, hand: HandModel, params: Fig5Params | None = None):
+        self.plant = plant
+        self.hand = hand
+        self.params = params or Fig5Params()
+        self.axis_world = palm_axis(hand, self.params.axis)
+        self.phase: str | None = None
+        self.T_hold: np.ndarray | None = None
+        self.T_rotate_start: np.ndarray | None = None
+
+    def phase_at(self, t: float) -> str:
+        p = self.params
+        edges = np.cumsum(
+            [p.grasp_time, p.stabilise_time, p.relax_time, p.rotate_time, p.hold_time]
+        )
+        k = int(np.searchsorted(edges, t, side="right"))
+        return self.PHASES[min(k, len(self.PHASES) - 1)]
+
+    def target_at(self, t: float) -> np.ndarray:
+        """The object target pose at schedule time t (valid from the rotation phase on)."""
+        p = self.params
+        t0 = p.grasp_time + p.stabilise_time + p.relax_time
+        s = min_jerk((t - t0) / p.rotate_time)
+        return rotation_about(self.T_rotate_start, self.axis_world, p.angle * s)
+
+    def __call__(self, t: float, obs: Observation, ctrl: LocalManipulationController) -> str:
+        p = self.params
+        phase = self.phase_at(t)
+        entering = phase != self.phase
+        if entering:
+            if phase == "grasp":
+                ctrl.set_roles(passive=p.grasp_fingers)
+                self.plant.freeze_object()
+            elif phase == "stabilise":
+                self.plant.release_object()
+                if ctrl.T_object is not None:
+                    ctrl.set_target(ctrl.T_object)
+            elif phase == "relax":
+                passive = tuple(f for f in p.grasp_fingers if f != p.relax_finger)
+                ctrl.set_roles(passive=passive, active=p.relax_finger)
+            elif phase == "rotate":
+                self.T_rotate_start = ctrl.T_target.copy()
+            self.phase = phase
+        if phase in ("rotate", "hold"):
+            ctrl.set_target(self.target_at(t))
+        elif phase == "grasp" and ctrl.T_object is not None:
+            ctrl.set_target(ctrl.T_object)  # frozen: hold where it is
+        return phase
+
+
+def pose_errors(T_true: np.ndarray, T_target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position [m] and orientation [rad] errors of stacks of poses (k, 4, 4) -> (k,), (k,)."""
+    dp = np.linalg.norm(T_true[:, :3, 3] - T_target[:, :3, 3], axis=1)
+    dR = np.einsum("kji,kjl->kil", T_target[:, :3, :3], T_true[:, :3, :3])
+    cos = np.clip((np.trace(dR, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    return dp, np.arccos(cos)
+
+
+def retract(hand: HandModel, q: np.ndarray, fingers, normals: np.ndarray, distance: float):
+    """``q`` with each finger's pad moved ``distance`` [m] along its normal (n: object to finger).
+
+    Damped least-squares on the pad centres; used for a pre-grasp posture.
+    """
+    q = hand.check_q(q).copy()
+    cfg = hand.configuration(q)
+    rows = hand.finger_indices(fingers)
+    targets = cfg.tip_positions()[rows] + distance * np.asarray(normals)
+    for _ in range(50):
+        cfg.update(q)
+        err = targets - cfg.tip_positions()[rows]
+        if np.abs(err).max() < 1e-6:
+            break
+        J = cfg.contact_jacobians(None, rows)
+        for k, i in enumerate(rows):
+            cols = hand.finger_v_index[i]
+            real = cols < hand.nv
+            Jk = J[k][:, real]
+            dq = Jk.T @ np.linalg.solve(Jk @ Jk.T + 1e-6 * np.eye(3), err[k])
+            q[cols[real]] += dq
+        q = hand.clamp(q)
+    return q

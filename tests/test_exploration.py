@@ -1,0 +1,165 @@
+"""Algorithm 1 and the RLS estimator on a point sliding over a sphere (no hand, no simulator).
+
+A contact point c on a sphere of radius R follows the commanded tangential velocity (then is
+projected back onto the surface, as a finger kept in contact by force control would be); the
+objective is a known smooth function of c, so its true tangent gradient is known.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handctl.errors import ParameterError
+from handctl.exploration import (
+    P_TANGENT,
+    Algorithm1,
+    ExplorationParams,
+    ExplorationState,
+    Objective,
+    SurfaceExplorer,
+    contact_rotation,
+)
+
+R = 0.025  # sphere radius [m]
+DT = 0.005  # control period [s]
+A = np.array([0.3, -0.8, 0.5]) * 0.3  # phi = exp(A . c / L): ~30 % per cm, a known gradient
+
+
+class KnownObjective(Objective):
+    def __init__(self, length_scale):
+        self.L = length_scale
+
+    def value(self, state):
+        c = state.p_world_contact[0]
+        return float(np.exp(A @ c / self.L)), "known"
+
+    def tangent_gradient(self, c):
+        n = c / np.linalg.norm(c)
+        g = A / self.L * np.exp(A @ c / self.L)
+        return g - (g @ n) * n
+
+
+def slide(explorer, c0, cycles, noise=0.0, rng=None):
+    c = c0.copy()
+    velocities, cs = [], []
+    for _ in range(cycles):
+        n = c / np.linalg.norm(c)
+        p_meas = c + (rng.normal(scale=noise, size=3) if noise else 0.0)
+        state = ExplorationState(
+            cfg=None,
+            p_world_contact=p_meas[None],
+            n_world_contact=n[None],
+            valid=np.array([True]),
+            active=0,
+            next_passive=np.array([], dtype=int),
+        )
+        v = explorer.step(state)
+        velocities.append((v, n))
+        c = c + v * DT
+        c *= R / np.linalg.norm(c)
+        cs.append(c.copy())
+        if explorer.done:
+            break
+    return c, velocities, np.array(cs)
+
+
+def start_point():
+    c = np.array([1.0, 0.4, 0.2])
+    return R * c / np.linalg.norm(c)
+
+
+def alignment(estimator, seeds=range(10), cycles=400):
+    """cos(angle) between the estimated and the true tangent gradient after ``cycles``."""
+    params = ExplorationParams(max_cycles=3000, epsilon=0.0)
+    obj = KnownObjective(params.length_scale)
+    out = []
+    for seed in seeds:
+        explorer = SurfaceExplorer(obj, params, estimator, np.random.default_rng(seed))
+        c, _, _ = slide(explorer, start_point(), cycles)
+        Rc = contact_rotation(c / np.linalg.norm(c))
+        g_est = Rc @ P_TANGENT @ Rc.T @ explorer.estimator.grad
+        g_true = obj.tangent_gradient(c)
+        out.append(g_est @ g_true / (np.linalg.norm(g_est) * np.linalg.norm(g_true)))
+    return np.array(out)
+
+
+def test_rls_estimate_converges_to_true_gradient_direction():
+    cos = alignment("rls")
+    assert np.all(cos > 0.9), f"cos to the true gradient {cos.round(2)}"
+
+
+def test_algorithm1_estimate_points_uphill_but_is_biased():
+    """Line 6 as printed: the estimate points uphill but does not settle on the true gradient."""
+    cos = alignment("algorithm1")
+    assert np.median(cos) > 0.2
+    assert np.median(cos) < 0.9
+
+
+@pytest.mark.parametrize("estimator", ["algorithm1", "rls"])
+def test_objective_climbs_from_random_starts(estimator):
+    params = ExplorationParams(max_cycles=600)
+    obj = KnownObjective(params.length_scale)
+    for seed in range(10):
+        explorer = SurfaceExplorer(obj, params, estimator, np.random.default_rng(100 + seed))
+        c0 = start_point()
+        c, _, _ = slide(explorer, c0, 600, noise=0.0005, rng=np.random.default_rng(seed))
+        phi0 = np.exp(A @ c0 / params.length_scale)
+        assert np.exp(A @ c / params.length_scale) > 1.1 * phi0
+
+
+def test_commanded_velocity_is_tangent():
+    params = ExplorationParams()
+    explorer = SurfaceExplorer(KnownObjective(params.length_scale), params, "algorithm1")
+    _, velocities, _ = slide(explorer, start_point(), 200)
+    for v, n in velocities:
+        assert abs(v @ n) <= 1e-12 * max(1.0, np.linalg.norm(v))
+
+
+def test_terminates_at_max_cycles():
+    params = ExplorationParams(max_cycles=37, epsilon=0.0)
+    explorer = SurfaceExplorer(KnownObjective(params.length_scale), params, "algorithm1")
+    slide(explorer, start_point(), 1000)
+    assert explorer.done and explorer.reason == "max_cycles" and explorer.cycles == 37
+
+
+def test_terminates_by_epsilon_at_a_maximum():
+    """At the maximum of phi the tangent gradient vanishes: the estimate decays below epsilon."""
+
+    class Peak(Objective):
+        def value(self, state):
+            c = state.p_world_contact[0]
+            return float(np.exp(40.0 * (c / R) @ np.array([1.0, 0, 0]))), "peak"
+
+    params = ExplorationParams(max_cycles=5000, epsilon=0.02)
+    explorer = SurfaceExplorer(Peak(), params, "algorithm1", np.random.default_rng(3))
+    c0 = R * np.array([1.0, 0.05, 0.0]) / np.linalg.norm([1.0, 0.05, 0.0])
+    slide(explorer, c0, 5000)
+    assert explorer.done and explorer.reason == "converged"
+
+
+def test_algorithm1_line_by_line():
+    """One update of lines 5-9 on hand-made numbers."""
+    params = ExplorationParams(update_every=1, smoothing=0.9, grad_max=10.0)
+    est = Algorithm1(params, np.random.default_rng(0))
+    g0 = est.grad.copy()
+    I = np.eye(3)
+    est.update(np.zeros(3), 1.0, I)  # first sample: remembered only
+    est.update(np.array([0.01, 0.02, 0.0]), 1.2, I)  # moved 1 cm in x, 2 cm in y; phi +0.2
+    expected_c = np.array([0.2 / 1.0, 0.2 / 2.0, 0.0])  # line 6 in [1/cm]
+    np.testing.assert_allclose(est.grad, 0.9 * g0 + 0.1 * expected_c)
+
+
+def test_gradient_norm_is_limited():
+    params = ExplorationParams(update_every=1, smoothing=0.0, grad_max=0.5)
+    est = Algorithm1(params, np.random.default_rng(0))
+    est.update(np.zeros(3), 1.0, np.eye(3))
+    est.update(np.array([1e-4, 0.0, 0.0]), 2.0, np.eye(3))
+    assert np.linalg.norm(est.grad) == pytest.approx(0.5)
+
+
+def test_bad_parameters_are_rejected():
+    with pytest.raises(ParameterError, match="smoothing"):
+        ExplorationParams(smoothing=1.5)
+    with pytest.raises(ParameterError, match="estimator"):
+        SurfaceExplorer(KnownObjective(0.01), estimator="magic")
