@@ -1,4 +1,4 @@
-"""The closed loop of a controller and any :class:`~handctl.plant.Plant`, with its log and run folder.
+"""The closed loop of a controller and any :class:`~handctl.plant.Plant`; its log and run folder.
 
 The loop runs at the plant's control period. Every cycle: observe, let the scenario's schedule set
 roles and targets, run the controller, apply the command, step the plant, and log what the
@@ -25,7 +25,7 @@ from handctl.plant import Observation, Plant
 
 
 class CycleLog:
-    """Per-cycle records, column-wise: ``log.add(name=value, ...)`` each cycle, then ``arrays()``."""
+    """Per-cycle records, column-wise: ``log.add(name=value, ...)`` each cycle, then arrays()."""
 
     def __init__(self):
         self._columns: dict[str, list] = {}
@@ -68,7 +68,8 @@ class Episode:
             )
         if tuple(plant.fingers) != tuple(controller.hand.finger_names):
             raise ExperimentError(
-                f"plant fingers {plant.fingers} differ from the hand's {controller.hand.finger_names}"
+                f"plant fingers {plant.fingers} differ from the hand's "
+                f"{controller.hand.finger_names}"
             )
         self.plant = plant
         self.controller = controller

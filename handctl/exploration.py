@@ -45,8 +45,8 @@ class ExplorationParams:
     unit direction u it returns ``(g·u) (1/u_x, 1/u_y)``: its component along the motion has the
     sign of the true slope g·u (so the finger climbs), but it is parallel to u only at 45° to
     the contact frame's axes, so the estimate does not settle on the true gradient's direction.
-    Any estimator fed by one path sees only the slope along that path; :class:`RecursiveLeastSquares`
-    adds a transverse dither to observe both tangent components.
+    Any estimator fed by one path sees only the slope along that path; the
+    :class:`RecursiveLeastSquares` estimator adds a transverse dither to observe both.
     """
 
     sigma_init: float = 0.15

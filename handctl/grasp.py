@@ -96,7 +96,8 @@ def _check_normals(value, name: str, nc: int) -> np.ndarray:
     bad = np.flatnonzero(np.abs(norms - 1.0) > UNIT_NORMAL_TOL)
     if bad.size:
         raise GraspInputError(
-            f"{name} rows must be unit vectors; rows {bad.tolist()} have norms {norms[bad].tolist()}"
+            f"{name} rows must be unit vectors; rows {bad.tolist()} have norms "
+            f"{norms[bad].tolist()}"
         )
     return arr
 
@@ -177,7 +178,10 @@ def _grasp_matrix_unchecked(p_world_contact: np.ndarray, p_world_ref: np.ndarray
 def _grasp_matrix_frictionless_unchecked(
     p_world_contact: np.ndarray, p_world_ref: np.ndarray, n_world_contact: np.ndarray
 ) -> np.ndarray:
-    """Frictionless grasp matrix, no validation. (nc, 3), (3,), (nc, 3) -> (6, nc): ``[n_i; r_i x n_i]``."""
+    """Frictionless grasp matrix, no validation. (nc, 3), (3,), (nc, 3) -> (6, nc).
+
+    Column i is ``[n_i; (p_i - p_ref) x n_i]``.
+    """
     r = p_world_contact - p_world_ref
     return np.concatenate((n_world_contact.T, np.cross(r, n_world_contact).T), axis=0)
 

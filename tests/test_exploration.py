@@ -143,9 +143,9 @@ def test_algorithm1_line_by_line():
     params = ExplorationParams(update_every=1, smoothing=0.9, grad_max=10.0)
     est = Algorithm1(params, np.random.default_rng(0))
     g0 = est.grad.copy()
-    I = np.eye(3)
-    est.update(np.zeros(3), 1.0, I)  # first sample: remembered only
-    est.update(np.array([0.01, 0.02, 0.0]), 1.2, I)  # moved 1 cm in x, 2 cm in y; phi +0.2
+    eye = np.eye(3)
+    est.update(np.zeros(3), 1.0, eye)  # first sample: remembered only
+    est.update(np.array([0.01, 0.02, 0.0]), 1.2, eye)  # moved 1 cm in x, 2 cm in y; phi +0.2
     expected_c = np.array([0.2 / 1.0, 0.2 / 2.0, 0.0])  # line 6 in [1/cm]
     np.testing.assert_allclose(est.grad, 0.9 * g0 + 0.1 * expected_c)
 
