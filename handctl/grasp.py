@@ -434,6 +434,10 @@ def ferrari_canny_l1(
         torque_scale: characteristic length L [m] dividing the torques (None = raw, as the paper).
         p_world_ref: torque reference (3,) [m]; default the contact centroid (invariant measure).
 
+    The pyramids are oriented about each normal by :func:`contact_frames`, which does not rotate
+    with the grasp; so epsilon is invariant under rigid motions (with the centroid reference)
+    only up to the pyramid approximation, a relative 1 - cos(pi / n_faces).
+
     Returns:
         epsilon >= 0 [N, in the mixed units of the scaled wrench]. 0 when the origin is not
         strictly inside the hull, including degenerate hulls (fewer than 7 points, wrenches in a
