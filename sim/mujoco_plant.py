@@ -165,6 +165,8 @@ class MujocoPlant:
         hand_bodies = np.ones(m.nbody, dtype=bool)
         hand_bodies[[0, self._obj_body, m.body(ANCHOR_BODY).id]] = False
         self._geom_is_hand = hand_bodies[m.geom_bodyid]
+        self._geom_finger_list = self._geom_finger.tolist()
+        self._geom_is_hand_list = [int(h) for h in self._geom_is_hand]
         self._f6 = np.zeros(6)
 
     @property
@@ -298,53 +300,57 @@ class MujocoPlant:
         and the number of object contacts with non-fingertip hand geoms."""
         m, d = self.model, self.data
         nf = len(self.fingers)
-        f_sum = np.zeros(nf)
-        p_acc = np.zeros((nf, 3))
-        n_acc = np.zeros((nf, 3))
-        p_plain = np.zeros((nf, 3))
-        count = np.zeros(nf, dtype=np.intp)
-        f_obj = np.zeros((nf, 3))
-        other = 0
-        ncon = d.ncon
-        if ncon:
-            con = d.contact
-            g1, g2 = con.geom1[:ncon], con.geom2[:ncon]
-            obj_first = g1 == self._obj_geom
-            involved = obj_first | (g2 == self._obj_geom)
-            partner = np.where(obj_first, g2, g1)
-            for k in np.flatnonzero(involved):
-                g = partner[k]
-                if not self._geom_is_hand[g]:
-                    continue
-                i = self._geom_finger[g]
-                if i < 0:
-                    other += 1
-                    continue
-                mujoco.mj_contactForce(m, d, int(k), self._f6)
-                frame = con.frame[k].reshape(3, 3)  # rows: normal (geom1 -> geom2), tangents
-                f_contact = frame.T @ self._f6[:3]  # force of geom1 on geom2, world frame
-                # object -> finger normal, and the force on the object
-                if obj_first[k]:
-                    n, f_on_obj = frame[0], -f_contact
-                else:
-                    n, f_on_obj = -frame[0], f_contact
-                fn = max(float(self._f6[0]), 0.0)
-                f_sum[i] += fn
-                p_acc[i] += fn * con.pos[k]
-                n_acc[i] += fn * n
-                p_plain[i] += con.pos[k]
-                count[i] += 1
-                f_obj[i] += f_on_obj
         reading = ContactReading.empty(nf)
+        f_obj = np.zeros((nf, 3))
+        ncon = d.ncon
+        if not ncon:
+            return reading, (f_obj, 0)
+        # A plain loop: a grasp has a handful of contacts, where numpy's per-call overhead
+        # would dominate.
+        con = d.contact
+        obj, geom_finger, is_hand = self._obj_geom, self._geom_finger_list, self._geom_is_hand_list
+        ks, fingers, signs, f3 = [], [], [], []
+        other = 0
+        f6 = self._f6
+        for k, (a, b) in enumerate(zip(con.geom1.tolist(), con.geom2.tolist(), strict=True)):
+            if a == obj:
+                partner, sign = b, -1.0  # the object is geom1: it receives -(force on geom2)
+            elif b == obj:
+                partner, sign = a, 1.0
+            else:
+                continue
+            i = geom_finger[partner]
+            if i < 0:
+                other += is_hand[partner]
+                continue
+            mujoco.mj_contactForce(m, d, k, f6)  # force of geom1 on geom2, contact frame
+            ks.append(k)
+            fingers.append(i)
+            signs.append(sign)
+            f3.append(f6[:3].copy())
+        if not ks:
+            return reading, (f_obj, other)
+        f3 = np.array(f3)
+        frames = con.frame[ks].reshape(-1, 3, 3)  # rows: normal (geom1 -> geom2), tangents
+        sign = np.array(signs)
+        f_on_obj = sign[:, None] * np.einsum("kij,ki->kj", frames, f3)
+        normals = -sign[:, None] * frames[:, 0]  # object -> finger
+        fn = np.maximum(f3[:, 0], 0.0)
+        onehot = np.zeros((nf, len(ks)))
+        onehot[fingers, np.arange(len(ks))] = 1.0
+        f_sum = onehot @ fn
+        f_obj = onehot @ f_on_obj
         touching = f_sum > 0.0
-        if np.any(touching):
+        if touching.any():
+            weighted = onehot[touching] * fn  # (nt, nk) force weights
+            p = weighted @ con.pos[ks] / f_sum[touching, None]
+            n = weighted @ normals
+            norm = np.sqrt(np.einsum("ij,ij->i", n, n))
             reading.in_contact = touching
-            reading.p_world_contact[touching] = p_acc[touching] / f_sum[touching, None]
-            n = n_acc[touching]
-            norm = np.linalg.norm(n, axis=1, keepdims=True)
-            reading.n_world_contact[touching] = n / norm
-            # the merged normal force: |sum f_k n_k| (= f along the merged normal)
-            reading.f_normal[touching] = norm[:, 0]
+            reading.p_world_contact[touching] = p
+            reading.n_world_contact[touching] = n / norm[:, None]
+            # the merged normal force: |sum f_k n_k| (= the force along the merged normal)
+            reading.f_normal[touching] = norm
         return reading, (f_obj, other)
 
     def _dropped(self, T: np.ndarray) -> bool:
@@ -356,10 +362,10 @@ class MujocoPlant:
         return bool(np.min(gap) - self.object.bounding_radius > self.drop_gap)
 
     def _check_warnings(self) -> None:
-        counts = np.array([w.number for w in self.data.warning], dtype=np.int64)
+        counts = self.data.warning.number  # (mjNWARNING,) counters since the last reset
         new = counts - self._warnings_seen
-        if np.any(new > 0):
-            self._warnings_seen = counts
+        if new.any():
+            self._warnings_seen = counts.copy()
             names = {_WARNING_NAMES[i]: int(new[i]) for i in np.flatnonzero(new > 0)}
             self.stats["mujoco_warnings"] += int(new.sum())
             for k, v in names.items():

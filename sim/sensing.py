@@ -152,22 +152,19 @@ class ContactReading:
 
     @classmethod
     def empty(cls, nf: int) -> ContactReading:
-        return cls(
-            np.zeros(nf, dtype=bool),
-            np.full((nf, 3), np.nan),
-            np.full((nf, 3), np.nan),
-            np.zeros(nf),
-        )
+        nan = np.empty((nf, 3))
+        nan.fill(np.nan)
+        return cls(np.zeros(nf, dtype=bool), nan, nan.copy(), np.zeros(nf))
 
 
 def rotation_exp(w: np.ndarray) -> np.ndarray:
     """The rotation matrix (3, 3) of the rotation vector ``w`` (3,) [rad] (Rodrigues)."""
-    theta = float(np.linalg.norm(w))
+    x, y, z = float(w[0]), float(w[1]), float(w[2])
+    theta = math.sqrt(x * x + y * y + z * z)
     if theta < 1e-12:
         return np.eye(3)
-    k = w / theta
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(theta) * K + (1 - math.cos(theta)) * (K @ K)
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]) / theta
+    return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)
 
 
 class Sensors:
@@ -228,20 +225,20 @@ class Sensors:
         q = np.array(q, dtype=float)
         noise, rng, nf = self.noise, self.rng, len(self.fingers)
         if noise.active:
-            # Draw the same number of samples whatever the contact state, so one finger's
-            # contact does not shift another's noise sequence (reproducible comparisons).
-            dp = rng.normal(0.0, 1.0, (nf, 3)) * noise.sigma("contact_position")
-            df = rng.normal(0.0, 1.0, nf) * noise.sigma("normal_force")
-            dn = rng.normal(0.0, 1.0, (nf, 3)) * noise.sigma("contact_normal")
+            # One draw of a fixed size whatever the contact state, so one finger's contact
+            # does not shift another's noise sequence (reproducible comparisons).
+            z = rng.standard_normal(7 * nf + 6)
+            dp = z[: 3 * nf].reshape(nf, 3) * noise.sigma("contact_position")
+            df = z[3 * nf : 4 * nf] * noise.sigma("normal_force")
             p[c] += dp[c]
             f[c] += df[c]
             if noise.contact_normal > 0:
+                dn = z[4 * nf : 7 * nf].reshape(nf, 3) * noise.sigma("contact_normal")
                 n[c] = _tilt(n[c], dn[c])
-            T = _perturb_pose(
-                T,
-                rng.normal(0.0, noise.sigma("object_position"), 3),
-                rng.normal(0.0, noise.sigma("object_rotation"), 3),
-            )
+            T[:3, 3] += z[7 * nf : 7 * nf + 3] * noise.sigma("object_position")
+            if noise.object_rotation > 0:
+                w = z[7 * nf + 3 :] * noise.sigma("object_rotation")
+                T[:3, :3] = rotation_exp(w) @ T[:3, :3]
             if noise.joint_position > 0:
                 q = q + rng.normal(0.0, noise.sigma("joint_position"), q.shape)
         if self.faults.any:
@@ -279,10 +276,3 @@ def _tilt(n: np.ndarray, w: np.ndarray) -> np.ndarray:
     w_t = w - np.sum(w * n, axis=1, keepdims=True) * n
     out = n + w_t  # small-angle tilt by |w_t| [rad]
     return out / np.linalg.norm(out, axis=1, keepdims=True)
-
-
-def _perturb_pose(T: np.ndarray, dp: np.ndarray, dw: np.ndarray) -> np.ndarray:
-    out = T.copy()
-    out[:3, 3] += dp
-    out[:3, :3] = rotation_exp(dw) @ T[:3, :3]
-    return out

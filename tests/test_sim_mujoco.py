@@ -163,11 +163,14 @@ def test_frozen_object_stays_put_while_fingers_push(quiet_plants, backend):
     grasp = find_grasp(plant.hand, plant.object, plant.T_world_object0, squeeze=0.002)
     plant.reset(grasp.q)
     start = plant.truth().T_world_object
-    push = grasp.q.copy()
+    states = []
     for _ in range(round(1.0 / plant.control_dt)):
-        plant.step(Command(push))
+        plant.step(Command(grasp.q))
+        states.append(plant.truth().in_contact)
     truth = plant.truth()
     assert truth.in_contact.sum() >= 3
+    # damped servos: after 50 ms of settling no finger's contact flickers
+    assert all(np.array_equal(s, states[-1]) for s in states[10:])
     assert np.linalg.norm(truth.T_world_object[:3, 3] - start[:3, 3]) < 1e-4
     assert not truth.dropped
 
@@ -295,8 +298,9 @@ def test_bad_plant_parameters_raise(hands):
         sim_hand_spec("unknown_hand")
 
 
-def test_warnings_are_reported(hands):
+def test_warnings_are_reported(hands, tmp_path, monkeypatch):
     """A MuJoCo warning after a step raises PlantError (or is counted with on_warning="count")."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warnings to ./MUJOCO_LOG.TXT
     plant = MujocoPlant(hands["allegro"], on_warning="count")
     plant.reset(plant.hand.neutral())
     plant.data.qvel[0] = np.inf  # provokes mjWARN_BADQVEL and MuJoCo's automatic reset

@@ -1,0 +1,120 @@
+"""Simulation benchmark: the MuJoCo plant alone, hand and object in contact.
+
+Scene: the palm-down Shadow Hand (or ``--hand allegro``) holding the default 5 cm sphere with T,
+F, M and R (a :func:`sim.find_grasp` posture pressed 1 mm into the surface), paper noise on.
+With ``--frozen`` (the default) the object is welded in place, so the contacts persist however
+long the timing runs; ``--released`` lets the fingers hold it (contacts may slowly change).
+
+Rows (median / p95 per call, in microseconds):
+- ``mujoco/step``: one control period (``control_dt / timestep`` = 5 physics steps of 1 ms);
+- ``mujoco/observe``: contact sensing (merge per finger, ``mj_contactForce``) plus noise;
+- ``mujoco/step+observe``: one control cycle's worth of plant;
+- ``mujoco/truth``: the ground truth (for logs);
+- ``geometric/step+observe``: the same cycle on the geometric plant.
+``realtime_factor`` = ``control_dt`` / median(step+observe); target >= 20 on one core.
+
+Run: ``handctl bench sim [--json FILE] [--n N] [--hand shadow|allegro] [--released]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from benchmarks.common import print_table, report, time_call, write_json
+from handctl.plant import Command
+from sim import GeometricPlant, MujocoPlant, find_grasp, mounted_hand
+
+TARGET_REALTIME_FACTOR = 20.0
+
+
+def _setup(plant, grasp, frozen: bool) -> None:
+    plant.reset(grasp.q, seed=0)
+    plant.apply(Command(grasp.q))
+    for _ in range(40):  # 0.2 s: the fingers settle on the object
+        plant.step()
+    if not frozen:
+        plant.release_object()
+        for _ in range(40):
+            plant.step()
+
+
+def run(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="handctl bench sim", description=__doc__)
+    parser.add_argument("--json", metavar="FILE")
+    parser.add_argument("--n", type=int, default=2000, help="timed calls per row")
+    parser.add_argument("--hand", default="shadow", choices=("shadow", "allegro"))
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--frozen", dest="frozen", action="store_true", default=True)
+    group.add_argument("--released", dest="frozen", action="store_false")
+    args = parser.parse_args(argv)
+
+    hand = mounted_hand(args.hand)
+    plant = MujocoPlant(hand)
+    grasp = find_grasp(hand, plant.object, plant.T_world_object0, squeeze=0.001)
+    _setup(plant, grasp, args.frozen)
+    n, warmup = args.n, min(200, args.n)
+
+    def cycle():
+        plant.step()
+        return plant.observe()
+
+    results = [
+        time_call("mujoco/step", plant.step, n=n, warmup=warmup),
+        time_call("mujoco/observe", plant.observe, n=n, warmup=warmup),
+        time_call("mujoco/step+observe", cycle, n=n, warmup=warmup),
+        time_call("mujoco/truth", plant.truth, n=n, warmup=warmup),
+    ]
+    truth = plant.truth()
+    contacts = int(truth.in_contact.sum())
+
+    geometric = GeometricPlant(hand)
+    _setup(geometric, grasp, frozen=True)
+
+    def geometric_cycle():
+        geometric.step()
+        return geometric.observe()
+
+    results.append(time_call("geometric/step+observe", geometric_cycle, n=n, warmup=warmup))
+    by_name = {r.name: r for r in results}
+    cycle_us = by_name["mujoco/step+observe"].median_us
+    realtime = plant.control_dt / (cycle_us * 1e-6)
+    physics_rate = plant.n_substeps / (by_name["mujoco/step"].median_us * 1e-6)
+    ratios = {
+        "mujoco/geometric step+observe": cycle_us / by_name["geometric/step+observe"].median_us,
+        "mujoco observe/step": by_name["mujoco/observe"].median_us
+        / by_name["mujoco/step"].median_us,
+    }
+    data = report(
+        "sim",
+        results,
+        ratios,
+        hand=args.hand,
+        object=plant.object.shape,
+        frozen=args.frozen,
+        control_dt=plant.control_dt,
+        timestep=plant.settings.timestep,
+        substeps=plant.n_substeps,
+        fingers_in_contact=contacts,
+        contacts=int(plant.data.ncon),
+        dropped=bool(truth.dropped),
+        mujoco_warnings=int(plant.stats["mujoco_warnings"]),
+        realtime_factor=realtime,
+        control_steps_per_second=1e6 / cycle_us,
+        physics_steps_per_second=physics_rate,
+        target={"realtime_factor": TARGET_REALTIME_FACTOR},
+    )
+    print_table(results, ratios)
+    print(
+        f"realtime factor (step+observe): {realtime:.1f}x (target >= {TARGET_REALTIME_FACTOR:.0f}x); "
+        f"{1e6 / cycle_us:.0f} control steps/s, {physics_rate:.0f} physics steps/s; "
+        f"{contacts} fingers in contact, {plant.data.ncon} contacts"
+    )
+    if args.json:
+        write_json(data, args.json)
+    return data
+
+
+if __name__ == "__main__":
+    run()
