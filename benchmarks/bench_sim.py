@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
-
 from benchmarks.common import print_table, report, time_call, write_json
 from handctl.plant import Command
 from sim import GeometricPlant, MujocoPlant, find_grasp, mounted_hand
@@ -107,7 +105,8 @@ def run(argv: list[str] | None = None) -> dict:
     )
     print_table(results, ratios)
     print(
-        f"realtime factor (step+observe): {realtime:.1f}x (target >= {TARGET_REALTIME_FACTOR:.0f}x); "
+        f"realtime factor (step+observe): {realtime:.1f}x "
+        f"(target >= {TARGET_REALTIME_FACTOR:.0f}x); "
         f"{1e6 / cycle_us:.0f} control steps/s, {physics_rate:.0f} physics steps/s; "
         f"{contacts} fingers in contact, {plant.data.ncon} contacts"
     )
