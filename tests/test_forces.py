@@ -1,0 +1,408 @@
+"""Force planners: equilibrium, cones, known answers, solver agreement, infeasibility, errors."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import qpsolvers
+
+from handctl import forces as F
+from handctl.errors import ForcePlanError, InputError
+
+RADIUS = 0.025  # [m]
+SOLVERS = sorted(
+    set(qpsolvers.available_solvers) & {"osqp", "daqp", "quadprog", "proxqp", "clarabel"}
+)
+OBJECTIVES = ["min-norm", "max-margin"]
+
+
+def on_sphere(azimuth_deg, elevation_deg, radius=RADIUS, center=(0.0, 0.0, 0.0)):
+    az = np.radians(np.asarray(azimuth_deg, dtype=float))
+    el = np.radians(np.asarray(elevation_deg, dtype=float))
+    u = np.stack((np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)), axis=-1)
+    return np.asarray(center) + radius * u, -u
+
+
+def random_grasp(rng, nc=4):
+    """nc contacts spread around a 5 cm sphere (azimuths about evenly spaced, +-35 deg band;
+    4 contacts alternate above and below the equator, so they are far from coplanar)."""
+    az = 360.0 * np.arange(nc) / nc + rng.uniform(-20, 20, nc)
+    if nc == 4:
+        el = np.array([1.0, -1.0, 1.0, -1.0]) * rng.uniform(15, 35, nc)
+    else:
+        el = rng.uniform(-35, 35, nc)
+    return on_sphere(az, el, center=rng.uniform(-0.05, 0.05, 3))
+
+
+def small_load(rng, size=0.3):
+    return rng.uniform(-size, size, 3)
+
+
+def assert_in_cones(plan, n, params, tol=1e-6):
+    margins = F.pyramid_margins(
+        plan.forces[plan.passive], n[plan.passive], params.mu, params.n_faces
+    )
+    assert margins.min() >= -tol
+    fn = np.einsum("ij,ij->i", plan.forces, n)[plan.passive]
+    assert fn.min() >= params.f_n_min - tol and fn.max() <= params.f_n_max + tol
+    np.testing.assert_allclose(plan.magnitudes[plan.passive], fn, atol=1e-12)
+
+
+# --- centroid planner -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("solver", ["osqp-persistent", "closed-form"])
+def test_centroid_balances_load_on_random_grasps(solver):
+    rng = np.random.default_rng(0)
+    planner = F.CentroidForcePlanner(solver=solver)
+    par = planner.params
+    for _ in range(30):
+        p, _ = random_grasp(rng, 4)
+        f_ext = small_load(rng)
+        plan = planner.plan(p, f_ext)
+        assert plan.status == "optimal", plan.status
+        assert plan.equilibrium_residual <= 1e-6
+        np.testing.assert_allclose(plan.forces.sum(axis=0), -f_ext, atol=1e-6)
+        assert plan.magnitudes.min() >= par.f_min - 1e-9
+        assert plan.magnitudes.max() <= par.f_max + 1e-9
+        # directions meet in the centroid
+        c = p.mean(axis=0)
+        np.testing.assert_allclose(
+            plan.directions, (c - p) / np.linalg.norm(c - p, axis=1)[:, None], atol=1e-14
+        )
+
+
+def test_centroid_known_answer_two_antipodal_contacts_no_load():
+    p, _ = on_sphere([0.0, 180.0], [10.0, -10.0])
+    plan = F.CentroidForcePlanner().plan(p, np.zeros(3))
+    assert plan.status == "optimal"
+    np.testing.assert_allclose(plan.magnitudes, [1.0, 1.0], atol=1e-9)
+
+
+def test_centroid_two_contacts_carry_a_load_along_their_line():
+    p, _ = on_sphere([0.0, 180.0], [0.0, 0.0])
+    plan = F.CentroidForcePlanner().plan(p, np.array([0.4, 0.0, 0.0]))
+    # d_0 = -x, d_1 = +x: f_1 - f_0 = -0.4 and both as close to 1 N as possible
+    np.testing.assert_allclose(plan.magnitudes, [1.2, 0.8], atol=1e-9)
+    assert plan.status == "optimal"
+
+
+@pytest.mark.parametrize("solver", ["osqp-persistent", "closed-form", *SOLVERS])
+def test_centroid_known_answer_three_contacts_at_120_degrees(solver):
+    p, _ = on_sphere([0.0, 120.0, 240.0], [0.0, 0.0, 0.0], center=(0.1, -0.2, 0.3))
+    plan = F.CentroidForcePlanner(solver=solver).plan(p, np.zeros(3))
+    assert plan.status == "optimal"
+    np.testing.assert_allclose(plan.magnitudes, [1.0, 1.0, 1.0], atol=1e-6)
+    # a scalene triangle: unequal magnitudes, still in equilibrium
+    q, _ = on_sphere([0.0, 100.0, 230.0], [0.0, 0.0, 0.0])
+    plan = F.CentroidForcePlanner(solver=solver).plan(q, np.zeros(3))
+    assert plan.equilibrium_residual <= 1e-6
+    assert np.ptp(plan.magnitudes) > 0.05
+
+
+def test_centroid_three_contacts_leave_the_out_of_plane_load_as_residual():
+    p, _ = on_sphere([0.0, 120.0, 240.0], [0.0, 0.0, 0.0])
+    f_ext = np.array([0.2, -0.1, -0.5])  # z is normal to the contact plane
+    for solver in ["osqp-persistent", "closed-form", *SOLVERS]:
+        plan = F.CentroidForcePlanner(solver=solver).plan(p, f_ext)
+        assert plan.status == "residual"
+        assert plan.equilibrium_residual == pytest.approx(0.5, abs=1e-6)
+        np.testing.assert_allclose(plan.forces.sum(axis=0)[:2], -f_ext[:2], atol=1e-6)
+
+
+def test_centroid_infeasible_bounds_relax_without_raising():
+    rng = np.random.default_rng(1)
+    p, _ = random_grasp(rng, 4)
+    f_ext = np.array([6.0, -3.0, -12.0])  # far beyond f_max = 5 N per contact
+    plans = {
+        s: F.CentroidForcePlanner(solver=s).plan(p, f_ext) for s in ["osqp-persistent", *SOLVERS]
+    }
+    for plan in plans.values():
+        assert plan.status == "infeasible-relaxed"
+        assert plan.magnitudes.min() >= 0.1 - 1e-6 and plan.magnitudes.max() <= 5.0 + 1e-6
+        assert plan.equilibrium_residual > 0.1
+    # the least-violating residual is the same whichever solver found it
+    ref = plans["osqp-persistent"].equilibrium_residual
+    for plan in plans.values():
+        assert plan.equilibrium_residual == pytest.approx(ref, abs=1e-5)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_centroid_persistent_and_qpsolvers_agree(solver):
+    rng = np.random.default_rng(2)
+    persistent = F.CentroidForcePlanner()
+    other = F.CentroidForcePlanner(solver=solver)
+    for nc in (3, 4, 5, 3, 4):
+        for _ in range(4):
+            p, _ = random_grasp(rng, nc)
+            f_ext = small_load(rng, 1.5)  # some plans have active bounds
+            a, b = persistent.plan(p, f_ext), other.plan(p, f_ext)
+            assert a.status == b.status
+            np.testing.assert_allclose(a.magnitudes, b.magnitudes, atol=1e-5)
+
+
+def test_centroid_closed_form_matches_osqp_and_falls_back_when_a_bound_is_active():
+    rng = np.random.default_rng(3)
+    cf, qp = F.CentroidForcePlanner(solver="closed-form"), F.CentroidForcePlanner()
+    used = set()
+    for _ in range(40):
+        p, _ = random_grasp(rng, 4)
+        f_ext = small_load(rng, 2.5)
+        a, b = cf.plan(p, f_ext), qp.plan(p, f_ext)
+        used.add(a.solver)
+        np.testing.assert_allclose(a.magnitudes, b.magnitudes, atol=1e-6)
+    assert used == {"closed-form", "osqp-persistent"}
+
+
+def test_centroid_passive_mask_leaves_the_exploring_finger_out():
+    rng = np.random.default_rng(4)
+    p, _ = random_grasp(rng, 4)
+    f_ext = small_load(rng)
+    mask = np.array([True, True, False, True])
+    planner = F.CentroidForcePlanner()
+    full = planner.plan(p, f_ext, passive=mask)
+    sub = F.CentroidForcePlanner().plan(p[mask], f_ext)
+    assert full.magnitudes[2] == 0.0 and np.all(full.forces[2] == 0.0)
+    np.testing.assert_allclose(full.magnitudes[mask], sub.magnitudes, atol=1e-9)
+    np.testing.assert_array_equal(full.passive, mask)
+    # switching between 3 and 4 passive contacts reuses the right workspace
+    for _ in range(3):
+        np.testing.assert_allclose(
+            planner.plan(p, f_ext).magnitudes,
+            F.CentroidForcePlanner().plan(p, f_ext).magnitudes,
+            atol=1e-9,
+        )
+        np.testing.assert_allclose(
+            planner.plan(p, f_ext, passive=mask).magnitudes, full.magnitudes, atol=1e-9
+        )
+
+
+def test_centroid_too_few_or_degenerate_contacts_give_a_status():
+    planner = F.CentroidForcePlanner()
+    f_ext = np.array([0.0, 0.0, -0.5])
+    one = planner.plan(np.zeros((1, 3)), f_ext)
+    assert one.status == "too-few-contacts" and one.equilibrium_residual == pytest.approx(0.5)
+    masked = planner.plan(np.eye(3) * 0.01, f_ext, passive=np.array([False, True, False]))
+    assert masked.status == "too-few-contacts" and np.all(masked.magnitudes == 0.0)
+    same = planner.plan(np.zeros((2, 3)), f_ext)  # both on the centroid: no direction
+    assert same.status == "degenerate"
+    with pytest.raises(ForcePlanError, match="2 passive contacts"):
+        F.build_centroid_qp(np.zeros((1, 3)), f_ext)
+
+
+def test_centroid_public_osqp_api_path_agrees_with_the_fast_bindings():
+    rng = np.random.default_rng(5)
+    fast = F.CentroidForcePlanner()
+    slow = F.CentroidForcePlanner(osqp_settings=F.OSQPSettings(fast_bindings=False))
+    for _ in range(5):
+        p, _ = random_grasp(rng, 4)
+        f_ext = small_load(rng)
+        np.testing.assert_allclose(
+            fast.plan(p, f_ext).magnitudes, slow.plan(p, f_ext).magnitudes, atol=1e-9
+        )
+
+
+def test_build_centroid_qp_is_the_planned_problem():
+    rng = np.random.default_rng(6)
+    p, _ = random_grasp(rng, 4)
+    f_ext = small_load(rng)
+    problem = F.build_centroid_qp(p, f_ext)
+    assert problem.P.shape == (4, 4) and problem.A.shape == (3, 4) and problem.lb.shape == (4,)
+    for solver in SOLVERS:
+        sol = F.solve(problem, solver)
+        assert sol.found
+        np.testing.assert_allclose(problem.forces(sol.x).sum(axis=0), -f_ext, atol=1e-6)
+        np.testing.assert_allclose(
+            sol.x, F.CentroidForcePlanner().plan(p, f_ext).magnitudes, atol=1e-5
+        )
+    relax = F.build_centroid_relaxation_qp(p, f_ext)
+    assert relax.A is None and relax.P.shape == (4, 4)
+
+
+# --- friction-cone planner ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("objective", OBJECTIVES)
+@pytest.mark.parametrize("nc", [3, 4])
+def test_cone_planner_balances_the_wrench_inside_the_cones(objective, nc):
+    rng = np.random.default_rng(10 + nc)
+    params = F.FrictionConeParams(objective=objective)
+    planner = F.FrictionConePlanner(params)
+    for _ in range(15):
+        p, n = random_grasp(rng, nc)
+        w_ext = np.concatenate((small_load(rng), rng.uniform(-2e-3, 2e-3, 3)))
+        plan = planner.plan(p, n, w_ext)
+        assert plan.status == "optimal", plan.status
+        assert plan.equilibrium_residual <= 1e-6 and plan.torque_residual <= 1e-6
+        c = p.mean(axis=0)
+        wrench = np.concatenate((plan.forces.sum(0), np.cross(p - c, plan.forces).sum(0)))
+        np.testing.assert_allclose(wrench, -w_ext, atol=1e-6)
+        assert_in_cones(plan, n, params)
+        assert plan.cone_margin == pytest.approx(
+            F.pyramid_margins(plan.forces, n, params.mu, params.n_faces).min(), abs=1e-9
+        )
+
+
+def test_cone_planner_known_answer_squeeze_without_load():
+    p, n = on_sphere([0.0, 120.0, 240.0], [0.0, 0.0, 0.0])
+    plan = F.FrictionConePlanner().plan(p, n, np.zeros(6))
+    # min-norm with no load: every contact at the minimum normal force, along its normal
+    np.testing.assert_allclose(plan.forces, 0.1 * n, atol=1e-7)
+    assert plan.cone_margin == pytest.approx(0.5 * np.cos(np.pi / 8), abs=1e-6)
+
+
+def test_max_margin_has_at_least_the_margin_of_min_norm():
+    rng = np.random.default_rng(20)
+    mn = F.FrictionConePlanner()
+    mm = F.FrictionConePlanner(F.FrictionConeParams(objective="max-margin"))
+    assert F.FrictionConeParams().objective == "min-norm"  # the documented default
+    for _ in range(5):
+        p, n = random_grasp(rng, 4)
+        w = np.concatenate((small_load(rng), np.zeros(3)))
+        assert mm.plan(p, n, w).cone_margin >= mn.plan(p, n, w).cone_margin - 1e-6
+
+
+@pytest.mark.parametrize("objective", OBJECTIVES)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_cone_persistent_and_qpsolvers_agree(solver, objective):
+    rng = np.random.default_rng(30)
+    params = F.FrictionConeParams(objective=objective)
+    persistent = F.FrictionConePlanner(params)
+    other = F.FrictionConePlanner(params, solver=solver)
+    for nc in (4, 3, 4):
+        for _ in range(3):
+            p, n = random_grasp(rng, nc)
+            w = np.concatenate((small_load(rng), np.zeros(3)))
+            a, b = persistent.plan(p, n, w), other.plan(p, n, w)
+            assert a.status == b.status == "optimal"
+            np.testing.assert_allclose(a.forces, b.forces, atol=1e-5)
+
+
+def test_cone_planner_infeasible_load_relaxes_inside_the_cones():
+    rng = np.random.default_rng(40)
+    p, n = random_grasp(rng, 4)
+    params = F.FrictionConeParams()
+    w = np.array([0.0, 0.0, -40.0, 0.0, 0.0, 0.0])  # > mu * 4 * f_n_max
+    plans = [
+        F.FrictionConePlanner(params, solver=s).plan(p, n, w) for s in ["osqp-persistent", *SOLVERS]
+    ]
+    for plan in plans:
+        assert plan.status == "infeasible-relaxed"
+        assert_in_cones(plan, n, params)
+        assert plan.equilibrium_residual > 1.0
+        assert plan.equilibrium_residual == pytest.approx(plans[0].equilibrium_residual, abs=1e-4)
+
+
+def test_cone_planner_passive_mask_and_too_few():
+    rng = np.random.default_rng(50)
+    p, n = random_grasp(rng, 4)
+    w = np.array([0.0, 0.0, -0.3, 0.0, 0.0, 0.0])
+    mask = np.array([True, False, True, True])
+    planner = F.FrictionConePlanner()
+    plan = planner.plan(p, n, w, passive=mask)
+    sub = F.FrictionConePlanner().plan(p[mask], n[mask], w)
+    np.testing.assert_allclose(plan.forces[mask], sub.forces, atol=1e-9)
+    assert np.all(plan.forces[1] == 0.0) and np.isnan(plan.contact_margins[1])
+    assert plan.cone_margin == pytest.approx(sub.cone_margin, abs=1e-9)
+    few = planner.plan(p, n, w, passive=np.array([False, False, True, False]))
+    assert few.status == "too-few-contacts" and np.all(few.forces == 0.0)
+
+
+def test_build_friction_cone_qp_shapes():
+    rng = np.random.default_rng(60)
+    p, n = random_grasp(rng, 4)
+    pr = F.build_friction_cone_qp(p, n, np.zeros(6))
+    k = 8
+    assert pr.P.shape == (12, 12) and pr.A.shape == (6, 12) and pr.G.shape == (2 * 4 + k * 4, 12)
+    mm = F.build_friction_cone_qp(
+        p, n, np.zeros(6), params=F.FrictionConeParams(objective="max-margin")
+    )
+    assert mm.P.shape == (13, 13) and mm.q[-1] == -1.0
+    assert F.build_friction_cone_relaxation_qp(p, n, np.zeros(6)).A is None
+
+
+# --- results, parameters, errors ------------------------------------------------------------
+
+
+def test_force_plan_is_frozen():
+    plan = F.CentroidForcePlanner().plan(on_sphere([0, 180], [0, 0])[0], np.zeros(3))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        plan.status = "optimal"
+    assert plan.ok and plan.cone_margin is None and plan.iterations >= 0
+
+
+@pytest.mark.parametrize(
+    ("make", "names"),
+    [
+        (lambda: F.CentroidParams(f_min=2.0, f_max=1.0), ["f_min", "f_max"]),
+        (lambda: F.CentroidParams(f_max=-1.0), ["f_max"]),
+        (lambda: F.CentroidParams(f_nominal=float("nan")), ["f_nominal"]),
+        (lambda: F.FrictionConeParams(mu=0.0), ["mu", "> 0"]),
+        (lambda: F.FrictionConeParams(mu=-1.0), ["mu"]),
+        (lambda: F.FrictionConeParams(n_faces=2), ["n_faces", ">= 3"]),
+        (lambda: F.FrictionConeParams(f_n_min=3.0, f_n_max=2.0), ["f_n_min", "f_n_max"]),
+        (lambda: F.FrictionConeParams(objective="max-grip"), ["objective", "min-norm"]),
+        (lambda: F.CentroidForcePlanner(solver="gurobi"), ["solver", "osqp-persistent"]),
+        (lambda: F.FrictionConePlanner(solver="closed-form"), ["solver"]),
+    ],
+)
+def test_bad_parameters_raise_force_plan_error(make, names):
+    with pytest.raises(ForcePlanError) as info:
+        make()
+    assert isinstance(info.value, InputError)
+    for name in names:
+        assert name in str(info.value)
+
+
+P4, N4 = on_sphere([0, 90, 180, 270], [10, -10, 10, -10])
+
+
+@pytest.mark.parametrize(
+    ("call", "names"),
+    [
+        (
+            lambda: F.CentroidForcePlanner().plan(P4[:, :2], np.zeros(3)),
+            ["p_world_contact", "(nc, 3)"],
+        ),
+        (
+            lambda: F.CentroidForcePlanner().plan(np.full((3, 3), np.nan), np.zeros(3)),
+            ["p_world_contact", "NaN"],
+        ),
+        (lambda: F.CentroidForcePlanner().plan(P4, np.zeros(2)), ["f_ext", "(3,)"]),
+        (lambda: F.CentroidForcePlanner().plan(P4, [0.0, np.inf, 0.0]), ["f_ext"]),
+        (
+            lambda: F.CentroidForcePlanner().plan(P4, np.zeros(3), passive=[1, 0, 1, 1]),
+            ["passive", "(4,)"],
+        ),
+        (
+            lambda: F.FrictionConePlanner().plan(P4, N4[:3], np.zeros(6)),
+            ["n_world_contact", "(4, 3)"],
+        ),
+        (
+            lambda: F.FrictionConePlanner().plan(P4, 2 * N4, np.zeros(6)),
+            ["n_world_contact", "unit"],
+        ),
+        (lambda: F.FrictionConePlanner().plan(P4, N4, np.zeros(3)), ["w_ext", "(6,)"]),
+        (
+            lambda: F.FrictionConePlanner().plan(P4, N4, np.zeros(6), p_world_ref=np.zeros(4)),
+            ["p_world_ref", "(3,)"],
+        ),
+        (lambda: F.solve(F.build_centroid_qp(P4, np.zeros(3)), "nosuchsolver"), ["nosuchsolver"]),
+    ],
+)
+def test_bad_input_raises_force_plan_error_naming_the_argument(call, names):
+    with pytest.raises(ForcePlanError) as info:
+        call()
+    for name in names:
+        assert name in str(info.value)
+
+
+def test_pyramid_margins_and_cone_angles():
+    n = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    f = np.array([[0.3, 0.0, 1.0], [-1.0, 0.0, 0.0]])  # tilted 0.3; pulling
+    m = F.pyramid_margins(f, n, 0.5, None)
+    assert m[0] == pytest.approx(0.2) and m[1] == -np.inf
+    assert F.pyramid_margins(f, n, 0.5, 8)[0] <= m[0]  # inscribed pyramid is conservative
+    np.testing.assert_allclose(F.cone_angles(f, n), [np.arctan(0.3), np.pi])
