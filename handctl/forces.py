@@ -1246,7 +1246,7 @@ def _cone_geometry(pts: list, normals: list, ref: tuple):
         rx -= px
         ry -= py
         rz -= pz
-        s = 1.0 if z >= 0.0 else -1.0
+        s = math.copysign(1.0, z)  # as numpy.copysign in grasp.contact_frames (-0.0 -> -1)
         k = 1.0 / (1.0 + s * z)
         wx = x * k
         wy = y * k
@@ -1317,11 +1317,16 @@ def _cone_qp(geo: _ConeGeometry, params: FrictionConeParams, rhs=None) -> QPProb
     if margin:
         A = np.concatenate((A, np.zeros((6, 1))), axis=1)
     # normal bounds as two-sided inequalities, faces one-sided (qpsolvers: G x <= h)
+    G = np.concatenate((rows[:m], -rows[:m], rows[m:]))
+    h = np.concatenate((hi[:m], -lo[:m], hi[m:]))
+    if margin:  # -t <= 0: the margin may not go negative, the cones must hold
+        G = np.concatenate((G, -np.eye(1, G.shape[1], G.shape[1] - 1)))
+        h = np.concatenate((h, [0.0]))
     return QPProblem(
         P=np.diag(diag),
         q=q,
-        G=np.concatenate((rows[:m], -rows[:m], rows[m:])),
-        h=np.concatenate((hi[:m], -lo[:m], hi[m:])),
+        G=G,
+        h=h,
         A=np.array(A),
         b=np.array(geo.b if rhs is None else rhs, dtype=np.float64),
         lb=None,
@@ -1379,7 +1384,8 @@ def build_friction_cone_qp(
     Variables ``x = [lam_1, ..., lam_m]`` (+ ``t`` [N] for ``"max-margin"``): each passive
     contact's force in its frame ``[t1, t2, n]`` (``QPProblem.frames``). Constraints:
     ``G_loc x = -w_ext`` (wrench balance about ``p_world_ref``), ``f_n_min <= lam_n <= f_n_max``,
-    ``C lam_i (+ t) <= 0`` (pyramid faces, :attr:`FrictionConeParams.face_coefficients`).
+    ``C lam_i (+ t) <= 0`` (pyramid faces, :attr:`FrictionConeParams.face_coefficients`), and
+    ``t >= 0`` (a free t would trade cone violations for a negative margin).
 
     Args:
         p_world_contact: contact positions (nc, 3) [m].
@@ -1439,11 +1445,11 @@ class _ConeWorkspaces:
                 data.extend(C[:, c].tolist())
                 indices.extend(range(off + m + k * i, off + m + k * (i + 1)))
                 indptr.append(len(data))
-        if margin:
-            data.extend([1.0] * (k * m))
-            indices.extend(range(off + m, off + m + k * m))
+        if margin:  # t on every face row, and the row t >= 0 (the cones must hold)
+            data.extend([1.0] * (k * m + 1))
+            indices.extend(range(off + m, off + m + k * m + 1))
             indptr.append(len(data))
-        n_rows = off + m + k * m
+        n_rows = off + m + k * m + (1 if margin else 0)
         A = sp.csc_matrix(
             (np.array(data), np.array(indices), np.array(indptr)), shape=(n_rows, len(indptr) - 1)
         )
@@ -1452,6 +1458,8 @@ class _ConeWorkspaces:
         lo[:off] = hi[:off] = 0.0
         lo[off : off + m], hi[off : off + m] = self.params.f_n_min, self.params.f_n_max
         lo[off + m :], hi[off + m :] = -_INF, 0.0
+        if margin:
+            lo[-1], hi[-1] = 0.0, _INF
         return A, np.array(g_pos, dtype=np.int64), lo, hi
 
     def main(self, m: int, vals: list, b: np.ndarray):

@@ -295,6 +295,19 @@ def test_cone_planner_infeasible_load_relaxes_inside_the_cones():
         assert plan.equilibrium_residual == pytest.approx(plans[0].equilibrium_residual, abs=1e-4)
 
 
+@pytest.mark.parametrize("objective", OBJECTIVES)
+def test_cone_planner_fingers_on_one_side_cannot_hold_the_weight(objective):
+    # three fingers on one side (the thumb exploring): no squeeze, so the weight cannot be
+    # carried inside the cones; the plan says so and keeps every force inside its cone
+    p, n = on_sphere([-35.0, 0.0, 35.0], [0.0, 0.0, 0.0])
+    params = F.FrictionConeParams(objective=objective)
+    w = np.array([0.0, 0.0, -0.5, 0.0, 0.0, 0.0])
+    plan = F.FrictionConePlanner(params).plan(p, n, w)
+    assert plan.status == "infeasible-relaxed"
+    assert_in_cones(plan, n, params)
+    assert plan.cone_margin >= -1e-6
+
+
 def test_cone_planner_passive_mask_and_too_few():
     rng = np.random.default_rng(50)
     p, n = random_grasp(rng, 4)
@@ -319,7 +332,7 @@ def test_build_friction_cone_qp_shapes():
     mm = F.build_friction_cone_qp(
         p, n, np.zeros(6), params=F.FrictionConeParams(objective="max-margin")
     )
-    assert mm.P.shape == (13, 13) and mm.q[-1] == -1.0
+    assert mm.P.shape == (13, 13) and mm.q[-1] == -1.0 and mm.G.shape == (2 * 4 + k * 4 + 1, 13)
     assert F.build_friction_cone_relaxation_qp(p, n, np.zeros(6)).A is None
 
 
