@@ -9,7 +9,8 @@ Rows (median / p95 per call, in microseconds):
 - ``mujoco/step``: one control period (``control_dt / timestep`` = 5 physics steps of 1 ms);
 - ``mujoco/observe``: contact sensing (merge per finger, ``mj_contactForce``) plus noise;
 - ``mujoco/step+observe``: one control cycle's worth of plant;
-- ``mujoco/truth``: the ground truth (for logs);
+- ``mujoco/truth``: the ground truth (for logs); ``truth(after observe)``: the same once
+  ``observe()`` has merged this state's contacts (they are cached per physics state);
 - ``geometric/step+observe``: the same cycle on the geometric plant.
 ``realtime_factor`` = ``control_dt`` / median(step+observe); target >= 20 on one core.
 
@@ -58,11 +59,20 @@ def run(argv: list[str] | None = None) -> dict:
         plant.step()
         return plant.observe()
 
+    def fresh_observe():
+        plant._contacts_cache = None  # as after a step: merge the contacts anew
+        return plant.observe()
+
+    def fresh_truth():
+        plant._contacts_cache = None
+        return plant.truth()
+
     results = [
         time_call("mujoco/step", plant.step, n=n, warmup=warmup),
-        time_call("mujoco/observe", plant.observe, n=n, warmup=warmup),
+        time_call("mujoco/observe", fresh_observe, n=n, warmup=warmup),
         time_call("mujoco/step+observe", cycle, n=n, warmup=warmup),
-        time_call("mujoco/truth", plant.truth, n=n, warmup=warmup),
+        time_call("mujoco/truth", fresh_truth, n=n, warmup=warmup),
+        time_call("mujoco/truth(after observe)", plant.truth, n=n, warmup=warmup),
     ]
     truth = plant.truth()
     contacts = int(truth.in_contact.sum())

@@ -201,7 +201,7 @@ class MujocoPlant:
         if self.start_frozen:
             self.freeze_object()
         self.sensors.reset(seed)
-        self._reading = None
+        self._contacts_cache = None
 
     def observe(self) -> Observation:
         d = self.data
@@ -225,6 +225,7 @@ class MujocoPlant:
             mujoco.mj_step(self.model, self.data, self.n_substeps)
         except Exception as exc:  # MuJoCo raises on a fatal error (e.g. out of memory)
             raise PlantError(f"MuJoCo step failed: {exc}") from exc
+        self._contacts_cache = None
         self.stats["steps"] += 1
         self._check_warnings()
 
@@ -255,14 +256,14 @@ class MujocoPlant:
             t=float(d.time),
             T_world_object=T,
             v_world_object=v,
-            in_contact=reading.in_contact,
-            p_world_contact=reading.p_world_contact,
-            f_world_contact=f_obj,
+            in_contact=reading.in_contact.copy(),
+            p_world_contact=reading.p_world_contact.copy(),
+            f_world_contact=f_obj.copy(),
             other_contacts=other,
             dropped=self._dropped(T),
             extra={
-                "n_world_contact": reading.n_world_contact,
-                "f_normal": reading.f_normal,
+                "n_world_contact": reading.n_world_contact.copy(),
+                "f_normal": reading.f_normal.copy(),
                 "frozen": self.frozen,
                 "ncon": int(d.ncon),
             },
@@ -286,6 +287,7 @@ class MujocoPlant:
         """Set the joint positions (no dynamics) and run forward kinematics (for tests)."""
         self.data.qpos[self._qadr] = self.hand.check_q(q)
         mujoco.mj_kinematics(self.model, self.data)
+        self._contacts_cache = None  # contacts are only recomputed by the next step
 
     def _set_object_pose(self, T: np.ndarray) -> None:
         d, a = self.data, self._obj_qadr
@@ -297,7 +299,13 @@ class MujocoPlant:
 
     def _contacts(self):
         """The true per-finger reading, the contact force on the object per finger (nf, 3) [N]
-        and the number of object contacts with non-fingertip hand geoms."""
+        and the number of object contacts with non-fingertip hand geoms (cached per state: an
+        observe() and a truth() of the same cycle merge the contacts once; callers copy)."""
+        if self._contacts_cache is None:
+            self._contacts_cache = self._merge_contacts()
+        return self._contacts_cache
+
+    def _merge_contacts(self):
         m, d = self.model, self.data
         nf = len(self.fingers)
         reading = ContactReading.empty(nf)

@@ -203,6 +203,17 @@ class Sensors:
                     f"dropout names unknown finger {d.finger!r}; fingers: {', '.join(self.fingers)}"
                 )
             self._dropouts.append((self.fingers.index(d.finger), d.t_start, d.t_end))
+        self._sigma = {
+            name: self.noise.sigma(name)
+            for name in (
+                "contact_position",
+                "normal_force",
+                "contact_normal",
+                "object_position",
+                "object_rotation",
+                "joint_position",
+            )
+        }
         self.rng = np.random.default_rng(0)
 
     def reset(self, seed: int) -> None:
@@ -225,22 +236,23 @@ class Sensors:
         q = np.array(q, dtype=float)
         noise, rng, nf = self.noise, self.rng, len(self.fingers)
         if noise.active:
+            sig = self._sigma
             # One draw of a fixed size whatever the contact state, so one finger's contact
             # does not shift another's noise sequence (reproducible comparisons).
             z = rng.standard_normal(7 * nf + 6)
-            dp = z[: 3 * nf].reshape(nf, 3) * noise.sigma("contact_position")
-            df = z[3 * nf : 4 * nf] * noise.sigma("normal_force")
+            dp = z[: 3 * nf].reshape(nf, 3) * sig["contact_position"]
+            df = z[3 * nf : 4 * nf] * sig["normal_force"]
             p[c] += dp[c]
             f[c] += df[c]
             if noise.contact_normal > 0:
-                dn = z[4 * nf : 7 * nf].reshape(nf, 3) * noise.sigma("contact_normal")
+                dn = z[4 * nf : 7 * nf].reshape(nf, 3) * sig["contact_normal"]
                 n[c] = _tilt(n[c], dn[c])
-            T[:3, 3] += z[7 * nf : 7 * nf + 3] * noise.sigma("object_position")
+            T[:3, 3] += z[7 * nf : 7 * nf + 3] * sig["object_position"]
             if noise.object_rotation > 0:
-                w = z[7 * nf + 3 :] * noise.sigma("object_rotation")
+                w = z[7 * nf + 3 :] * sig["object_rotation"]
                 T[:3, :3] = rotation_exp(w) @ T[:3, :3]
             if noise.joint_position > 0:
-                q = q + rng.normal(0.0, noise.sigma("joint_position"), q.shape)
+                q = q + rng.normal(0.0, sig["joint_position"], q.shape)
         if self.faults.any:
             c, p, n, f = self._faults(t, c, p, n, f)
         p[~c] = np.nan

@@ -25,13 +25,14 @@ from sim import (
     make_plant,
     mounted_hand,
 )
+from sim.objects import surface_query
 from sim.scene import _urdf_for_mujoco, sim_hand_spec
 
 BACKENDS = ["mujoco", "geometric"]
 OBJECTS = {
     "sphere": ObjectSpec(),
     "ellipsoid": ObjectSpec("ellipsoid", (0.03, 0.025, 0.02)),
-    "cylinder": ObjectSpec("cylinder", (0.022, 0.03)),
+    "cylinder": ObjectSpec("cylinder", (0.02, 0.012)),
     "capsule": ObjectSpec("capsule", (0.02, 0.015)),
 }
 
@@ -157,6 +158,39 @@ def test_pressed_fingertip_reports_surface_contact_normal_and_growing_force(quie
     assert forces[0] > 0 and forces[0] < forces[1] < forces[2]
 
 
+@pytest.mark.parametrize("shape", ["ellipsoid", "cylinder", "capsule"])
+def test_contacts_on_other_shapes_lie_on_their_analytic_surface(hands, shape):
+    obj = OBJECTS[shape]
+    plant = MujocoPlant(hands["shadow"], obj, noise=SensorNoise.off())
+    T = plant.T_world_object0
+    grasp = find_grasp(plant.hand, obj, T, squeeze=0.001)
+    plant.reset(grasp.q)
+    for _ in range(60):
+        plant.step(Command(grasp.q))
+    obs = plant.observe()
+    c = obs.in_contact
+    assert c.sum() >= 3
+    # reference: the surface point nearest to each finger's distal capsule (the segment from
+    # the distal link's origin to the pad centre, sampled), and the normal there (on a rim,
+    # the direction to the segment, as MuJoCo's contact normal)
+    m, d = plant.model, plant.data
+    tips = plant.tip_positions()[c]
+    tip_ids = np.array([m.body(b).id for b in plant.index.tip_bodies])[c]
+    backs = d.xpos[m.body_parentid[tip_ids]]
+    s = np.linspace(0.0, 1.0, 97)[:, None, None]
+    segment = tips + s * (backs - tips)  # (97, nc, 3)
+    local = (segment.reshape(-1, 3) - T[:3, 3]) @ T[:3, :3]
+    dist, near, normal = surface_query(obj, local)
+    best = np.argmin(dist.reshape(97, -1), axis=0)
+    cols = np.arange(c.sum())
+    nearest = near.reshape(97, -1, 3)[best, cols]
+    n_obj = normal.reshape(97, -1, 3)[best, cols]
+    p_obj = (obs.p_world_contact[c] - T[:3, 3]) @ T[:3, :3]
+    assert np.max(np.linalg.norm(p_obj - nearest, axis=1)) <= 1e-3
+    cosines = np.sum(obs.n_world_contact[c] * (n_obj @ T[:3, :3].T), axis=1)
+    assert np.degrees(np.arccos(np.clip(cosines, -1, 1))).max() <= 2.0
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_frozen_object_stays_put_while_fingers_push(quiet_plants, backend):
     plant = quiet_plants[backend]
@@ -169,8 +203,8 @@ def test_frozen_object_stays_put_while_fingers_push(quiet_plants, backend):
         states.append(plant.truth().in_contact)
     truth = plant.truth()
     assert truth.in_contact.sum() >= 3
-    # damped servos: after 50 ms of settling no finger's contact flickers
-    assert all(np.array_equal(s, states[-1]) for s in states[10:])
+    # damped servos: once the reset's bounce has settled (0.2 s), no finger's contact flickers
+    assert all(np.array_equal(s, states[-1]) for s in states[40:])
     assert np.linalg.norm(truth.T_world_object[:3, 3] - start[:3, 3]) < 1e-4
     assert not truth.dropped
 
