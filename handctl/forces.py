@@ -71,6 +71,7 @@ __all__ = [
     "STATUSES",
     "PERSISTENT",
     "CLOSED_FORM",
+    "DAQP_DIRECT",
     "OBJECTIVES",
     "CentroidParams",
     "FrictionConeParams",
@@ -108,6 +109,7 @@ STATUSES = (
 
 PERSISTENT = "osqp-persistent"
 CLOSED_FORM = "closed-form"
+DAQP_DIRECT = "daqp-direct"
 OBJECTIVES = ("min-norm", "max-margin")
 
 _INF = 1e30  # OSQP_INFTY: bounds beyond it are infinite
@@ -555,6 +557,8 @@ def _check_solver(solver: str, extra: tuple[str, ...] = ()) -> str:
     import qpsolvers
 
     valid = (PERSISTENT, *extra, *qpsolvers.available_solvers)
+    if solver == DAQP_DIRECT and "daqp" not in qpsolvers.available_solvers:
+        raise ForcePlanInputError("solver 'daqp-direct' needs the daqp package (pip install daqp)")
     if solver not in valid:
         raise ForcePlanInputError(f"solver must be one of {', '.join(valid)}; got {solver!r}")
     return solver
@@ -1032,7 +1036,8 @@ class CentroidForcePlanner:
     Args:
         params: :class:`CentroidParams` (defaults: f_min 0.1 N, f_nominal 1 N, f_max 5 N).
         solver: ``"osqp-persistent"`` (default), ``"closed-form"`` (KKT solution in Python floats
-            when no bound is active, the persistent OSQP path otherwise) or a qpsolvers name.
+            when no bound is active, the persistent OSQP path otherwise), ``"daqp-direct"``
+            (dense DAQP, warm active set) or a qpsolvers name.
         osqp_settings: settings of the persistent workspaces.
 
     The planner keeps one OSQP workspace per (rank of the directions, number of passive
@@ -1051,13 +1056,14 @@ class CentroidForcePlanner:
             raise ForcePlanParameterError(
                 f"params must be a CentroidParams; got {type(self.params).__name__}"
             )
-        self.solver = _check_solver(solver, (CLOSED_FORM,))
+        self.solver = _check_solver(solver, (CLOSED_FORM, DAQP_DIRECT))
         self.osqp_settings = OSQPSettings() if osqp_settings is None else osqp_settings
-        self._ws = _CentroidWorkspaces(self.params, self.osqp_settings)
+        self.reset()
 
     def reset(self) -> None:
-        """Drop the OSQP workspaces (they are rebuilt on the next call)."""
+        """Drop the workspaces (they are rebuilt on the next call)."""
         self._ws = _CentroidWorkspaces(self.params, self.osqp_settings)
+        self._daqp: dict[tuple[int, int], _DAQPCentroid] = {}
 
     def plan(self, p_world_contact, f_ext, passive=None, *, check: bool = True) -> ForcePlan:
         """Plan the force magnitudes of the passive contacts.
@@ -1100,8 +1106,10 @@ class CentroidForcePlanner:
             f, status, t, iters, used = self._solve_persistent(geo)
         elif self.solver == CLOSED_FORM:
             f, status, t, iters, used = self._solve_closed_form(geo)
+        elif self.solver == DAQP_DIRECT:
+            f, status, t, iters, used = self._solve_daqp(geo)
         else:
-            f, status, t, iters, used = self._solve_qpsolvers(geo)
+            f, status, t, iters, used = self._solve_qpsolvers(geo, self.solver)
         return self._result(nc, passive, geo, f, status, t, iters, used)
 
     # -- solver paths: each returns (f (list or array, m), status, time, iterations, solver) --
@@ -1157,22 +1165,36 @@ class CentroidForcePlanner:
         f, status, t1, iters, used = self._solve_persistent(geo)
         return f, status, t + t1, iters, used
 
-    def _solve_qpsolvers(self, geo: _CentroidGeometry):
+    def _solve_daqp(self, geo: _CentroidGeometry):
+        key = (geo.r, geo.m)
+        ws = self._daqp.get(key)
+        if ws is None:
+            ws = self._daqp[key] = _DAQPCentroid(geo.r, geo.m, self.params)
+        t0 = time.perf_counter()
+        x, flag, iters = ws.solve(geo)
+        t = time.perf_counter() - t0
+        if flag == 1:
+            return x, self._status_ok(geo), t, iters, DAQP_DIRECT
+        # infeasible (or a DAQP failure): the relaxation through qpsolvers' DAQP
+        f, status, t1, _, _ = self._solve_qpsolvers(geo, "daqp")
+        return f, status, t + t1, iters, DAQP_DIRECT
+
+    def _solve_qpsolvers(self, geo: _CentroidGeometry, solver: str):
         par = self.params
-        sol = solve(_centroid_qp(geo, par), self.solver)
+        sol = solve(_centroid_qp(geo, par), solver)
         t, iters = sol.solve_time, _iterations(sol)
         if sol.found and sol.x is not None:
-            return sol.x, self._status_ok(geo), t, iters, self.solver
-        sol1 = solve(_centroid_relaxation_qp(geo, par), self.solver)
+            return sol.x, self._status_ok(geo), t, iters, solver
+        sol1 = solve(_centroid_relaxation_qp(geo, par), solver)
         t += sol1.solve_time
         if not sol1.found or sol1.x is None:
-            raise ForcePlanError(f"{self.solver} failed on the (always feasible) relaxation QP")
+            raise ForcePlanError(f"{solver} failed on the (always feasible) relaxation QP")
         f1 = np.clip(sol1.x, par.f_min, par.f_max)
         target = np.array(geo.Dr).reshape(geo.r, geo.m) @ f1
-        sol2 = solve(_centroid_qp(geo, par, rhs=target), self.solver)
+        sol2 = solve(_centroid_qp(geo, par, rhs=target), solver)
         t += sol2.solve_time
         f = sol2.x if sol2.found and sol2.x is not None else f1
-        return f, STATUS_RELAXED, t, None, self.solver
+        return f, STATUS_RELAXED, t, None, solver
 
     def _result(self, nc, passive, geo, f, status, t, iters, used) -> ForcePlan:
         f_list = f.tolist() if isinstance(f, np.ndarray) else f
@@ -1491,6 +1513,79 @@ class _ConeWorkspaces:
 
 
 # --------------------------------------------------------------------------------------------
+# direct DAQP workspaces (dense, warm-started with the previous active set)
+
+
+def _daqp_solve(H, f, A, bu, bl, sense):
+    import daqp
+
+    try:
+        return daqp.solve(H, f, A, bu, bl, sense)
+    except Exception as exc:  # noqa: BLE001 - DAQP's errors are re-raised as ours
+        raise ForcePlanError(f"DAQP failed: {exc!r}") from exc
+
+
+class _DAQPCentroid:
+    """Dense DAQP data of the centroid QP (bounds as DAQP simple bounds, then Dr f = rhs)."""
+
+    def __init__(self, r: int, m: int, params: CentroidParams) -> None:
+        self.m = m
+        self.H = np.eye(m)
+        self.f = np.full(m, -params.f_nominal)
+        self.A = np.zeros((r, m))
+        self.bu = np.concatenate((np.full(m, params.f_max), np.zeros(r)))
+        self.bl = np.concatenate((np.full(m, params.f_min), np.zeros(r)))
+        self.sense = np.zeros(m + r, dtype=np.int32)
+        self.sense[m:] = 5  # equality
+
+    def solve(self, geo: _CentroidGeometry):
+        m = self.m
+        self.A[...] = geo.Dr
+        self.bu[m:] = geo.rhs
+        self.bl[m:] = geo.rhs
+        x, _, flag, info = _daqp_solve(self.H, self.f, self.A, self.bu, self.bl, self.sense)
+        # warm start: the bounds active now are the guess for the next cycle (1 = active)
+        self.sense[:m] = info["lam"][:m] != 0.0 if flag == 1 else 0
+        return x, flag, info["iterations"]
+
+
+class _DAQPCone:
+    """Dense DAQP data of the friction-cone QP: rows [G_loc (6, equality); normal bounds; faces
+    (; t >= 0)]."""
+
+    def __init__(self, m: int, params: FrictionConeParams) -> None:
+        margin = params.objective == "max-margin"
+        diag, q = _cone_cost(m, params)
+        rows, lo, hi = _cone_inequalities(m, params, margin)
+        n = rows.shape[1]
+        n_rows = 6 + rows.shape[0] + (1 if margin else 0)
+        self.m = m
+        self.H = np.diag(diag)
+        self.f = q
+        self.A = np.zeros((n_rows, n))
+        self.A[6 : 6 + rows.shape[0]] = rows
+        self.bu = np.zeros(n_rows)
+        self.bl = np.zeros(n_rows)
+        self.bu[6 : 6 + rows.shape[0]] = hi
+        self.bl[6 : 6 + rows.shape[0]] = np.maximum(lo, -_INF)
+        if margin:
+            self.A[-1, -1] = 1.0
+            self.bu[-1], self.bl[-1] = _INF, 0.0
+        self.sense = np.zeros(n_rows, dtype=np.int32)
+        self.sense[:6] = 5  # equality
+        self._G = self.A[:6, : 3 * m]
+
+    def solve(self, vals: list, w_ext: np.ndarray):
+        m = self.m
+        self._G[...] = np.array(vals).reshape(3 * m, 6).T
+        np.negative(w_ext, out=self.bu[:6])
+        np.negative(w_ext, out=self.bl[:6])
+        x, _, flag, info = _daqp_solve(self.H, self.f, self.A, self.bu, self.bl, self.sense)
+        self.sense[6:] = info["lam"][6:] != 0.0 if flag == 1 else 0
+        return x, flag, info["iterations"]
+
+
+# --------------------------------------------------------------------------------------------
 # checking forces against cones
 
 
@@ -1548,7 +1643,8 @@ class FrictionConePlanner:
     Args:
         params: :class:`FrictionConeParams` (defaults: mu 0.5, 8 faces, normal force in
             [0.1, 5] N, objective ``"min-norm"``).
-        solver: ``"osqp-persistent"`` (default) or a qpsolvers solver name.
+        solver: ``"osqp-persistent"`` (default), ``"daqp-direct"`` (dense DAQP, warm active set;
+            the fastest measured path) or a qpsolvers solver name.
         osqp_settings: settings of the persistent workspaces.
 
     One OSQP workspace per number of passive contacts, built on first use and reused.
@@ -1565,16 +1661,17 @@ class FrictionConePlanner:
             raise ForcePlanParameterError(
                 f"params must be a FrictionConeParams; got {type(self.params).__name__}"
             )
-        self.solver = _check_solver(solver)
+        self.solver = _check_solver(solver, (DAQP_DIRECT,))
         self.osqp_settings = OSQPSettings() if osqp_settings is None else osqp_settings
-        self._ws = _ConeWorkspaces(self.params, self.osqp_settings)
         C = self.params.face_coefficients
         self._face_t = np.ascontiguousarray(C[:, :2].T)  # (2, k)
         self._mu_c = -float(C[0, 2])
+        self.reset()
 
     def reset(self) -> None:
-        """Drop the OSQP workspaces (they are rebuilt on the next call)."""
+        """Drop the workspaces (they are rebuilt on the next call)."""
         self._ws = _ConeWorkspaces(self.params, self.osqp_settings)
+        self._daqp: dict[int, _DAQPCone] = {}
 
     def plan(
         self,
@@ -1635,8 +1732,11 @@ class FrictionConePlanner:
         vals, frames = _cone_geometry(pts, n.tolist(), ref)
         if self.solver == PERSISTENT:
             x, status, t, iters = self._solve_persistent(m, vals, frames, w_ext)
+        elif self.solver == DAQP_DIRECT:
+            x, status, t, iters = self._solve_daqp(m, vals, frames, w_ext)
         else:
-            x, status, t, iters = self._solve_qpsolvers(_ConeGeometry(vals, frames, w_ext))
+            geo = _ConeGeometry(vals, frames, w_ext)
+            x, status, t, iters = self._solve_qpsolvers(geo, self.solver)
         return self._result(nc, passive, vals, frames, w_ext, x, status, t, iters)
 
     def _solve_persistent(self, m: int, vals: list, frames: list, w_ext: np.ndarray):
@@ -1677,19 +1777,36 @@ class FrictionConePlanner:
             x2 = np.concatenate((lam1, [0.0])) if self.params.objective == "max-margin" else lam1
         return x2, t, it1 + it2
 
-    def _solve_qpsolvers(self, geo: _ConeGeometry):
+    def _solve_daqp(self, m: int, vals: list, frames: list, w_ext: np.ndarray):
+        ws = self._daqp.get(m)
+        if ws is None:
+            ws = self._daqp[m] = _DAQPCone(m, self.params)
+        t0 = time.perf_counter()
+        x, flag, iters = ws.solve(vals, w_ext)
+        t = time.perf_counter() - t0
+        if flag == 1:
+            return x, STATUS_OPTIMAL, t, iters
+        # infeasible, or dependent equalities (2 contacts): the qpsolvers DAQP path, then OSQP
+        geo = _ConeGeometry(vals, frames, w_ext)
+        try:
+            x, status, t1, _ = self._solve_qpsolvers(geo, "daqp")
+        except ForcePlanError:
+            x, status, t1, _ = self._solve_persistent(m, vals, frames, w_ext)
+        return x, status, t + t1, iters
+
+    def _solve_qpsolvers(self, geo: _ConeGeometry, solver: str):
         par = self.params
         m = geo.B.shape[0]
-        sol = solve(_cone_qp(geo, par), self.solver)
+        sol = solve(_cone_qp(geo, par), solver)
         t, iters = sol.solve_time, _iterations(sol)
         if sol.found and sol.x is not None:
             return sol.x, STATUS_OPTIMAL, t, iters
-        sol1 = solve(_cone_relaxation_qp(geo, par), self.solver)
+        sol1 = solve(_cone_relaxation_qp(geo, par), solver)
         t += sol1.solve_time
         if not sol1.found or sol1.x is None:
-            raise ForcePlanError(f"{self.solver} failed on the (always feasible) relaxation QP")
+            raise ForcePlanError(f"{solver} failed on the (always feasible) relaxation QP")
         lam1 = sol1.x[: 3 * m]
-        sol2 = solve(_cone_qp(geo, par, rhs=geo.G_loc @ lam1), self.solver)
+        sol2 = solve(_cone_qp(geo, par, rhs=geo.G_loc @ lam1), solver)
         t += sol2.solve_time
         x = sol2.x if sol2.found and sol2.x is not None else lam1
         return x, STATUS_RELAXED, t, None

@@ -15,6 +15,7 @@ RADIUS = 0.025  # [m]
 SOLVERS = sorted(
     set(qpsolvers.available_solvers) & {"osqp", "daqp", "quadprog", "proxqp", "clarabel"}
 )
+DIRECT = ["daqp-direct"] if "daqp" in qpsolvers.available_solvers else []
 OBJECTIVES = ["min-norm", "max-margin"]
 
 
@@ -116,9 +117,8 @@ def test_centroid_infeasible_bounds_relax_without_raising():
     rng = np.random.default_rng(1)
     p, _ = random_grasp(rng, 4)
     f_ext = np.array([6.0, -3.0, -12.0])  # far beyond f_max = 5 N per contact
-    plans = {
-        s: F.CentroidForcePlanner(solver=s).plan(p, f_ext) for s in ["osqp-persistent", *SOLVERS]
-    }
+    solvers = ["osqp-persistent", *SOLVERS, *DIRECT]
+    plans = {s: F.CentroidForcePlanner(solver=s).plan(p, f_ext) for s in solvers}
     for plan in plans.values():
         assert plan.status == "infeasible-relaxed"
         assert plan.magnitudes.min() >= 0.1 - 1e-6 and plan.magnitudes.max() <= 5.0 + 1e-6
@@ -129,7 +129,7 @@ def test_centroid_infeasible_bounds_relax_without_raising():
         assert plan.equilibrium_residual == pytest.approx(ref, abs=1e-5)
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", SOLVERS + DIRECT)
 def test_centroid_persistent_and_qpsolvers_agree(solver):
     rng = np.random.default_rng(2)
     persistent = F.CentroidForcePlanner()
@@ -265,7 +265,7 @@ def test_max_margin_has_at_least_the_margin_of_min_norm():
 
 
 @pytest.mark.parametrize("objective", OBJECTIVES)
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", SOLVERS + DIRECT)
 def test_cone_persistent_and_qpsolvers_agree(solver, objective):
     rng = np.random.default_rng(30)
     params = F.FrictionConeParams(objective=objective)
@@ -286,7 +286,8 @@ def test_cone_planner_infeasible_load_relaxes_inside_the_cones():
     params = F.FrictionConeParams()
     w = np.array([0.0, 0.0, -40.0, 0.0, 0.0, 0.0])  # > mu * 4 * f_n_max
     plans = [
-        F.FrictionConePlanner(params, solver=s).plan(p, n, w) for s in ["osqp-persistent", *SOLVERS]
+        F.FrictionConePlanner(params, solver=s).plan(p, n, w)
+        for s in ["osqp-persistent", *SOLVERS, *DIRECT]
     ]
     for plan in plans:
         assert plan.status == "infeasible-relaxed"
