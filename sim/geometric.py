@@ -42,8 +42,9 @@ class GeometricPlant:
     hand: the mounted HandModel. obj: the object (the 5 cm sphere by default).
     noise, faults: as for :class:`sim.mujoco_plant.MujocoPlant`.
     control_dt: control period [s].
-    stiffness: contact stiffness [N/m] (normal force per penetration depth). 500 N/m: about a
-        position-servoed finger's fingertip stiffness, so forces per millimetre are realistic.
+    stiffness: contact stiffness [N/m] (normal force per penetration depth). 2000 N/m: the
+        fingertip stiffness of the MuJoCo plant's servoed Shadow fingers (~2 N per mm of
+        commanded squeeze, sim/README.md), so force gains tuned on one plant suit the other.
     lag: joint time constant [s] (0: targets reached at once).
     T_world_object: default object pose for :meth:`reset` (as for MujocoPlant).
     start_frozen: :meth:`reset` freezes the object.
@@ -60,7 +61,7 @@ class GeometricPlant:
         noise: SensorNoise | None = None,
         faults: SensingFaults | None = None,
         control_dt: float = 0.005,
-        stiffness: float = 500.0,
+        stiffness: float = 2000.0,
         lag: float = 0.0,
         T_world_object: np.ndarray | None = None,
         start_frozen: bool = True,

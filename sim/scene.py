@@ -147,7 +147,10 @@ class MujocoSettings:
     timestep: physics step [s]. 1 ms: fingertip contacts (7 mm pads, ~10 g links) need it.
     cone: friction cone, ``"elliptic"`` (exact Coulomb cone; with impratio it stops the creep
         pyramidal cones show under a sustained squeeze) or ``"pyramidal"``.
-    impratio: frictional-to-normal constraint impedance ratio; 10 makes friction stiff.
+    impratio: frictional-to-normal constraint impedance ratio. Soft MuJoCo friction lets a
+        held object creep; palm down, a constant-target T/F/M/R grasp of the default sphere
+        crept ~0.4 mm/s and dropped after 10-15 s at 10, and crept ~0.15 mm/s and held 25 s at
+        30, for no measurable cost (noslip iterations held it better but doubled the step).
     integrator: ``"implicitfast"`` (stable with the servo damping) or ``"Euler"``/``"RK4"``.
     iterations: solver iterations (Newton).
     contact_solref: (timeconst [s], dampratio) of the object's contacts; 4 ms = 4 steps, stiffer
@@ -174,7 +177,7 @@ class MujocoSettings:
 
     timestep: float = 0.001
     cone: str = "elliptic"
-    impratio: float = 10.0
+    impratio: float = 30.0
     integrator: str = "implicitfast"
     iterations: int = 50
     contact_solref: tuple[float, float] = (0.004, 1.0)
