@@ -176,12 +176,11 @@ def timing_rows(n: int, seed: int) -> tuple[list[Timing], dict, dict]:
 
 
 def _circular_slip(forces, n, mu) -> tuple[int, int]:
-    """(contacts outside the circular cone of mu, contacts with force)."""
-    fn = np.einsum("ij,ij->i", forces, n)
-    ft = np.linalg.norm(forces - fn[:, None] * n, axis=1)
+    """(contacts outside the circular cone of mu by more than 1e-6 per unit normal force,
+    contacts with force). Pulling or purely tangential forces count as slipping."""
     active = np.linalg.norm(forces, axis=1) > 0.0
-    slip = active & ((fn <= 0.0) | (ft > mu * fn * (1.0 + 1e-9)))
-    return int(slip.sum()), int(active.sum())
+    margins = F.pyramid_margins(forces[active], n[active], mu, None)
+    return int((margins < -1e-6).sum()), int(active.sum())
 
 
 def _min_margin(forces, n, mu) -> float:

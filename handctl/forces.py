@@ -1288,9 +1288,9 @@ class _ConeGeometry:
 
     __slots__ = ("B", "V", "b")
 
-    def __init__(self, vals: list, frames: list, w_ext) -> None:
+    def __init__(self, vals, frames: list, w_ext) -> None:
         m = len(frames)
-        self.V = np.array(vals).reshape(m, 3, 6)
+        self.V = np.asarray(vals, dtype=np.float64).reshape(m, 3, 6)
         self.B = np.array(frames)  # (m, 3, 3), rows [t1, t2, n]
         self.b = -np.asarray(w_ext, dtype=np.float64)
 
@@ -1575,9 +1575,9 @@ class _DAQPCone:
         self.sense[:6] = 5  # equality
         self._G = self.A[:6, : 3 * m]
 
-    def solve(self, vals: list, w_ext: np.ndarray):
+    def solve(self, vals: np.ndarray, w_ext: np.ndarray):
         m = self.m
-        self._G[...] = np.array(vals).reshape(3 * m, 6).T
+        self._G[...] = vals.reshape(3 * m, 6).T
         np.negative(w_ext, out=self.bu[:6])
         np.negative(w_ext, out=self.bl[:6])
         x, _, flag, info = _daqp_solve(self.H, self.f, self.A, self.bu, self.bl, self.sense)
@@ -1730,6 +1730,7 @@ class FrictionConePlanner:
         else:
             ref = tuple(p_world_ref.tolist())
         vals, frames = _cone_geometry(pts, n.tolist(), ref)
+        vals = np.array(vals)  # one conversion, shared by the solver update and the residual
         if self.solver == PERSISTENT:
             x, status, t, iters = self._solve_persistent(m, vals, frames, w_ext)
         elif self.solver == DAQP_DIRECT:
@@ -1739,7 +1740,7 @@ class FrictionConePlanner:
             x, status, t, iters = self._solve_qpsolvers(geo, self.solver)
         return self._result(nc, passive, vals, frames, w_ext, x, status, t, iters)
 
-    def _solve_persistent(self, m: int, vals: list, frames: list, w_ext: np.ndarray):
+    def _solve_persistent(self, m: int, vals: np.ndarray, frames: list, w_ext: np.ndarray):
         b = -w_ext
         ws, Ax, g_pos, l, u = self._ws.main(m, vals, b)  # noqa: E741
         Ax[g_pos] = vals
@@ -1777,7 +1778,7 @@ class FrictionConePlanner:
             x2 = np.concatenate((lam1, [0.0])) if self.params.objective == "max-margin" else lam1
         return x2, t, it1 + it2
 
-    def _solve_daqp(self, m: int, vals: list, frames: list, w_ext: np.ndarray):
+    def _solve_daqp(self, m: int, vals: np.ndarray, frames: list, w_ext: np.ndarray):
         ws = self._daqp.get(m)
         if ws is None:
             ws = self._daqp[m] = _DAQPCone(m, self.params)
@@ -1825,7 +1826,7 @@ class FrictionConePlanner:
                     a * t1[2] + b * t2[2] + c * nn[2],
                 )
             )
-        w0, w1, w2, w3, w4, w5 = (lam @ np.array(vals).reshape(3 * m, 6) + w_ext).tolist()
+        w0, w1, w2, w3, w4, w5 = (lam @ vals.reshape(3 * m, 6) + w_ext).tolist()
         f_res = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
         t_res = math.sqrt(w3 * w3 + w4 * w4 + w5 * w5)
         f = np.array(forces_l)
