@@ -27,6 +27,8 @@ the tracked object pose. It never sees the object's shape, mass or friction.
 from __future__ import annotations
 
 import logging
+import math
+import time
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -35,7 +37,7 @@ import pinocchio as pin
 
 from handctl.errors import ControlError, ParameterError
 from handctl.estimation import ContactEstimator, EstimatorParams, PoseFilter
-from handctl.hand import HandModel
+from handctl.hand import HandModel, batched_inv
 from handctl.plant import Command, Observation
 
 log = logging.getLogger(__name__)
@@ -45,6 +47,9 @@ class Role(IntEnum):
     FREE = 0
     PASSIVE = 1
     ACTIVE = 2
+
+
+FREE, PASSIVE, ACTIVE = int(Role.FREE), int(Role.PASSIVE), int(Role.ACTIVE)
 
 
 @dataclass(frozen=True)
@@ -116,19 +121,38 @@ class ControlParams:
             )
 
 
-@dataclass
+@dataclass(frozen=True)
 class CycleRecord:
-    """What one cycle decided, for the log (arrays per finger, order of ``hand.finger_names``)."""
+    """What one cycle decided beyond the controller's state (for the log).
+
+    t: observation time [s]. plan_status: the force planner's status (``"none"`` if not run).
+    """
 
     t: float
-    ok: bool
-    f_desired: np.ndarray
-    f_measured: np.ndarray
-    p_world_contact: np.ndarray
-    valid: np.ndarray
     plan_status: str
-    T_world_object: np.ndarray
-    q_target: np.ndarray
+
+
+#: The phases of one cycle, as timed when ``controller.profile`` is True.
+PHASES = ("kinematics", "estimation", "force_plan", "control_law", "inverse_kinematics")
+
+
+def _finite_observation(obs: Observation, nq: int) -> bool:
+    """Shapes right and every reading that should be a number is one (one reduction)."""
+    q, c = obs.q, obs.in_contact
+    if q.shape != (nq,) or obs.T_world_object.shape != (4, 4):
+        return False
+    contacts = np.where(c[:, None], obs.p_world_contact + obs.n_world_contact, 0.0)
+    total = q @ q + obs.dq @ obs.dq + obs.f_normal @ obs.f_normal + obs.T_world_object.sum()
+    return math.isfinite(total + contacts.sum() + obs.t)
+
+
+def _rigid_inverse(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid transform (4, 4)."""
+    out = np.eye(4)
+    R = T[:3, :3].T
+    out[:3, :3] = R
+    out[:3, 3] = -R @ T[:3, 3]
+    return out
 
 
 class LocalManipulationController:
@@ -177,9 +201,11 @@ class LocalManipulationController:
         self.T_target: np.ndarray | None = None
         self.T_target_prev: np.ndarray | None = None
         self.q_cmd: np.ndarray | None = None
-        self.stats = {"rejected_observations": 0, "lost_contacts": 0, "plan_relaxed": 0}
+        self.stats = {"rejected_observations": 0, "lost_contacts": 0, "plan_status": {}}
         self.last_record: CycleRecord | None = None
-        self._all = np.arange(nf)
+        self._tip_ids = [int(f) for f in hand.tip_frame_ids]
+        self.profile = False
+        self.timing_ns: dict[str, list[int]] = {name: [] for name in PHASES}
 
     # -- setup ------------------------------------------------------------------------------
 
@@ -236,19 +262,22 @@ class LocalManipulationController:
         """One control cycle: an observation in, joint targets out."""
         if self.q_cmd is None:
             raise ControlError("call reset(q_cmd) before step()")
-        if not obs.is_finite() or obs.q.shape != (self.hand.nq,):
+        clock = time.perf_counter_ns
+        t0 = clock()
+        if not _finite_observation(obs, self.hand.nq):
             self.stats["rejected_observations"] += 1
             log.warning("observation at t=%.3f rejected (non-finite or wrong shape)", obs.t)
             return Command(self.q_cmd.copy())
         p = self.params
         cfg = self.cfg
         cfg.update(obs.q)
-        cfg._frames()
-        oMf = cfg.data.oMf
-        rotations = np.array([oMf[int(f)].rotation for f in self.hand.tip_frame_ids])
-        centres = np.array([oMf[int(f)].translation for f in self.hand.tip_frame_ids])
-        was_valid = self.estimator.valid.copy()
-        self.estimator.update(
+        H = cfg.tip_transforms()
+        rotations, centres = H[:, :3, :3], H[:, :3, 3]
+        t1 = clock()
+
+        est = self.estimator
+        was_valid = est.valid
+        est.update(
             rotations,
             centres,
             obs.in_contact,
@@ -256,99 +285,87 @@ class LocalManipulationController:
             obs.n_world_contact,
             obs.f_normal,
         )
-        est = self.estimator
-        lost = was_valid & ~est.valid & (self.roles != Role.FREE)
-        self.stats["lost_contacts"] += int(np.count_nonzero(lost))
+        roles = self.roles
+        held = roles != FREE
+        self.stats["lost_contacts"] += int(np.count_nonzero(was_valid & ~est.valid & held))
         T_obj = self.pose_filter.update(obs.T_world_object)
         if self.T_target is None:
             self.T_target = T_obj.copy()
-
-        roles = self.roles
-        engaged = est.valid & (roles != Role.FREE)
-        passive = np.flatnonzero(est.valid & (roles == Role.PASSIVE))
+        t2 = clock()
 
         # -- force plan over the passive contacts (the active finger gets zero) -----------------
-        directions = np.zeros((self.nf, 3))
-        self.f_desired[:] = 0.0
+        engaged = est.valid & held
+        passive = np.flatnonzero(engaged & (roles == PASSIVE))
+        into = -est.n_world  # unit, into the object (NaN where no contact)
+        directions = into.copy()
+        is_active = roles == ACTIVE
+        f_desired = np.where(engaged & is_active, p.f_active, 0.0)
         status = "none"
         if len(passive) >= 2:
-            plan = self.planner.plan(est.p_world[passive], self.f_ext)
+            plan = self.planner.plan(est.p_world[passive], self.f_ext, check=False)
             status = plan.status
-            if status != "optimal":
-                self.stats["plan_relaxed"] += 1
-            self.f_desired[passive] = plan.magnitudes
-            directions[passive] = plan.directions
-        active = np.flatnonzero(engaged & (roles == Role.ACTIVE))
-        self.f_desired[active] = p.f_active
-        into = -est.n_world  # unit, into the object (NaN where no contact)
-        if p.force_direction == "normal" or len(passive) < 2:
-            directions[passive] = into[passive]
-        directions[active] = into[active]
+            self.stats["plan_status"][status] = self.stats["plan_status"].get(status, 0) + 1
+            f_desired[passive] = plan.magnitudes
+            if p.force_direction == "centroid":
+                directions[passive] = plan.directions
+        self.f_desired = f_desired
+        t3 = clock()
 
         # -- effective contact displacement -------------------------------------------------
         dp = np.zeros((self.nf, 3))
-        rows = np.flatnonzero(engaged)
-        if len(rows):
-            # force PI (velocity form) along the planned direction, error on the normal reading:
-            # the normal sensor sees the planned force's normal component.
-            cos = np.einsum("ij,ij->i", directions[rows], into[rows])
-            f_expected = self.f_desired[rows] * np.clip(cos, 0.2, 1.0)
-            err = f_expected - est.force[rows]
-            d_push = p.kp_force * (err - self.force_error_prev[rows]) + p.ki_force * self.dt * err
-            self.force_error_prev[rows] = err
-            dp[rows] = directions[rows] * d_push[:, None]
+        if engaged.any():
+            # force PI (velocity form) along the planned direction; the error is taken on the
+            # normal reading, which sees the planned force's normal component.
+            cos = np.einsum("ij,ij->i", np.where(engaged[:, None], directions, 0.0), into)
+            f_expected = f_desired * np.minimum(np.maximum(cos, 0.2), 1.0)
+            err = np.where(engaged, f_expected - est.force, 0.0)
+            d_push = p.kp_force * (err - self.force_error_prev) + p.ki_force * self.dt * err
+            self.force_error_prev = err
             # position part: eq. (1) closed on the tracked pose, P gain, plus the feedforward of
-            # the target's own motion; only in the plane orthogonal to the force direction.
+            # the target's own motion; for the active finger, the exploration velocity.
+            p_now = np.where(engaged[:, None], est.p_world, 0.0)
             M = self._pose_error(T_obj)
-            p_now = est.p_world[rows]
-            e_pos = p_now @ M[:3, :3].T + M[:3, 3] - p_now
-            dp_pos = p.kp_position * self.dt * e_pos
+            dp_pos = p.kp_position * self.dt * (p_now @ M[:3, :3].T + M[:3, 3] - p_now)
             if self.T_target_prev is not None:
-                F = self.T_target @ np.linalg.inv(self.T_target_prev)
+                F = self.T_target @ _rigid_inverse(self.T_target_prev)
                 dp_pos += p_now @ F[:3, :3].T + F[:3, 3] - p_now
-            is_active = roles[rows] == Role.ACTIVE
-            dp_pos[is_active] = self.tangent_velocity[rows[is_active]] * self.dt
-            u = directions[rows]
+            dp_pos[is_active] = self.tangent_velocity[is_active] * self.dt
+            # hybrid: position acts only in the plane orthogonal to the force direction
+            u = np.where(engaged[:, None], directions, 0.0)
             dp_pos -= u * np.einsum("ij,ij->i", dp_pos, u)[:, None]
-            dp[rows] += dp_pos
-            self.force_error_prev[~engaged] = 0.0
+            dp = np.where(engaged[:, None], dp_pos + u * d_push[:, None], 0.0)
+        else:
+            self.force_error_prev = np.zeros(self.nf)
         # lost or not yet made contacts of engaged roles: approach along the last normal
-        seeking = np.flatnonzero(~est.valid & (roles != Role.FREE))
-        for i in seeking:
-            n_last = est.n_last[i]
-            if np.linalg.norm(n_last) > 0.5:
-                dp[i] = -n_last * p.approach_speed * self.dt
-        step = np.linalg.norm(dp, axis=1)
-        too_far = step > p.max_contact_step
-        dp[too_far] *= (p.max_contact_step / step[too_far])[:, None]
+        seeking = held & ~est.valid
+        if seeking.any():
+            dp[seeking] = -est.n_last[seeking] * (p.approach_speed * self.dt)
+        step = np.sqrt(np.einsum("ij,ij->i", dp, dp))
+        scale = np.minimum(1.0, p.max_contact_step / np.maximum(step, 1e-15))
+        dp *= scale[:, None]
         self.T_target_prev = self.T_target.copy()
+        t4 = clock()
 
         # -- inverse kinematics -------------------------------------------------------------
-        moving = np.flatnonzero(np.linalg.norm(dp, axis=1) > 0) if len(rows) or len(seeking) else []
+        moving = np.flatnonzero(step > 0)
         if len(moving):
             self._ik(moving, dp[moving], est, centres)
-        record = CycleRecord(
-            t=obs.t,
-            ok=True,
-            f_desired=self.f_desired.copy(),
-            f_measured=est.force.copy(),
-            p_world_contact=est.p_world.copy(),
-            valid=est.valid.copy(),
-            plan_status=status,
-            T_world_object=T_obj.copy(),
-            q_target=self.q_cmd.copy(),
-        )
-        self.last_record = record
+        t5 = clock()
+        self.last_record = CycleRecord(obs.t, status)
+        if self.profile:
+            for name, dt_ns in zip(
+                PHASES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4), strict=True
+            ):
+                self.timing_ns[name].append(dt_ns)
         return Command(self.q_cmd.copy())
 
     def _pose_error(self, T_obj: np.ndarray) -> np.ndarray:
         """``O' O^-1`` clipped to ``max_pose_error``: the rigid motion eq. (1) asks for."""
-        M = self.T_target @ np.linalg.inv(T_obj)
+        M = self.T_target @ _rigid_inverse(T_obj)
         max_t, max_r = self.params.max_pose_error
-        w = pin.log3(M[:3, :3])
-        angle = np.linalg.norm(w)
-        if angle > max_r:
-            M[:3, :3] = pin.exp3(w * (max_r / angle))
+        if (np.trace(M[:3, :3]) - 1.0) * 0.5 < np.cos(max_r):
+            w = pin.log3(M[:3, :3])
+            M[:3, :3] = pin.exp3(w * (max_r / np.linalg.norm(w)))
         # the translation part of M moves the origin; clip the object's centre displacement
         c = T_obj[:3, 3]
         shift = M[:3, :3] @ c + M[:3, 3] - c
@@ -368,13 +385,12 @@ class LocalManipulationController:
         nv = self.hand.nv
         q_ext = np.append(self.q_cmd, 0.0)
         rest_ext = np.append(self.q_rest, 0.0)
-        x = np.linalg.solve(A, dp[:, :, None])  # (k, 3, 1)
-        dq = (JT @ x)[..., 0]  # (k, w)
+        pinv = JT @ batched_inv(A)  # (k, w, 3): damped pseudo-inverse
+        dq = (pinv @ dp[:, :, None])[..., 0]  # (k, w)
         # posture in the null space of each finger's contact Jacobian
-        pinv = JT @ np.linalg.inv(A)  # (k, w, 3)
         N = np.eye(idx.shape[1]) - pinv @ J
         dq_posture = p.posture_gain * self.dt * (rest_ext[idx] - q_ext[idx])
         dq += (N @ dq_posture[:, :, None])[..., 0]
-        dq = np.clip(dq, -p.max_joint_step, p.max_joint_step)
+        dq = np.minimum(np.maximum(dq, -p.max_joint_step), p.max_joint_step)
         q_ext[idx] += np.where(idx < nv, dq, 0.0)
-        self.q_cmd = np.clip(q_ext[:nv], self.hand.lower, self.hand.upper)
+        self.q_cmd = np.minimum(np.maximum(q_ext[:nv], self.hand.lower), self.hand.upper)

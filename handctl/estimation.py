@@ -109,39 +109,32 @@ class ContactEstimator:
         centres: pad sphere centres (nf, 3) [m].
         in_contact, p_meas (nf, 3), n_meas (nf, 3), f_meas (nf,): the tactile readings.
         """
-        for i in range(len(self.radii)):
-            R = rotations[i]
-            if in_contact[i]:
-                d = R.T @ (p_meas[i] - centres[i])
-                dn = np.linalg.norm(d)
-                u = -(R.T @ n_meas[i]) * self._w_normal
-                if dn > 1e-9:
-                    u = u + (d / dn) * self._w_position[i]
-                u /= np.linalg.norm(u)
-                if not self.valid[i]:
-                    self.u_tip[i] = u
-                    self.force[i] = f_meas[i]
-                else:
-                    v = self.u_tip[i] + self._a_contact * (u - self.u_tip[i])
-                    self.u_tip[i] = v / np.linalg.norm(v)
-                    self.force[i] += self._a_force * (f_meas[i] - self.force[i])
-                self.valid[i] = True
-                self.missing[i] = 0.0
-            else:
-                self.force[i] += self._a_force * (0.0 - self.force[i])
-                if self.valid[i]:
-                    self.missing[i] += self.dt
-                    if self.missing[i] > self.params.dropout_grace:
-                        self.valid[i] = False
-                        self.lost_events += 1
-            if self.valid[i]:
-                r = self.radii[i]
-                self.p_world[i] = centres[i] + r * (R @ self.u_tip[i])
-                self.n_world[i] = -(R @ self.u_tip[i])
-                self.n_last[i] = self.n_world[i]
-            else:
-                self.p_world[i] = np.nan
-                self.n_world[i] = np.nan
+        c = np.asarray(in_contact, dtype=bool)
+        fresh = c & ~self.valid
+        # contact direction on the pad from the reading: normal and position, fused by weight
+        d = np.einsum("nji,nj->ni", rotations, np.where(c[:, None], p_meas - centres, 0.0))
+        dn = np.sqrt(np.einsum("ni,ni->n", d, d))
+        u = np.einsum("nji,nj->ni", rotations, np.where(c[:, None], n_meas, 0.0))
+        u *= -self._w_normal
+        u += d * (self._w_position / np.maximum(dn, 1e-9))[:, None]
+        u_norm = np.sqrt(np.einsum("ni,ni->n", u, u))
+        c &= u_norm > 1e-12  # a reading that gives no direction is no reading
+        fresh &= c
+        u /= np.maximum(u_norm, 1e-12)[:, None]
+        v = self.u_tip + self._a_contact * (u - self.u_tip)
+        v /= np.maximum(np.sqrt(np.einsum("ni,ni->n", v, v)), 1e-12)[:, None]
+        self.u_tip = np.where(fresh[:, None], u, np.where(c[:, None], v, self.u_tip))
+        f = np.where(c, f_meas, 0.0)
+        self.force = np.where(fresh, f, self.force + self._a_force * (f - self.force))
+        # readings missing: bridge short dropouts, then declare the contact lost
+        self.missing = np.where(c, 0.0, np.where(self.valid, self.missing + self.dt, 0.0))
+        expired = self.valid & ~c & (self.missing > self.params.dropout_grace)
+        self.lost_events += int(np.count_nonzero(expired))
+        self.valid = (self.valid | c) & ~expired
+        dirs = np.einsum("nij,nj->ni", rotations, self.u_tip)
+        self.p_world = np.where(self.valid[:, None], centres + self.radii[:, None] * dirs, np.nan)
+        self.n_world = np.where(self.valid[:, None], -dirs, np.nan)
+        self.n_last = np.where(self.valid[:, None], -dirs, self.n_last)
 
 
 class PoseFilter:

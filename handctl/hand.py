@@ -206,6 +206,7 @@ class HandModel:
         if len(set(self.finger_names)) != len(self.finger_names):
             raise HandModelError(f"finger names repeat: {self.finger_names}")
         self.tip_frame_ids = np.array([self._frame_id(f.tip_frame) for f in self.fingers])
+        self._tip_ids = [int(f) for f in self.tip_frame_ids]
         self.tip_radii = np.array([f.tip_radius for f in self.fingers], dtype=float)
         self._finger_joints = tuple(self._chain(fid) for fid in self.tip_frame_ids)
         self._check_couplings(description.couplings)
@@ -459,6 +460,12 @@ class HandConfiguration:
         self._frames()
         return self.data.oMf[int(self.hand.tip_frame_ids[i])].translation.copy()
 
+    def tip_transforms(self) -> np.ndarray:
+        """``T_world_tip`` (nf, 4, 4) of all fingers (order of ``hand.finger_names``)."""
+        model, data = self.model, self.data
+        update = pin.updateFramePlacement
+        return np.array([update(model, data, f).homogeneous for f in self.hand._tip_ids])
+
     def tip_positions(self) -> np.ndarray:
         """``p_world_tip`` (nf, 3) [m] of all fingers, in the order of ``hand.finger_names``."""
         self._frames()
@@ -545,9 +552,24 @@ def manipulability_of(J: np.ndarray) -> np.ndarray:
     return _sqrt_det(J @ J.transpose(0, 2, 1))
 
 
+try:  # numpy's gufuncs without the wrappers' per-call checks (a third of their cost here)
+    from numpy.linalg import _umath_linalg as _ul
+
+    def batched_det(M: np.ndarray) -> np.ndarray:
+        """det of a stack of square matrices (k, n, n) -> (k,)."""
+        return _ul.det(M, signature="d->d")
+
+    def batched_inv(M: np.ndarray) -> np.ndarray:
+        """Inverse of a stack of invertible matrices (k, n, n)."""
+        return _ul.inv(M, signature="d->d")
+
+except (ImportError, AttributeError):  # pragma: no cover - other numpy layouts
+    batched_det, batched_inv = np.linalg.det, np.linalg.inv
+
+
 def _sqrt_det(M: np.ndarray) -> np.ndarray:
     # det(J J^T) >= 0; abs() only folds round-off negatives of a singular J into ~0.
-    return np.sqrt(np.abs(np.linalg.det(M)))
+    return np.sqrt(np.abs(batched_det(M)))
 
 
 #: p @ _SKEW_BASIS, reshaped to (3, 3), is the cross-product matrix skew(p).
