@@ -168,7 +168,7 @@ def _as_se3(T: FloatArray | pin.SE3 | None) -> pin.SE3:
         return pin.SE3.Identity()
     if isinstance(T, pin.SE3):
         return T
-    T = np.asarray(T, dtype=float)
+    T = _as_float_array(T, "T_world_base")
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise HandModelError(f"T_world_base must be a finite (4, 4) transform, got shape {T.shape}")
     R = T[:3, :3]
@@ -201,7 +201,9 @@ class HandModel:
             )
         self.lower = np.array(m.lowerPositionLimit, dtype=float)
         self.upper = np.array(m.upperPositionLimit, dtype=float)
-        self.fingers: tuple[FingerSpec, ...] = description.fingers
+        self.fingers: tuple[FingerSpec, ...] = tuple(description.fingers)
+        for spec in self.fingers:
+            _check_finger_spec(spec)
         self.finger_names: tuple[str, ...] = tuple(f.name for f in description.fingers)
         if len(set(self.finger_names)) != len(self.finger_names):
             raise HandModelError(f"finger names repeat: {self.finger_names}")
@@ -257,7 +259,7 @@ class HandModel:
                 frame.placement = T_world_base * frame.placement
 
     def _frame_id(self, name: str) -> int:
-        if not self.model.existFrame(name):
+        if not isinstance(name, str) or not self.model.existFrame(name):
             valid = sorted({f.name for f in self.model.frames})
             raise HandModelError(f"unknown frame {name!r}; frames: {', '.join(valid)}")
         return self.model.getFrameId(name)
@@ -350,7 +352,7 @@ class HandModel:
 
     def check_q(self, q: FloatArray, name: str = "q") -> np.ndarray:
         """``q`` as a float64 array of shape (nq,), or a :class:`HandModelError` saying why not."""
-        q = np.asarray(q, dtype=float)
+        q = _as_float_array(q, name)
         if q.shape != (self.nq,):
             raise HandModelError(
                 f"{name} must have shape ({self.nq},) for the {self.name} hand, got {q.shape}"
@@ -584,8 +586,41 @@ def _skew(p: np.ndarray) -> np.ndarray:
     return (p @ _SKEW_BASIS).reshape(3, 3)
 
 
+def _check_finger_spec(spec: FingerSpec) -> None:
+    """A :class:`HandModelError` unless ``spec`` has a name, a tip frame name, a finite pad
+    radius > 0 [m] and a unit pad normal (3,)."""
+    if not isinstance(spec, FingerSpec):
+        raise HandModelError(f"fingers must be FingerSpec, got {type(spec).__name__}")
+    if not isinstance(spec.name, str) or not spec.name:
+        raise HandModelError(f"finger name must be a non-empty string, got {spec.name!r}")
+    if not isinstance(spec.tip_frame, str):
+        raise HandModelError(f"finger {spec.name!r}: tip_frame must be a frame name (str)")
+    r = spec.tip_radius
+    if isinstance(r, bool) or not isinstance(r, (int, float, np.integer, np.floating)):
+        raise HandModelError(f"finger {spec.name!r}: tip_radius must be a number [m], got {r!r}")
+    if not (math.isfinite(r) and r > 0):
+        raise HandModelError(
+            f"finger {spec.name!r}: tip_radius must be finite and > 0 [m], got {r}"
+        )
+    n = _as_float_array(spec.pad_normal, f"finger {spec.name!r} pad_normal")
+    if n.shape != (3,) or not np.all(np.isfinite(n)) or abs(math.sqrt(n @ n) - 1.0) > 1e-6:
+        raise HandModelError(
+            f"finger {spec.name!r}: pad_normal must be a finite unit vector (3,), got {n!r}"
+        )
+
+
+def _as_float_array(value, name: str) -> np.ndarray:
+    """``value`` as a float64 array, or a :class:`HandModelError` naming ``name``."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        text = repr(value)
+        text = text if len(text) <= 60 else text[:57] + "..."
+        raise HandModelError(f"{name} must be an array of numbers, got {text}") from exc
+
+
 def _check_point(p: FloatArray, name: str) -> np.ndarray:
-    p = np.asarray(p, dtype=float)
+    p = _as_float_array(p, name)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise HandModelError(f"{name} must be a finite point of shape (3,), got {p!r}")
     return p
