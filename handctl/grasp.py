@@ -250,6 +250,23 @@ def _scaled(G: np.ndarray, torque_scale: float | None) -> np.ndarray:
     return Gs
 
 
+def _svd(Gs: np.ndarray) -> np.ndarray:
+    """Singular values of Gs, descending; LAPACK's failure re-raised as a :class:`GraspError`."""
+    try:
+        return np.linalg.svd(Gs, compute_uv=False)
+    except np.linalg.LinAlgError as exc:
+        raise GraspError(f"the SVD of G failed: {exc}") from exc
+
+
+def _overflow(G: np.ndarray, torque_scale: float | None) -> None:
+    """Raise for a G whose measure is beyond float range (contacts far beyond any hand)."""
+    raise GraspInputError(
+        f"G is too large for a finite measure: max |G| = {float(np.abs(G).max()):.3g}"
+        f"{'' if torque_scale is None else f' with torque_scale = {torque_scale:.3g} m'}; "
+        "are the contact positions in metres, about a nearby reference point?"
+    )
+
+
 def stability(G, torque_scale: float | None = None, *, check: bool = True) -> float:
     """Grasp stability ``sqrt(det(G G^T))`` (paper eq. 2), the volume measure of the wrench space.
 
@@ -280,8 +297,12 @@ def stability(G, torque_scale: float | None = None, *, check: bool = True) -> fl
     # Hadamard: 0 <= det(M) <= prod(diag(M)). Far below the bound, det is rounding noise of a
     # (near) rank-deficient G (~1e-16 relative); the product of singular values is exact there.
     if det < _HADAMARD_RATIO * float(np.prod(np.diagonal(M))):
-        return float(np.prod(np.linalg.svd(Gs, compute_uv=False))) if Gs.shape[1] >= 6 else 0.0
-    return float(np.sqrt(det))
+        value = float(np.prod(_svd(Gs))) if Gs.shape[1] >= 6 else 0.0
+    else:
+        value = float(np.sqrt(det))
+    if check and not np.isfinite(value):
+        _overflow(G, torque_scale)
+    return value
 
 
 def singular_values(G, torque_scale: float | None = None, *, check: bool = True) -> np.ndarray:
@@ -289,7 +310,9 @@ def singular_values(G, torque_scale: float | None = None, *, check: bool = True)
     if check:
         G = _check_G(G)
         torque_scale = _check_torque_scale(torque_scale)
-    s = np.linalg.svd(_scaled(G, torque_scale), compute_uv=False)
+    s = _svd(_scaled(G, torque_scale))
+    if check and not np.all(np.isfinite(s)):
+        _overflow(G, torque_scale)
     if s.shape[0] < 6:
         s = np.concatenate((s, np.zeros(6 - s.shape[0])))
     return s
