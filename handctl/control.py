@@ -26,6 +26,7 @@ the tracked object pose. It never sees the object's shape, mass or friction.
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import time
@@ -57,10 +58,18 @@ class ControlParams:
     """Gains and limits of the local manipulation controller.
 
     kp_position: gain of the contact position error of eq. (1) [1/s].
-    kp_force: proportional gain of the force PI [m/N].
-    ki_force: integral gain of the force PI [m/(N s)].
+    feedforward: move the contacts with the target's own motion each cycle (rigid motion of
+        eq. (1) from O'(t - dt) to O'(t)), besides the feedback on the error.
+    kd_position: damping on the object's measured motion [-]: each cycle the contacts move
+        against the object's motion of the last cycle times this gain (0: the paper's pure P).
+    kp_force: proportional gain of the force PI [-] (times the finger's compliance [m/N]).
+    ki_force: integral gain of the force PI [1/s] (times the finger's compliance [m/N]).
+    servo_stiffness: stiffness of the hand's joint position servos [N m/rad] (the hand's own
+        figure, used to scale the force gains per finger).
+    contact_compliance: assumed compliance of a fingertip contact [m/N].
     f_nominal: nominal grip force per passive contact [N].
     f_min, f_max: bounds of a passive contact's planned force [N].
+    max_force_rate: largest change of a force set-point [N/s] (smooth role changes).
     f_active: normal force of the active (exploring) finger [N] (paper: 0.1).
     mass_estimate: the object mass the force planner compensates [kg] (an estimate, small).
     gravity_world: gravity (3,) [m/s^2] in the world frame (known from the hand's mount).
@@ -75,14 +84,19 @@ class ControlParams:
         rotation [rad] (a large error is corrected over several cycles).
     """
 
-    kp_position: float = 8.0
-    kp_force: float = 0.0015
-    ki_force: float = 0.03
+    kp_position: float = 16.0
+    kd_position: float = 2.0
+    max_force_rate: float = 5.0
+    feedforward: bool = True
+    kp_force: float = 0.5
+    ki_force: float = 10.0
+    servo_stiffness: float = 3.0
+    contact_compliance: float = 0.0005
     f_nominal: float = 1.0
     f_min: float = 0.3
     f_max: float = 3.0
     f_active: float = 0.1
-    mass_estimate: float = 0.03
+    mass_estimate: float = 0.01
     gravity_world: tuple[float, float, float] = (0.0, 0.0, -9.81)
     force_direction: str = "centroid"
     ik_damping: float = 0.005
@@ -187,6 +201,8 @@ class LocalManipulationController:
                 CentroidParams(f_min=p.f_min, f_max=p.f_max, f_nominal=p.f_nominal)
             )
         self.planner = planner
+        self._handoff_planner = copy.deepcopy(planner)  # its own workspace for nc + 1 contacts
+        self.handoff: tuple[int, float] | None = None
         self.cfg = hand.configuration()
         nf = len(hand.finger_names)
         self.nf = nf
@@ -196,10 +212,13 @@ class LocalManipulationController:
         self.pose_filter = PoseFilter(self.dt, self.params.estimator.pose_tau)
         self.f_ext = self.params.mass_estimate * np.asarray(self.params.gravity_world, float)
         self.f_desired = np.zeros(nf)
+        self._engaged_prev = np.zeros(nf, dtype=bool)
         self.force_error_prev = np.zeros(nf)
         self.tangent_velocity = np.zeros((nf, 3))
         self.T_target: np.ndarray | None = None
         self.T_target_prev: np.ndarray | None = None
+        self._T_obj_prev: np.ndarray | None = None
+        self.active_force = self.params.f_active  # [N], a schedule may ramp it
         self.q_cmd: np.ndarray | None = None
         self.stats = {"rejected_observations": 0, "lost_contacts": 0, "plan_status": {}}
         self.last_record: CycleRecord | None = None
@@ -288,9 +307,14 @@ class LocalManipulationController:
         roles = self.roles
         held = roles != FREE
         self.stats["lost_contacts"] += int(np.count_nonzero(was_valid & ~est.valid & held))
+        self._T_obj_prev = None if self.pose_filter.T is None else self.pose_filter.T.copy()
         T_obj = self.pose_filter.update(obs.T_world_object)
         if self.T_target is None:
             self.T_target = T_obj.copy()
+        # contact Jacobians of every finger that holds or seeks: at the contact, else the pad
+        held_rows = np.flatnonzero(held)
+        points = np.where(est.valid[held_rows, None], est.p_world[held_rows], centres[held_rows])
+        J_held = cfg.contact_jacobians(points, held_rows)  # (k, 3, w)
         t2 = clock()
 
         # -- force plan over the passive contacts (the active finger gets zero) -----------------
@@ -299,7 +323,7 @@ class LocalManipulationController:
         into = -est.n_world  # unit, into the object (NaN where no contact)
         directions = into.copy()
         is_active = roles == ACTIVE
-        f_desired = np.where(engaged & is_active, p.f_active, 0.0)
+        f_desired = np.where(engaged & is_active, self.active_force, 0.0)
         status = "none"
         if len(passive) >= 2:
             plan = self.planner.plan(est.p_world[passive], self.f_ext, check=False)
@@ -308,6 +332,14 @@ class LocalManipulationController:
             f_desired[passive] = plan.magnitudes
             if p.force_direction == "centroid":
                 directions[passive] = plan.directions
+            if self.handoff is not None and engaged[self.handoff[0]]:
+                self._blend_handoff(passive, est, f_desired, directions)
+        # slew-rate limit: force set-points change smoothly across role changes
+        step_f = p.max_force_rate * self.dt
+        # a contact just made starts from what it measures
+        f_prev = np.where(engaged & ~self._engaged_prev, est.force, self.f_desired)
+        self._engaged_prev = engaged
+        f_desired = np.minimum(np.maximum(f_desired, f_prev - step_f), f_prev + step_f)
         self.f_desired = f_desired
         t3 = clock()
 
@@ -319,20 +351,41 @@ class LocalManipulationController:
             cos = np.einsum("ij,ij->i", np.where(engaged[:, None], directions, 0.0), into)
             f_expected = f_desired * np.minimum(np.maximum(cos, 0.2), 1.0)
             err = np.where(engaged, f_expected - est.force, 0.0)
-            d_push = p.kp_force * (err - self.force_error_prev) + p.ki_force * self.dt * err
+            # gains per finger scaled by the finger's compliance along its force direction
+            # (servo stiffness seen through the Jacobian, plus the contact's), so every finger's
+            # force loop has the same bandwidth whatever its lever arms
+            JTu = np.einsum(
+                "kij,ki->kj", J_held, np.where(engaged[held_rows, None], directions[held_rows], 0.0)
+            )
+            compliance = np.full(self.nf, p.contact_compliance)
+            compliance[held_rows] += np.einsum("kj,kj->k", JTu, JTu) / p.servo_stiffness
+            d_push = compliance * (
+                p.kp_force * (err - self.force_error_prev) + p.ki_force * self.dt * err
+            )
             self.force_error_prev = err
             # position part: eq. (1) closed on the tracked pose, P gain, plus the feedforward of
             # the target's own motion; for the active finger, the exploration velocity.
             p_now = np.where(engaged[:, None], est.p_world, 0.0)
             M = self._pose_error(T_obj)
             dp_pos = p.kp_position * self.dt * (p_now @ M[:3, :3].T + M[:3, 3] - p_now)
+            dp_ff = np.zeros_like(p_now)
             if self.T_target_prev is not None:
+                # the rigid motion the target makes this cycle (O'(t - dt) to O'(t))
                 F = self.T_target @ _rigid_inverse(self.T_target_prev)
-                dp_pos += p_now @ F[:3, :3].T + F[:3, 3] - p_now
+                dp_ff = p_now @ F[:3, :3].T + F[:3, 3] - p_now
+            if p.kd_position > 0 and self._T_obj_prev is not None:
+                # damping on the velocity error: the object's motion in the last cycle against
+                # the target's
+                V = T_obj @ _rigid_inverse(self._T_obj_prev)
+                dp_pos -= p.kd_position * (p_now @ V[:3, :3].T + V[:3, 3] - p_now - dp_ff)
             dp_pos[is_active] = self.tangent_velocity[is_active] * self.dt
-            # hybrid: position acts only in the plane orthogonal to the force direction
+            # hybrid: position feedback acts only in the plane orthogonal to the force direction
             u = np.where(engaged[:, None], directions, 0.0)
             dp_pos -= u * np.einsum("ij,ij->i", dp_pos, u)[:, None]
+            if p.feedforward:
+                # the target's own motion, whole: all passive contacts move with it
+                dp_ff[is_active] = 0.0
+                dp_pos += dp_ff
             dp = np.where(engaged[:, None], dp_pos + u * d_push[:, None], 0.0)
         else:
             self.force_error_prev = np.zeros(self.nf)
@@ -347,9 +400,8 @@ class LocalManipulationController:
         t4 = clock()
 
         # -- inverse kinematics -------------------------------------------------------------
-        moving = np.flatnonzero(step > 0)
-        if len(moving):
-            self._ik(moving, dp[moving], est, centres)
+        if len(held_rows):
+            self._ik(held_rows, dp[held_rows], J_held)
         t5 = clock()
         self.last_record = CycleRecord(obs.t, status)
         if self.profile:
@@ -358,6 +410,34 @@ class LocalManipulationController:
             ):
                 self.timing_ns[name].append(dt_ns)
         return Command(self.q_cmd.copy())
+
+    def set_handoff(self, finger: str | None, weight: float = 0.0) -> None:
+        """Blend an active finger's force between holding and released.
+
+        While set, the plan that holds the object with ``finger`` among the passive fingers and
+        the plan without it are blended: ``weight`` 0 is holding, 1 is released (the active
+        finger's light touch). A gait ramps the weight to hand the load over smoothly; the
+        finger must be the active one. ``None`` ends the handoff.
+        """
+        if finger is None:
+            self.handoff = None
+            return
+        if not 0.0 <= weight <= 1.0:
+            raise ControlError(f"handoff weight must be in [0, 1], got {weight!r}")
+        i = self.hand.finger_index(finger)
+        if self.roles[i] != ACTIVE:
+            raise ControlError(f"handoff finger {finger!r} must be the active finger")
+        self.handoff = (i, float(weight))
+
+    def _blend_handoff(self, passive, est, f_desired, directions) -> None:
+        i, w = self.handoff
+        rows = np.append(passive, i)
+        hold = self._handoff_planner.plan(est.p_world[rows], self.f_ext, check=False)
+        f_desired[passive] = (1.0 - w) * hold.magnitudes[:-1] + w * f_desired[passive]
+        f_desired[i] = (1.0 - w) * hold.magnitudes[-1] + w * self.active_force
+        if self.params.force_direction == "centroid":
+            d = (1.0 - w) * hold.directions + w * directions[rows]
+            directions[rows] = d / np.linalg.norm(d, axis=1)[:, None]
 
     def _pose_error(self, T_obj: np.ndarray) -> np.ndarray:
         """``O' O^-1`` clipped to ``max_pose_error``: the rigid motion eq. (1) asks for."""
@@ -374,11 +454,12 @@ class LocalManipulationController:
             M[:3, 3] -= shift * (1 - max_t / n)
         return M
 
-    def _ik(self, rows: np.ndarray, dp: np.ndarray, est, centres: np.ndarray) -> None:
-        """Joint target steps realising contact displacements ``dp`` (k, 3) of fingers ``rows``."""
+    def _ik(self, rows: np.ndarray, dp: np.ndarray, J: np.ndarray) -> None:
+        """Joint target steps realising contact displacements ``dp`` (k, 3) of fingers ``rows``.
+
+        J: their contact Jacobians (k, 3, w) (layout of ``HandConfiguration.contact_jacobians``).
+        """
         p = self.params
-        points = np.where(est.valid[rows, None], est.p_world[rows], centres[rows])
-        J, _ = self.cfg.contact_kinematics(points, rows)  # (k, 3, w)
         JT = J.transpose(0, 2, 1)
         A = J @ JT + (p.ik_damping**2) * np.eye(3)
         idx = self.hand.finger_v_index[rows]  # (k, w), padded with nv

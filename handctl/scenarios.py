@@ -62,7 +62,7 @@ class Fig5Params:
 
     grasp_time: float = 0.5
     stabilise_time: float = 0.7
-    relax_time: float = 0.5
+    relax_time: float = 1.0
     rotate_time: float = 1.0
     hold_time: float = 0.5
     angle: float = np.deg2rad(5.0)
@@ -125,9 +125,17 @@ class Fig5Schedule:
             elif phase == "relax":
                 passive = tuple(f for f in p.grasp_fingers if f != p.relax_finger)
                 ctrl.set_roles(passive=passive, active=p.relax_finger)
+                ctrl.set_handoff(p.relax_finger, 0.0)
+                if ctrl.T_object is not None:
+                    ctrl.set_target(ctrl.T_object)  # phase 3 starts where the object is
             elif phase == "rotate":
+                ctrl.set_handoff(None)
                 self.T_rotate_start = ctrl.T_target.copy()
             self.phase = phase
+        if phase == "relax":
+            # lower the relaxing finger's force smoothly over three quarters of the phase
+            t_rel = t - p.grasp_time - p.stabilise_time
+            ctrl.set_handoff(p.relax_finger, min_jerk(t_rel / (0.75 * p.relax_time)))
         if phase in ("rotate", "hold"):
             ctrl.set_target(self.target_at(t))
         elif phase == "grasp" and ctrl.T_object is not None:

@@ -184,7 +184,7 @@ class MujocoSettings:
     contact_solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.001, 0.5, 2.0)
     weld_solref: tuple[float, float] = (0.002, 1.0)
     weld_solimp: tuple[float, float, float, float, float] = (0.99, 0.999, 0.001, 0.5, 2.0)
-    kp: float = 1.0
+    kp: float = 3.0
     dampratio: float = 1.0
     joint_damping: float = 0.05
     armature: float = 0.001
