@@ -4,3 +4,6 @@ They are reachable as ``handctl bench NAME [--json FILE]`` or ``python -m benchm
 """
 
 BENCHMARKS = ("kinematics", "forces", "sim", "cycle")
+
+#: Paper reproductions, modules ``benchmarks.exp_NAME``: ``handctl experiment NAME [options]``.
+EXPERIMENTS = ("fig5", "fig6", "trials", "fig7")

@@ -1,4 +1,4 @@
-"""Shared machinery of the benchmarks: a timer (warm-up, median, p95), machine facts, the JSON report.
+"""Shared machinery of the benchmarks: a timer (warm-up, median, p95), machine facts, JSON reports.
 
 Every figure a benchmark prints is measured in that run. Comparisons are timed side by side in the
 same process and reported as ratios of medians (DESIGN.md, "Outputs people and scripts read").

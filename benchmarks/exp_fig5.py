@@ -1,0 +1,135 @@
+"""Paper Fig. 5: grasp, release, relax the ring finger, rotate the sphere with three fingers.
+
+``handctl experiment fig5 --seed S --out DIR [--degrees 5] [--axis x] [--noise paper|none|K]``
+
+Writes the run folder (DESIGN.md): ``summary.json``, ``fig5a_forces.png``, ``fig5b_pose.png``,
+``log.npz``. The errors are truth against target in phase 3 (the relaxing finger's handoff, the
+rotation and the hold): ``position_error_max_m``, ``orientation_error_max_rad``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from benchmarks.harness import Setup, build
+from benchmarks.plots import plot_fig5
+from handctl.episode import Episode, run_folder, write_summary
+from handctl.scenarios import Fig5Params, Fig5Schedule, pose_errors
+
+PHASE3 = ("relax", "rotate", "hold")
+#: a passive finger counts as having lost its contact (by the simulator's truth) when it has no
+#: contact for longer than this [s]; single-cycle gaps are MuJoCo's contact set flickering.
+TRUE_CONTACT_LOSS_S = 0.02
+
+
+def longest_run(mask: np.ndarray) -> int:
+    """Longest run of True along axis 0 of a (k, n) bool array, over all columns."""
+    best = 0
+    for column in np.asarray(mask, dtype=bool).T:
+        run = 0
+        for v in column:
+            run = run + 1 if v else 0
+            best = max(best, run)
+    return best
+
+
+def run_fig5(
+    seed: int = 0,
+    setup: Setup | None = None,
+    params: Fig5Params | None = None,
+    out=None,
+) -> dict:
+    """Run the experiment; returns the summary (and writes the run folder if ``out``)."""
+    setup = setup or Setup()
+    params = params or Fig5Params()
+    wall0 = time.perf_counter()
+    hand, grasp, plant, ctrl = build(setup, seed)
+    schedule = Fig5Schedule(plant, hand, params)
+    episode = Episode(plant, ctrl, schedule)
+    log = episode.run(params.duration)
+    wall = time.perf_counter() - wall0
+    summary = summarise(log, episode, ctrl, schedule, setup, seed)
+    summary["wall_time_s"] = wall
+    summary["realtime_factor"] = summary["sim_time_s"] / episode.wall_time_s
+    if out is not None:
+        with run_folder(out) as folder:
+            write_summary(folder, summary)
+            log.save(folder / "log.npz")
+            plot_fig5(log, schedule, folder)
+    return summary
+
+
+def rotation_about(T: np.ndarray, T0: np.ndarray, axis_world: np.ndarray) -> np.ndarray:
+    """Rotation angle [rad] about ``axis_world`` of poses (k, 4, 4) relative to T0."""
+    return np.array([pin.log3(T0[:3, :3].T @ Tk[:3, :3]) @ (T0[:3, :3].T @ axis_world) for Tk in T])
+
+
+def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
+    phase = log["phase"]
+    m = np.isin(phase, PHASE3)
+    dp, dr = pose_errors(log["T_true"][m], log["T_target"][m]) if m.any() else (np.nan, np.nan)
+    gap = 0.0
+    if m.any():
+        held = log["roles"][m] == 1  # passive fingers
+        gap = longest_run(held & ~log["true_in_contact"][m]) * episode.plant.control_dt
+    return {
+        "seed": seed,
+        "object": {"shape": setup.shape, "diameter_m": setup.diameter, "mass_kg": setup.mass},
+        "noise": setup.noise,
+        "angle_rad": schedule.params.angle,
+        "position_error_max_m": float(np.max(dp)),
+        "orientation_error_max_rad": float(np.max(dr)),
+        "position_error_final_m": float(dp[-1]) if m.any() else None,
+        "orientation_error_final_rad": float(dr[-1]) if m.any() else None,
+        "dropped": episode.dropped_at is not None,
+        "dropped_at_s": episode.dropped_at,
+        "contacts_lost": int(ctrl.stats["lost_contacts"]),
+        "true_contact_gap_max_s": gap,
+        "true_contact_lost": bool(gap > TRUE_CONTACT_LOSS_S),
+        "other_link_contacts_max": int(np.max(log["other_contacts"])),
+        "rejected_observations": int(ctrl.stats["rejected_observations"]),
+        "force_plan_status": dict(ctrl.stats["plan_status"]),
+        "sim_time_s": episode.sim_time_s,
+    }
+
+
+def run(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="handctl experiment fig5", description=__doc__)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default="runs/fig5")
+    parser.add_argument("--degrees", type=float, default=5.0, help="rotation [deg]")
+    parser.add_argument("--axis", default="x", help="rotation axis in the hand frame: x, y, z")
+    parser.add_argument("--noise", default="paper", help="paper, none or a factor")
+    parser.add_argument("--seeds", type=int, default=1, help="run seeds seed..seed+N-1")
+    args = parser.parse_args(argv)
+    params = Fig5Params(angle=np.deg2rad(args.degrees), axis=args.axis)
+    rows = []
+    for k in range(args.seeds):
+        seed = args.seed + k
+        out = args.out if args.seeds == 1 else f"{args.out}/seed{seed}"
+        s = run_fig5(seed, Setup(noise=args.noise), params, out)
+        rows.append(s)
+        print(
+            f"seed {seed}: position error max {s['position_error_max_m'] * 1e3:.3f} mm, "
+            f"orientation error max {s['orientation_error_max_rad']:.4f} rad, "
+            f"dropped {s['dropped']}, contacts lost {s['contacts_lost']}, "
+            f"real-time factor {s['realtime_factor']:.1f} -> {out}"
+        )
+    if len(rows) > 1:
+        pos = np.array([r["position_error_max_m"] for r in rows]) * 1e3
+        rot = np.array([r["orientation_error_max_rad"] for r in rows])
+        print(
+            f"{len(rows)} seeds: position error max median {np.median(pos):.3f} mm "
+            f"(worst {pos.max():.3f}), orientation error max median {np.median(rot):.4f} rad "
+            f"(worst {rot.max():.4f}), drops {sum(r['dropped'] for r in rows)}, "
+            f"contacts lost {sum(r['contacts_lost'] for r in rows)}"
+        )
+    return {"runs": rows}
+
+
+if __name__ == "__main__":
+    run()

@@ -1,0 +1,160 @@
+"""What every experiment sets up: the mounted hand, the initial grasp, the plant and the controller.
+
+The plant knows the object (shape, size, mass, friction); the controller is given only the hand
+model, the initial joint targets and the directions to approach the contacts from (the paper
+assumes "desired grasp points are known"). Nothing of the object crosses to the controller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from handctl.control import ControlParams, LocalManipulationController
+from handctl.errors import ExperimentError
+from handctl.hand import HandModel
+from handctl.scenarios import retract
+from handctl.synthesis import SphereGrasp, synthesize_sphere_grasp
+
+#: approach gap: the fingers start this far off the object and close onto it [m]
+PREGRASP_GAP = 0.003
+OBJECTS = ("sphere", "ellipsoid", "cylinder")
+
+
+@dataclass(frozen=True)
+class Setup:
+    """Object and sensing of one experiment (the plant's side; the controller never sees it).
+
+    shape: ``"sphere"``, ``"ellipsoid"`` or ``"cylinder"``.
+    diameter: sphere diameter, the ellipsoid's two short axes, the cylinder's diameter [m].
+    length: the ellipsoid's long axis / the cylinder's length [m] (ignored for a sphere).
+    mass: [kg]. friction: sliding friction coefficient [-].
+    noise: ``"paper"``, ``"none"``, or a factor on the paper's noise.
+    faults: keyword arguments of ``sim.sensing.SensingFaults``.
+    control: controller parameters.
+    """
+
+    shape: str = "sphere"
+    diameter: float = 0.05
+    length: float = 0.06
+    mass: float = 0.05
+    friction: float = 1.0
+    noise: str | float = "paper"
+    faults: dict = field(default_factory=dict)
+    control: ControlParams = field(default_factory=ControlParams)
+    link_scale_error: float = 0.0
+
+
+def object_spec(setup: Setup):
+    from sim.objects import ObjectSpec
+
+    r = setup.diameter / 2
+    if setup.shape == "sphere":
+        size = (r,)
+    elif setup.shape == "ellipsoid":
+        size = (r, r, setup.length / 2)
+    elif setup.shape == "cylinder":
+        size = (r, setup.length / 2)
+    else:
+        raise ExperimentError(f"unknown object {setup.shape!r}; valid: {', '.join(OBJECTS)}")
+    return ObjectSpec(shape=setup.shape, size=size, mass=setup.mass, friction=setup.friction)
+
+
+def sensor_noise(noise: str | float):
+    from sim.sensing import SensorNoise
+
+    if noise == "paper":
+        return SensorNoise()
+    if noise == "none":
+        return SensorNoise.off()
+    try:
+        scale = float(noise)
+    except (TypeError, ValueError):
+        raise ExperimentError(f"noise must be 'paper', 'none' or a factor, got {noise!r}") from None
+    return SensorNoise(scale=scale)
+
+
+def initial_grasp(hand: HandModel, setup: Setup) -> SphereGrasp:
+    """The grasp the experiment starts from, for the object's smallest radius.
+
+    For a non-spherical object the grasp is synthesised on the sphere of its cross-section
+    radius, placed where the object's centre will be; the object is then oriented so that its
+    long axis lies along the hand's lateral axis, and the fingers close onto it from their
+    pre-grasp gap.
+    """
+    return synthesize_sphere_grasp(hand, setup.diameter / 2)
+
+
+def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray:
+    T = grasp.T_world_object()
+    if setup.shape != "sphere":
+        # long axis (object z) along the hand's lateral axis (base x), across the fingers
+        x_base = hand.T_world_base.rotation[:, 0]
+        z = x_base / np.linalg.norm(x_base)
+        a = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        x = np.cross(a, z)
+        x /= np.linalg.norm(x)
+        T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    return T
+
+
+def build(setup: Setup, seed: int, control_dt: float = 0.005):
+    """(hand, grasp, plant, controller) for an experiment, reset and ready to run."""
+    from sim.mujoco_plant import MujocoPlant
+    from sim.scene import mounted_hand
+    from sim.sensing import SensingFaults
+
+    hand = mounted_hand("shadow")
+    grasp = initial_grasp(hand, setup)
+    T_object = object_pose(hand, grasp, setup)
+    plant_hand = hand
+    if setup.link_scale_error:
+        plant_hand = _mismatched_hand(hand, setup.link_scale_error)
+    plant = MujocoPlant(
+        plant_hand,
+        object_spec(setup),
+        noise=sensor_noise(setup.noise),
+        faults=SensingFaults(**setup.faults),
+        control_dt=control_dt,
+        T_world_object=T_object,
+    )
+    q_pre = retract(hand, grasp.q, grasp.fingers, grasp.n_world_contact, PREGRASP_GAP)
+    plant.reset(q_pre, T_object, seed=seed)
+    ctrl = LocalManipulationController(hand, plant.control_dt, setup.control, q_rest=grasp.q)
+    ctrl.reset(q_pre)
+    for finger, n in zip(grasp.fingers, grasp.n_world_contact, strict=True):
+        ctrl.set_approach(finger, n)
+    return hand, grasp, plant, ctrl
+
+
+def _mismatched_hand(hand: HandModel, scale_error: float) -> HandModel:
+    """A HandModel of a URDF whose finger link offsets are off by ``scale_error`` (fraction)."""
+    import re
+    import tempfile
+    from pathlib import Path
+
+    from handctl.hand import HandDescription
+
+    text = Path(hand.description.urdf_path).read_text()
+
+    def scale(match):
+        xyz = [float(v) * (1.0 + scale_error) for v in match.group(2).split()]
+        return f'{match.group(1)}"{" ".join(f"{v:.9g}" for v in xyz)}"'
+
+    # scale the phalanx lengths: the origins of the joints inside each finger, and of the tips
+    # (not the knuckles' placement on the palm)
+    pattern = re.compile(
+        r'(<joint name="rh_(?:(?:FF|MF|RF|LF)J[12]|THJ[1-3]|(?:ff|mf|rf|lf|th)tip_joint)"'
+        r'.*?<origin xyz=)"([^"]*)"',
+        re.DOTALL,
+    )
+    scaled, count = pattern.subn(scale, text)
+    if count != 16:
+        raise ExperimentError(f"model mismatch: expected 16 finger joint origins, found {count}")
+    folder = Path(tempfile.mkdtemp(prefix="handctl-mismatch-"))
+    path = folder / "shadow_hand.urdf"
+    path.write_text(scaled)
+    d = hand.description
+    desc = HandDescription(d.name, path, d.fingers, d.locked_joints, d.couplings)
+    return HandModel(desc, hand.T_world_base.homogeneous)
