@@ -330,7 +330,8 @@ class ForcePlan:
             the contact would hold for any friction coefficient >= mu - margin / cos(pi/k)); NaN
             for non-passive contacts. None for the centroid planner (use :func:`pyramid_margins`
             to check its forces against cones).
-        cone_margin: ``min`` of ``contact_margins`` over the passive contacts (None: centroid).
+        cone_margin: ``min`` of ``contact_margins`` over the passive contacts (None: centroid;
+            NaN when no forces were planned, fewer than 2 passive contacts).
     """
 
     magnitudes: np.ndarray
@@ -369,6 +370,8 @@ class ForcePlan:
         if self._cone is None:
             return None
         lam, face_t, mu_c = self._cone  # (m, 3) contact-frame forces of the passive contacts
+        if lam.shape[0] == 0:  # no plan (fewer than 2 passive contacts): no margins
+            return np.full(self.passive.shape[0], np.nan)
         fn = lam[:, 2]
         margins = mu_c - (lam[:, :2] @ face_t).max(axis=1) / np.where(fn > 1e-12, fn, 1e-12)
         if lam.shape[0] == self.passive.shape[0]:
@@ -380,7 +383,10 @@ class ForcePlan:
     @cached_property
     def cone_margin(self) -> float | None:
         margins = self.contact_margins
-        return None if margins is None else float(np.nanmin(margins))
+        if margins is None:
+            return None
+        margins = margins[~np.isnan(margins)]
+        return float(margins.min()) if margins.size else float("nan")
 
 
 @dataclass(frozen=True)
