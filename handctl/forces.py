@@ -177,11 +177,18 @@ class CentroidParams:
         _positive("f_nominal", self.f_nominal, allow_zero=True)
         _positive("residual_tol", self.residual_tol)
         _positive("rank_tol", self.rank_tol)
+        if not self.rank_tol < 1.0:  # a ratio of singular values: >= 1 would drop every direction
+            raise ForcePlanParameterError(f"rank_tol must be in (0, 1); got {self.rank_tol!r}")
         _positive("min_distance", self.min_distance)
         _positive("relax_regularisation", self.relax_regularisation)
         if self.f_min > self.f_max:
             raise ForcePlanParameterError(
                 f"f_min must be <= f_max; got f_min={self.f_min!r} N > f_max={self.f_max!r} N"
+            )
+        if not self.f_min <= self.f_nominal <= self.f_max:
+            raise ForcePlanParameterError(
+                f"f_nominal must be in [f_min, f_max] = [{self.f_min!r}, {self.f_max!r}] N; "
+                f"got {self.f_nominal!r} N"
             )
 
 
