@@ -310,8 +310,10 @@ class ForcePlan:
     """A planned contact force distribution.
 
     Attributes:
-        magnitudes: (nc,) [N]. Centroid planner: magnitude along ``directions``; friction-cone
-            planner: normal component ``n_i . f_i`` (what a tactile sensor measures).
+        magnitudes: (nc,) [N]. Centroid planner: magnitude along ``directions``, always within
+            ``[f_min, f_max]`` (an ``"inaccurate"`` solver iterate is clipped into them);
+            friction-cone planner: normal component ``n_i . f_i`` (what a tactile sensor
+            measures).
         status: one of :data:`STATUSES`.
         equilibrium_residual: ``|sum_i f_i + f_ext|`` [N] of the returned forces.
         torque_residual: ``|sum_i (p_i - p_ref) x f_i + tau_ext|`` [N m]; centroid planner: about
@@ -1211,6 +1213,11 @@ class CentroidForcePlanner:
 
     def _result(self, nc, passive, geo, f, status, t, iters, used) -> ForcePlan:
         f_list = f.tolist() if isinstance(f, np.ndarray) else f
+        if status == STATUS_INACCURATE:
+            # the solver stopped early: its iterate may lie outside the bounds (which are the
+            # fingertips' limits) or not be a number at all; hold it to them
+            lo, hi, nominal = self.params.f_min, self.params.f_max, self.params.f_nominal
+            f_list = [min(max(v, lo), hi) if math.isfinite(v) else nominal for v in f_list]
         bx, by, bz = geo.b
         rx = ry = rz = 0.0
         for fi, (x, y, z) in zip(f_list, geo.d, strict=False):
