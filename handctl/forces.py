@@ -45,9 +45,10 @@ Solvers
     :func:`solve` (``qpsolvers.solve_problem``), for validation and comparison.
 
 Errors
-    Bad input (shape, NaN/inf, bad mask) -> :class:`ForcePlanInputError`; bad parameters
-    (``f_min > f_max``, ``mu <= 0``, ...) -> :class:`ForcePlanParameterError`; a solver exception
-    -> :class:`ForcePlanError` with its text. All are :class:`~handctl.errors.ForcePlanError`.
+    Bad input (shape, NaN/inf, a position beyond :data:`MAX_POSITION`, bad mask) ->
+    :class:`ForcePlanInputError`; bad parameters (``f_min > f_max``, ``mu <= 0``, ...) ->
+    :class:`ForcePlanParameterError`; a solver exception -> :class:`ForcePlanError` with its
+    text. All are :class:`~handctl.errors.ForcePlanError`.
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ from handctl.errors import ForcePlanError, InputError, ParameterError
 from handctl.grasp import _contact_frames_unchecked
 
 __all__ = [
+    "MAX_POSITION",
     "ForcePlanInputError",
     "ForcePlanParameterError",
     "STATUSES",
@@ -293,6 +295,30 @@ class OSQPSettings:
     #: Python bookkeeping of the ``osqp.OSQP`` wrapper per call); falls back to the public API
     #: if the installed osqp does not have it.
     fast_bindings: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("eps_abs", "eps_rel"):
+            _positive(name, getattr(self, name), allow_zero=True)
+        for name in ("eps_prim_inf", "eps_dual_inf", "rho", "sigma", "refine_prim_res"):
+            _positive(name, getattr(self, name))
+        _positive("refine_eps", self.refine_eps)
+        _positive("alpha", self.alpha)
+        if not self.alpha < 2.0:
+            raise ForcePlanParameterError(f"alpha must be in (0, 2); got {self.alpha!r}")
+        for name, low in (
+            ("max_iter", 1),
+            ("polish_refine_iter", 0),
+            ("check_termination", 0),
+            ("adaptive_rho_interval", 0),
+            ("scaling", 0),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise ForcePlanParameterError(f"{name} must be an integer >= {low}; got {value!r}")
+        for name in ("polishing", "adaptive_rho", "warm_starting", "fast_bindings"):
+            value = getattr(self, name)
+            if not isinstance(value, (bool, np.bool_)):
+                raise ForcePlanParameterError(f"{name} must be True or False; got {value!r}")
 
     def as_kwargs(self) -> dict:
         own = ("fast_bindings", "refine_prim_res", "refine_eps")
@@ -528,6 +554,23 @@ def _check_contacts(value, name: str = "p_world_contact") -> np.ndarray:
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise ForcePlanInputError(f"{name} must have shape (nc, 3); got shape {arr.shape}")
     _check_finite(arr, name)
+    return arr
+
+
+#: Largest contact or reference coordinate accepted [m]. Far beyond any hand (a position this
+#: large is a unit or frame error), and far enough below float64's range (1e308) that squared
+#: distances and the QP data built from them stay finite.
+MAX_POSITION = 1e6
+
+
+def _check_positions(value, name: str = "p_world_contact", shape: tuple | None = None):
+    """Finite positions (nc, 3) (or ``shape``) [m], each coordinate within MAX_POSITION."""
+    arr = _check_contacts(value, name) if shape is None else _check_vector(value, name, shape[0])
+    if arr.size and not float(np.abs(arr).max()) <= MAX_POSITION:
+        raise ForcePlanInputError(
+            f"{name} has a coordinate beyond {MAX_POSITION:g} m (max |x| = "
+            f"{float(np.abs(arr).max()):.3g} m): positions must be in metres, near the hand"
+        )
     return arr
 
 
@@ -815,7 +858,7 @@ def centroid_directions(p_world_contact, min_distance: float = 1e-6) -> np.ndarr
         ForcePlanError: fewer than 2 contacts, or a contact within ``min_distance`` [m] of the
             centroid (no direction).
     """
-    p = _check_contacts(p_world_contact)
+    p = _check_positions(p_world_contact)
     if p.shape[0] < 2:
         raise ForcePlanInputError(f"need >= 2 contacts (nc, 3); got shape {p.shape}")
     geo = _centroid_geometry(p.tolist(), (0.0, 0.0, 0.0), 1e-9, min_distance)
@@ -967,7 +1010,7 @@ def _centroid_relaxation_qp(geo: _CentroidGeometry, params: CentroidParams) -> Q
 
 
 def _centroid_geometry_checked(p_world_contact, f_ext, params, passive) -> _CentroidGeometry:
-    p = _check_contacts(p_world_contact)
+    p = _check_positions(p_world_contact)
     f = _check_vector(f_ext, "f_ext", 3)
     mask = _check_passive(passive, p.shape[0])
     if mask is not None:
@@ -1103,7 +1146,7 @@ class CentroidForcePlanner:
             ForcePlanError: bad input (with ``check``) or an unexpected solver failure.
         """
         if check:
-            p_world_contact = _check_contacts(p_world_contact)
+            p_world_contact = _check_positions(p_world_contact)
             f_ext = _check_vector(f_ext, "f_ext", 3)
             passive = _check_passive(passive, p_world_contact.shape[0])
         nc = p_world_contact.shape[0]
@@ -1398,7 +1441,7 @@ def _cone_relaxation_qp(geo: _ConeGeometry, params: FrictionConeParams) -> QPPro
 
 
 def _cone_geometry_checked(p_world_contact, n_world_contact, w_ext, p_world_ref, passive):
-    p = _check_contacts(p_world_contact)
+    p = _check_positions(p_world_contact)
     n = _check_normals(n_world_contact, p.shape[0])
     w = _check_vector(w_ext, "w_ext", 6)
     mask = _check_passive(passive, p.shape[0])
@@ -1408,7 +1451,11 @@ def _cone_geometry_checked(p_world_contact, n_world_contact, w_ext, p_world_ref,
         raise ForcePlanInputError(
             f"the friction-cone QP needs >= 2 passive contacts (nc, 3); got {p.shape[0]}"
         )
-    p_ref = p.mean(axis=0) if p_world_ref is None else _check_vector(p_world_ref, "p_world_ref", 3)
+    p_ref = (
+        p.mean(axis=0)
+        if p_world_ref is None
+        else _check_positions(p_world_ref, "p_world_ref", (3,))
+    )
     vals, frames = _cone_geometry(p.tolist(), n.tolist(), tuple(p_ref.tolist()))
     return _ConeGeometry(vals, frames, w)
 
@@ -1724,12 +1771,12 @@ class FrictionConePlanner:
             ForcePlanError: bad input (with ``check``) or an unexpected solver failure.
         """
         if check:
-            p_world_contact = _check_contacts(p_world_contact)
+            p_world_contact = _check_positions(p_world_contact)
             n_world_contact = _check_normals(n_world_contact, p_world_contact.shape[0])
             w_ext = _check_vector(w_ext, "w_ext", 6)
             passive = _check_passive(passive, p_world_contact.shape[0])
             if p_world_ref is not None:
-                p_world_ref = _check_vector(p_world_ref, "p_world_ref", 3)
+                p_world_ref = _check_positions(p_world_ref, "p_world_ref", (3,))
         nc = p_world_contact.shape[0]
         if passive is None:
             p, n = p_world_contact, n_world_contact
