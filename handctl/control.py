@@ -160,6 +160,9 @@ def _finite_observation(obs: Observation, nq: int) -> bool:
     return math.isfinite(total + contacts.sum() + obs.t)
 
 
+_EYE4 = np.eye(4)
+
+
 def _rigid_inverse(T: np.ndarray) -> np.ndarray:
     """Inverse of a rigid transform (4, 4)."""
     out = np.eye(4)
@@ -363,29 +366,28 @@ class LocalManipulationController:
                 p.kp_force * (err - self.force_error_prev) + p.ki_force * self.dt * err
             )
             self.force_error_prev = err
-            # position part: eq. (1) closed on the tracked pose, P gain, plus the feedforward of
-            # the target's own motion; for the active finger, the exploration velocity.
-            p_now = np.where(engaged[:, None], est.p_world, 0.0)
-            M = self._pose_error(T_obj)
-            dp_pos = p.kp_position * self.dt * (p_now @ M[:3, :3].T + M[:3, 3] - p_now)
-            dp_ff = np.zeros_like(p_now)
+            # position part, one affine map of the contact points (all terms are rigid motions):
+            #   eq. (1) closed on the tracked pose with P gain:   kp dt (O' O^-1 - I) p
+            #   damping on the velocity error:                    -kd (V - F) p
+            # with V the object's measured motion and F the target's motion over the last cycle;
+            # and, whole (not projected below), the feedforward of the target's motion (F - I) p.
+            A = p.kp_position * self.dt * (self._pose_error(T_obj) - _EYE4)
+            F = None
             if self.T_target_prev is not None:
-                # the rigid motion the target makes this cycle (O'(t - dt) to O'(t))
                 F = self.T_target @ _rigid_inverse(self.T_target_prev)
-                dp_ff = p_now @ F[:3, :3].T + F[:3, 3] - p_now
-            if p.kd_position > 0 and self._T_obj_prev is not None:
-                # damping on the velocity error: the object's motion in the last cycle against
-                # the target's
-                V = T_obj @ _rigid_inverse(self._T_obj_prev)
-                dp_pos -= p.kd_position * (p_now @ V[:3, :3].T + V[:3, 3] - p_now - dp_ff)
+                if p.kd_position > 0 and self._T_obj_prev is not None:
+                    V = T_obj @ _rigid_inverse(self._T_obj_prev)
+                    A -= p.kd_position * (V - F)
+            p_now = np.where(engaged[:, None], est.p_world, 0.0)
+            dp_pos = p_now @ A[:3, :3].T + A[:3, 3]
+            # the active finger: the exploration velocity, no object-following
             dp_pos[is_active] = self.tangent_velocity[is_active] * self.dt
             # hybrid: position feedback acts only in the plane orthogonal to the force direction
             u = np.where(engaged[:, None], directions, 0.0)
             dp_pos -= u * np.einsum("ij,ij->i", dp_pos, u)[:, None]
-            if p.feedforward:
-                # the target's own motion, whole: all passive contacts move with it
-                dp_ff[is_active] = 0.0
-                dp_pos += dp_ff
+            if F is not None and p.feedforward:
+                dp_ff = p_now @ (F[:3, :3] - _EYE4[:3, :3]).T + F[:3, 3]
+                dp_pos += np.where(is_active[:, None], 0.0, dp_ff)
             dp = np.where(engaged[:, None], dp_pos + u * d_push[:, None], 0.0)
         else:
             self.force_error_prev = np.zeros(self.nf)

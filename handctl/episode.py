@@ -87,14 +87,12 @@ class Episode:
         wall0 = time.perf_counter()
         for _ in range(n):
             obs = plant.observe()
+            truth = plant.truth()  # the same instant (a simulator caches what observe computed)
             if self.t0 is None:
                 self.t0 = obs.t
             t = obs.t - self.t0
             phase = self.schedule(t, obs, ctrl)
             command = ctrl.step(obs)
-            plant.apply(command)
-            plant.step()
-            truth = plant.truth()
             rec = ctrl.last_record
             self.log.add(
                 t=t,
@@ -122,6 +120,8 @@ class Episode:
             if truth.dropped:
                 self.dropped_at = t
                 break
+            plant.apply(command)
+            plant.step()
         self.wall_time_s += time.perf_counter() - wall0
         self.sim_time_s = float(self.log["t"][-1] + plant.control_dt) if len(self.log) else 0.0
         return self.log
