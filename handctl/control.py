@@ -215,6 +215,7 @@ class LocalManipulationController:
         self.pose_filter = PoseFilter(self.dt, self.params.estimator.pose_tau)
         self.f_ext = self.params.mass_estimate * np.asarray(self.params.gravity_world, float)
         self.f_desired = np.zeros(nf)
+        self.f_normal_setpoint = np.zeros(nf)  # what the normal sensor should read [N]
         self._engaged_prev = np.zeros(nf, dtype=bool)
         self.force_error_prev = np.zeros(nf)
         self.tangent_velocity = np.zeros((nf, 3))
@@ -353,6 +354,7 @@ class LocalManipulationController:
             # normal reading, which sees the planned force's normal component.
             cos = np.einsum("ij,ij->i", np.where(engaged[:, None], directions, 0.0), into)
             f_expected = f_desired * np.minimum(np.maximum(cos, 0.2), 1.0)
+            self.f_normal_setpoint = np.where(engaged, f_expected, 0.0)
             err = np.where(engaged, f_expected - est.force, 0.0)
             # gains per finger scaled by the finger's compliance along its force direction
             # (servo stiffness seen through the Jacobian, plus the contact's), so every finger's
