@@ -150,9 +150,17 @@ def check_command(command: Command, nq: int, lower: np.ndarray, upper: np.ndarra
     """Validate a command at a plant's boundary.
 
     Returns (q_target clamped into [lower, upper] (nq,), number of clamped joints). Raises
-    :class:`PlantError` for a wrong length or a non-finite target, before it reaches a backend.
+    :class:`PlantError` for what is not a :class:`Command`, a target that is not numbers, a wrong
+    length or a non-finite target, before it reaches a backend.
     """
-    q = np.asarray(command.q_target, dtype=float)
+    if not isinstance(command, Command):
+        raise PlantError(f"command must be a handctl.plant.Command, got {type(command).__name__}")
+    try:
+        q = np.asarray(command.q_target, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise PlantError(
+            f"command q_target must be ({nq},) numbers [rad], got {type(command.q_target).__name__}"
+        ) from exc
     if q.shape != (nq,):
         raise PlantError(f"command q_target must have shape ({nq},), got {q.shape}")
     if not np.all(np.isfinite(q)):

@@ -45,7 +45,10 @@ _WARNING_NAMES = [mujoco.mjtWarning(i).name.removeprefix("mjWARN_") for i in ran
 
 def check_pose(T: np.ndarray, name: str = "T_world_object") -> np.ndarray:
     """``T`` as a float (4, 4) rigid transform, or a :class:`PlantError`."""
-    T = np.asarray(T, dtype=float)
+    try:
+        T = np.asarray(T, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise PlantError(f"{name} must be a (4, 4) transform, got {type(T).__name__}") from exc
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise PlantError(f"{name} must be a finite (4, 4) transform, got shape {T.shape}")
     R = T[:3, :3]
