@@ -23,6 +23,25 @@ import numpy as np
 
 from handctl.errors import PlantError
 
+
+def is_number(value) -> bool:
+    """True for a real, finite number (bools and numeric strings are not numbers here)."""
+    return (
+        not isinstance(value, bool)
+        and isinstance(value, (int, float, np.integer, np.floating))
+        and math.isfinite(value)
+    )
+
+
+def check_length(name: str, value, allow_zero: bool = False) -> float:
+    """``value`` as a float if it is a finite number > 0 (>= 0 with ``allow_zero``) [m], else
+    a :class:`PlantError` naming ``name``."""
+    if not is_number(value) or not (value >= 0 if allow_zero else value > 0):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise PlantError(f"{name} must be a finite number {bound}, got {value!r}")
+    return float(value)
+
+
 #: Valid object shapes and the number of ``size`` entries each takes.
 SHAPES = {"sphere": 1, "ellipsoid": 3, "cylinder": 2, "capsule": 2}
 
@@ -53,29 +72,36 @@ class ObjectSpec:
     condim: int = 4
 
     def __post_init__(self):
-        if self.shape not in SHAPES:
+        if not isinstance(self.shape, str) or self.shape not in SHAPES:
             raise PlantError(f"unknown object shape {self.shape!r}; valid: {', '.join(SHAPES)}")
         size = self.size
-        if isinstance(size, (int, float)):
-            size = (float(size),)
+        if is_number(size):
+            size = (size,)
+        sequence = isinstance(size, (tuple, list)) or (
+            isinstance(size, np.ndarray) and size.ndim == 1
+        )
+        if not sequence or not all(map(is_number, size)):
+            raise PlantError(
+                f"object size must be a tuple of positive, finite numbers [m], got {size!r}"
+            )
         size = tuple(float(s) for s in size)
         object.__setattr__(self, "size", size)
         if len(size) != SHAPES[self.shape]:
             raise PlantError(
                 f"a {self.shape} takes {SHAPES[self.shape]} size value(s), got {len(size)}: {size}"
             )
-        if not all(math.isfinite(s) and s > 0 for s in size):
+        if not all(s > 0 for s in size):
             raise PlantError(f"object size must be positive and finite, got {size}")
-        if not (math.isfinite(self.mass) and self.mass > 0):
-            raise PlantError(f"object mass must be positive and finite [kg], got {self.mass}")
-        if not (math.isfinite(self.friction) and self.friction > 0):
-            raise PlantError(f"object friction must be positive and finite, got {self.friction}")
-        if not (math.isfinite(self.torsional_friction) and self.torsional_friction >= 0):
+        if not (is_number(self.mass) and self.mass > 0):
+            raise PlantError(f"object mass must be positive and finite [kg], got {self.mass!r}")
+        if not (is_number(self.friction) and self.friction > 0):
+            raise PlantError(f"object friction must be positive and finite, got {self.friction!r}")
+        if not (is_number(self.torsional_friction) and self.torsional_friction >= 0):
             raise PlantError(
-                f"object torsional_friction must be >= 0 [m], got {self.torsional_friction}"
+                f"object torsional_friction must be >= 0 [m], got {self.torsional_friction!r}"
             )
-        if self.condim not in (1, 3, 4, 6):
-            raise PlantError(f"object condim must be one of 1, 3, 4, 6, got {self.condim}")
+        if isinstance(self.condim, bool) or self.condim not in (1, 3, 4, 6):
+            raise PlantError(f"object condim must be one of 1, 3, 4, 6, got {self.condim!r}")
 
     @property
     def bounding_radius(self) -> float:
