@@ -31,9 +31,9 @@ from handctl.plant import Command, GroundTruth, Observation, check_command
 
 from .grasps import default_object_pose
 from .mujoco_plant import check_pose
-from .objects import ObjectSpec, surface_query
+from .objects import ObjectSpec, check_length, surface_query
 from .scene import SimHandSpec
-from .sensing import ContactReading, SensingFaults, SensorNoise, Sensors
+from .sensing import ContactReading, SensingFaults, SensorNoise, Sensors, check_seed
 
 
 class GeometricPlant:
@@ -85,12 +85,20 @@ class GeometricPlant:
         self.control_dt = float(control_dt)
         self.stiffness = float(stiffness)
         self.lag = float(lag)
-        self.gravity = np.asarray(gravity, dtype=float)
+        try:
+            self.gravity = np.asarray(gravity, dtype=float)
+        except (TypeError, ValueError):
+            self.gravity = np.full(0, np.nan)
         if self.gravity.shape != (3,) or not np.all(np.isfinite(self.gravity)):
             raise PlantError(f"gravity must be 3 finite numbers [m/s^2], got {gravity!r}")
+        if isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer)):
+            raise PlantError(f"iterations must be an integer >= 1, got {iterations!r}")
+        if iterations < 1:
+            raise PlantError(f"iterations must be an integer >= 1, got {iterations!r}")
         self.iterations = int(iterations)
         self.start_frozen = bool(start_frozen)
-        self.drop_fall, self.drop_gap = float(drop_fall), float(drop_gap)
+        self.drop_fall = check_length("drop_fall", drop_fall)
+        self.drop_gap = check_length("drop_gap", drop_gap)
         self.joint_names: tuple[str, ...] = hand.joint_names
         self.fingers: tuple[str, ...] = hand.finger_names
         self.sensors = Sensors(self.fingers, noise, faults)
@@ -105,6 +113,7 @@ class GeometricPlant:
     # -- Plant protocol ---------------------------------------------------------------------
 
     def reset(self, q: np.ndarray, T_world_object: np.ndarray | None = None, seed: int = 0) -> None:
+        check_seed(seed)  # before anything changes: a bad reset leaves the plant as it was
         q, clamped = check_command(Command(q), self.hand.nq, self.hand.lower, self.hand.upper)
         T = self.T_world_object0 if T_world_object is None else check_pose(T_world_object)
         self.t = 0.0

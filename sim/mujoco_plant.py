@@ -25,7 +25,7 @@ from handctl.hand import HandModel
 from handctl.plant import Command, GroundTruth, Observation, check_command
 
 from .grasps import default_object_pose
-from .objects import ObjectSpec
+from .objects import ObjectSpec, check_length
 from .scene import (
     ANCHOR_BODY,
     FREEZE_WELD,
@@ -37,7 +37,7 @@ from .scene import (
     build_scene,
     sim_hand_spec,
 )
-from .sensing import ContactReading, SensingFaults, SensorNoise, Sensors
+from .sensing import ContactReading, SensingFaults, SensorNoise, Sensors, check_seed
 
 _N_WARNING = int(mujoco.mjtWarning.mjNWARNING)
 _WARNING_NAMES = [mujoco.mjtWarning(i).name.removeprefix("mjWARN_") for i in range(_N_WARNING)]
@@ -122,7 +122,8 @@ class MujocoPlant:
         self.joint_names: tuple[str, ...] = hand.joint_names
         self.fingers: tuple[str, ...] = hand.finger_names
         self.start_frozen = bool(start_frozen)
-        self.drop_fall, self.drop_gap = float(drop_fall), float(drop_gap)
+        self.drop_fall = check_length("drop_fall", drop_fall)
+        self.drop_gap = check_length("drop_gap", drop_gap)
         self.sensors = Sensors(self.fingers, noise, faults)
 
         T_base = hand.T_world_base.homogeneous
@@ -182,6 +183,7 @@ class MujocoPlant:
     def reset(self, q: np.ndarray, T_world_object: np.ndarray | None = None, seed: int = 0) -> None:
         """Hand at ``q`` (clamped into the limits), zero velocity, targets = q; object at its pose
         (the default one if None), at rest, frozen if ``start_frozen``; noise reseeded."""
+        check_seed(seed)  # before anything changes: a bad reset leaves the plant as it was
         q, clamped = check_command(Command(q), self.hand.nq, self._lower, self._upper)
         T = self.T_world_object0 if T_world_object is None else check_pose(T_world_object)
         m, d = self.model, self.data

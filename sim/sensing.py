@@ -167,6 +167,13 @@ def rotation_exp(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)
 
 
+def check_seed(seed) -> int:
+    """``seed`` as a non-negative int (a seed of ``numpy.random.default_rng``), or a PlantError."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise PlantError(f"seed must be an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
 class Sensors:
     """Corrupts true readings into observations: seeded noise and faults.
 
@@ -217,7 +224,7 @@ class Sensors:
         self.rng = np.random.default_rng(0)
 
     def reset(self, seed: int) -> None:
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(check_seed(seed))
 
     def observe(
         self,
