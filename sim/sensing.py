@@ -18,6 +18,21 @@ from handctl.errors import PlantError
 from handctl.plant import Observation
 
 
+def _is_real(value) -> bool:
+    """A real number (not a bool, not a string); may be NaN or infinite."""
+    return not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
+
+
+def _check_offset(name: str, value) -> None:
+    """A :class:`PlantError` unless ``value`` is 3 finite numbers [m]."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        arr = np.full(0, np.nan)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise PlantError(f"{name} must be 3 finite numbers [m], got {value!r}")
+
+
 @dataclass(frozen=True)
 class SensorNoise:
     """Gaussian white noise on the sensor readings, independent per sample and per axis.
@@ -60,6 +75,8 @@ class SensorNoise:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise PlantError(f"SensorNoise.{name} must be a finite number >= 0, got {value!r}")
+        if not isinstance(self.enabled, (bool, np.bool_)):
+            raise PlantError(f"SensorNoise.enabled must be True or False, got {self.enabled!r}")
 
     @classmethod
     def off(cls) -> SensorNoise:
@@ -108,20 +125,40 @@ class SensingFaults:
     def __post_init__(self):
         for name in ("dropout_rate", "spike_rate"):
             value = getattr(self, name)
-            if not (0.0 <= value <= 1.0):
+            if not (_is_real(value) and 0.0 <= value <= 1.0):
                 raise PlantError(f"SensingFaults.{name} must be in [0, 1], got {value!r}")
-        if not math.isfinite(self.spike_magnitude):
+        if not (_is_real(self.spike_magnitude) and math.isfinite(self.spike_magnitude)):
             raise PlantError(
-                f"SensingFaults.spike_magnitude must be finite [N], got {self.spike_magnitude}"
+                f"SensingFaults.spike_magnitude must be finite [N], got {self.spike_magnitude!r}"
             )
-        bias = np.asarray(self.position_bias, dtype=float)
-        if bias.shape != (3,) or not np.all(np.isfinite(bias)):
+        _check_offset("SensingFaults.position_bias", self.position_bias)
+        if not isinstance(self.position_bias_by_finger, (tuple, list)):
             raise PlantError(
-                "SensingFaults.position_bias must be 3 finite numbers [m], "
-                f"got {self.position_bias!r}"
+                "SensingFaults.position_bias_by_finger must be ((finger, (dx, dy, dz)), ...), "
+                f"got {self.position_bias_by_finger!r}"
+            )
+        for entry in self.position_bias_by_finger:
+            if not (isinstance(entry, (tuple, list)) and len(entry) == 2):
+                raise PlantError(
+                    "SensingFaults.position_bias_by_finger entries must be (finger, (dx, dy, dz)), "
+                    f"got {entry!r}"
+                )
+            finger, offset = entry
+            if not isinstance(finger, str):
+                raise PlantError(f"position_bias_by_finger: finger must be a name, got {finger!r}")
+            _check_offset(f"position_bias_by_finger[{finger!r}]", offset)
+        if not isinstance(self.dropouts, (tuple, list)):
+            raise PlantError(
+                f"SensingFaults.dropouts must be a tuple of Dropout, got {self.dropouts!r}"
             )
         for d in self.dropouts:
-            if not (d.t_end >= d.t_start):
+            if not isinstance(d, Dropout):
+                raise PlantError(f"SensingFaults.dropouts must hold Dropout, got {d!r}")
+            if not isinstance(d.finger, str):
+                raise PlantError(f"dropout finger must be a name, got {d.finger!r}")
+            if not (_is_real(d.t_start) and math.isfinite(d.t_start)):
+                raise PlantError(f"dropout t_start must be a finite time [s], got {d.t_start!r}")
+            if not (_is_real(d.t_end) and d.t_end >= d.t_start):  # t_end = inf: never ends
                 raise PlantError(f"dropout window must have t_end >= t_start, got {d}")
 
     @property
