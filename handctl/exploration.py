@@ -38,6 +38,8 @@ class ExplorationParams:
     grad_max: ∇max, the norm limit of line 7 (ours) [1/length_scale].
     epsilon: ε, the convergence threshold on the projected gradient (ours) [1/length_scale].
     max_cycles: N_max (ours) [-].
+    min_cycles: the ε test of line 3 starts only after this many cycles (ours: the random
+        initial gradient of line 2 can be below ε before any slope was measured) [-].
     length_scale: length unit of gradients [m] (ours: 1 cm).
     min_step: a displacement component below this does not give a slope (avoids 0/0) [m].
 
@@ -46,7 +48,7 @@ class ExplorationParams:
     sign of the true slope g·u (so the finger climbs), but it is parallel to u only at 45° to
     the contact frame's axes, so the estimate does not settle on the true gradient's direction.
     Any estimator fed by one path sees only the slope along that path; the
-    :class:`RecursiveLeastSquares` estimator adds a transverse dither to observe both.
+    :class:`WindowedLeastSquares` estimator adds a transverse dither to observe both.
     """
 
     sigma_init: float = 0.15
@@ -56,6 +58,7 @@ class ExplorationParams:
     grad_max: float = 1.0
     epsilon: float = 0.01
     max_cycles: int = 800
+    min_cycles: int = 300
     length_scale: float = 0.01
     min_step: float = 1e-5
 
@@ -262,57 +265,66 @@ class Algorithm1:
         return R_world_contact @ (P_TANGENT @ (R_world_contact.T @ self.grad))
 
 
-class RecursiveLeastSquares:
-    """Faster estimator: a recursive least-squares fit of φ ≈ φ₀ + gᵀ(c − c₀) along the path.
+class WindowedLeastSquares:
+    """Faster estimator: a least-squares plane fit of φ over the recent path, every cycle.
 
-    Every cycle (not every n) the sample (c, φ) refines the plane fit with forgetting factor
-    ``forgetting``; all samples inform both tangent components, instead of one slope per
-    component every n cycles and a 0.9 sliding average. A small dither across the direction of
-    travel keeps the fit observable in both tangent directions.
+    Fits ``φ ≈ a + ∇φ·(c - c_now)`` to the last ``window`` samples (contact positions in
+    ``length_scale`` units, world frame), with a ridge term that keeps the gradient near its
+    previous value in directions the path did not explore (the surface normal, and the
+    transverse direction of a straight path). Compared with Algorithm 1 (one slope per
+    tangent axis every n cycles, a λ = 0.9 sliding average) every sample informs both tangent
+    components at once and old samples leave the window instead of decaying geometrically.
+    A small dither across the direction of travel keeps both tangent directions observable.
 
-    forgetting: RLS forgetting factor per cycle [-].
+    window: samples in the fit [cycles].
+    ridge: weight of the previous gradient in the fit [-] (relative to one sample at 1 unit).
     dither: amplitude of the transverse dither as a fraction of the speed [-].
     dither_period: period of the dither [cycles].
     """
 
-    name = "rls"
+    name = "lsq"
 
     def __init__(
         self,
         params: ExplorationParams,
         rng: np.random.Generator,
-        forgetting: float = 0.985,
+        window: int = 60,
+        ridge: float = 0.05,
         dither: float = 0.5,
         dither_period: int = 40,
     ):
         self.params = params
-        self.grad = rng.normal(0.0, params.sigma_init, size=3)
-        self.forgetting = forgetting
+        self.grad = rng.normal(0.0, params.sigma_init, size=3)  # the same random start
+        self.window = int(window)
+        self.ridge = float(ridge)
         self.dither = dither
         self.dither_period = dither_period
         self.i = 0
-        self._origin: np.ndarray | None = None
-        self._theta = np.zeros(4)  # [φ offset, g_x, g_y, g_z] in the world frame
-        self._P = np.eye(4)
-        self._prior = 1.0  # weight of the initial guess, decays as samples arrive
+        self._c = np.zeros((self.window, 3))
+        self._phi = np.zeros(self.window)
+        self._n = 0
 
     def restart_slope(self, c_world: np.ndarray, phi: float) -> None:
-        self._origin = c_world.copy()
-        self._theta = np.r_[phi, self.grad]
-        self._P = np.diag([1.0, 10.0, 10.0, 10.0])
+        self._n = 0
 
     def update(self, c_world: np.ndarray, phi: float, R_world_contact: np.ndarray) -> None:
         self.i += 1
-        if self._origin is None:
-            self.restart_slope(c_world, phi)
+        k = self._n % self.window
+        self._c[k] = c_world
+        self._phi[k] = phi
+        self._n += 1
+        m = min(self._n, self.window)
+        if m < 10:
             return
-        x = np.r_[1.0, (c_world - self._origin) / self.params.length_scale]
-        lam = self.forgetting
-        Px = self._P @ x
-        k = Px / (lam + x @ Px)
-        self._theta = self._theta + k * (phi - x @ self._theta)
-        self._P = (self._P - np.outer(k, Px)) / lam
-        g = self._theta[1:]
+        X = np.ones((m, 4))
+        X[:, 1:] = (self._c[:m] - c_world) / self.params.length_scale
+        # ridge towards the previous gradient, not towards zero: unexplored directions keep it
+        A = X.T @ X
+        b = X.T @ self._phi[:m]
+        A[1:, 1:] += self.ridge * np.eye(3)
+        b[1:] += self.ridge * self.grad
+        theta = np.linalg.solve(A, b)
+        g = theta[1:]
         norm = np.linalg.norm(g)
         if norm > self.params.grad_max:
             g = g * (self.params.grad_max / norm)
@@ -321,22 +333,20 @@ class RecursiveLeastSquares:
     def tangent_gradient(self, R_world_contact: np.ndarray) -> np.ndarray:
         g = R_world_contact @ (P_TANGENT @ (R_world_contact.T @ self.grad))
         if self.dither > 0:
-            side = np.cross(R_world_contact[:, 2], g)
-            n = np.linalg.norm(side)
-            if n > 1e-12:
-                phase = np.sin(2 * np.pi * self.i / self.dither_period)
-                g = g + self.dither * phase * side  # |side| = |g|: dither scales with speed
+            side = np.cross(R_world_contact[:, 2], g)  # |side| = |g|: dither scales with speed
+            phase = np.sin(2 * np.pi * self.i / self.dither_period)
+            g = g + self.dither * phase * side
         return g
 
 
-ESTIMATORS = {"algorithm1": Algorithm1, "rls": RecursiveLeastSquares}
+ESTIMATORS = {"algorithm1": Algorithm1, "lsq": WindowedLeastSquares}
 
 
 class SurfaceExplorer:
     """Drives the active finger: estimate ∇φ, command ``ċ = η T P T⁻¹ ∇̃φ`` (line 11).
 
     objective: what to maximise.
-    estimator: ``"algorithm1"`` (the reference) or ``"rls"``.
+    estimator: ``"algorithm1"`` (the reference) or ``"lsq"`` (the faster one).
     """
 
     def __init__(
@@ -386,7 +396,7 @@ class SurfaceExplorer:
         if self.cycles >= p.max_cycles:
             self.done, self.reason = True, "max_cycles"
         elif (
-            self.cycles > p.update_every
+            self.cycles >= p.min_cycles
             and np.linalg.norm(P_TANGENT @ (self.R.T @ self.estimator.grad)) <= p.epsilon
         ):
             self.done, self.reason = True, "converged"

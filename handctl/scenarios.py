@@ -174,3 +174,100 @@ def retract(hand: HandModel, q: np.ndarray, fingers, normals: np.ndarray, distan
             q[cols[real]] += dq
         q = hand.clamp(q)
     return q
+
+
+@dataclass(frozen=True)
+class ExploreParams:
+    """Timing of an exploration experiment (Fig. 6): Fig. 5's first phases, then Algorithm 1.
+
+    grasp_time, stabilise_time, relax_time: as in :class:`Fig5Params` [s].
+    explore_time: longest exploration [s] (Algorithm 1 also stops at N_max cycles or ε).
+    settle_time: holding after the exploration ends [s].
+    finger: the exploring finger (paper: R).
+    next_active: the finger that explores next; the fingers that hold next are the grasp
+        fingers without it (they define the stability objective, eq. 2).
+    """
+
+    grasp_time: float = 0.5
+    stabilise_time: float = 0.7
+    relax_time: float = 1.0
+    explore_time: float = 4.5
+    settle_time: float = 0.2
+    finger: str = "rf"
+    next_active: str = "mf"
+    grasp_fingers: tuple[str, ...] = ("th", "ff", "mf", "rf")
+
+    @property
+    def duration(self) -> float:
+        return (
+            self.grasp_time
+            + self.stabilise_time
+            + self.relax_time
+            + self.explore_time
+            + self.settle_time
+        )
+
+
+class ExploreSchedule:
+    """Grasp, release, relax ``finger``, then let it explore with a :class:`SurfaceExplorer`."""
+
+    PHASES = ("grasp", "stabilise", "relax", "explore", "settle")
+
+    def __init__(self, plant, hand: HandModel, explorer, params: ExploreParams | None = None):
+        self.plant = plant
+        self.hand = hand
+        self.explorer = explorer
+        self.params = params or ExploreParams()
+        p = self.params
+        self.fig5 = Fig5Schedule(
+            plant,
+            hand,
+            Fig5Params(
+                grasp_time=p.grasp_time,
+                stabilise_time=p.stabilise_time,
+                relax_time=p.relax_time,
+                rotate_time=1e9,
+                hold_time=0.0,
+                relax_finger=p.finger,
+                grasp_fingers=p.grasp_fingers,
+            ),
+        )
+        self.active = hand.finger_index(p.finger)
+        self.next_passive = hand.finger_indices([f for f in p.grasp_fingers if f != p.next_active])
+        self.phase: str | None = None
+        self.values: list[tuple[float, float, float, float]] = []  # t, m, s, sigma_min
+        self.explore_end: float | None = None
+
+    def state(self, ctrl: LocalManipulationController):
+        from handctl.exploration import ExplorationState
+
+        est = ctrl.estimator
+        return ExplorationState(
+            cfg=ctrl.cfg,
+            p_world_contact=est.p_world,
+            n_world_contact=est.n_world,
+            valid=est.valid,
+            active=self.active,
+            next_passive=self.next_passive,
+        )
+
+    def __call__(self, t: float, obs: Observation, ctrl: LocalManipulationController) -> str:
+        p = self.params
+        t_explore = p.grasp_time + p.stabilise_time + p.relax_time
+        if t < t_explore:
+            phase = self.fig5(t, obs, ctrl)
+        elif self.explore_end is None and t < t_explore + p.explore_time:
+            phase = "explore"
+            if self.phase != "explore":
+                ctrl.set_handoff(None)
+            v = self.explorer.step(self.state(ctrl))
+            ctrl.set_tangent_velocity(p.finger, v)
+            if self.explorer.done:
+                self.explore_end = t
+        else:
+            phase = "settle"
+            if self.explore_end is None:
+                self.explore_end = t
+            ctrl.set_tangent_velocity(p.finger, np.zeros(3))
+        self.phase = phase
+        return phase

@@ -84,8 +84,8 @@ def alignment(estimator, seeds=range(10), cycles=400):
     return np.array(out)
 
 
-def test_rls_estimate_converges_to_true_gradient_direction():
-    cos = alignment("rls")
+def test_lsq_estimate_converges_to_true_gradient_direction():
+    cos = alignment("lsq")
     assert np.all(cos > 0.9), f"cos to the true gradient {cos.round(2)}"
 
 
@@ -96,7 +96,7 @@ def test_algorithm1_estimate_points_uphill_but_is_biased():
     assert np.median(cos) < 0.9
 
 
-@pytest.mark.parametrize("estimator", ["algorithm1", "rls"])
+@pytest.mark.parametrize("estimator", ["algorithm1", "lsq"])
 def test_objective_climbs_from_random_starts(estimator):
     params = ExplorationParams(max_cycles=600)
     obj = KnownObjective(params.length_scale)
