@@ -1153,12 +1153,12 @@ class CentroidForcePlanner:
         p = p_world_contact if passive is None else p_world_contact[passive]
         fx, fy, fz = f_ext.tolist()
         if p.shape[0] < 2:
-            resid = math.sqrt(fx * fx + fy * fy + fz * fz)
+            resid = math.hypot(fx, fy, fz)
             return _zero_plan(nc, STATUS_TOO_FEW, resid, self.solver, passive, "centroid")
         par = self.params
         geo = _centroid_geometry(p.tolist(), (-fx, -fy, -fz), par.rank_tol, par.min_distance)
         if geo is None:
-            resid = math.sqrt(fx * fx + fy * fy + fz * fz)
+            resid = math.hypot(fx, fy, fz)
             return _zero_plan(nc, STATUS_DEGENERATE, resid, self.solver, passive, "centroid")
         if self.solver == PERSISTENT:
             f, status, t, iters, used = self._solve_persistent(geo)
@@ -1270,7 +1270,7 @@ class CentroidForcePlanner:
         rx -= bx
         ry -= by
         rz -= bz
-        resid = math.sqrt(rx * rx + ry * ry + rz * rz)
+        resid = math.hypot(rx, ry, rz)
         mags = np.array(f_list)
         dirs = np.array(geo.d)
         if passive is None:
@@ -1785,7 +1785,7 @@ class FrictionConePlanner:
         m = p.shape[0]
         if m < 2:
             wx, wy, wz = w_ext[:3].tolist()
-            resid = math.sqrt(wx * wx + wy * wy + wz * wz)
+            resid = math.hypot(wx, wy, wz)
             return _zero_plan(nc, STATUS_TOO_FEW, resid, self.solver, passive, "friction-cone")
         pts = p.tolist()
         if p_world_ref is None:
@@ -1894,8 +1894,8 @@ class FrictionConePlanner:
                 )
             )
         w0, w1, w2, w3, w4, w5 = (lam @ vals.reshape(3 * m, 6) + w_ext).tolist()
-        f_res = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-        t_res = math.sqrt(w3 * w3 + w4 * w4 + w5 * w5)
+        f_res = math.hypot(w0, w1, w2)
+        t_res = math.hypot(w3, w4, w5)
         f = np.array(forces_l)
         fn = np.array(lam_l[2::3])
         if passive is None:
