@@ -52,6 +52,31 @@ class GraspSynthesisParams:
     feasibility_tol: float = 1e-5
     clearance: float = 0.002
 
+    def __post_init__(self):
+        for name, low, high in (
+            ("pad_cone", 0.0, np.pi / 2),
+            ("limit_weight", 0.0, np.inf),
+            ("limit_margin", 0.0, 0.5),
+            ("feasibility_tol", 0.0, np.inf),
+            ("clearance", 0.0, np.inf),
+        ):
+            value = getattr(self, name)
+            if not (_is_real(value) and np.isfinite(value) and low <= value < high):
+                raise InputError(
+                    f"GraspSynthesisParams.{name} must be a finite number in [{low}, {high}), "
+                    f"got {value!r}"
+                )
+        for name in ("starts", "max_iter"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise InputError(
+                    f"GraspSynthesisParams.{name} must be an integer >= 1, got {value!r}"
+                )
+
+
+def _is_real(value) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
+
 
 @dataclass(frozen=True)
 class SphereGrasp:
@@ -108,10 +133,19 @@ def synthesize_sphere_grasp(
     cache: reuse a solution computed before for the same URDF, hand, mount and arguments
         (kept in ``$HANDCTL_CACHE`` or ``~/.cache/handctl``); the search takes seconds.
     """
-    params = params or GraspSynthesisParams()
-    if not np.isfinite(radius) or radius <= 0:
+    params = GraspSynthesisParams() if params is None else params
+    if not isinstance(params, GraspSynthesisParams):
+        raise InputError(f"params must be a GraspSynthesisParams, got {type(params).__name__}")
+    if not (_is_real(radius) and np.isfinite(radius) and radius > 0):
         raise InputError(f"radius must be a positive length [m], got {radius!r}")
-    q_key = None if q_rest is None else np.asarray(q_rest, dtype=float).round(12).tolist()
+    if isinstance(fingers, str) or not isinstance(fingers, (tuple, list)):
+        raise InputError(f"fingers must be a tuple of finger names, got {fingers!r}")
+    hand.finger_indices(fingers)  # HandModelError for an unknown name, listing the fingers
+    if len(set(fingers)) != len(fingers) or len(fingers) < 3:
+        raise InputError(f"fingers must be at least 3 distinct fingers, got {fingers!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"seed must be an integer >= 0, got {seed!r}")
+    q_key = None if q_rest is None else hand.check_q(q_rest, "q_rest").round(12).tolist()
     path = _cache_path(hand, repr((float(radius), tuple(fingers), q_key, params, seed)))
     if cache and path.is_file():
         with np.load(path) as data:
