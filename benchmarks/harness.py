@@ -15,7 +15,7 @@ from handctl.control import ControlParams, LocalManipulationController
 from handctl.errors import ExperimentError
 from handctl.hand import HandModel
 from handctl.scenarios import retract
-from handctl.synthesis import SphereGrasp, synthesize_sphere_grasp
+from handctl.synthesis import GraspSynthesisParams, SphereGrasp, synthesize_sphere_grasp
 
 #: approach gap: the fingers start this far off the object and close onto it [m]
 PREGRASP_GAP = 0.003
@@ -30,6 +30,9 @@ class Setup:
     diameter: sphere diameter, the ellipsoid's two short axes, the cylinder's diameter [m].
     length: the ellipsoid's long axis / the cylinder's length [m] (ignored for a sphere).
     mass: [kg]. friction: sliding friction coefficient [-].
+    mount: ``"palm-down"`` (gravity pulls the object away from the palm) or ``"fingers-down"``
+        (the hand hangs, fingers pointing down: the object rests in the fingertips' cup with the
+        thumb on top, so the thumb can let go).
     noise: ``"paper"``, ``"none"``, or a factor on the paper's noise.
     faults: keyword arguments of ``sim.sensing.SensingFaults``.
     control: controller parameters.
@@ -44,6 +47,8 @@ class Setup:
     faults: dict = field(default_factory=dict)
     control: ControlParams = field(default_factory=ControlParams)
     link_scale_error: float = 0.0
+    mount: str = "palm-down"
+    grasp_margin: float = 0.05
 
 
 def object_spec(setup: Setup):
@@ -83,7 +88,8 @@ def initial_grasp(hand: HandModel, setup: Setup) -> SphereGrasp:
     long axis lies along the hand's lateral axis, and the fingers close onto it from their
     pre-grasp gap.
     """
-    return synthesize_sphere_grasp(hand, setup.diameter / 2)
+    params = GraspSynthesisParams(limit_margin=setup.grasp_margin)
+    return synthesize_sphere_grasp(hand, setup.diameter / 2, params=params)
 
 
 def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray:
@@ -105,7 +111,7 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
     from sim.scene import mounted_hand
     from sim.sensing import SensingFaults
 
-    hand = mounted_hand("shadow")
+    hand = mounted_hand("shadow", T_world_base=hand_mount(setup.mount))
     grasp = initial_grasp(hand, setup)
     T_object = object_pose(hand, grasp, setup)
     plant_hand = hand
@@ -126,6 +132,25 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
     for finger, n in zip(grasp.fingers, grasp.n_world_contact, strict=True):
         ctrl.set_approach(finger, n)
     return hand, grasp, plant, ctrl
+
+
+MOUNTS = ("palm-down", "fingers-down")
+
+
+def hand_mount(name: str) -> np.ndarray:
+    """``T_world_base`` (4, 4) of a named mount (see :class:`Setup`)."""
+    from sim.scene import default_mount
+
+    T = default_mount("shadow")
+    if name == "palm-down":
+        return T
+    if name == "fingers-down":
+        R_y = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # +90 deg about y
+        out = np.eye(4)
+        out[:3, :3] = R_y @ T[:3, :3]
+        out[:3, 3] = R_y @ T[:3, 3]
+        return out
+    raise ExperimentError(f"unknown mount {name!r}; valid: {', '.join(MOUNTS)}")
 
 
 def _mismatched_hand(hand: HandModel, scale_error: float) -> HandModel:

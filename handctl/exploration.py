@@ -117,6 +117,22 @@ def manipulability_value(state: ExplorationState) -> float:
     return float(state.cfg.manipulabilities(state.p_world_contact[rows], rows)[0])
 
 
+def joint_limit_factor(state: ExplorationState, exponent: float) -> float:
+    """Tsai's joint-range penalty of the active finger, ``Π_j [4 (q_j - lo)(hi - q_j) / (hi - lo)²]^a``.
+
+    1 in the middle of every range, 0 at a limit; ``exponent`` a (0 switches it off). It turns
+    the manipulability into a joint-limit-aware one (beyond the paper), which keeps a finger
+    gait from walking the fingers into their limits.
+    """
+    if exponent <= 0:
+        return 1.0
+    hand = state.cfg.hand
+    idx = hand.finger_joint_indices(hand.finger_names[state.active])
+    q, lo, hi = state.cfg.q[idx], hand.lower[idx], hand.upper[idx]
+    x = np.clip(4.0 * (q - lo) * (hi - q) / (hi - lo) ** 2, 0.0, 1.0)
+    return float(np.prod(x) ** exponent)
+
+
 def stability_value(state: ExplorationState) -> float:
     """Eq. (2): ``sqrt(det(G G^T))`` of the next passive grasp, about its contact centroid."""
     p = state.p_world_contact[state.next_passive]
@@ -163,13 +179,16 @@ class HierarchicalObjective(Objective):
 
     threshold: stability level [same unit as eq. (2)]; ``relative=True`` reads it as a fraction
         of the stability at the exploration's start (the paper gives no value).
+    limit_exponent: weight of the joint-range penalty on the manipulability
+        (:func:`joint_limit_factor`; 0, the default, is the paper's objective).
     """
 
     name = "hierarchical"
 
-    def __init__(self, threshold: float, relative: bool = False):
+    def __init__(self, threshold: float, relative: bool = False, limit_exponent: float = 0.0):
         self.threshold = float(threshold)
         self.relative = relative
+        self.limit_exponent = float(limit_exponent)
         self._ref: float | None = None
 
     def reset(self):
@@ -181,7 +200,8 @@ class HierarchicalObjective(Objective):
             self._ref = s
         level = self.threshold * self._ref if self.relative else self.threshold
         if s >= level:
-            return manipulability_value(state), "manipulability"
+            m = manipulability_value(state) * joint_limit_factor(state, self.limit_exponent)
+            return m, "manipulability"
         return s, "stability"
 
 
