@@ -15,6 +15,7 @@ Every filter here is a first-order low-pass with time constant ``tau`` [s] at th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,6 +84,8 @@ class ContactEstimator:
         r_over_sigma = self.radii / self.params.position_sigma
         self._w_position = r_over_sigma**2  # weight of the position-derived direction
         self._w_normal = 1.0 / self.params.normal_sigma**2
+        self._w_position_list = self._w_position.tolist()
+        self._radii_list = self.radii.tolist()
         self._a_contact = _gain(self.dt, self.params.contact_tau)
         self._a_force = _gain(self.dt, self.params.force_tau)
         self.lost_events = 0
@@ -109,32 +112,103 @@ class ContactEstimator:
         centres: pad sphere centres (nf, 3) [m].
         in_contact, p_meas (nf, 3), n_meas (nf, 3), f_meas (nf,): the tactile readings.
         """
-        c = np.asarray(in_contact, dtype=bool)
-        fresh = c & ~self.valid
-        # contact direction on the pad from the reading: normal and position, fused by weight
-        d = np.einsum("nji,nj->ni", rotations, np.where(c[:, None], p_meas - centres, 0.0))
-        dn = np.sqrt(np.einsum("ni,ni->n", d, d))
-        u = np.einsum("nji,nj->ni", rotations, np.where(c[:, None], n_meas, 0.0))
-        u *= -self._w_normal
-        u += d * (self._w_position / np.maximum(dn, 1e-9))[:, None]
-        u_norm = np.sqrt(np.einsum("ni,ni->n", u, u))
-        c &= u_norm > 1e-12  # a reading that gives no direction is no reading
-        fresh &= c
-        u /= np.maximum(u_norm, 1e-12)[:, None]
-        v = self.u_tip + self._a_contact * (u - self.u_tip)
-        v /= np.maximum(np.sqrt(np.einsum("ni,ni->n", v, v)), 1e-12)[:, None]
-        self.u_tip = np.where(fresh[:, None], u, np.where(c[:, None], v, self.u_tip))
-        f = np.where(c, f_meas, 0.0)
-        self.force = np.where(fresh, f, self.force + self._a_force * (f - self.force))
-        # readings missing: bridge short dropouts, then declare the contact lost
-        self.missing = np.where(c, 0.0, np.where(self.valid, self.missing + self.dt, 0.0))
-        expired = self.valid & ~c & (self.missing > self.params.dropout_grace)
-        self.lost_events += int(np.count_nonzero(expired))
-        self.valid = (self.valid | c) & ~expired
-        dirs = np.einsum("nij,nj->ni", rotations, self.u_tip)
-        self.p_world = np.where(self.valid[:, None], centres + self.radii[:, None] * dirs, np.nan)
-        self.n_world = np.where(self.valid[:, None], -dirs, np.nan)
-        self.n_last = np.where(self.valid[:, None], -dirs, self.n_last)
+        # Plain Python floats per finger: a hand has a handful of fingers, and each numpy call
+        # on a (nf, 3) array costs about as much as a finger's whole arithmetic. The operations
+        # and their order are those of the vectorised form (numpy's einsum adds a contiguous
+        # 3-term reduction as (x0 + x2) + x1, mirrored below), so the results are the same bits:
+        #   d = R^T (p - c), u = -w_n R^T n + w_p d / |d|, u /= |u| (no direction: no reading),
+        #   u_tip <- u (fresh) or normalise(u_tip + a (u - u_tip)), force <- low-pass (fresh: f),
+        #   p_world = c + r R u_tip, n_world = -R u_tip.
+        rot = np.asarray(rotations, dtype=float).tolist()
+        cen = np.asarray(centres, dtype=float).tolist()
+        c_in = np.asarray(in_contact, dtype=bool).tolist()
+        p_in = np.asarray(p_meas, dtype=float).tolist()
+        n_in = np.asarray(n_meas, dtype=float).tolist()
+        f_in = np.asarray(f_meas, dtype=float).tolist()
+        was_valid = self.valid.tolist()
+        u_old = self.u_tip.tolist()
+        force_old = self.force.tolist()
+        missing_old = self.missing.tolist()
+        n_last_old = self.n_last.tolist()
+        w_p, radii = self._w_position_list, self._radii_list
+        w_n_neg = -self._w_normal
+        a_c, a_f, dt, grace = self._a_contact, self._a_force, self.dt, self.params.dropout_grace
+        nan = math.nan
+        valid, u_tip, force, missing, p_world, n_world, n_last = [], [], [], [], [], [], []
+        lost = 0
+        for i, (r0, r1, r2) in enumerate(rot):
+            r00, r01, r02 = r0
+            r10, r11, r12 = r1
+            r20, r21, r22 = r2
+            cx, cy, cz = cen[i]
+            was = was_valid[i]
+            ui = u_old[i]
+            fo = force_old[i]
+            seen = c_in[i]
+            if seen:
+                px, py, pz = p_in[i]
+                x, y, z = px - cx, py - cy, pz - cz
+                d0 = r00 * x + r10 * y + r20 * z
+                d1 = r01 * x + r11 * y + r21 * z
+                d2 = r02 * x + r12 * y + r22 * z
+                dn = math.sqrt(d0 * d0 + d2 * d2 + d1 * d1)
+                nx, ny, nz = n_in[i]
+                s = w_p[i] / (1e-9 if dn < 1e-9 else dn)
+                u0 = (r00 * nx + r10 * ny + r20 * nz) * w_n_neg + d0 * s
+                u1 = (r01 * nx + r11 * ny + r21 * nz) * w_n_neg + d1 * s
+                u2 = (r02 * nx + r12 * ny + r22 * nz) * w_n_neg + d2 * s
+                un = math.sqrt(u0 * u0 + u2 * u2 + u1 * u1)
+                seen = un > 1e-12  # a reading that gives no direction is no reading
+            if seen:
+                u0, u1, u2 = u0 / un, u1 / un, u2 / un
+                f = f_in[i]
+                if was:
+                    o0, o1, o2 = ui
+                    v0 = o0 + a_c * (u0 - o0)
+                    v1 = o1 + a_c * (u1 - o1)
+                    v2 = o2 + a_c * (u2 - o2)
+                    vn = math.sqrt(v0 * v0 + v2 * v2 + v1 * v1)
+                    vn = 1e-12 if vn < 1e-12 else vn
+                    ui = [v0 / vn, v1 / vn, v2 / vn]
+                    fo = fo + a_f * (f - fo)
+                else:  # fresh: start from the reading
+                    ui = [u0, u1, u2]
+                    fo = f
+                gone = 0.0
+                now = True
+            else:
+                fo = fo + a_f * (0.0 - fo)
+                # readings missing: bridge short dropouts, then declare the contact lost
+                gone = missing_old[i] + dt if was else 0.0
+                now = was and not gone > grace
+                lost += was and not now
+            valid.append(now)
+            u_tip.append(ui)
+            force.append(fo)
+            missing.append(gone)
+            if now:
+                o0, o1, o2 = ui
+                e0 = r00 * o0 + r02 * o2 + r01 * o1
+                e1 = r10 * o0 + r12 * o2 + r11 * o1
+                e2 = r20 * o0 + r22 * o2 + r21 * o1
+                r = radii[i]
+                p_world.append((cx + r * e0, cy + r * e1, cz + r * e2))
+                normal = (-e0, -e1, -e2)
+                n_world.append(normal)
+                n_last.append(normal)
+            else:
+                p_world.append((nan, nan, nan))
+                n_world.append((nan, nan, nan))
+                n_last.append(n_last_old[i])
+        self.lost_events += lost
+        # new arrays every cycle (callers may hold the previous ones, e.g. the last valid mask)
+        self.valid = np.array(valid, dtype=bool)
+        self.u_tip = np.array(u_tip)
+        self.force = np.array(force)
+        self.missing = np.array(missing)
+        self.p_world = np.array(p_world)
+        self.n_world = np.array(n_world)
+        self.n_last = np.array(n_last)
 
 
 class PoseFilter:
