@@ -172,6 +172,7 @@ class MujocoPlant:
         self._geom_finger_list = self._geom_finger.tolist()
         self._geom_is_hand_list = [int(h) for h in self._geom_is_hand]
         self._f6 = np.zeros(6)
+        self._tip_radii_list = self._tip_radii.tolist()
 
     @property
     def tip_radii(self) -> np.ndarray:
@@ -253,10 +254,9 @@ class MujocoPlant:
         d = self.data
         reading, (f_obj, other) = self._contacts()
         T = self.object_pose()
-        v = np.zeros(6)
         # free joint qvel: linear velocity (world) then angular velocity (local body frame)
-        v[:3] = d.qvel[self._obj_dadr : self._obj_dadr + 3]
-        v[3:] = T[:3, :3] @ d.qvel[self._obj_dadr + 3 : self._obj_dadr + 6]
+        qv = d.qvel[self._obj_dadr : self._obj_dadr + 6]
+        v = np.concatenate((qv[:3], T[:3, :3] @ qv[3:]))
         return GroundTruth(
             t=float(d.time),
             T_world_object=T,
@@ -278,11 +278,12 @@ class MujocoPlant:
 
     def object_pose(self) -> np.ndarray:
         """True ``T_world_object`` (4, 4)."""
-        d = self.data
-        T = np.eye(4)
-        T[:3, :3] = d.xmat[self._obj_body].reshape(3, 3)
-        T[:3, 3] = d.xpos[self._obj_body]
-        return T
+        d, b = self.data, self._obj_body
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = d.xmat[b].tolist()
+        x, y, z = d.xpos[b].tolist()
+        return np.array(
+            ((r00, r01, r02, x), (r10, r11, r12, y), (r20, r21, r22, z), (0.0, 0.0, 0.0, 1.0))
+        )
 
     def tip_positions(self) -> np.ndarray:
         """MuJoCo's pad sphere centres (nf, 3) [m] (after the last step or forward)."""
@@ -313,18 +314,20 @@ class MujocoPlant:
     def _merge_contacts(self):
         m, d = self.model, self.data
         nf = len(self.fingers)
-        reading = ContactReading.empty(nf)
-        f_obj = np.zeros((nf, 3))
         ncon = d.ncon
         if not ncon:
-            return reading, (f_obj, 0)
-        # A plain loop: a grasp has a handful of contacts, where numpy's per-call overhead
-        # would dominate.
+            return ContactReading.empty(nf), (np.zeros((nf, 3)), 0)
+        # Plain Python floats: a grasp has a handful of contacts, where numpy's per-call
+        # overhead would dominate. Per finger: the force-weighted mean position, the
+        # force-weighted normal (object -> finger), its norm (the merged normal force) and the
+        # total contact force on the object. The sums keep the order of the vectorised form
+        # (one contact per finger gives the same bits).
         con = d.contact
         obj, geom_finger, is_hand = self._obj_geom, self._geom_finger_list, self._geom_is_hand_list
-        ks, fingers, signs, f3 = [], [], [], []
         other = 0
         f6 = self._f6
+        frames = pos = None
+        acc: dict[int, list] = {}  # finger -> [sum fn, sum fn p (3), sum fn n (3), sum f (3)]
         for k, (a, b) in enumerate(zip(con.geom1.tolist(), con.geom2.tolist(), strict=True)):
             if a == obj:
                 partner, sign = b, -1.0  # the object is geom1: it receives -(force on geom2)
@@ -336,46 +339,81 @@ class MujocoPlant:
             if i < 0:
                 other += is_hand[partner]
                 continue
+            if frames is None:
+                frames, pos = con.frame.tolist(), con.pos.tolist()
             mujoco.mj_contactForce(m, d, k, f6)  # force of geom1 on geom2, contact frame
-            ks.append(k)
-            fingers.append(i)
-            signs.append(sign)
-            f3.append(f6[:3].copy())
-        if not ks:
-            return reading, (f_obj, other)
-        f3 = np.array(f3)
-        frames = con.frame[ks].reshape(-1, 3, 3)  # rows: normal (geom1 -> geom2), tangents
-        sign = np.array(signs)
-        f_on_obj = sign[:, None] * np.einsum("kij,ki->kj", frames, f3)
-        normals = -sign[:, None] * frames[:, 0]  # object -> finger
-        fn = np.maximum(f3[:, 0], 0.0)
-        onehot = np.zeros((nf, len(ks)))
-        onehot[fingers, np.arange(len(ks))] = 1.0
-        f_sum = onehot @ fn
-        f_obj = onehot @ f_on_obj
-        touching = f_sum > 0.0
-        if touching.any():
-            weighted = onehot[touching] * fn  # (nt, nk) force weights
-            p = weighted @ con.pos[ks] / f_sum[touching, None]
-            n = weighted @ normals
-            norm = np.sqrt(np.einsum("ij,ij->i", n, n))
-            reading.in_contact = touching
-            reading.p_world_contact[touching] = p
-            reading.n_world_contact[touching] = n / norm[:, None]
-            # the merged normal force: |sum f_k n_k| (= the force along the merged normal)
-            reading.f_normal[touching] = norm
-        return reading, (f_obj, other)
+            f0, f1, f2 = f6[:3].tolist()
+            # frame rows: normal (geom1 -> geom2), tangent 1, tangent 2
+            n0, n1, n2, t0, t1, t2, s0, s1, s2 = frames[k]
+            fn = 0.0 if f0 < 0.0 else f0
+            neg = -sign
+            px, py, pz = pos[k]
+            e = acc.get(i)
+            if e is None:
+                e = acc[i] = [0.0] * 10
+            e[0] += fn
+            e[1] += fn * px
+            e[2] += fn * py
+            e[3] += fn * pz
+            e[4] += fn * (neg * n0)
+            e[5] += fn * (neg * n1)
+            e[6] += fn * (neg * n2)
+            e[7] += sign * (n0 * f0 + t0 * f1 + s0 * f2)
+            e[8] += sign * (n1 * f0 + t1 * f1 + s1 * f2)
+            e[9] += sign * (n2 * f0 + t2 * f1 + s2 * f2)
+        if not acc:
+            return ContactReading.empty(nf), (np.zeros((nf, 3)), other)
+        nan3 = (math.nan, math.nan, math.nan)
+        zero3 = (0.0, 0.0, 0.0)
+        touching, p_out, n_out, f_out, f_obj = [], [], [], [], []
+        for i in range(nf):
+            e = acc.get(i)
+            if e is None:
+                touching.append(False)
+                p_out.append(nan3)
+                n_out.append(nan3)
+                f_out.append(0.0)
+                f_obj.append(zero3)
+                continue
+            f_obj.append((e[7], e[8], e[9]))
+            total = e[0]
+            if total > 0.0:
+                nx, ny, nz = e[4], e[5], e[6]
+                norm = math.sqrt(nx * nx + nz * nz + ny * ny)  # numpy's order of the sum
+                touching.append(True)
+                p_out.append((e[1] / total, e[2] / total, e[3] / total))
+                n_out.append((nx / norm, ny / norm, nz / norm))
+                # the merged normal force: |sum f_k n_k| (= the force along the merged normal)
+                f_out.append(norm)
+            else:
+                touching.append(False)
+                p_out.append(nan3)
+                n_out.append(nan3)
+                f_out.append(0.0)
+        reading = ContactReading(
+            np.array(touching, dtype=bool), np.array(p_out), np.array(n_out), np.array(f_out)
+        )
+        return reading, (np.array(f_obj), other)
 
     def _dropped(self, T: np.ndarray) -> bool:
         if self.frozen:
             return False
-        if self._z_ref - T[2, 3] > self.drop_fall:
+        x, y, z = T[:3, 3].tolist()
+        if self._z_ref - z > self.drop_fall:
             return True
-        gap = np.linalg.norm(self.tip_positions() - T[:3, 3], axis=1) - self._tip_radii
-        return bool(np.min(gap) - self.object.bounding_radius > self.drop_gap)
+        # the smallest gap between a pad sphere and the object's centre (floats: 5 fingers)
+        gap = min(
+            math.sqrt((px - x) * (px - x) + (py - y) * (py - y) + (pz - z) * (pz - z)) - r
+            for (px, py, pz), r in zip(
+                self.data.xpos[self._tip_bodies].tolist(), self._tip_radii_list, strict=True
+            )
+        )
+        return gap - self.object.bounding_radius > self.drop_gap
 
     def _check_warnings(self) -> None:
         counts = self.data.warning.number  # (mjNWARNING,) counters since the last reset
+        if counts.tolist() == self._warnings_seen.tolist():  # the common case, cheaply
+            return
         new = counts - self._warnings_seen
         if new.any():
             self._warnings_seen = counts.copy()

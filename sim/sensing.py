@@ -200,8 +200,20 @@ def rotation_exp(w: np.ndarray) -> np.ndarray:
     theta = math.sqrt(x * x + y * y + z * z)
     if theta < 1e-12:
         return np.eye(3)
-    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]) / theta
-    return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)
+    # K = skew(w) / theta entry by entry (as the array division), K^2 by numpy (as before)
+    a01, a02, a12 = -z / theta, y / theta, -x / theta
+    a10, a20, a21 = z / theta, -y / theta, x / theta
+    K = np.array(((0.0, a01, a02), (a10, 0.0, a12), (a20, a21, 0.0)))
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = (K @ K).tolist()
+    s, c = math.sin(theta), 1.0 - math.cos(theta)
+    # I + sin K + (1 - cos) K^2 entry by entry, in the order of the matrix expression's sums
+    return np.array(
+        (
+            (1.0 + c * b00, s * a01 + c * b01, s * a02 + c * b02),
+            (s * a10 + c * b10, 1.0 + c * b11, s * a12 + c * b12),
+            (s * a20 + c * b20, s * a21 + c * b21, 1.0 + c * b22),
+        )
+    )
 
 
 def check_seed(seed) -> int:
@@ -258,6 +270,10 @@ class Sensors:
                 "joint_position",
             )
         }
+        # no faults and no normal noise: the per-finger fast path of observe()
+        self._plain = not self.faults.any and not (
+            self.noise.active and self.noise.contact_normal > 0
+        )
         self.rng = np.random.default_rng(0)
 
     def reset(self, seed: int) -> None:
@@ -272,6 +288,61 @@ class Sensors:
         T_world_object: np.ndarray,
     ) -> Observation:
         """The observation of a true reading at time ``t`` [s] (arrays are copied)."""
+        if self._plain:
+            return self._observe_plain(t, q, dq, reading, T_world_object)
+        return self._observe_general(t, q, dq, reading, T_world_object)
+
+    def _observe_plain(self, t, q, dq, reading: ContactReading, T_world_object) -> Observation:
+        """:meth:`_observe_general` without faults and normal noise (the common case), per
+        finger in plain Python floats: the same draws and the same arithmetic, a fraction of
+        the numpy calls."""
+        nf = len(self.fingers)
+        c = reading.in_contact.tolist()
+        p = reading.p_world_contact.tolist()
+        n = reading.n_world_contact.tolist()
+        f = reading.f_normal.tolist()
+        T = np.array(T_world_object, dtype=float)
+        q = np.array(q, dtype=float)
+        noise = self.noise
+        if noise.active:
+            sig = self._sigma
+            # one draw of a fixed size whatever the contact state (see _observe_general)
+            z = self.rng.standard_normal(7 * nf + 6).tolist()
+            s_p, s_f = sig["contact_position"], sig["normal_force"]
+            for i, touching in enumerate(c):
+                if touching:
+                    x, y, w = p[i]
+                    k = 3 * i
+                    p[i] = (x + z[k] * s_p, y + z[k + 1] * s_p, w + z[k + 2] * s_p)
+                    f[i] += z[3 * nf + i] * s_f
+            k, s_o = 7 * nf, sig["object_position"]
+            x, y, w = T[:3, 3].tolist()
+            T[:3, 3] = (x + z[k] * s_o, y + z[k + 1] * s_o, w + z[k + 2] * s_o)
+            if noise.object_rotation > 0:
+                s_r = sig["object_rotation"]
+                w = (z[k + 3] * s_r, z[k + 4] * s_r, z[k + 5] * s_r)
+                T[:3, :3] = rotation_exp(w) @ T[:3, :3]
+            if noise.joint_position > 0:
+                q = q + self.rng.normal(0.0, sig["joint_position"], q.shape)
+        nan3 = (math.nan, math.nan, math.nan)
+        for i, touching in enumerate(c):
+            if not touching:
+                p[i] = n[i] = nan3
+                f[i] = 0.0
+        return Observation(
+            t=float(t),
+            q=q,
+            dq=np.array(dq, dtype=float),
+            fingers=self.fingers,
+            in_contact=np.array(c, dtype=bool),
+            p_world_contact=np.array(p, dtype=float),
+            n_world_contact=np.array(n, dtype=float),
+            f_normal=np.array(f, dtype=float),
+            T_world_object=T,
+        )
+
+    def _observe_general(self, t, q, dq, reading: ContactReading, T_world_object) -> Observation:
+        """Any noise and faults, on arrays."""
         c = reading.in_contact.copy()
         p = reading.p_world_contact.copy()
         n = reading.n_world_contact.copy()
