@@ -393,12 +393,15 @@ class ForcePlan:
             return self._forces
         return self.magnitudes[:, None] * self._directions
 
-    @cached_property
+    @property
     def directions(self) -> np.ndarray:
-        if self._directions is not None:
-            return self._directions
-        norm = np.sqrt(np.einsum("ij,ij->i", self.forces, self.forces))
-        return self.forces / np.where(norm > 0.0, norm, 1.0)[:, None]
+        # a plain property (read every control cycle): cached_property takes a lock per access
+        d = self._directions
+        if d is None:
+            norm = np.sqrt(np.einsum("ij,ij->i", self.forces, self.forces))
+            d = self.forces / np.where(norm > 0.0, norm, 1.0)[:, None]
+            object.__setattr__(self, "_directions", d)  # cache (not a compared field)
+        return d
 
     @cached_property
     def contact_margins(self) -> np.ndarray | None:
@@ -832,7 +835,7 @@ def _centroid_geometry(pts: list, b: tuple, rank_tol: float, min_distance: float
     Dr = [[qx * x + qy * y + qz * z for x, y, z in d] for qx, qy, qz in Q]
     geo.Dr = Dr
     geo.rhs = [qx * bx + qy * by + qz * bz for qx, qy, qz in Q]
-    rest = bx * bx + by * by + bz * bz - sum(v * v for v in geo.rhs)
+    rest = bx * bx + by * by + bz * bz - _dot(geo.rhs, geo.rhs)
     geo.unreachable = math.sqrt(rest) if rest > 0.0 else 0.0
     if len(Dr) == 1:
         geo.M = (_dot(Dr[0], Dr[0]),)
@@ -920,7 +923,11 @@ def _centroid_closed_form(geo: _CentroidGeometry, f_nominal: float) -> list | No
 
 
 def _dot(u, v) -> float:
-    return sum(a * b for a, b in zip(u, v, strict=False))
+    # the order of sum(a * b for a, b in zip(u, v)) without the generator
+    s = 0
+    for a, b in zip(u, v, strict=False):
+        s += a * b
+    return s
 
 
 class _CentroidWorkspaces:
@@ -1182,6 +1189,8 @@ class CentroidForcePlanner:
         l[:r] = geo.rhs
         u[:r] = geo.rhs
         t0 = time.perf_counter()
+        # (pushing l and u even when unchanged, rank 3: skipping it changes OSQP's iterates in
+        # the last bits, measured; the push is ~2 us)
         ws.push(l=l, u=u, Ax=Ax)
         x, status_val, iters = ws.solve()
         t = time.perf_counter() - t0
