@@ -1,0 +1,242 @@
+"""Control-cycle benchmark: one full controller cycle on realistic observations; the closed loop.
+
+Scene: the MuJoCo Fig. 5 experiment (``benchmarks.harness.build(Setup(), seed)`` with
+:class:`handctl.scenarios.Fig5Schedule`): the Shadow Hand grasps the frozen 5 cm sphere with T,
+F, M and R, releases it, relaxes R to a light touch and rotates the sphere by 5 deg, paper noise on.
+
+1. Closed loop: the whole episode (plant + controller + schedule + logging,
+   :class:`handctl.episode.Episode`) runs ``--episodes`` times. Its real-time factor is simulated
+   time over wall time; the plant's own calls (observe, truth, apply, step) and the controller's
+   are timed in place, which gives the plant-only share. Each episode is the same run (seeded).
+2. Replay: the observations of the first episode are fed again, ``--replays`` times, to a copy
+   of the controller as it was before the episode, with the same schedule. The controller is a
+   function of its inputs, so every replayed cycle sees the state it had in the closed loop
+   (checked: the replayed commands equal the closed loop's, bit for bit). Each
+   ``controller.step(obs)`` is timed, with ``controller.profile`` on for the per-phase breakdown
+   (``controller.timing_ns``, phases ``handctl.control.PHASES``).
+
+Rows (median / p95 per call, in microseconds):
+- ``shadow/cycle/4-contacts``: one ``controller.step`` with four engaged contacts (kinematics,
+  Jacobians, contact and pose estimation, force plan, control law, IK); the target row;
+- ``shadow/cycle/phase/<name>``: its phases;
+- ``shadow/cycle/fig5/<phase>``: one step by the experiment's phase (``relax`` plans twice: the
+  handoff blends the plans with and without the relaxing finger);
+- ``shadow/cycle/all``: every cycle of the episode (the approach too);
+- ``shadow/closed-loop/cycle``: one whole closed-loop cycle (wall time per control period);
+  ``.../plant`` (observe + truth + apply + step), ``.../controller`` (``step`` in place),
+  ``.../schedule+logging`` (the rest).
+Ratios: ``closed-loop realtime factor`` (median over episodes), ``plant share of closed loop``,
+``controller share of closed loop``, ``plant-only realtime factor``, ``cycle 4-contacts / target``.
+Targets: median cycle <= 150 us (the real hand's loop is 1 kHz), closed loop >= 10x real time.
+
+Run: ``handctl bench cycle [--json FILE] [--episodes N] [--replays N] [--seed S]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import gc
+import time
+
+import numpy as np
+
+from benchmarks.common import Timing, print_table, report, write_json
+from benchmarks.harness import Setup, build
+from handctl.control import PHASES
+from handctl.episode import Episode
+from handctl.scenarios import Fig5Params, Fig5Schedule
+
+TARGET_CYCLE_US = 150.0
+TARGET_REALTIME_FACTOR = 10.0
+FIG5_PHASES = Fig5Schedule.PHASES
+
+
+def _timing(name: str, samples_ns) -> Timing:
+    us = np.asarray(samples_ns, dtype=float) * 1e-3
+    return Timing(name, float(np.median(us)), float(np.percentile(us, 95)), int(us.size))
+
+
+class _Timed:
+    """``fn`` with each call's duration [ns] appended to ``samples`` (a per-cycle accumulator)."""
+
+    def __init__(self, fn, samples: list):
+        self.fn, self.samples = fn, samples
+
+    def __call__(self, *args, **kwargs):
+        clock = time.perf_counter_ns
+        t0 = clock()
+        out = self.fn(*args, **kwargs)
+        self.samples.append(clock() - t0)
+        return out
+
+
+class _NoPlant:
+    """The plant calls a schedule makes (freeze and release the object), as no-ops for replay."""
+
+    def freeze_object(self) -> None:
+        pass
+
+    def release_object(self) -> None:
+        pass
+
+
+def _closed_loop(seed: int, params: Fig5Params) -> dict:
+    """One Fig. 5 episode, instrumented; returns its per-cycle figures and what replay needs."""
+    hand, _, plant, ctrl = build(Setup(), seed)
+    pristine = copy.deepcopy(ctrl, memo={id(hand): hand})  # the controller before the episode
+    plant_ns: list[int] = []
+    ctrl_ns: list[int] = []
+    starts: list[int] = []  # each cycle begins with observe()
+    observations = []
+
+    def observe():
+        starts.append(time.perf_counter_ns())
+        obs = plant_observe()
+        observations.append(obs)
+        return obs
+
+    plant_observe = _Timed(plant.observe, plant_ns)
+    # instance attributes shadow the methods the episode calls
+    plant.observe = observe
+    plant.truth = _Timed(plant.truth, plant_ns)
+    plant.apply = _Timed(plant.apply, plant_ns)
+    plant.step = _Timed(plant.step, plant_ns)
+    ctrl.step = _Timed(ctrl.step, ctrl_ns)
+    episode = Episode(plant, ctrl, Fig5Schedule(plant, hand, params))
+    gc.collect()
+    episode.run(params.duration)
+    end = time.perf_counter_ns()
+    n = len(observations)
+    # the plant's four calls of each cycle (the last cycle may stop before apply/step on a drop)
+    per_cycle_plant = np.add.reduceat(np.asarray(plant_ns, float), np.arange(0, len(plant_ns), 4))
+    return {
+        "hand": hand,
+        "pristine": pristine,
+        "observations": observations,
+        "commands": episode.log["q_target"],
+        "phases": episode.log["phase"],
+        "sim_time_s": episode.sim_time_s,
+        "wall_time_s": episode.wall_time_s,
+        "plant_cycle_ns": per_cycle_plant[:n],
+        "ctrl_cycle_ns": np.asarray(ctrl_ns, float),
+        "cycle_ns": np.diff(np.append(np.asarray(starts, float), end)),
+        "dropped": episode.dropped_at is not None,
+    }
+
+
+def _replay(run: dict, params: Fig5Params) -> dict:
+    """Feed the recorded observations to a copy of the pristine controller, timing each step."""
+    hand = run["hand"]
+    ctrl = copy.deepcopy(run["pristine"], memo={id(hand): hand})
+    ctrl.profile = True
+    schedule = Fig5Schedule(_NoPlant(), hand, params)
+    clock = time.perf_counter_ns
+    step_ns, engaged, commands = [], [], []
+    t0 = None
+    gc.collect()
+    for obs in run["observations"]:
+        t0 = obs.t if t0 is None else t0
+        schedule(obs.t - t0, obs, ctrl)
+        start = clock()
+        command = ctrl.step(obs)
+        step_ns.append(clock() - start)
+        engaged.append(int(np.count_nonzero(ctrl.estimator.valid & (ctrl.roles != 0))))
+        commands.append(command.q_target)
+    same = np.array_equal(np.array(commands), run["commands"])
+    return {
+        "step_ns": np.array(step_ns, float),
+        "engaged": np.array(engaged),
+        "phase_ns": {k: np.array(v, float) for k, v in ctrl.timing_ns.items()},
+        "identical": bool(same),
+    }
+
+
+def run(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="handctl bench cycle", description=__doc__)
+    parser.add_argument("--json", metavar="FILE")
+    parser.add_argument("--episodes", type=int, default=3, help="closed-loop episodes")
+    parser.add_argument("--replays", type=int, default=5, help="replays of the first episode")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    params = Fig5Params()
+
+    runs = [_closed_loop(args.seed, params) for _ in range(max(1, args.episodes))]
+    first = runs[0]
+    replays = [_replay(first, params) for _ in range(max(1, args.replays))]
+    if not all(r["identical"] for r in replays):
+        print("warning: a replay's commands differ from the closed loop's (state not reproduced)")
+
+    def cat(key, mask_of=None):
+        return np.concatenate([r[key] if mask_of is None else r[key][mask_of(r)] for r in replays])
+
+    four = lambda r: r["engaged"] == 4  # noqa: E731
+    phases = first["phases"]
+    results = [_timing("shadow/cycle/4-contacts", cat("step_ns", four))]
+    for name in PHASES:
+        samples = np.concatenate([r["phase_ns"][name][four(r)] for r in replays])
+        results.append(_timing(f"shadow/cycle/phase/{name}", samples))
+    for name in FIG5_PHASES:
+        samples = cat("step_ns", lambda r, name=name: phases == name)
+        if samples.size:
+            results.append(_timing(f"shadow/cycle/fig5/{name}", samples))
+    results.append(_timing("shadow/cycle/all", cat("step_ns")))
+
+    cycle = np.concatenate([r["cycle_ns"] for r in runs])
+    plant = np.concatenate([r["plant_cycle_ns"] for r in runs])
+    ctrl = np.concatenate([r["ctrl_cycle_ns"] for r in runs])
+    rest = np.concatenate([r["cycle_ns"] - r["plant_cycle_ns"] - r["ctrl_cycle_ns"] for r in runs])
+    results += [
+        _timing("shadow/closed-loop/cycle", cycle),
+        _timing("shadow/closed-loop/plant", plant),
+        _timing("shadow/closed-loop/controller", ctrl),
+        _timing("shadow/closed-loop/schedule+logging", rest),
+    ]
+    sim = np.array([r["sim_time_s"] for r in runs])
+    wall = np.array([r["wall_time_s"] for r in runs])
+    plant_s = np.array([r["plant_cycle_ns"].sum() * 1e-9 for r in runs])
+    ctrl_s = np.array([r["ctrl_cycle_ns"].sum() * 1e-9 for r in runs])
+    rtf = sim / wall
+    median_cycle = results[0].median_us
+    ratios = {
+        "closed-loop realtime factor": float(np.median(rtf)),
+        "plant-only realtime factor": float(np.median(sim / plant_s)),
+        "plant share of closed loop": float(np.median(plant_s / wall)),
+        "controller share of closed loop": float(np.median(ctrl_s / wall)),
+        "cycle 4-contacts / target": median_cycle / TARGET_CYCLE_US,
+    }
+    closed_loop = {
+        "control_dt_s": float(first["pristine"].dt),
+        "cycles": len(first["observations"]),
+        "sim_time_s": sim.tolist(),
+        "wall_time_s": wall.tolist(),
+        "realtime_factor": rtf.tolist(),
+        "plant_time_s": plant_s.tolist(),
+        "controller_time_s": ctrl_s.tolist(),
+        "dropped": [r["dropped"] for r in runs],
+        "replay_identical": all(r["identical"] for r in replays),
+    }
+    data = report(
+        "cycle",
+        results,
+        ratios,
+        target={
+            "shadow/cycle/4-contacts": TARGET_CYCLE_US,
+            "closed-loop realtime factor": TARGET_REALTIME_FACTOR,
+        },
+        closed_loop=closed_loop,
+        seed=args.seed,
+    )
+    print_table(results, ratios)
+    print(
+        f"targets: cycle median {median_cycle:.1f} us (<= {TARGET_CYCLE_US:.0f}), closed loop "
+        f"{ratios['closed-loop realtime factor']:.1f}x real time (>= {TARGET_REALTIME_FACTOR:.0f})"
+        f"; replay identical: {closed_loop['replay_identical']}"
+    )
+    if args.json:
+        write_json(data, args.json)
+    return data
+
+
+if __name__ == "__main__":
+    run()
