@@ -118,7 +118,7 @@ def manipulability_value(state: ExplorationState) -> float:
 
 
 def joint_limit_factor(state: ExplorationState, exponent: float) -> float:
-    """Tsai's joint-range penalty of the active finger, ``Π_j [4 (q_j - lo)(hi - q_j) / (hi - lo)²]^a``.
+    """Joint-range penalty of the active finger, ``Π_j [4 (q_j - lo)(hi - q_j) / (hi - lo)²]^a``.
 
     1 in the middle of every range, 0 at a limit; ``exponent`` a (0 switches it off). It turns
     the manipulability into a joint-limit-aware one (beyond the paper), which keeps a finger

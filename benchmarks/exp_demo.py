@@ -1,0 +1,387 @@
+"""``handctl demo``: the whole mission in one run, the finger gait rotating the object (Fig. 7).
+
+The Shadow Hand grasps the object while it is frozen, releases it, then cycles the finger gait:
+in each state S_X the three passive fingers rotate the object a step about the hand's x axis and
+finger X explores the unknown surface (Algorithm 1 with the hierarchical objective) before it
+regrasps. Headless on MuJoCo, with a progress bar; writes a run folder with ``summary.json``,
+``fig7a_contacts.png`` (contact points in the object frame, with the fitted shape),
+``fig7b_quality.png`` (quality criteria per state), ``fig7c_rotation.png`` and ``log.npz``.
+
+Options: ``--degrees`` (goal rotation), ``--object sphere|ellipsoid|cylinder``, ``--diameter``,
+``--seed``, ``--noise paper|none|K``, ``--out``, ``--order`` (e.g. ``rf,mf,ff,th``), ``--mount``,
+``--viewer`` (MuJoCo's viewer, needs a display), ``--video FILE.gif`` (offscreen rendering:
+``MUJOCO_GL=egl``, Mesa's software EGL, or ``MUJOCO_GL=osmesa``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from benchmarks.harness import MOUNTS, OBJECTS, Setup, build
+from handctl.episode import Episode, run_folder, write_summary
+from handctl.errors import ExperimentError
+from handctl.gait import FingerGait, GaitParams
+from handctl.grasp import _grasp_matrix_unchecked, stability
+from handctl.scenarios import pose_errors
+from handctl.shape import fit_quadric, fit_sphere
+
+#: per step of the gait: release + move + explore (at most) + regrasp + hold [s]
+STEP_TIME = (
+    GaitParams().release_time
+    + GaitParams().move_time
+    + GaitParams().explore_time
+    + (GaitParams().regrasp_time + GaitParams().hold_time)
+)
+
+
+def run_demo(
+    seed: int = 0,
+    degrees: float = 45.0,
+    setup: Setup | None = None,
+    gait_params: GaitParams | None = None,
+    out=None,
+    progress: bool = False,
+    video: str | None = None,
+    viewer: bool = False,
+) -> dict:
+    setup = setup or Setup()
+    gp = gait_params or GaitParams()
+    wall0 = time.perf_counter()
+    hand, grasp, plant, ctrl = build(setup, seed)
+    gait = FingerGait(plant, hand, gp, np.random.default_rng(seed))
+    gait.angle_goal = np.deg2rad(degrees) * np.sign(gp.step_angle)
+    steps = int(np.ceil(abs(np.deg2rad(degrees) / gp.step_angle)))
+    duration = gp.grasp_time + gp.stabilise_time + steps * STEP_TIME + 2.0
+    episode = Episode(plant, ctrl, gait)
+    hooks = _Hooks(plant, duration, progress, video, viewer)
+    log = _run_until_done(episode, gait, duration, hooks)
+    hooks.close()
+    summary = summarise(log, episode, gait, setup, seed, degrees)
+    summary["wall_time_s"] = time.perf_counter() - wall0
+    summary["realtime_factor"] = summary["sim_time_s"] / max(episode.wall_time_s, 1e-9)
+    if out is not None:
+        with run_folder(out) as folder:
+            write_summary(folder, summary)
+            log.save(folder / "log.npz")
+            cloud, fingers = gait.contact_cloud()
+            np.savez_compressed(folder / "contacts.npz", points=cloud, fingers=fingers)
+            plot_demo(log, gait, summary, folder)
+            if video:
+                hooks.save_video(folder / os.path.basename(video))
+    return summary
+
+
+def _run_until_done(episode, gait, duration, hooks):
+    dt = episode.plant.control_dt
+    chunk = 0.5
+    t = 0.0
+    while t < duration:
+        episode.run(min(chunk, duration - t), progress=hooks.on_cycle)
+        t += chunk
+        if episode.dropped_at is not None or gait.state in ("done", "failed"):
+            episode.run(0.3)  # a short hold after the end, to show it stays held
+            break
+    _ = dt
+    return episode.log
+
+
+class _Hooks:
+    """Progress bar, viewer and offscreen frames, called once per control cycle."""
+
+    def __init__(self, plant, duration, progress, video, viewer):
+        self.plant = plant
+        self.bar = None
+        if progress:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=round(duration, 1), unit="s sim", desc="demo", leave=True)
+        self.last = 0.0
+        self.frames = []
+        self.renderer = None
+        if video:
+            import mujoco
+
+            try:
+                self.renderer = mujoco.Renderer(plant.model, 480, 640)
+            except Exception as exc:  # noqa: BLE001 - re-raised as ours, with the backend's text
+                raise ExperimentError(
+                    f"offscreen rendering failed ({exc}); set MUJOCO_GL=egl (Mesa's EGL) or "
+                    "MUJOCO_GL=osmesa (Debian's libosmesa6)"
+                ) from exc
+        self.viewer = None
+        if viewer:
+            import mujoco.viewer
+
+            if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+                raise ExperimentError("--viewer needs a display; use --video FILE.gif headless")
+            self.viewer = mujoco.viewer.launch_passive(plant.model, plant.data)
+        self._k = 0
+
+    def on_cycle(self, t):
+        self._k += 1
+        if self.bar is not None and t - self.last >= 0.1:
+            self.bar.update(round(t - self.last, 1))
+            self.last = t
+        if self.renderer is not None and self._k % 20 == 0:
+            self.renderer.update_scene(self.plant.data)
+            self.frames.append(self.renderer.render().copy())
+        if self.viewer is not None:
+            self.viewer.sync()
+
+    def save_video(self, path):
+        from PIL import Image
+
+        images = [Image.fromarray(f) for f in self.frames]
+        if images:
+            images[0].save(path, save_all=True, append_images=images[1:], duration=100, loop=0)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+        if self.viewer is not None:
+            self.viewer.close()
+
+
+def true_rotation(log, gait) -> np.ndarray:
+    """True rotation [rad] about the gait's axis since the gait started (NaN before)."""
+    T = log["T_true"]
+    out = np.full(len(T), np.nan)
+    if gait.T_ref is None:
+        return out
+    R0 = gait.T_ref[:3, :3]
+    a = R0.T @ gait.axis_world
+    for k, Tk in enumerate(T):
+        out[k] = pin.log3(R0.T @ Tk[:3, :3]) @ a
+    return out
+
+
+def summarise(log, episode, gait, setup, seed, degrees) -> dict:
+    phase = log["phase"]
+    in_gait = np.array([p.startswith("S_") for p in phase])
+    rot = true_rotation(log, gait)
+    final_rotation = float(rot[-1]) if np.isfinite(rot[-1]) else 0.0
+    t_gait = log["t"][in_gait]
+    gait_time = float(t_gait[-1] - t_gait[0]) if len(t_gait) > 1 else 0.0
+    dp, dr = (
+        pose_errors(log["T_true"][in_gait], log["T_target"][in_gait])
+        if in_gait.any()
+        else (
+            np.array([np.nan]),
+            np.array([np.nan]),
+        )
+    )
+    cloud, _ = gait.contact_cloud()
+    shape = {"points": len(cloud)}
+    if len(cloud) >= 10:
+        sphere = fit_sphere(cloud)
+        true_r = setup.diameter / 2
+        shape.update(
+            sphere_radius_m=sphere.radius,
+            true_radius_m=true_r if setup.shape == "sphere" else None,
+            radius_error_m=sphere.radius - true_r if setup.shape == "sphere" else None,
+            sphere_rms_m=sphere.rms,
+            sphere_centre_object_m=sphere.centre,
+        )
+        q = fit_quadric(cloud)
+        shape.update(quadric_is_ellipsoid=q.is_ellipsoid, quadric_semi_axes_m=q.semi_axes)
+    return {
+        "seed": seed,
+        "object": {
+            "shape": setup.shape,
+            "diameter_m": setup.diameter,
+            "length_m": setup.length if setup.shape != "sphere" else None,
+            "mass_kg": setup.mass,
+        },
+        "mount": setup.mount,
+        "noise": setup.noise,
+        "goal_rotation_rad": float(np.deg2rad(degrees)),
+        "commanded_rotation_rad": float(gait.angle),
+        "rotation_rad": final_rotation,
+        "rotation_rate_rad_s": final_rotation / gait_time if gait_time > 0 else 0.0,
+        "dropped": episode.dropped_at is not None,
+        "dropped_at_s": episode.dropped_at,
+        "gait_end": gait.state,
+        "gait_failure": gait.failure,
+        "regrasps": gait.regrasps,
+        "order": list(gait.params.order),
+        "position_error_max_m": float(np.nanmax(dp)),
+        "orientation_error_max_rad": float(np.nanmax(dr)),
+        "contacts_lost": int(episode.controller.stats["lost_contacts"]),
+        "other_link_contacts_max": int(np.max(log["other_contacts"])),
+        "explorations": gait.explorations,
+        "events": [e.__dict__ for e in gait.events],
+        "shape_fit": shape,
+        "sim_time_s": episode.sim_time_s,
+    }
+
+
+def quality_per_cycle(log, hand) -> tuple[np.ndarray, np.ndarray]:
+    """Manipulability of every finger at its contact (k, nf) and stability of the passive grasp."""
+    cfg = hand.configuration()
+    m = np.full((len(log), len(hand.finger_names)), np.nan)
+    s = np.full(len(log), np.nan)
+    for k, (q, p, roles) in enumerate(
+        zip(log["q"], log["p_world_contact"], log["roles"], strict=True)
+    ):
+        if k % 5:
+            continue
+        cfg.update(q)
+        ok = np.all(np.isfinite(p), axis=1)
+        rows = np.flatnonzero(ok)
+        if len(rows):
+            m[k, rows] = cfg.manipulabilities(p[rows], rows)
+        passive = np.flatnonzero(ok & (roles == 1))
+        if len(passive) >= 2:
+            pp = p[passive]
+            s[k] = stability(_grasp_matrix_unchecked(pp, pp.mean(axis=0)), check=False)
+    return m, s
+
+
+def plot_demo(log, gait, summary, folder) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from benchmarks.plots import FINGER_LABELS
+
+    hand = gait.hand
+    cloud, fingers = gait.contact_cloud()
+    fig = plt.figure(figsize=(6, 5))
+    ax = fig.add_subplot(projection="3d")
+    for i, name in enumerate(hand.finger_names):
+        sel = fingers == i
+        if sel.any():
+            pts = cloud[sel][::3] * 1e3
+            ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=2, label=FINGER_LABELS[name])
+    fit = summary["shape_fit"]
+    if "sphere_radius_m" in fit:
+        u, v = np.mgrid[0 : 2 * np.pi : 30j, 0 : np.pi : 15j]
+        c, r = np.asarray(fit["sphere_centre_object_m"]) * 1e3, fit["sphere_radius_m"] * 1e3
+        ax.plot_wireframe(
+            c[0] + r * np.cos(u) * np.sin(v),
+            c[1] + r * np.sin(u) * np.sin(v),
+            c[2] + r * np.cos(v),
+            color="0.8",
+            lw=0.3,
+        )
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z [mm]")
+    ax.legend(fontsize=7)
+    title = "Fig. 7a: contact points in the object frame"
+    if fit.get("radius_error_m") is not None:
+        title += f"\nsphere fit r = {fit['sphere_radius_m'] * 1e3:.1f} mm"
+        title += f" (error {fit['radius_error_m'] * 1e3:+.1f} mm)"
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(folder / "fig7a_contacts.png", dpi=110)
+    plt.close(fig)
+
+    t, phase = log["t"], log["phase"]
+    m, s = quality_per_cycle(log, hand)
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    roles = log["roles"]
+    for i, name in enumerate(hand.finger_names):
+        if name not in gait.params.grasp_fingers:
+            continue
+        active = roles[:, i] == 2
+        y = np.where(active, m[:, i], np.nan)
+        ok = np.isfinite(y)
+        axes[0].plot(t[ok], y[ok] * 1e6, ".", ms=2, label=f"{FINGER_LABELS[name]} exploring")
+    axes[0].set_ylabel("manipulability of the\nexploring finger [cm³ …]")
+    ok = np.isfinite(s)
+    axes[1].plot(t[ok], s[ok], "k.", ms=2)
+    axes[1].set_yscale("log")
+    axes[1].set_ylabel("stability of the\npassive grasp (eq. 2)")
+    axes[1].set_xlabel("time [s]")
+    axes[0].legend(fontsize=7, markerscale=4)
+    for ax in axes:
+        changes = np.flatnonzero(phase[1:] != phase[:-1]) + 1
+        for k in changes:
+            if phase[k].endswith("/release"):
+                ax.axvline(t[k], color="0.7", lw=0.6)
+    fig.suptitle("Fig. 7b: quality criteria per state (lines: a finger starts its turn)")
+    fig.tight_layout()
+    fig.savefig(folder / "fig7b_quality.png", dpi=110)
+    plt.close(fig)
+
+    rot = true_rotation(log, gait)
+    target = np.array(
+        [
+            pin.log3(gait.T_ref[:3, :3].T @ T[:3, :3]) @ (gait.T_ref[:3, :3].T @ gait.axis_world)
+            if gait.T_ref is not None
+            else np.nan
+            for T in log["T_target"]
+        ]
+    )
+    fig, ax = plt.subplots(figsize=(8, 3))
+    ax.plot(t, np.rad2deg(target), "r-", label="target")
+    ax.plot(t, np.rad2deg(rot), "b:", label="actual (simulator truth)")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("rotation about\nhand x [deg]")
+    ax.legend(fontsize=8)
+    ax.set_title(
+        f"rotation {np.rad2deg(summary['rotation_rad']):.1f} deg, "
+        f"{summary['regrasps']} regrasps, dropped: {summary['dropped']}",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(folder / "fig7c_rotation.png", dpi=110)
+    plt.close(fig)
+
+
+def parser(prog: str, doc: str) -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=prog, description=doc)
+    ap.add_argument("--degrees", type=float, default=45.0, help="goal rotation [deg]")
+    ap.add_argument("--object", default="sphere", choices=OBJECTS)
+    ap.add_argument("--diameter", type=float, default=0.05, help="[m]")
+    ap.add_argument("--length", type=float, default=0.06, help="ellipsoid/cylinder length [m]")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--noise", default="paper", help="paper, none or a factor")
+    ap.add_argument("--order", default=",".join(GaitParams().order))
+    ap.add_argument("--mount", default="palm-down", choices=MOUNTS)
+    ap.add_argument("--step", type=float, default=np.rad2deg(GaitParams().step_angle), help="[deg]")
+    ap.add_argument("--out", default="runs/demo")
+    ap.add_argument("--viewer", action="store_true")
+    ap.add_argument("--video", metavar="FILE.gif")
+    return ap
+
+
+def run(argv: list[str] | None = None) -> dict:
+    args = parser("handctl demo", __doc__).parse_args(argv)
+    setup = Setup(
+        shape=args.object,
+        diameter=args.diameter,
+        length=args.length,
+        noise=args.noise,
+        mount=args.mount,
+    )
+    gp = GaitParams(order=tuple(args.order.split(",")), step_angle=np.deg2rad(args.step))
+    s = run_demo(args.seed, args.degrees, setup, gp, args.out, True, args.video, args.viewer)
+    fit = s["shape_fit"]
+    print(
+        f"rotation {np.rad2deg(s['rotation_rad']):.1f} deg of {args.degrees:.0f} "
+        f"({s['rotation_rate_rad_s']:.3f} rad/s), regrasps {s['regrasps']}, "
+        f"dropped {s['dropped']}, gait {s['gait_end']}"
+        + (f" ({s['gait_failure']})" if s["gait_failure"] else "")
+        + f", position error max {s['position_error_max_m'] * 1e3:.2f} mm, "
+        f"orientation error max {s['orientation_error_max_rad']:.3f} rad, "
+        f"real-time factor {s['realtime_factor']:.1f}"
+    )
+    if fit.get("radius_error_m") is not None:
+        print(
+            f"shape: sphere fit r = {fit['sphere_radius_m'] * 1e3:.1f} mm "
+            f"(error {fit['radius_error_m'] * 1e3:+.1f} mm) from {fit['points']} contact samples"
+        )
+    print(f"-> {args.out}")
+    return s
+
+
+if __name__ == "__main__":
+    run()
