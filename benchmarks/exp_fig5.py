@@ -76,9 +76,15 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
     if m.any():
         held = log["roles"][m] == 1  # passive fingers
         gap = longest_run(held & ~log["true_in_contact"][m]) * episode.plant.control_dt
+    rotation = 0.0
+    rot_phase = np.flatnonzero(phase == "rotate")
+    if len(rot_phase):
+        T = log["T_true"]
+        rotation = float(rotation_about(T[-1:], T[rot_phase[0]], schedule.axis_world)[0])
     return {
         "seed": seed,
         "object": {"shape": setup.shape, "diameter_m": setup.diameter, "mass_kg": setup.mass},
+        "rotation_rad": rotation,
         "noise": setup.noise,
         "angle_rad": schedule.params.angle,
         "position_error_max_m": float(np.max(dp)),

@@ -1,0 +1,91 @@
+"""Trial functions of the robustness campaign (``handctl sweep``, :mod:`handctl.sweep`).
+
+A trial takes a condition (the parameters of :data:`handctl.sweep.CONDITIONS`: object shape,
+size, mass, friction, noise factor, sensing faults, model mismatch) and a seed, runs one
+experiment, and returns its figures with ``success`` = no drop and at least 90 % of the
+commanded rotation, measured on the simulator's truth.
+
+- :func:`fig5_trial`: the paper's Fig. 5 (grasp, release, relax R, rotate 5° with T, F, M);
+  the local manipulation controller alone. A few seconds each.
+- :func:`gait_trial`: the finger gait (``handctl demo``) to a goal rotation; ~15 s each.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from benchmarks.harness import Setup
+
+#: a sensing fault window is given relative to this schedule time in the sweep's grids; the
+#: gait's rotation starts later, so its windows are shifted by GAIT_FAULT_SHIFT [s]
+GAIT_FAULT_SHIFT = 4.0
+SUCCESS_FRACTION = 0.9
+
+
+def setup_of(condition: dict) -> Setup:
+    """The experiment Setup a condition describes."""
+    from sim.sensing import Dropout
+
+    c = dict(condition)
+    faults = dict(c.get("faults") or {})
+    if "dropouts" in faults:
+        faults["dropouts"] = tuple(Dropout(**d) for d in faults["dropouts"])
+    if "position_bias" in faults:
+        faults["position_bias"] = tuple(faults["position_bias"])
+    return Setup(
+        shape=c.get("shape", "sphere"),
+        diameter=float(c.get("diameter", 0.05)),
+        length=float(c.get("length", 0.06)),
+        mass=float(c.get("mass", 0.05)),
+        friction=float(c.get("friction", 1.0)),
+        noise=float(c.get("noise", 1.0)),
+        faults=faults,
+        link_scale_error=float(c.get("link_scale_error", 0.0)),
+    )
+
+
+def fig5_trial(condition: dict, seed: int) -> dict:
+    from benchmarks.exp_fig5 import run_fig5
+
+    s = run_fig5(seed, setup_of(condition))
+    ok = (not s["dropped"]) and s["rotation_rad"] >= SUCCESS_FRACTION * s["angle_rad"]
+    keep = (
+        "rotation_rad",
+        "angle_rad",
+        "position_error_max_m",
+        "orientation_error_max_rad",
+        "dropped",
+        "contacts_lost",
+        "true_contact_lost",
+        "realtime_factor",
+    )
+    return {"success": bool(ok), **{k: s[k] for k in keep}}
+
+
+def gait_trial(condition: dict, seed: int, degrees: float = 30.0) -> dict:
+    from benchmarks.exp_demo import run_demo
+
+    condition = dict(condition)
+    faults = dict(condition.get("faults") or {})
+    if "dropouts" in faults:
+        faults["dropouts"] = [
+            dict(d, t_start=d["t_start"] + GAIT_FAULT_SHIFT, t_end=d["t_end"] + GAIT_FAULT_SHIFT)
+            for d in faults["dropouts"]
+        ]
+        condition["faults"] = faults
+    s = run_demo(seed, degrees, setup_of(condition))
+    goal = np.deg2rad(degrees)
+    ok = (not s["dropped"]) and s["rotation_rad"] >= SUCCESS_FRACTION * goal
+    keep = (
+        "rotation_rad",
+        "rotation_rate_rad_s",
+        "regrasps",
+        "dropped",
+        "gait_end",
+        "gait_failure",
+        "contacts_lost",
+        "position_error_max_m",
+        "orientation_error_max_rad",
+        "realtime_factor",
+    )
+    return {"success": bool(ok), "goal_rotation_rad": goal, **{k: s[k] for k in keep}}
