@@ -36,6 +36,7 @@ from enum import IntEnum
 import numpy as np
 import pinocchio as pin
 
+from handctl import validation as check
 from handctl.errors import ControlError, ParameterError
 from handctl.estimation import ContactEstimator, EstimatorParams, PoseFilter
 from handctl.hand import HandModel, batched_inv
@@ -108,30 +109,46 @@ class ControlParams:
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
 
     def __post_init__(self):
+        owner = "ControlParams"
         if self.force_direction not in ("centroid", "normal"):
             raise ParameterError(
                 f"force_direction must be 'centroid' or 'normal', got {self.force_direction!r}"
             )
         for name in (
             "kp_position",
+            "kd_position",
             "kp_force",
             "ki_force",
             "f_active",
             "mass_estimate",
             "ik_damping",
             "posture_gain",
+            "contact_compliance",
         ):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0:
-                raise ParameterError(f"ControlParams.{name} must be finite and >= 0, got {value!r}")
-        for name in ("max_joint_step", "max_contact_step", "approach_speed"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0:
-                raise ParameterError(f"ControlParams.{name} must be > 0, got {value!r}")
+            check.number(owner, name, getattr(self, name))
+        for name in (
+            "max_joint_step",
+            "max_contact_step",
+            "approach_speed",
+            "max_force_rate",
+            "servo_stiffness",
+        ):
+            check.number(owner, name, getattr(self, name), strict=True)
+        for name in ("f_min", "f_nominal", "f_max"):
+            check.number(owner, name, getattr(self, name))
         if not 0 <= self.f_min <= self.f_nominal <= self.f_max:
             raise ParameterError(
                 "ControlParams needs 0 <= f_min <= f_nominal <= f_max, got "
                 f"{self.f_min}, {self.f_nominal}, {self.f_max}"
+            )
+        check.vector(owner, "gravity_world", self.gravity_world, 3)
+        limits = check.vector(owner, "max_pose_error", self.max_pose_error, 2)
+        if min(limits) <= 0:
+            raise ParameterError(f"ControlParams.max_pose_error must be > 0, got {limits}")
+        check.flag(owner, "feedforward", self.feedforward)
+        if not isinstance(self.estimator, EstimatorParams):
+            raise ParameterError(
+                f"ControlParams.estimator must be EstimatorParams, got {self.estimator!r}"
             )
 
 
@@ -150,14 +167,31 @@ class CycleRecord:
 PHASES = ("kinematics", "estimation", "force_plan", "control_law", "inverse_kinematics")
 
 
-def _finite_observation(obs: Observation, nq: int) -> bool:
-    """Shapes right and every reading that should be a number is one (one reduction)."""
-    q, c = obs.q, obs.in_contact
-    if q.shape != (nq,) or obs.T_world_object.shape != (4, 4):
+def _finite_observation(obs: Observation, nq: int, nf: int) -> bool:
+    """Shapes and types right, every reading that should be a number is one, and the tracked
+    pose is a rigid transform (a singular rotation would make NaN in the pose filter)."""
+    try:
+        q, c, T = obs.q, obs.in_contact, obs.T_world_object
+        if (
+            q.shape != (nq,)
+            or obs.dq.shape != (nq,)
+            or c.shape != (nf,)
+            or obs.p_world_contact.shape != (nf, 3)
+            or obs.n_world_contact.shape != (nf, 3)
+            or obs.f_normal.shape != (nf,)
+            or T.shape != (4, 4)
+        ):
+            return False
+        contacts = np.where(c[:, None], obs.p_world_contact + obs.n_world_contact, 0.0)
+        total = q @ q + obs.dq @ obs.dq + obs.f_normal @ obs.f_normal + T.sum()
+        if not math.isfinite(total + contacts.sum() + float(obs.t)):
+            return False
+        R = T[:3, :3]
+        return bool(
+            np.abs(R @ R.T - _EYE4[:3, :3]).max() < 1e-3 and R[0] @ np.cross(R[1], R[2]) > 0
+        )
+    except (TypeError, ValueError, AttributeError):
         return False
-    contacts = np.where(c[:, None], obs.p_world_contact + obs.n_world_contact, 0.0)
-    total = q @ q + obs.dq @ obs.dq + obs.f_normal @ obs.f_normal + obs.T_world_object.sum()
-    return math.isfinite(total + contacts.sum() + obs.t)
 
 
 _EYE4 = np.eye(4)
@@ -191,8 +225,13 @@ class LocalManipulationController:
         planner=None,
         q_rest: np.ndarray | None = None,
     ):
-        if not np.isfinite(dt) or dt <= 0:
-            raise ControlError(f"control period dt must be > 0 [s], got {dt!r}")
+        if (
+            isinstance(dt, bool)
+            or not isinstance(dt, int | float)
+            or not np.isfinite(dt)
+            or dt <= 0
+        ):
+            raise ControlError(f"control period dt must be a number > 0 [s], got {dt!r}")
         self.hand = hand
         self.dt = float(dt)
         self.params = params or ControlParams()
@@ -255,9 +294,14 @@ class LocalManipulationController:
 
     def set_target(self, T_world_object: np.ndarray) -> None:
         """The object pose (4, 4) the passive fingers should realise (eq. 1's O')."""
-        T = np.asarray(T_world_object, dtype=float)
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-            raise ControlError(f"target pose must be a finite (4, 4) transform, got {T.shape}")
+        try:
+            T = np.asarray(T_world_object, dtype=float)
+        except (TypeError, ValueError):
+            raise ControlError(
+                f"target pose must be a (4, 4) transform, got {T_world_object!r}"
+            ) from None
+        if not check.is_rigid(T):
+            raise ControlError(f"target pose must be a finite rigid (4, 4) transform, got {T!r}")
         self.T_target = T.copy()
 
     def set_tangent_velocity(self, finger: str, v_world: np.ndarray) -> None:
@@ -287,9 +331,9 @@ class LocalManipulationController:
             raise ControlError("call reset(q_cmd) before step()")
         clock = time.perf_counter_ns
         t0 = clock()
-        if not _finite_observation(obs, self.hand.nq):
+        if not _finite_observation(obs, self.hand.nq, self.nf):
             self.stats["rejected_observations"] += 1
-            log.warning("observation at t=%.3f rejected (non-finite or wrong shape)", obs.t)
+            log.warning("observation at t=%r rejected (non-finite, wrong shape or type)", obs.t)
             return Command(self.q_cmd.copy())
         p = self.params
         cfg = self.cfg

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from handctl.errors import ParameterError
+from handctl import validation as check
 
 
 @dataclass(frozen=True)
@@ -45,13 +45,9 @@ class EstimatorParams:
 
     def __post_init__(self):
         for name in ("contact_tau", "force_tau", "pose_tau", "dropout_grace"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0:
-                raise ParameterError(f"EstimatorParams.{name} must be >= 0 [s], got {value!r}")
+            check.number("EstimatorParams", name, getattr(self, name))
         for name in ("position_sigma", "normal_sigma"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0:
-                raise ParameterError(f"EstimatorParams.{name} must be > 0, got {value!r}")
+            check.number("EstimatorParams", name, getattr(self, name), strict=True)
 
 
 def _gain(dt: float, tau: float) -> float:
@@ -225,8 +221,10 @@ class PoseFilter:
         if self.T is None:
             self.T = np.array(T_meas, dtype=float)
             return self.T
-        T = self.T
-        T[:3, 3] += self.a * (T_meas[:3, 3] - T[:3, 3])
-        dR = pin.exp3(self.a * pin.log3(T[:3, :3].T @ T_meas[:3, :3]))
-        T[:3, :3] = T[:3, :3] @ dR
+        T, a = self.T, self.a
+        x, y, z = T[:3, 3].tolist()
+        mx, my, mz = T_meas[:3, 3].tolist()
+        T[:3, 3] = (x + a * (mx - x), y + a * (my - y), z + a * (mz - z))
+        R = T[:3, :3]
+        T[:3, :3] = R @ pin.exp3(a * pin.log3(R.T @ T_meas[:3, :3]))
         return T

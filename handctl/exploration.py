@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from handctl import validation as check
 from handctl.errors import ParameterError
 from handctl.grasp import _grasp_matrix_unchecked, sigma_min, stability
 
@@ -63,14 +64,15 @@ class ExplorationParams:
     min_step: float = 1e-5
 
     def __post_init__(self):
-        if not 0.0 <= self.smoothing < 1.0:
+        owner = "ExplorationParams"
+        if check.number(owner, "smoothing", self.smoothing) >= 1.0:
             raise ParameterError(f"smoothing λ must be in [0, 1), got {self.smoothing!r}")
-        if self.update_every < 1 or self.max_cycles < 1:
-            raise ParameterError("update_every and max_cycles must be >= 1")
-        for name in ("sigma_init", "gain", "grad_max", "epsilon", "length_scale", "min_step"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0:
-                raise ParameterError(f"ExplorationParams.{name} must be >= 0, got {value!r}")
+        for name in ("update_every", "max_cycles"):
+            check.integer(owner, name, getattr(self, name), minimum=1)
+        check.integer(owner, "min_cycles", self.min_cycles)
+        for name in ("sigma_init", "gain", "grad_max", "epsilon", "min_step"):
+            check.number(owner, name, getattr(self, name))
+        check.number(owner, "length_scale", self.length_scale, strict=True)
 
 
 def contact_rotation(n_world: np.ndarray, hint: np.ndarray | None = None) -> np.ndarray:

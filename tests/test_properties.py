@@ -986,18 +986,7 @@ def _bad_shape_observation(obs: Observation, field: str):
     return dataclasses.replace(obs, **{key: replacements[field]})
 
 
-_WRONG_SHAPE_BUGS = {
-    "dq": "control._finite_observation does not check dq's shape (a (3,) dq is accepted)",
-    "in_contact": "control._finite_observation broadcasts in_contact against p_world_contact "
-    "before checking shapes: raw ValueError",
-    "p_world_contact": "control._finite_observation: raw ValueError (broadcast) on a (nf-1, 3) p",
-    "n_world_contact": "control._finite_observation: raw ValueError (broadcast) on a (nf, 2) n",
-    "f_normal": "control._finite_observation: raw ValueError from f_normal @ f_normal with a "
-    "wrong length is not raised, but the estimator broadcasts it later (raw ValueError)",
-    "t": "control._finite_observation: obs.t = None raises a raw TypeError",
-    "t_text": "control._finite_observation: obs.t = '0.1 s' raises a raw TypeError",
-    "q_text": "control._finite_observation: q of strings raises a raw TypeError from q @ q",
-}
+_WRONG_SHAPE_BUGS: dict[str, str] = {}  # all fixed in control._finite_observation
 
 
 @pytest.mark.parametrize(
@@ -1089,13 +1078,7 @@ def _control_fields(kind: str) -> list[str]:
 
 
 #: ControlParams fields that accept NaN, inf or negative values (bugs in control.py)
-_UNCHECKED_NUMBERS = {
-    "kd_position",
-    "max_force_rate",
-    "servo_stiffness",
-    "contact_compliance",
-    "f_max",  # accepts inf
-}
+_UNCHECKED_NUMBERS: set[str] = set()  # all validated now (handctl.validation)
 
 
 def _param_cases(fields, unchecked, what):
@@ -1122,7 +1105,7 @@ def test_control_params_reject_non_finite_and_negative_numbers(field):
 
 @pytest.mark.parametrize(
     "field",
-    _param_cases(_control_fields("tuple"), set(_control_fields("tuple")), "NaN, wrong length"),
+    _param_cases(_control_fields("tuple"), set(), "NaN, wrong length"),
 )
 def test_control_params_reject_bad_vectors(field):
     default = getattr(ControlParams(), field)
@@ -1130,12 +1113,6 @@ def test_control_params_reject_bad_vectors(field):
         assert_raises(ControlParams, **{field: value}, errors=ParameterError, name=field)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="ControlParams/EstimatorParams/ExplorationParams compare strings and None with "
-    "np.isfinite/<: raw TypeError instead of ParameterError (and ControlParams.feedforward, "
-    ".estimator and the vectors take anything)",
-)
 @pytest.mark.parametrize("cls", [ControlParams, EstimatorParams, ExplorationParams])
 def test_params_reject_values_that_are_not_numbers(cls):
     for f in dataclasses.fields(cls):
@@ -1145,20 +1122,7 @@ def test_params_reject_values_that_are_not_numbers(cls):
 
 @pytest.mark.parametrize(
     "field",
-    [
-        f.name
-        if f.name not in ("update_every", "max_cycles", "min_cycles")
-        else pytest.param(
-            f.name,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason=f"ExplorationParams.{f.name} is not checked at all"
-                if f.name == "min_cycles"
-                else f"ExplorationParams.{f.name} takes NaN and inf (`nan < 1` is False)",
-            ),
-        )
-        for f in dataclasses.fields(ExplorationParams)
-    ],
+    [f.name for f in dataclasses.fields(ExplorationParams)],
 )
 def test_exploration_params_reject_non_finite_and_negative_numbers(field):
     for value in (NAN, INF, -1.0):
@@ -1198,11 +1162,6 @@ def test_controller_period_is_validated(sim_hand, grasped, dt):
         assert_safe(sim_hand, ctrl.step(grasped[1]))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="LocalManipulationController.__init__: np.isfinite(dt) on a non-number raises a raw "
-    "TypeError, not a ControlError",
-)
 @pytest.mark.parametrize("dt", [None, "5 ms", [0.005]], ids=repr)
 def test_controller_period_that_is_not_a_number_raises_control_error(sim_hand, dt):
     assert_raises(LocalManipulationController, sim_hand, dt, errors=ControlError, name="dt")
@@ -1231,7 +1190,7 @@ def _non_rigid(T: np.ndarray, kind: str) -> np.ndarray:
     return T
 
 
-_SINGULAR_POSE_FAILS = {("zeros", "observation"), ("zeros", "target"), ("rank1", "observation")}
+_SINGULAR_POSE_FAILS: set[tuple[str, str]] = set()  # refused now (rigid-transform checks)
 
 
 @pytest.mark.parametrize(
