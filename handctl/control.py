@@ -212,8 +212,9 @@ class LocalManipulationController:
     hand: the hand model (its ``T_world_base`` is the plant's mount).
     dt: control period [s].
     planner: force planner with ``plan(p_world_contact (k, 3), f_ext (3,))`` returning an object
-        with ``magnitudes (k,)``, ``directions (k, 3)`` and ``status``; the centroid planner of
-        :mod:`handctl.forces` by default.
+        with ``magnitudes (k,)``, ``directions (k, 3)`` and ``status``; by default the centroid
+        planner of :mod:`handctl.forces` (closed form while no bound is active, its persistent
+        OSQP workspace otherwise).
     q_rest: rest posture (nq,) [rad] the null space pulls towards (the grasp configuration).
     """
 
@@ -239,8 +240,11 @@ class LocalManipulationController:
             from handctl.forces import CentroidForcePlanner, CentroidParams
 
             p = self.params
+            # closed form while no force bound is active (exact), the persistent OSQP
+            # workspace when one is (OSQP's polish then has an active set to work on)
             planner = CentroidForcePlanner(
-                CentroidParams(f_min=p.f_min, f_max=p.f_max, f_nominal=p.f_nominal)
+                CentroidParams(f_min=p.f_min, f_max=p.f_max, f_nominal=p.f_nominal),
+                solver="closed-form",
             )
         self.planner = planner
         self._handoff_planner = copy.deepcopy(planner)  # its own workspace for nc + 1 contacts
