@@ -294,7 +294,7 @@ def plot_demo(log, gait, summary, folder) -> None:
         y = np.where(active, m[:, i], np.nan)
         ok = np.isfinite(y)
         axes[0].plot(t[ok], y[ok] * 1e6, ".", ms=2, label=f"{FINGER_LABELS[name]} exploring")
-    axes[0].set_ylabel("manipulability of the\nexploring finger [cm³ …]")
+    axes[0].set_ylabel("manipulability of the\nexploring finger [1e-6 m^3]")
     ok = np.isfinite(s)
     axes[1].plot(t[ok], s[ok], "k.", ms=2)
     axes[1].set_yscale("log")

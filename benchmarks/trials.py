@@ -62,7 +62,7 @@ def fig5_trial(condition: dict, seed: int) -> dict:
     return {"success": bool(ok), **{k: s[k] for k in keep}}
 
 
-def gait_trial(condition: dict, seed: int, degrees: float = 30.0) -> dict:
+def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
     from benchmarks.exp_demo import run_demo
 
     condition = dict(condition)

@@ -46,9 +46,11 @@ from handctl.scenarios import min_jerk, palm_axis, rotation_about
 class GaitParams:
     """Parameters of the finger gait.
 
-    order: the exploring fingers in turn (paper: R, M, F, T; ours R, M, F by default: with the
-        palm down, F, M and R alone cannot hold the sphere while the thumb explores, measured
-        in README "Finger gait").
+    order: the exploring fingers in turn (paper: R, M, F, T). Ours by default: R, M, F, M.
+        Palm down, F, M and R alone cannot hold the sphere while the thumb explores (the
+        paper's S_T dropped it at once), and the middle finger's joints drift to their limits
+        fastest, so it explores twice per cycle (measured on seed 0: R, M, F reached 57° before
+        a drop, R, M, F, M 70°; README "Finger gait").
     grasp_fingers: the fingers of the S_none grasp.
     step_angle: object rotation per state S_X [rad].
     axis: rotation axis in the hand's base frame (paper: x).
@@ -69,7 +71,7 @@ class GaitParams:
     exploration: parameters of Algorithm 1.
     """
 
-    order: tuple[str, ...] = ("rf", "mf", "ff")
+    order: tuple[str, ...] = ("rf", "mf", "ff", "mf")
     grasp_fingers: tuple[str, ...] = ("th", "ff", "mf", "rf")
     step_angle: float = np.deg2rad(3.0)
     axis: str | tuple[float, float, float] = "x"
