@@ -65,9 +65,11 @@ class GaitParams:
         uses 0; :func:`handctl.exploration.joint_limit_factor`).
     estimator: gradient estimator of the exploration (``"algorithm1"`` or ``"lsq"``).
     range_stop: the gait ends (``done``, holding the object) when, in S_none, a grasp finger's
-        commanded joint is closer than this fraction of its range to a limit [-] (0: off; at
-        0.02 it stopped the demo after two steps, as joints touch their limits long before a
-        contact is lost).
+        manipulability over its joints that are not at a limit falls below this fraction of its
+        value at the start of the gait [-] (0: off): the fingers' ranges are used up and the
+        next rotation step would cost a contact. Off by default: at 0.3 the demo never dropped
+        the sphere on seeds 0-3 but stopped after 17-24°, where without it seed 0 went on to
+        45° (fingers keep holding with a joint pressed into its limit), measured in README.
     exploration: parameters of Algorithm 1.
     """
 
@@ -143,6 +145,7 @@ class FingerGait:
         self.regrasps = 0
         self.failure: str | None = None
         self.angle_goal: float | None = None  # stop in S_none once this rotation is reached
+        self._m_ref: dict[str, float] = {}  # effective manipulability at the gait's start
 
     # -- helpers ----------------------------------------------------------------------------
 
@@ -211,9 +214,10 @@ class FingerGait:
         elif self.state == "S_none":
             if self.angle_goal is not None and abs(self.angle) >= abs(self.angle_goal) - 1e-9:
                 self._enter(t, "done", "", None, "rotation reached")
-            elif (margin := self._range_margin(ctrl)) < p.range_stop:
-                self._enter(t, "done", "", None, f"joint range exhausted ({margin:.3f})")
-            elif t - self.t_state >= p.hold_time:
+            elif (worst := self._range_left(ctrl)) is not None:
+                finger, ratio = worst
+                self._enter(t, "done", "", None, f"joint range exhausted: {finger} at {ratio:.2f}")
+            elif t - self.t_state >= p.hold_time and self._all_held(ctrl):
                 self.k += 1
                 finger = p.order[self.k % len(p.order)]
                 ctrl.set_roles(passive=self._passive(finger), active=finger)
@@ -227,10 +231,23 @@ class FingerGait:
             self._record_cloud(t, ctrl)
         return self._label()
 
+    def _all_held(self, ctrl) -> bool:
+        rows = self.hand.finger_indices(self.params.grasp_fingers)
+        return bool(np.all(ctrl.estimator.valid[rows]))
+
     def _s_x(self, t: float, ctrl: LocalManipulationController) -> None:
         p = self.params
         finger = self.finger
         dt = t - self.t_state
+        passive = self.hand.finger_indices(self._passive(finger))
+        if self.step in ("release", "move", "explore") and not np.all(
+            ctrl.estimator.valid[passive]
+        ):
+            # a holding finger lost its contact: end the turn, the active finger comes back
+            ctrl.set_tangent_velocity(finger, np.zeros(3))
+            ctrl.set_handoff(finger, 1.0)
+            self._enter(t, "S_X", "regrasp", finger, f"passive contact lost during {self.step}")
+            return
         if self.step == "release":
             ctrl.set_handoff(finger, min_jerk(dt / p.release_time))
             if dt >= p.release_time:
@@ -280,13 +297,35 @@ class FingerGait:
             elif dt >= p.regrasp_time + p.regrasp_timeout:
                 self._fail(t, ctrl, f"regrasp of {finger} found no contact")
 
-    def _range_margin(self, ctrl) -> float:
-        """Smallest distance of a grasp finger's commanded joint to its limit (fraction)."""
+    def _effective_manipulability(self, ctrl, finger: str) -> float:
+        """sqrt(det(J J^T)) of ``finger`` at its contact over the joints not at a limit.
+
+        A joint whose commanded value is within 1 % of its range of a limit can no longer move
+        one way; without it the finger may have lost a direction (0 when fewer than 3 remain).
+        """
         hand = self.hand
-        idx = np.concatenate([hand.finger_joint_indices(f) for f in self.params.grasp_fingers])
-        q, lo, hi = ctrl.q_cmd[idx], hand.lower[idx], hand.upper[idx]
-        rel = (q - lo) / (hi - lo)
-        return float(np.min(np.minimum(rel, 1.0 - rel)))
+        i = hand.finger_index(finger)
+        idx = hand.finger_joint_indices(finger)
+        rel = (ctrl.q_cmd[idx] - hand.lower[idx]) / (hand.upper[idx] - hand.lower[idx])
+        free = np.minimum(rel, 1.0 - rel) > 0.01
+        p = ctrl.estimator.p_world[i]
+        if free.sum() < 3 or not np.all(np.isfinite(p)):
+            return 0.0
+        J = ctrl.cfg.finger_jacobian(finger, p)[:, free]
+        return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+
+    def _range_left(self, ctrl):
+        """(finger, ratio) of the first grasp finger whose effective manipulability fell below
+        ``range_stop`` times its value at the start of the gait, else None."""
+        p = self.params
+        if p.range_stop <= 0:
+            return None
+        for finger in p.grasp_fingers:
+            m = self._effective_manipulability(ctrl, finger)
+            ref = self._m_ref.setdefault(finger, m)
+            if ref > 0 and m < p.range_stop * ref:
+                return finger, m / ref
+        return None
 
     def _check_stability(self, t: float, ctrl) -> None:
         holding = np.flatnonzero(ctrl.estimator.valid & (ctrl.roles == 1))
