@@ -24,7 +24,7 @@ from handctl.plant import Observation
 def min_jerk(s: float) -> float:
     """Minimum-jerk profile 0 -> 1 over s in [0, 1]."""
     s = min(max(s, 0.0), 1.0)
-    return s**3 * (10 - 15 * s + 6 * s**2)
+    return min(max(s**3 * (10 - 15 * s + 6 * s**2), 0.0), 1.0)  # exactly 0 and 1 at the ends
 
 
 def rotation_about(T_start: np.ndarray, axis_world: np.ndarray, angle: float) -> np.ndarray:

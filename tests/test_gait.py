@@ -1,0 +1,149 @@
+"""The finger gait's state machine (on a scripted plant) and one short gait cycle on MuJoCo."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from benchmarks.harness import PREGRASP_GAP
+from handctl.control import LocalManipulationController
+from handctl.episode import Episode
+from handctl.errors import ParameterError
+from handctl.exploration import ExplorationParams
+from handctl.gait import FingerGait, GaitParams
+from handctl.scenarios import retract
+from handctl.synthesis import synthesize_sphere_grasp
+
+# the scripted plant's object does not move, so the gait's rotation steps are tiny here: the
+# test is about the state machine, the MuJoCo test below about the rotation
+FAST = GaitParams(
+    step_angle=1e-4,
+    grasp_time=0.3,
+    stabilise_time=0.2,
+    hold_time=0.05,
+    release_time=0.1,
+    move_time=0.1,
+    explore_time=0.15,
+    regrasp_time=0.1,
+    regrasp_timeout=0.2,
+    exploration=ExplorationParams(max_cycles=20, min_cycles=5),
+)
+
+
+class ScriptedPlant:
+    """A geometric plant whose object stays where it is: contacts persist whatever the gait
+    does, so the test sees the state machine's own transitions (and scripted faults)."""
+
+    def __init__(self, plant):
+        self._plant = plant
+        self.released = False
+
+    def __getattr__(self, name):
+        return getattr(self._plant, name)
+
+    def release_object(self):
+        self.released = True  # the object stays frozen
+
+
+@pytest.fixture(scope="module")
+def mounted():
+    from sim.scene import mounted_hand
+
+    hand = mounted_hand("shadow")
+    return hand, synthesize_sphere_grasp(hand, 0.025)
+
+
+def scripted(mounted, faults=None):
+    from sim.geometric import GeometricPlant
+    from sim.sensing import SensingFaults, SensorNoise
+
+    hand, grasp = mounted
+    plant = GeometricPlant(
+        hand,
+        noise=SensorNoise.off(),
+        faults=faults or SensingFaults(),
+        T_world_object=grasp.T_world_object(),
+    )
+    q_pre = retract(hand, grasp.q, grasp.fingers, grasp.n_world_contact, PREGRASP_GAP)
+    plant.reset(q_pre, grasp.T_world_object(), seed=0)
+    plant = ScriptedPlant(plant)
+    ctrl = LocalManipulationController(hand, plant.control_dt, q_rest=grasp.q)
+    ctrl.reset(q_pre)
+    for finger, n in zip(grasp.fingers, grasp.n_world_contact, strict=True):
+        ctrl.set_approach(finger, n)
+    return hand, plant, ctrl
+
+
+def states(gait):
+    return [(e.state, e.step, e.finger) for e in gait.events]
+
+
+def test_gait_cycles_through_the_states_in_order(mounted):
+    hand, plant, ctrl = scripted(mounted)
+    gait = FingerGait(plant, hand, FAST)
+    Episode(plant, ctrl, gait).run(4.5)
+    seen = states(gait)
+    assert seen[:3] == [("grasp", "", None), ("stabilise", "", None), ("S_none", "", None)]
+    assert plant.released
+    turns = [f for s, step, f in seen if step == "release"]
+    assert turns[:5] == list(FAST.order) + [FAST.order[0]]
+    # each turn: release -> move -> explore -> regrasp -> S_none
+    for k, (_, step, f) in enumerate(seen[:-4]):
+        if step == "release":
+            assert [x[1] for x in seen[k : k + 4]] == ["release", "move", "explore", "regrasp"]
+            assert seen[k + 4][0] in ("S_none",)
+            assert {x[2] for x in seen[k : k + 4]} == {f}
+    moves = len([x for x in seen if x[1] == "move"])
+    assert gait.angle == pytest.approx(moves * FAST.step_angle, abs=FAST.step_angle)
+
+
+def test_roles_follow_the_state(mounted):
+    hand, plant, ctrl = scripted(mounted)
+    gait = FingerGait(plant, hand, FAST)
+    log = Episode(plant, ctrl, gait).run(2.0)
+    for phase, roles in zip(log["phase"], log["roles"], strict=True):
+        if phase.startswith("S_") and "/" in phase:
+            letter = phase[2]
+            finger = {v: k for k, v in FingerGait.LETTERS.items()}[letter]
+            assert roles[hand.finger_index(finger)] == 2  # active
+            passive = [hand.finger_index(f) for f in FAST.grasp_fingers if f != finger]
+            assert np.all(roles[passive] == 1)
+
+
+def test_regrasp_that_finds_no_contact_fails_the_gait(mounted):
+    from sim.sensing import Dropout, SensingFaults
+
+    # the ring finger (first in the order) reads nothing from its first regrasp on
+    faults = SensingFaults(dropouts=(Dropout("rf", 0.7, 60.0),))
+    hand, plant, ctrl = scripted(mounted, faults)
+    gait = FingerGait(plant, hand, FAST)
+    Episode(plant, ctrl, gait).run(3.0)
+    assert gait.state == "failed"
+    assert "rf" in gait.failure
+    # after the failure every grasp finger is set to hold
+    assert np.all(ctrl.roles[hand.finger_indices(FAST.grasp_fingers)] == 1)
+
+
+def test_gait_stops_at_the_goal_rotation(mounted):
+    hand, plant, ctrl = scripted(mounted)
+    gait = FingerGait(plant, hand, FAST)
+    gait.angle_goal = 2 * FAST.step_angle
+    Episode(plant, ctrl, gait).run(4.0)
+    assert gait.state == "done" and gait.regrasps == 2
+    assert gait.angle == pytest.approx(2 * FAST.step_angle)
+
+
+def test_gait_parameters_are_checked():
+    with pytest.raises(ParameterError, match="order"):
+        GaitParams(order=("lf",))
+    with pytest.raises(ParameterError, match="release_time"):
+        GaitParams(release_time=0.0)
+
+
+def test_one_gait_cycle_on_mujoco_rotates_without_a_drop():
+    from benchmarks.exp_demo import run_demo
+
+    s = run_demo(0, degrees=4 * np.rad2deg(GaitParams().step_angle))
+    assert not s["dropped"]
+    assert s["regrasps"] == 4
+    assert s["rotation_rad"] > 0.9 * 4 * GaitParams().step_angle
