@@ -183,23 +183,22 @@ def _finite_observation(obs: Observation, nq: int, nf: int) -> bool:
         ):
             return False
         contacts = np.where(c[:, None], obs.p_world_contact + obs.n_world_contact, 0.0)
-        total = q @ q + obs.dq @ obs.dq + obs.f_normal @ obs.f_normal + T.sum()
-        if not math.isfinite(total + contacts.sum() + float(obs.t)):
+        v = np.concatenate((q, obs.dq, obs.f_normal, contacts.ravel(), T.ravel()))
+        if not math.isfinite(v @ v + float(obs.t)):
             return False
-        R = T[:3, :3]
-        return bool(
-            np.abs(R @ R.T - _EYE4[:3, :3]).max() < 1e-3 and R[0] @ np.cross(R[1], R[2]) > 0
-        )
+        return check.is_rotation(T[:3, :3].tolist())
     except (TypeError, ValueError, AttributeError):
         return False
 
 
 _EYE4 = np.eye(4)
+_EYE3 = np.eye(3)
+_ZERO1 = np.zeros(1)
 
 
 def _rigid_inverse(T: np.ndarray) -> np.ndarray:
     """Inverse of a rigid transform (4, 4)."""
-    out = np.eye(4)
+    out = _EYE4.copy()
     R = T[:3, :3].T
     out[:3, :3] = R
     out[:3, 3] = -R @ T[:3, 3]
@@ -270,6 +269,9 @@ class LocalManipulationController:
         self.stats = {"rejected_observations": 0, "lost_contacts": 0, "plan_status": {}}
         self.last_record: CycleRecord | None = None
         self._tip_ids = [int(f) for f in hand.tip_frame_ids]
+        self._v_index = hand.finger_v_index
+        self._nv = hand.nv
+        self._eye_w = np.eye(hand.finger_v_index.shape[1])
         self.profile = False
         self.timing_ns: dict[str, list[int]] = {name: [] for name in PHASES}
 
@@ -364,14 +366,14 @@ class LocalManipulationController:
         if self.T_target is None:
             self.T_target = T_obj.copy()
         # contact Jacobians of every finger that holds or seeks: at the contact, else the pad
-        held_rows = np.flatnonzero(held)
+        held_rows = held.nonzero()[0]
         points = np.where(est.valid[held_rows, None], est.p_world[held_rows], centres[held_rows])
         J_held = cfg.contact_jacobians(points, held_rows)  # (k, 3, w)
         t2 = clock()
 
         # -- force plan over the passive contacts (the active finger gets zero) -----------------
         engaged = est.valid & held
-        passive = np.flatnonzero(engaged & (roles == PASSIVE))
+        passive = (engaged & (roles == PASSIVE)).nonzero()[0]
         into = -est.n_world  # unit, into the object (NaN where no contact)
         directions = into.copy()
         is_active = roles == ACTIVE
@@ -397,7 +399,7 @@ class LocalManipulationController:
 
         # -- effective contact displacement -------------------------------------------------
         dp = np.zeros((self.nf, 3))
-        if engaged.any():
+        if np.count_nonzero(engaged):
             # force PI (velocity form) along the planned direction; the error is taken on the
             # normal reading, which sees the planned force's normal component.
             cos = np.einsum("ij,ij->i", np.where(engaged[:, None], directions, 0.0), into)
@@ -410,7 +412,8 @@ class LocalManipulationController:
             JTu = np.einsum(
                 "kij,ki->kj", J_held, np.where(engaged[held_rows, None], directions[held_rows], 0.0)
             )
-            compliance = np.full(self.nf, p.contact_compliance)
+            compliance = np.empty(self.nf)
+            compliance.fill(p.contact_compliance)
             compliance[held_rows] += np.einsum("kj,kj->k", JTu, JTu) / p.servo_stiffness
             d_push = compliance * (
                 p.kp_force * (err - self.force_error_prev) + p.ki_force * self.dt * err
@@ -431,7 +434,7 @@ class LocalManipulationController:
             p_now = np.where(engaged[:, None], est.p_world, 0.0)
             dp_pos = p_now @ A[:3, :3].T + A[:3, 3]
             # the active finger: the exploration velocity, no object-following
-            dp_pos[is_active] = self.tangent_velocity[is_active] * self.dt
+            dp_pos = np.where(is_active[:, None], self.tangent_velocity * self.dt, dp_pos)
             # hybrid: position feedback acts only in the plane orthogonal to the force direction
             u = np.where(engaged[:, None], directions, 0.0)
             dp_pos -= u * np.einsum("ij,ij->i", dp_pos, u)[:, None]
@@ -443,7 +446,7 @@ class LocalManipulationController:
             self.force_error_prev = np.zeros(self.nf)
         # lost or not yet made contacts of engaged roles: approach along the last normal
         seeking = held & ~est.valid
-        if seeking.any():
+        if np.count_nonzero(seeking):
             dp[seeking] = -est.n_last[seeking] * (p.approach_speed * self.dt)
         step = np.sqrt(np.einsum("ij,ij->i", dp, dp))
         scale = np.minimum(1.0, p.max_contact_step / np.maximum(step, 1e-15))
@@ -483,25 +486,26 @@ class LocalManipulationController:
 
     def _blend_handoff(self, passive, est, f_desired, directions) -> None:
         i, w = self.handoff
-        rows = np.append(passive, i)
+        rows = np.concatenate((passive, [i]))
         hold = self._handoff_planner.plan(est.p_world[rows], self.f_ext, check=False)
         f_desired[passive] = (1.0 - w) * hold.magnitudes[:-1] + w * f_desired[passive]
         f_desired[i] = (1.0 - w) * hold.magnitudes[-1] + w * self.active_force
         if self.params.force_direction == "centroid":
             d = (1.0 - w) * hold.directions + w * directions[rows]
-            directions[rows] = d / np.linalg.norm(d, axis=1)[:, None]
+            # = np.linalg.norm(d, axis=1), without its wrapper
+            directions[rows] = d / np.sqrt(np.add.reduce(d * d, axis=1))[:, None]
 
     def _pose_error(self, T_obj: np.ndarray) -> np.ndarray:
         """``O' O^-1`` clipped to ``max_pose_error``: the rigid motion eq. (1) asks for."""
         M = self.T_target @ _rigid_inverse(T_obj)
         max_t, max_r = self.params.max_pose_error
-        if (np.trace(M[:3, :3]) - 1.0) * 0.5 < np.cos(max_r):
+        if (M[0, 0] + M[1, 1] + M[2, 2] - 1.0) * 0.5 < np.cos(max_r):
             w = pin.log3(M[:3, :3])
             M[:3, :3] = pin.exp3(w * (max_r / np.linalg.norm(w)))
         # the translation part of M moves the origin; clip the object's centre displacement
         c = T_obj[:3, 3]
         shift = M[:3, :3] @ c + M[:3, 3] - c
-        n = np.linalg.norm(shift)
+        n = math.sqrt(shift @ shift)  # = np.linalg.norm(shift), without its wrapper
         if n > max_t:
             M[:3, 3] -= shift * (1 - max_t / n)
         return M
@@ -513,15 +517,15 @@ class LocalManipulationController:
         """
         p = self.params
         JT = J.transpose(0, 2, 1)
-        A = J @ JT + (p.ik_damping**2) * np.eye(3)
-        idx = self.hand.finger_v_index[rows]  # (k, w), padded with nv
-        nv = self.hand.nv
-        q_ext = np.append(self.q_cmd, 0.0)
-        rest_ext = np.append(self.q_rest, 0.0)
+        A = J @ JT + (p.ik_damping**2) * _EYE3
+        idx = self._v_index[rows]  # (k, w), padded with nv
+        nv = self._nv
+        q_ext = np.concatenate((self.q_cmd, _ZERO1))
+        rest_ext = np.concatenate((self.q_rest, _ZERO1))
         pinv = JT @ batched_inv(A)  # (k, w, 3): damped pseudo-inverse
         dq = (pinv @ dp[:, :, None])[..., 0]  # (k, w)
         # posture in the null space of each finger's contact Jacobian
-        N = np.eye(idx.shape[1]) - pinv @ J
+        N = self._eye_w - pinv @ J
         dq_posture = p.posture_gain * self.dt * (rest_ext[idx] - q_ext[idx])
         dq += (N @ dq_posture[:, :, None])[..., 0]
         dq = np.minimum(np.maximum(dq, -p.max_joint_step), p.max_joint_step)

@@ -163,9 +163,9 @@ def check_command(command: Command, nq: int, lower: np.ndarray, upper: np.ndarra
         ) from exc
     if q.shape != (nq,):
         raise PlantError(f"command q_target must have shape ({nq},), got {q.shape}")
-    if not np.all(np.isfinite(q)):
+    if not np.isfinite(q).all():
         raise PlantError(
             f"command q_target is not finite at indices {np.flatnonzero(~np.isfinite(q))}"
         )
-    clamped = np.clip(q, lower, upper)
+    clamped = np.minimum(np.maximum(q, lower), upper)
     return clamped, int(np.count_nonzero(clamped != q))
