@@ -134,7 +134,7 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
     return hand, grasp, plant, ctrl
 
 
-MOUNTS = ("palm-down", "fingers-down")
+MOUNTS = ("palm-down", "fingers-down", "palm-up")
 
 
 def hand_mount(name: str) -> np.ndarray:
@@ -144,11 +144,15 @@ def hand_mount(name: str) -> np.ndarray:
     T = default_mount("shadow")
     if name == "palm-down":
         return T
-    if name == "fingers-down":
-        R_y = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # +90 deg about y
+    turns = {
+        "fingers-down": np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]),  # y +90°
+        "palm-up": np.diag([1.0, -1.0, -1.0]),  # 180° about x, the fingers' direction
+    }
+    if name in turns:
+        R = turns[name]
         out = np.eye(4)
-        out[:3, :3] = R_y @ T[:3, :3]
-        out[:3, 3] = R_y @ T[:3, 3]
+        out[:3, :3] = R @ T[:3, :3]
+        out[:3, 3] = R @ T[:3, 3]
         return out
     raise ExperimentError(f"unknown mount {name!r}; valid: {', '.join(MOUNTS)}")
 

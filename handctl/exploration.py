@@ -183,14 +183,23 @@ class HierarchicalObjective(Objective):
         of the stability at the exploration's start (the paper gives no value).
     limit_exponent: weight of the joint-range penalty on the manipulability
         (:func:`joint_limit_factor`; 0, the default, is the paper's objective).
+    primary: an objective to follow instead of the manipulability while the grasp is stable
+        (e.g. :class:`HomeObjective`).
     """
 
     name = "hierarchical"
 
-    def __init__(self, threshold: float, relative: bool = False, limit_exponent: float = 0.0):
+    def __init__(
+        self,
+        threshold: float,
+        relative: bool = False,
+        limit_exponent: float = 0.0,
+        primary: Objective | None = None,
+    ):
         self.threshold = float(threshold)
         self.relative = relative
         self.limit_exponent = float(limit_exponent)
+        self.primary = primary
         self._ref: float | None = None
 
     def reset(self):
@@ -202,9 +211,35 @@ class HierarchicalObjective(Objective):
             self._ref = s
         level = self.threshold * self._ref if self.relative else self.threshold
         if s >= level:
+            if self.primary is not None:
+                return self.primary.value(state)
             m = manipulability_value(state) * joint_limit_factor(state, self.limit_exponent)
             return m, "manipulability"
         return s, "stability"
+
+
+class HomeObjective(Objective):
+    """Closeness of the active finger's contact to a home point fixed in the hand (beyond the
+    paper): ``exp(-|c - c_home|² / (2 s²))``.
+
+    The paper's earlier work regrasped rotating objects at precomputed contact points; a home
+    point per finger (where it touched in the initial grasp, in the world frame of the fixed
+    hand) is that idea without an object model: the explored surface point nearest to it gives
+    the finger back its initial posture, so the finger gait does not walk the joints into their
+    limits. The gradient is still estimated online from the measured values, like any objective.
+
+    home_world: home point per finger (nf, 3) [m]. spread: s [m].
+    """
+
+    name = "home"
+
+    def __init__(self, home_world: np.ndarray, spread: float = 0.01):
+        self.home = np.asarray(home_world, dtype=float)
+        self.spread = check.number("HomeObjective", "spread", spread, strict=True)
+
+    def value(self, state):
+        d = state.p_world_contact[state.active] - self.home[state.active]
+        return float(np.exp(-(d @ d) / (2 * self.spread**2))), "home"
 
 
 class SuperpositionObjective(Objective):

@@ -34,6 +34,7 @@ from handctl.exploration import (
     ExplorationParams,
     ExplorationState,
     HierarchicalObjective,
+    HomeObjective,
     SurfaceExplorer,
     stability_value,
 )
@@ -63,6 +64,9 @@ class GaitParams:
         of the grasp that holds in S_R, measured at the start of the gait [-].
     limit_exponent: joint-range penalty on the manipulability objective (beyond the paper, which
         uses 0; :func:`handctl.exploration.joint_limit_factor`).
+    objective: what the exploring finger climbs while the next grasp is stable enough:
+        ``"manipulability"`` (the paper) or ``"home"`` (its contact point of the initial grasp,
+        :class:`handctl.exploration.HomeObjective`; beyond the paper).
     estimator: gradient estimator of the exploration (``"algorithm1"`` or ``"lsq"``).
     range_stop: the gait ends (``done``, holding the object) when, in S_none, a grasp finger's
         manipulability over its joints that are not at a limit falls below this fraction of its
@@ -87,6 +91,7 @@ class GaitParams:
     explore_time: float = 2.0
     stability_threshold: float = 0.5
     limit_exponent: float = 0.25
+    objective: str = "manipulability"
     estimator: str = "algorithm1"
     range_stop: float = 0.0
     exploration: ExplorationParams = field(
@@ -94,6 +99,10 @@ class GaitParams:
     )
 
     def __post_init__(self):
+        if self.objective not in ("manipulability", "home"):
+            raise ParameterError(
+                f"gait objective must be 'manipulability' or 'home', got {self.objective!r}"
+            )
         if not self.order or any(f not in self.grasp_fingers for f in self.order):
             raise ParameterError(
                 f"gait order {self.order} must name fingers of the grasp {self.grasp_fingers}"
@@ -145,7 +154,10 @@ class FingerGait:
         self.regrasps = 0
         self.failure: str | None = None
         self.angle_goal: float | None = None  # stop in S_none once this rotation is reached
-        self._m_ref: dict[str, float] = {}  # effective manipulability at the gait's start
+        self._m_ref: dict[str, float] = {}
+        self.home: np.ndarray | None = (
+            None  # contact points at the gait's start (world)  # effective manipulability at the gait's start
+        )
 
     # -- helpers ----------------------------------------------------------------------------
 
@@ -204,6 +216,7 @@ class FingerGait:
         elif self.state == "stabilise":
             if t - self.t_state >= p.stabilise_time:
                 self.T_ref = ctrl.T_object.copy()
+                self.home = ctrl.estimator.p_world.copy()
                 ctrl.set_target(self.T_ref)
                 first = self.hand.finger_indices(self._passive(p.order[0]))
                 est = ctrl.estimator
@@ -260,8 +273,12 @@ class FingerGait:
             ctrl.set_target(self._target(self.angle))
             if dt >= p.move_time:
                 nxt = p.order[(self.k + 1) % len(p.order)]
+                primary = HomeObjective(self.home) if p.objective == "home" else None
                 objective = HierarchicalObjective(
-                    self.s_threshold or 0.0, relative=False, limit_exponent=p.limit_exponent
+                    self.s_threshold or 0.0,
+                    relative=False,
+                    limit_exponent=p.limit_exponent,
+                    primary=primary,
                 )
                 self.explorer = SurfaceExplorer(objective, p.exploration, p.estimator, self.rng)
                 self._next_active = nxt
