@@ -154,10 +154,8 @@ class FingerGait:
         self.regrasps = 0
         self.failure: str | None = None
         self.angle_goal: float | None = None  # stop in S_none once this rotation is reached
-        self._m_ref: dict[str, float] = {}
-        self.home: np.ndarray | None = (
-            None  # contact points at the gait's start (world)  # effective manipulability at the gait's start
-        )
+        self._m_ref: dict[str, float] = {}  # effective manipulability at the gait's start
+        self.home: np.ndarray | None = None  # contact points at the gait's start (world)
 
     # -- helpers ----------------------------------------------------------------------------
 
