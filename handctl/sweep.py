@@ -485,7 +485,7 @@ def _run_joblib(trial, todo, n_jobs) -> Iterator[dict]:
         from joblib import Parallel, delayed
     except ImportError as exc:  # pragma: no cover - joblib is a dependency of the sweep extra
         raise ExperimentError(
-            "backend 'joblib' needs joblib (pip install 'handctl[sweep]'); or use backend='serial'"
+            "backend 'joblib' needs joblib (pip install joblib); or use backend='serial'"
         ) from exc
     parallel = Parallel(n_jobs=n_jobs, return_as="generator_unordered", batch_size=1)
     try:
