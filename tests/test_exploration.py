@@ -163,3 +163,19 @@ def test_bad_parameters_are_rejected():
         ExplorationParams(smoothing=1.5)
     with pytest.raises(ParameterError, match="estimator"):
         SurfaceExplorer(KnownObjective(0.01), estimator="magic")
+
+
+def test_short_exploration_on_mujoco_climbs_the_manipulability():
+    """The ring finger explores the real (simulated) sphere under the paper's noise."""
+    from benchmarks.exp_fig6 import explore_run
+    from handctl.exploration import ManipulabilityObjective
+
+    log, schedule, episode, explorer = explore_run(0, ManipulabilityObjective())
+    assert episode.dropped_at is None
+    phi = np.array([v for v, _ in explorer.history])
+    assert explorer.cycles >= 300
+    assert phi[-20:].mean() > 1.05 * phi[:20].mean()
+    # a contact lost while sliding is counted, not hidden; the finger re-approached it
+    lost = episode.controller.stats["lost_contacts"]
+    active = schedule.active
+    assert lost == 0 or log["valid"][-1][active]
