@@ -10,7 +10,9 @@ never the plant's truth.
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass
+from itertools import accumulate
 
 import numpy as np
 import pinocchio as pin
@@ -94,13 +96,20 @@ class Fig5Schedule:
         self.phase: str | None = None
         self.T_hold: np.ndarray | None = None
         self.T_rotate_start: np.ndarray | None = None
+        self._edges: list[float] = []
+        self._edges_of: Fig5Params | None = None  # the params the edges were computed from
 
     def phase_at(self, t: float) -> str:
         p = self.params
-        edges = np.cumsum(
-            [p.grasp_time, p.stabilise_time, p.relax_time, p.rotate_time, p.hold_time]
-        )
-        k = int(np.searchsorted(edges, t, side="right"))
+        if self._edges_of is not p:
+            # the phases' end times, summed in order (what np.cumsum gives), once per params
+            self._edges = list(
+                accumulate(
+                    (p.grasp_time, p.stabilise_time, p.relax_time, p.rotate_time, p.hold_time)
+                )
+            )
+            self._edges_of = p
+        k = bisect_right(self._edges, t)  # = np.searchsorted(edges, t, side="right")
         return self.PHASES[min(k, len(self.PHASES) - 1)]
 
     def target_at(self, t: float) -> np.ndarray:
