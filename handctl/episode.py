@@ -23,6 +23,10 @@ from handctl.control import LocalManipulationController
 from handctl.errors import ExperimentError
 from handctl.plant import Observation, Plant
 
+#: Immutable scalars a column keeps as they are (``np.array`` of a list of them equals that of
+#: their 0-d copies: same values, same dtype).
+_SCALARS = frozenset((float, int, bool, str, np.float64, np.int64, np.bool_))
+
 
 class CycleLog:
     """Per-cycle records, column-wise: ``log.add(name=value, ...)`` each cycle, then arrays()."""
@@ -31,8 +35,15 @@ class CycleLog:
         self._columns: dict[str, list] = {}
 
     def add(self, **values) -> None:
+        columns = self._columns
         for key, value in values.items():
-            self._columns.setdefault(key, []).append(np.array(value, copy=True))
+            column = columns.get(key)
+            if column is None:
+                column = columns[key] = []
+            if type(value) in _SCALARS:
+                column.append(value)  # immutable: np.array() of the column gives the same array
+            else:
+                column.append(np.array(value, copy=True))
 
     def __len__(self) -> int:
         return max((len(v) for v in self._columns.values()), default=0)
