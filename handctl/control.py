@@ -398,27 +398,48 @@ class LocalManipulationController:
         t3 = clock()
 
         # -- effective contact displacement -------------------------------------------------
-        dp = np.zeros((self.nf, 3))
-        if np.count_nonzero(engaged):
+        # One pass per finger in floats; the matrix products (the rigid maps of the contact
+        # points, the Jacobian contractions) stay in numpy, and each 3-term dot is summed in the
+        # order numpy's einsum takes it, (x0 + x2) + x1, so the results are the same bits as the
+        # vectorised form's.
+        nf = self.nf
+        eng = engaged.tolist()
+        zero3 = (0.0, 0.0, 0.0)
+        dp_rows = [zero3] * nf
+        if any(eng):
             # force PI (velocity form) along the planned direction; the error is taken on the
             # normal reading, which sees the planned force's normal component.
-            cos = np.einsum("ij,ij->i", np.where(engaged[:, None], directions, 0.0), into)
-            f_expected = f_desired * np.minimum(np.maximum(cos, 0.2), 1.0)
-            self.f_normal_setpoint = np.where(engaged, f_expected, 0.0)
-            err = np.where(engaged, f_expected - est.force, 0.0)
+            dirs = directions.tolist()
+            into_l = into.tolist()
+            f_des = f_desired.tolist()
+            force = est.force.tolist()
+            err_prev = self.force_error_prev.tolist()
+            setpoint = [0.0] * nf
+            err = [0.0] * nf
+            u = [zero3] * nf  # the force direction of each engaged finger, else 0
+            for i in range(nf):
+                if eng[i]:
+                    d0, d1, d2 = di = dirs[i]
+                    n0, n1, n2 = into_l[i]
+                    cos = (d0 * n0 + d2 * n2) + d1 * n1
+                    cos = 0.2 if cos < 0.2 else cos  # = np.minimum(np.maximum(cos, 0.2), 1.0)
+                    cos = 1.0 if cos > 1.0 else cos
+                    f_expected = f_des[i] * cos
+                    setpoint[i] = f_expected
+                    err[i] = f_expected - force[i]
+                    u[i] = di
+            self.f_normal_setpoint = np.array(setpoint)
             # gains per finger scaled by the finger's compliance along its force direction
             # (servo stiffness seen through the Jacobian, plus the contact's), so every finger's
             # force loop has the same bandwidth whatever its lever arms
-            JTu = np.einsum(
-                "kij,ki->kj", J_held, np.where(engaged[held_rows, None], directions[held_rows], 0.0)
-            )
-            compliance = np.empty(self.nf)
+            u_arr = np.array(u)
+            JTu = np.einsum("kij,ki->kj", J_held, u_arr[held_rows])
+            compliance = np.empty(nf)
             compliance.fill(p.contact_compliance)
             compliance[held_rows] += np.einsum("kj,kj->k", JTu, JTu) / p.servo_stiffness
-            d_push = compliance * (
-                p.kp_force * (err - self.force_error_prev) + p.ki_force * self.dt * err
-            )
-            self.force_error_prev = err
+            compliance = compliance.tolist()
+            kp_f, ki_dt = p.kp_force, p.ki_force * self.dt
+            self.force_error_prev = np.array(err)
             # position part, one affine map of the contact points (all terms are rigid motions):
             #   eq. (1) closed on the tracked pose with P gain:   kp dt (O' O^-1 - I) p
             #   damping on the velocity error:                    -kd (V - F) p
@@ -432,25 +453,57 @@ class LocalManipulationController:
                     V = T_obj @ _rigid_inverse(self._T_obj_prev)
                     A -= p.kd_position * (V - F)
             p_now = np.where(engaged[:, None], est.p_world, 0.0)
-            dp_pos = p_now @ A[:3, :3].T + A[:3, 3]
-            # the active finger: the exploration velocity, no object-following
-            dp_pos = np.where(is_active[:, None], self.tangent_velocity * self.dt, dp_pos)
-            # hybrid: position feedback acts only in the plane orthogonal to the force direction
-            u = np.where(engaged[:, None], directions, 0.0)
-            dp_pos -= u * np.einsum("ij,ij->i", dp_pos, u)[:, None]
-            if F is not None and p.feedforward:
-                dp_ff = p_now @ (F[:3, :3] - _EYE4[:3, :3]).T + F[:3, 3]
-                dp_pos += np.where(is_active[:, None], 0.0, dp_ff)
-            dp = np.where(engaged[:, None], dp_pos + u * d_push[:, None], 0.0)
+            dp_pos_rows = (p_now @ A[:3, :3].T + A[:3, 3]).tolist()
+            ff = F is not None and p.feedforward
+            if ff:
+                dp_ff_rows = (p_now @ (F[:3, :3] - _EYE4[:3, :3]).T + F[:3, 3]).tolist()
+            active = is_active.tolist()
+            if any(active):
+                velocity = self.tangent_velocity.tolist()
+            dt = self.dt
+            for i in range(nf):
+                if not eng[i]:
+                    continue
+                # the active finger: the exploration velocity, no object-following
+                if active[i]:
+                    v0, v1, v2 = velocity[i]
+                    x0, x1, x2 = v0 * dt, v1 * dt, v2 * dt
+                else:
+                    x0, x1, x2 = dp_pos_rows[i]
+                # hybrid: position feedback acts only in the plane orthogonal to the force
+                # direction
+                u0, u1, u2 = u[i]
+                s = (x0 * u0 + x2 * u2) + x1 * u1
+                x0, x1, x2 = x0 - u0 * s, x1 - u1 * s, x2 - u2 * s
+                if ff:
+                    if active[i]:
+                        x0, x1, x2 = x0 + 0.0, x1 + 0.0, x2 + 0.0
+                    else:
+                        f0, f1, f2 = dp_ff_rows[i]
+                        x0, x1, x2 = x0 + f0, x1 + f1, x2 + f2
+                e = err[i]
+                push = compliance[i] * (kp_f * (e - err_prev[i]) + ki_dt * e)
+                dp_rows[i] = (x0 + u0 * push, x1 + u1 * push, x2 + u2 * push)
         else:
-            self.force_error_prev = np.zeros(self.nf)
+            self.force_error_prev = np.zeros(nf)
         # lost or not yet made contacts of engaged roles: approach along the last normal
-        seeking = held & ~est.valid
-        if np.count_nonzero(seeking):
-            dp[seeking] = -est.n_last[seeking] * (p.approach_speed * self.dt)
-        step = np.sqrt(np.einsum("ij,ij->i", dp, dp))
-        scale = np.minimum(1.0, p.max_contact_step / np.maximum(step, 1e-15))
-        dp *= scale[:, None]
+        seeking = (held & ~est.valid).tolist()
+        if any(seeking):
+            n_last = est.n_last.tolist()
+            c = p.approach_speed * self.dt
+            for i in range(nf):
+                if seeking[i]:
+                    n0, n1, n2 = n_last[i]
+                    dp_rows[i] = (-n0 * c, -n1 * c, -n2 * c)
+        max_step = p.max_contact_step
+        for i in range(nf):
+            x0, x1, x2 = dp_rows[i]
+            step = math.sqrt((x0 * x0 + x2 * x2) + x1 * x1)
+            step = 1e-15 if step < 1e-15 else step  # NaN stays NaN, as with np.maximum
+            scale = max_step / step
+            scale = 1.0 if scale > 1.0 else scale
+            dp_rows[i] = (x0 * scale, x1 * scale, x2 * scale)
+        dp = np.array(dp_rows)
         self.T_target_prev = self.T_target.copy()
         t4 = clock()
 
