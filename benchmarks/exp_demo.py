@@ -99,8 +99,9 @@ class _Hooks:
         if progress:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=round(duration, 1), unit="s sim", desc="demo", leave=True)
-        self.last = 0.0
+            # in tenths of a simulated second: integer counts, no float noise in the bar
+            self.bar = tqdm(total=int(round(duration * 10)), unit="ds sim", desc="demo")
+        self.last = 0
         self.frames = []
         self.renderer = None
         if video:
@@ -124,9 +125,11 @@ class _Hooks:
 
     def on_cycle(self, t):
         self._k += 1
-        if self.bar is not None and t - self.last >= 0.1:
-            self.bar.update(round(t - self.last, 1))
-            self.last = t
+        if self.bar is not None:
+            tenths = int(t * 10)
+            if tenths > self.last:
+                self.bar.update(tenths - self.last)
+                self.last = tenths
         if self.renderer is not None and self._k % 20 == 0:
             self.renderer.update_scene(self.plant.data)
             self.frames.append(self.renderer.render().copy())
