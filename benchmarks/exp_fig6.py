@@ -13,6 +13,7 @@ start and end values.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -39,14 +40,19 @@ from handctl.scenarios import ExploreParams, ExploreSchedule
 GAINS = {"algorithm1": 0.02, "lsq": 0.05}
 
 
-def explore_run(seed, objective, estimator="algorithm1", setup=None, params=None, gain=None):
+def explore_run(
+    seed, objective, estimator="algorithm1", setup=None, params=None, gain=None, max_cycles=None
+):
     """One exploration from the Fig. 5 start; returns (log, schedule, episode, explorer)."""
     setup = setup or Setup()
     params = params or ExploreParams()
+    n_max = max_cycles or ExplorationParams().max_cycles
+    # the phase lasts long enough for N_max cycles at 5 ms
+    params = dataclasses.replace(params, explore_time=max(params.explore_time, n_max * 0.005 + 0.5))
     # the start (grasp) is the same for every seed; the seed draws the sensor noise and the
     # random initial gradient, identically for every estimator and objective
     hand, _, plant, ctrl = build(setup, seed)
-    eparams = ExplorationParams(gain=GAINS[estimator] if gain is None else gain)
+    eparams = ExplorationParams(gain=GAINS[estimator] if gain is None else gain, max_cycles=n_max)
     explorer = SurfaceExplorer(objective, eparams, estimator, np.random.default_rng(seed))
     schedule = ExploreSchedule(plant, hand, explorer, params)
     episode = Episode(plant, ctrl, schedule)

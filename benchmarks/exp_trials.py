@@ -22,14 +22,16 @@ import numpy as np
 
 from benchmarks.exp_fig6 import GAINS, explore_run
 from handctl.episode import run_folder, write_summary
-from handctl.exploration import ManipulabilityObjective
+from handctl.exploration import ExplorationParams, ManipulabilityObjective
 
 ESTIMATORS = ("algorithm1", "lsq")
 
 
-def trial(seed: int, estimator: str) -> dict:
+def trial(seed: int, estimator: str, max_cycles: int | None = None) -> dict:
     """One exploration trial; the figures of one row of the study."""
-    log, schedule, episode, explorer = explore_run(seed, ManipulabilityObjective(), estimator)
+    log, schedule, episode, explorer = explore_run(
+        seed, ManipulabilityObjective(), estimator, max_cycles=max_cycles
+    )
     phi = np.array([v for v, _ in explorer.history])
     rel = phi / phi[0]
     smooth = np.convolve(rel, np.ones(10) / 10, mode="valid")
@@ -83,9 +85,10 @@ def run(argv: list[str] | None = None) -> dict:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="runs/trials")
     parser.add_argument("--jobs", type=int, default=2, help="parallel processes")
+    parser.add_argument("--max-cycles", type=int, default=None, help="N_max of Algorithm 1")
     args = parser.parse_args(argv)
     wall0 = time.perf_counter()
-    jobs = [(args.seed + k, e) for e in ESTIMATORS for k in range(args.n)]
+    jobs = [(args.seed + k, e, args.max_cycles) for e in ESTIMATORS for k in range(args.n)]
     if args.jobs > 1:
         from joblib import Parallel, delayed
 
@@ -101,6 +104,7 @@ def run(argv: list[str] | None = None) -> dict:
         "n": args.n,
         "seed": args.seed,
         "objective": "manipulability of the ring finger",
+        "max_cycles": args.max_cycles or ExplorationParams().max_cycles,
         "estimators": estimators,
         "ratio_cycles_to_95_lsq_over_algorithm1": ratio,
         "wall_time_s": time.perf_counter() - wall0,
