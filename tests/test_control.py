@@ -1,4 +1,4 @@
-"""The local manipulation controller: control law on the geometric plant, faults, a short MuJoCo run.
+"""The local manipulation controller: the control law on the geometric plant, faults, MuJoCo.
 
 The geometric plant has no friction and no dynamics, so it tests the laws themselves (force
 regulation, contact seeking, fault handling); the MuJoCo test asserts the paper's figures on a
