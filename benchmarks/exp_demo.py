@@ -77,7 +77,6 @@ def run_demo(
 
 
 def _run_until_done(episode, gait, duration, hooks):
-    dt = episode.plant.control_dt
     chunk = 0.5
     t = 0.0
     while t < duration:
@@ -86,7 +85,6 @@ def _run_until_done(episode, gait, duration, hooks):
         if episode.dropped_at is not None or gait.state in ("done", "failed"):
             episode.run(0.3)  # a short hold after the end, to show it stays held
             break
-    _ = dt
     return episode.log
 
 

@@ -111,6 +111,12 @@ class ExplorationState:
     active: int
     next_passive: np.ndarray
 
+    @classmethod
+    def of_controller(cls, ctrl, active: int, next_passive: np.ndarray) -> ExplorationState:
+        """The state from a LocalManipulationController's configuration and contact estimates."""
+        est = ctrl.estimator
+        return cls(ctrl.cfg, est.p_world, est.n_world, est.valid, active, next_passive)
+
 
 def manipulability_value(state: ExplorationState) -> float:
     """Eq. (3): ``sqrt(det(J_i J_i^T))`` of the active finger at its contact [m^3/rad^... ]."""

@@ -175,11 +175,8 @@ class FingerGait:
         return rotation_about(self.T_ref, self.axis_world, angle)
 
     def _state_for(self, ctrl, active: str, next_active: str) -> ExplorationState:
-        est = ctrl.estimator
         nxt = self.hand.finger_indices(self._passive(next_active))
-        return ExplorationState(
-            ctrl.cfg, est.p_world, est.n_world, est.valid, self.hand.finger_index(active), nxt
-        )
+        return ExplorationState.of_controller(ctrl, self.hand.finger_index(active), nxt)
 
     def _record_cloud(self, t, ctrl) -> None:
         T = ctrl.T_object

@@ -250,15 +250,7 @@ class ExploreSchedule:
     def state(self, ctrl: LocalManipulationController):
         from handctl.exploration import ExplorationState
 
-        est = ctrl.estimator
-        return ExplorationState(
-            cfg=ctrl.cfg,
-            p_world_contact=est.p_world,
-            n_world_contact=est.n_world,
-            valid=est.valid,
-            active=self.active,
-            next_passive=self.next_passive,
-        )
+        return ExplorationState.of_controller(ctrl, self.active, self.next_passive)
 
     def __call__(self, t: float, obs: Observation, ctrl: LocalManipulationController) -> str:
         p = self.params
