@@ -23,6 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from benchmarks.harness import MOUNTS, OBJECTS, Setup, build
+from handctl.control import ControlParams
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.errors import ExperimentError
 from handctl.gait import FingerGait, GaitParams
@@ -30,13 +31,26 @@ from handctl.grasp import _grasp_matrix_unchecked, stability
 from handctl.scenarios import pose_errors
 from handctl.shape import fit_quadric, fit_sphere
 
-#: per step of the gait: release + move + explore (at most) + regrasp + hold [s]
-STEP_TIME = (
-    GaitParams().release_time
-    + GaitParams().move_time
-    + GaitParams().explore_time
-    + (GaitParams().regrasp_time + GaitParams().hold_time)
-)
+#: the demo's mount: the hand hangs fingers down, so F, M and R can carry the object while the
+#: thumb explores (palm down, no grasp of F, M and R within their reach holds a 5 cm sphere:
+#: :func:`handctl.prediction.hold_margin` of the synthesised grasp; README "Finger gait")
+DEMO_MOUNT = "fingers-down"
+
+
+def demo_setup(**changes) -> Setup:
+    """The demo's Setup: :data:`DEMO_MOUNT`, and the passive fingers' forces along the estimated
+    contact normals (on the sphere they meet at its centre, where gravity acts; the paper's
+    directions towards the contacts' centroid push F, M and R, all on one side while the thumb
+    explores, along the surface: measured in README "Finger gait")."""
+    changes.setdefault("mount", DEMO_MOUNT)
+    changes.setdefault("control", ControlParams(force_direction="normal"))
+    return Setup(**changes)
+
+
+def step_time(gp: GaitParams) -> float:
+    """Longest time of one state S_X plus the hold in S_none [s]."""
+    work = max(gp.move_time, gp.explore_time) if gp.overlap else gp.move_time + gp.explore_time
+    return gp.release_time + work + gp.regrasp_time + gp.hold_time
 
 
 def run_demo(
@@ -49,14 +63,15 @@ def run_demo(
     video: str | None = None,
     viewer: bool = False,
 ) -> dict:
-    setup = setup or Setup()
+    setup = setup or demo_setup()
     gp = gait_params or GaitParams()
     wall0 = time.perf_counter()
     hand, grasp, plant, ctrl = build(setup, seed)
     gait = FingerGait(plant, hand, gp, np.random.default_rng(seed))
     gait.angle_goal = np.deg2rad(degrees) * np.sign(gp.step_angle)
     steps = int(np.ceil(abs(np.deg2rad(degrees) / gp.step_angle)))
-    duration = gp.grasp_time + gp.stabilise_time + steps * STEP_TIME + 2.0
+    # a guard's skip costs a state without a step: allow half as many states again
+    duration = gp.grasp_time + gp.stabilise_time + 1.5 * steps * step_time(gp) + 2.0
     episode = Episode(plant, ctrl, gait)
     hooks = _Hooks(plant, duration, progress, video, viewer)
     log = _run_until_done(episode, gait, duration, hooks)
@@ -82,7 +97,7 @@ def _run_until_done(episode, gait, duration, hooks):
     while t < duration:
         episode.run(min(chunk, duration - t), progress=hooks.on_cycle)
         t += chunk
-        if episode.dropped_at is not None or gait.state in ("done", "failed"):
+        if episode.dropped_at is not None or gait.state in ("done", "failed", "stopped"):
             episode.run(0.3)  # a short hold after the end, to show it stays held
             break
     return episode.log
@@ -214,7 +229,14 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         "orientation_error_max_rad": float(np.nanmax(dr)),
         "contacts_lost": int(episode.controller.stats["lost_contacts"]),
         "other_link_contacts_max": int(np.max(log["other_contacts"])),
+        "drop_detected_at_s": gait.drop_detected_at,
+        "contact_pauses": gait.contact_pauses,
+        "explorations_per_finger": {
+            f: sum(1 for e in gait.explorations if e["finger"] == f) for f in gait.params.order
+        },
         "explorations": gait.explorations,
+        "joint_margins_per_regrasp": gait.margins,
+        "decisions": gait.decisions,
         "events": [e.__dict__ for e in gait.events],
         "shape_fit": shape,
         "sim_time_s": episode.sim_time_s,
@@ -335,6 +357,35 @@ def plot_demo(log, gait, summary, folder) -> None:
     fig.tight_layout()
     fig.savefig(folder / "fig7c_rotation.png", dpi=110)
     plt.close(fig)
+    plot_margins(gait, summary, folder / "fig7d_margins.png")
+
+
+def plot_margins(gait, summary, path) -> None:
+    """Each finger's joint margin at every regrasp over the run (a steady gait stays level)."""
+    import matplotlib.pyplot as plt
+
+    from benchmarks.plots import FINGER_LABELS
+
+    rows = gait.margins
+    if not rows:
+        return
+    fig, ax = plt.subplots(figsize=(8, 3))
+    t = np.array([r["t"] for r in rows])
+    for name in gait.params.grasp_fingers:
+        ax.plot(t, [r[name] for r in rows], ".-", ms=4, lw=0.8, label=FINGER_LABELS[name])
+    ax.axhline(gait.params.guard_margin, color="0.6", lw=0.6, ls="--")
+    ax.set_ylim(0, 0.5)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("joint margin at\nregrasp [-]")
+    ax.legend(fontsize=7, ncol=4)
+    ax.set_title(
+        "smallest distance of each finger's joints to a limit (fraction of the range) "
+        f"after each regrasp; rotation {np.rad2deg(summary['rotation_rad']):.0f} deg",
+        fontsize=8,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def parser(prog: str, doc: str) -> argparse.ArgumentParser:
@@ -346,7 +397,8 @@ def parser(prog: str, doc: str) -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--noise", default="paper", help="paper, none or a factor")
     ap.add_argument("--order", default=",".join(GaitParams().order))
-    ap.add_argument("--mount", default="palm-down", choices=MOUNTS)
+    ap.add_argument("--mount", default=DEMO_MOUNT, choices=MOUNTS)
+    ap.add_argument("--axis", default="x", choices=("x", "y", "z"), help="rotation axis (hand)")
     ap.add_argument("--step", type=float, default=np.rad2deg(GaitParams().step_angle), help="[deg]")
     ap.add_argument("--out", default="runs/demo")
     ap.add_argument("--viewer", action="store_true")
@@ -356,14 +408,16 @@ def parser(prog: str, doc: str) -> argparse.ArgumentParser:
 
 def run(argv: list[str] | None = None) -> dict:
     args = parser("handctl demo", __doc__).parse_args(argv)
-    setup = Setup(
+    setup = demo_setup(
         shape=args.object,
         diameter=args.diameter,
         length=args.length,
         noise=args.noise,
         mount=args.mount,
     )
-    gp = GaitParams(order=tuple(args.order.split(",")), step_angle=np.deg2rad(args.step))
+    gp = GaitParams(
+        order=tuple(args.order.split(",")), step_angle=np.deg2rad(args.step), axis=args.axis
+    )
     s = run_demo(args.seed, args.degrees, setup, gp, args.out, True, args.video, args.viewer)
     fit = s["shape_fit"]
     print(

@@ -22,8 +22,10 @@ GAIT_FAULT_SHIFT = 4.0
 SUCCESS_FRACTION = 0.9
 
 
-def setup_of(condition: dict) -> Setup:
-    """The experiment Setup a condition describes."""
+def setup_of(condition: dict, base: Setup | None = None) -> Setup:
+    """The experiment Setup a condition describes, on ``base`` (the Fig. 5 Setup if None)."""
+    import dataclasses
+
     from sim.sensing import Dropout
 
     c = dict(condition)
@@ -32,7 +34,8 @@ def setup_of(condition: dict) -> Setup:
         faults["dropouts"] = tuple(Dropout(**d) for d in faults["dropouts"])
     if "position_bias" in faults:
         faults["position_bias"] = tuple(faults["position_bias"])
-    return Setup(
+    return dataclasses.replace(
+        base or Setup(),
         shape=c.get("shape", "sphere"),
         diameter=float(c.get("diameter", 0.05)),
         length=float(c.get("length", 0.06)),
@@ -63,7 +66,9 @@ def fig5_trial(condition: dict, seed: int) -> dict:
 
 
 def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
-    from benchmarks.exp_demo import run_demo
+    """The demo's finger gait; the condition may set ``degrees`` (goal) and ``axis``."""
+    from benchmarks.exp_demo import demo_setup, run_demo
+    from handctl.gait import GaitParams
 
     condition = dict(condition)
     faults = dict(condition.get("faults") or {})
@@ -73,7 +78,9 @@ def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
             for d in faults["dropouts"]
         ]
         condition["faults"] = faults
-    s = run_demo(seed, degrees, setup_of(condition))
+    degrees = float(condition.get("degrees", degrees))
+    gp = GaitParams(axis=condition.get("axis", "x"))
+    s = run_demo(seed, degrees, setup_of(condition, demo_setup()), gp)
     goal = np.deg2rad(degrees)
     ok = (not s["dropped"]) and s["rotation_rad"] >= SUCCESS_FRACTION * goal
     keep = (
@@ -87,5 +94,8 @@ def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
         "position_error_max_m",
         "orientation_error_max_rad",
         "realtime_factor",
+        "drop_detected_at_s",
+        "dropped_at_s",
+        "explorations_per_finger",
     )
     return {"success": bool(ok), "goal_rotation_rad": goal, **{k: s[k] for k in keep}}

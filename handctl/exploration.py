@@ -102,6 +102,7 @@ class ExplorationState:
     valid: (nf,) contact believed to exist.
     active: index of the exploring finger.
     next_passive: indices of the fingers that will hold in the next phase.
+    T_world_object: the tracked object pose (4, 4), None where not known.
     """
 
     cfg: object
@@ -110,12 +111,15 @@ class ExplorationState:
     valid: np.ndarray
     active: int
     next_passive: np.ndarray
+    T_world_object: np.ndarray | None = None
 
     @classmethod
     def of_controller(cls, ctrl, active: int, next_passive: np.ndarray) -> ExplorationState:
         """The state from a LocalManipulationController's configuration and contact estimates."""
         est = ctrl.estimator
-        return cls(ctrl.cfg, est.p_world, est.n_world, est.valid, active, next_passive)
+        return cls(
+            ctrl.cfg, est.p_world, est.n_world, est.valid, active, next_passive, ctrl.T_object
+        )
 
 
 def manipulability_value(state: ExplorationState) -> float:
@@ -246,6 +250,77 @@ class HomeObjective(Objective):
     def value(self, state):
         d = state.p_world_contact[state.active] - self.home[state.active]
         return float(np.exp(-(d @ d) / (2 * self.spread**2))), "home"
+
+
+class AnticipatingObjective(Objective):
+    """The hierarchical switch with a primary objective that looks ahead (beyond the paper).
+
+    A finger that regrasps at contact point c holds through the next steps of the gait while c
+    travels rigidly with the object along the rotation the gait will command. The primary
+    objective is the joint-range-aware manipulability of the finger *over that predicted hold*:
+    the worst over the predicted contact points ``R(θ_k) (c - o) + o`` (o the tracked object
+    origin, θ_k in ``angles``) of eq. (3) times the smooth joint-range penalty
+    :func:`handctl.prediction.range_factor` (:class:`handctl.prediction.HoldPredictor` predicts
+    the finger's joints there by IK). A
+    point that is good now but walks a joint into its limit during the hold scores low, so the
+    finger comes back to the same region of its workspace every cycle.
+
+    The switch is the paper's: below ``threshold`` of the next passive grasp's stability (eq. 2)
+    the stability is followed first. Beyond the paper, ``friction_need`` (a callable of the
+    state: the friction the next holding group needs to carry the object's weight, e.g. the
+    gait's :class:`handctl.prediction.FrictionNeed` of that group) comes before both: while it
+    exceeds ``mu`` the finger climbs ``1 / (0.1 + need)`` (mode ``"hold"``), to a grasp that
+    group can hold.
+
+    threshold: stability level [unit of eq. (2)]. axis_world: rotation axis (3,). angles: the
+    predicted rotations [rad] (K,). predictor: a HoldPredictor. knee, width: of the penalty
+    (relative joint margins [-]). mu: the friction coefficient assumed [-].
+    """
+
+    name = "anticipating"
+
+    def __init__(
+        self,
+        threshold: float,
+        axis_world: np.ndarray,
+        angles,
+        predictor,
+        knee: float = 0.05,
+        width: float = 0.02,
+        friction_need=None,
+        mu: float = 0.5,
+    ):
+        self.threshold = float(threshold)
+        self.axis = np.asarray(axis_world, dtype=float)
+        self.angles = tuple(float(a) for a in angles)
+        if not self.angles:
+            raise ParameterError("AnticipatingObjective needs at least one predicted angle")
+        self.predictor = predictor
+        self.knee = check.number("AnticipatingObjective", "knee", knee)
+        self.width = check.number("AnticipatingObjective", "width", width, strict=True)
+        self.friction_need = friction_need
+        self.mu = check.number("AnticipatingObjective", "mu", mu, strict=True)
+        self.last_prediction = None
+
+    def value(self, state):
+        if self.friction_need is not None:
+            need = self.friction_need(state)
+            if need > self.mu:
+                return 1.0 / (0.1 + need), "hold"
+        s = stability_value(state)
+        if s < self.threshold:
+            return s, "stability"
+        if state.T_world_object is None:
+            return manipulability_value(state), "manipulability"
+        from handctl.prediction import travelled_contacts
+
+        i = state.active
+        finger = state.cfg.hand.finger_names[i]
+        p = state.p_world_contact[i]
+        targets = travelled_contacts(p, state.T_world_object, self.axis, self.angles)
+        pred = self.predictor.predict(finger, state.cfg.q, p, targets, self.knee, self.width)
+        self.last_prediction = pred
+        return float(np.min(pred.manipulability)), "anticipating"
 
 
 class SuperpositionObjective(Objective):

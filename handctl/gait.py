@@ -1,25 +1,39 @@
-"""The regrasp planner of the paper (section III-C, Fig. 3): a static finger gait.
+"""The regrasp planner of the paper (section III-C, Fig. 3): a finger gait, with guards.
 
 States: ``S_none`` (all grasp fingers hold) and ``S_X`` for each finger X (the other three hold
-and move the object, X explores). An external process cycles S_none - S_R - S_none - S_M -
-S_none - S_F - S_none - S_T - ... Each visit of S_X runs four steps:
+and move the object, X explores). The paper's external process cycles S_none - S_R - S_none -
+S_M - S_none - S_F - S_none - S_T - ... Each visit of S_X runs these steps:
 
 1. ``release``: X hands its load over to the others (its planned force blends down to the light
    touch of the active finger; the force planner now plans over the three passive fingers);
 2. ``move``: the passive fingers rotate the object by one step (minimum jerk);
 3. ``explore``: X slides over the unknown surface, following the estimated gradient of the
-   hierarchical objective (Algorithm 1): its manipulability while the stability of the grasp
-   that will hold next stays above the threshold, otherwise that stability;
+   hierarchical objective (Algorithm 1): while the grasp that holds next is stable enough, the
+   joint-range-aware manipulability of X *over its predicted hold* (the contact travelling with
+   the object through the coming steps, :class:`handctl.exploration.AnticipatingObjective`);
+   otherwise that grasp's stability (eq. 2). With ``overlap`` (the default) X explores while
+   the others move the object, the paper's steps 2 and 3 at once;
 4. ``regrasp``: X takes its load back (the blend runs the other way) -> S_none.
 
-Failure transitions: a regrasp that finds no contact within its timeout, or a grasp left with
-fewer than two passive contacts, ends the gait (``failed``): every finger that still touches
-holds, the object's target stays where it is, and the event says why. The gait also ends
-(``done``) in S_none when the goal rotation is reached or a finger's joints are about to run
-out of range. Every transition is recorded in :attr:`FingerGait.events`.
+Beyond the paper, the gait enters a state only when it can succeed (``guard``). Before S_X it
+predicts from the estimates (never the simulator's truth) whether the group that will hold can
+hold and move: the group's stability (eq. 2) over the threshold, the friction it needs to
+carry an assumed load along gravity below an assumed coefficient
+(:class:`handctl.prediction.FrictionNeed`), and each
+holding finger's joint margin after the coming step, its contact travelling with the object
+(:class:`handctl.prediction.HoldPredictor`). A finger whose state fails the guard is skipped
+for the next one in the order (an adaptive order), and the decision is an event. When no
+finger can go on, the gait stops (``stopped``): every finger holds, the object stays where it
+is.
 
-The gait reads only the controller's estimates (contacts, tracked pose), never the plant's
-truth; it touches the plant only to freeze and release the object at the start.
+Faults: a holding contact lost during the move pauses the rotation until the controller's
+re-approach finds it again (``contact_wait``), after which the turn goes on; a contact that does
+not come back ends the turn (X regrasps). A drop is detected from the estimates (fewer than
+two contacts, or the tracked pose far from its target) and reported with its time
+(``failed``, :attr:`FingerGait.drop_detected_at`).
+
+The gait reads only the controller's estimates (contacts, tracked pose, measured joints), never
+the plant's truth; it touches the plant only to freeze and release the object at the start.
 """
 
 from __future__ import annotations
@@ -27,10 +41,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 
+from handctl import validation as check
 from handctl.control import LocalManipulationController
 from handctl.errors import ParameterError
 from handctl.exploration import (
+    AnticipatingObjective,
     ExplorationParams,
     ExplorationState,
     HierarchicalObjective,
@@ -40,18 +57,17 @@ from handctl.exploration import (
 )
 from handctl.hand import HandModel
 from handctl.plant import Observation
+from handctl.prediction import FrictionNeed, HoldPredictor, joint_margin, travelled_contacts
 from handctl.scenarios import min_jerk, palm_axis, rotation_about
+
+OBJECTIVES = ("anticipating", "manipulability", "home")
 
 
 @dataclass(frozen=True)
 class GaitParams:
     """Parameters of the finger gait.
 
-    order: the exploring fingers in turn (paper: R, M, F, T). Ours by default: R, M, F, M.
-        Palm down, F, M and R alone cannot hold the sphere while the thumb explores (the
-        paper's S_T dropped it at once), and the middle finger's joints drift to their limits
-        fastest, so it explores twice per cycle (measured on seed 0: R, M, F reached 57° before
-        a drop, R, M, F, M 70°; README "Finger gait").
+    order: the exploring fingers in turn (the paper: R, M, F, T).
     grasp_fingers: the fingers of the S_none grasp.
     step_angle: object rotation per state S_X [rad].
     axis: rotation axis in the hand's base frame (paper: x).
@@ -59,62 +75,128 @@ class GaitParams:
     hold_time: time in S_none between two S_X [s].
     release_time, move_time, regrasp_time: durations of the steps of S_X [s].
     regrasp_timeout: extra time a regrasp may take to find its contact [s].
-    explore_time: longest exploration [s] (Algorithm 1 also stops at N_max or ε).
+    explore_time: longest exploration [s] (Algorithm 1 also stops at N_max or ε); with
+        ``overlap`` it includes the move.
+    overlap: the active finger explores while the others move the object (else after).
     stability_threshold: the hierarchical switch's threshold, as a fraction of the stability
-        of the grasp that holds in S_R, measured at the start of the gait [-].
-    limit_exponent: joint-range penalty on the manipulability objective (beyond the paper, which
-        uses 0; :func:`handctl.exploration.joint_limit_factor`).
+        of the weakest holding group of the order (for R, M, F, T: F, M, R), measured at the
+        start of the gait [-].
+    limit_exponent: joint-range penalty on the ``"manipulability"`` objective (beyond the paper,
+        which uses 0; :func:`handctl.exploration.joint_limit_factor`).
+    range_knee, range_width: the anticipating objective's smooth joint-range penalty
+        (:func:`handctl.prediction.range_factor`; relative joint margins [-]).
     objective: what the exploring finger climbs while the next grasp is stable enough:
-        ``"manipulability"`` (the paper) or ``"home"`` (its contact point of the initial grasp,
-        :class:`handctl.exploration.HomeObjective`; beyond the paper).
+        ``"anticipating"`` (the joint-range-aware manipulability over the predicted hold),
+        ``"manipulability"`` (the paper's, at the current contact) or ``"home"`` (the contact
+        point of the initial grasp, :class:`handctl.exploration.HomeObjective`).
+    hold_steps: rotation steps the anticipating objective predicts (0: the number of grasp
+        fingers minus one, the steps a finger holds between two of its explorations) [-].
     estimator: gradient estimator of the exploration (``"algorithm1"`` or ``"lsq"``).
-    range_stop: the gait ends (``done``, holding the object) when, in S_none, a grasp finger's
-        manipulability over its joints that are not at a limit falls below this fraction of its
-        value at the start of the gait [-] (0: off): the fingers' ranges are used up and the
-        next rotation step would cost a contact. Off by default: at 0.3 the demo never dropped
-        the sphere on seeds 0-3 but stopped after 17-24°, where without it seed 0 went on to
-        45° (fingers keep holding with a joint pressed into its limit), measured in README.
+    guard: check a state's holding group before entering it (see the module docstring).
+    guard_margin: smallest joint margin (fraction of the range) a holding finger must keep
+        after the coming step [-].
+    assumed_mu: friction coefficient the guard assumes (the true one is unknown): a holding
+        group that needs more cannot hold; the finger that explores before it climbs to a grasp
+        that needs less (mode ``"hold"`` of the anticipating objective).
+    assumed_load: weight [N] the guard's holding group must carry along gravity (an estimate;
+        0.5 N is a 50 g object).
+    contact_wait: how long the move waits for a lost holding contact to come back [s].
+    drop_distance, drop_angle: the tracked pose this far from its target [m], [rad] is a drop.
+    drop_wait: fewer than two holding contacts for this long is a drop [s] (a contact's
+        reading may drop out for a moment).
+    touch_forces: per finger, the normal force of its exploration [N] where it is not the
+        controller's ``f_active`` (the paper's 0.1 N), e.g. ``(("th", 0.4),)``.
+    still: the fingers whose state holds the object where it is instead of moving it (the
+        finger explores while the others only hold).
+    range_stop: the gait ends (``done``) in S_none when a grasp finger's manipulability over
+        its joints not at a limit falls below this fraction of its start value [-] (0: off).
     exploration: parameters of Algorithm 1.
     """
 
-    order: tuple[str, ...] = ("rf", "mf", "ff", "mf")
+    order: tuple[str, ...] = ("rf", "mf", "ff", "th")
     grasp_fingers: tuple[str, ...] = ("th", "ff", "mf", "rf")
-    step_angle: float = np.deg2rad(3.0)
+    step_angle: float = float(np.deg2rad(5.0))
     axis: str | tuple[float, float, float] = "x"
     grasp_time: float = 0.5
     stabilise_time: float = 0.7
-    hold_time: float = 0.2
-    release_time: float = 0.8
+    hold_time: float = 0.1
+    release_time: float = 0.4
     move_time: float = 0.8
-    regrasp_time: float = 0.6
+    regrasp_time: float = 0.4
     regrasp_timeout: float = 1.0
-    explore_time: float = 2.0
+    explore_time: float = 1.2
+    overlap: bool = True
     stability_threshold: float = 0.5
     limit_exponent: float = 0.25
-    objective: str = "manipulability"
-    estimator: str = "algorithm1"
+    range_knee: float = 0.08
+    range_width: float = 0.03
+    objective: str = "anticipating"
+    hold_steps: int = 0
+    estimator: str = "lsq"
+    guard: bool = True
+    guard_margin: float = 0.0
+    assumed_mu: float = 0.5
+    assumed_load: float = 0.5
+    contact_wait: float = 0.5
+    drop_distance: float = 0.015
+    drop_angle: float = 0.5
+    drop_wait: float = 0.1
+    touch_forces: tuple[tuple[str, float], ...] = (("th", 0.3),)
+    still: tuple[str, ...] = ("th",)
     range_stop: float = 0.0
     exploration: ExplorationParams = field(
-        default_factory=lambda: ExplorationParams(max_cycles=400, min_cycles=150)
+        default_factory=lambda: ExplorationParams(gain=0.05, max_cycles=240, min_cycles=80)
     )
 
     def __post_init__(self):
-        if self.objective not in ("manipulability", "home"):
+        owner = "GaitParams"
+        if self.objective not in OBJECTIVES:
             raise ParameterError(
-                f"gait objective must be 'manipulability' or 'home', got {self.objective!r}"
+                f"gait objective must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}"
             )
-        if not self.order or any(f not in self.grasp_fingers for f in self.order):
+        for name in ("order", "grasp_fingers", "still", "touch_forces"):
+            if not isinstance(getattr(self, name), tuple):
+                raise ParameterError(
+                    f"GaitParams.{name} must be a tuple, got {getattr(self, name)!r}"
+                )
+        named = self.order + self.still + tuple(f for f, _ in self.touch_forces)
+        if not self.order or any(f not in self.grasp_fingers for f in named):
             raise ParameterError(
                 f"gait order {self.order} must name fingers of the grasp {self.grasp_fingers}"
             )
         for name in ("release_time", "move_time", "regrasp_time", "explore_time"):
-            if not getattr(self, name) > 0:
-                raise ParameterError(f"GaitParams.{name} must be > 0 [s]")
+            check.number(owner, name, getattr(self, name), strict=True)
+        for name in (
+            "grasp_time",
+            "stabilise_time",
+            "hold_time",
+            "regrasp_timeout",
+            "stability_threshold",
+            "limit_exponent",
+            "range_knee",
+            "guard_margin",
+            "assumed_load",
+            "contact_wait",
+            "drop_wait",
+            "range_stop",
+        ):
+            check.number(owner, name, getattr(self, name))
+        for name in ("assumed_mu", "drop_distance", "drop_angle", "range_width"):
+            check.number(owner, name, getattr(self, name), strict=True)
+        check.number(owner, "step_angle", abs(self.step_angle))
+        check.integer(owner, "hold_steps", self.hold_steps)
+        check.flag(owner, "overlap", self.overlap)
+        check.flag(owner, "guard", self.guard)
+        if self.overlap and self.explore_time < self.move_time:
+            raise ParameterError(
+                "GaitParams.explore_time must be >= move_time with overlap (the exploration "
+                f"runs through the move), got {self.explore_time} < {self.move_time}"
+            )
 
 
 @dataclass
 class GaitEvent:
-    """A transition of the gait: time [s], new state, step, finger, and a note."""
+    """A transition or decision of the gait: time [s], state, step, finger, and a note."""
 
     t: float
     state: str
@@ -123,11 +205,26 @@ class GaitEvent:
     note: str = ""
 
 
+@dataclass(frozen=True)
+class GuardVerdict:
+    """The guard's prediction for one state S_X: ``ok``, why not, and what it predicted
+    (holding group's stability, the friction it needs [-], worst predicted joint margin [-] per
+    finger)."""
+
+    finger: str
+    ok: bool
+    reason: str
+    stability: float
+    friction_need: float
+    joint_margins: dict
+
+
 class FingerGait:
     """The finger gait as a schedule for :class:`~handctl.episode.Episode`.
 
     The returned phase names are ``grasp``, ``stabilise``, ``S_none``, ``S_X/release``,
-    ``S_X/move``, ``S_X/explore``, ``S_X/regrasp`` (X the finger's letter) and ``failed``.
+    ``S_X/move``, ``S_X/explore``, ``S_X/regrasp`` (X the finger's letter), ``done``,
+    ``stopped`` and ``failed``.
     """
 
     LETTERS = {"th": "T", "ff": "F", "mf": "M", "rf": "R", "lf": "L"}
@@ -138,24 +235,36 @@ class FingerGait:
         self.params = params or GaitParams()
         self.rng = rng or np.random.default_rng(0)
         self.axis_world = palm_axis(hand, self.params.axis)
+        self.predictor = HoldPredictor(hand)
+        self.friction_need = FrictionNeed()
         self.events: list[GaitEvent] = []
         self.cloud: list[tuple[float, int, np.ndarray]] = []  # (t, finger, p_object)
         self.explorations: list[dict] = []
+        self.margins: list[dict] = []  # joint margins of every finger at each regrasp
+        self.decisions: list[dict] = []  # the guard's verdicts that changed the plan
         self.state = "start"
         self.step = ""
         self.finger: str | None = None
-        self.k = -1  # index into order
+        self.k = -1  # index into order of the last state entered
         self.t_state = 0.0
         self.angle = 0.0  # accumulated commanded rotation [rad]
         self.angle_start = 0.0
+        self.move_clock = 0.0  # time the move has run (it pauses while a contact is lost) [s]
+        self.lost_since: float | None = None
         self.T_ref: np.ndarray | None = None
         self.explorer: SurfaceExplorer | None = None
         self.s_threshold: float | None = None
         self.regrasps = 0
         self.failure: str | None = None
+        self.drop_detected_at: float | None = None
+        self.contact_pauses = 0
         self.angle_goal: float | None = None  # stop in S_none once this rotation is reached
         self._m_ref: dict[str, float] = {}  # effective manipulability at the gait's start
         self.home: np.ndarray | None = None  # contact points at the gait's start (world)
+        self._next_active: str | None = None
+        self._t_prev = 0.0
+        self._load = None
+        self._few_since: float | None = None
 
     # -- helpers ----------------------------------------------------------------------------
 
@@ -193,6 +302,87 @@ class FingerGait:
             return np.zeros((0, 3)), np.zeros(0, dtype=int)
         return np.array([p for _, _, p in self.cloud]), np.array([i for _, i, _ in self.cloud])
 
+    def _load_world(self, ctrl) -> np.ndarray:
+        if self._load is None:
+            g = np.asarray(ctrl.params.gravity_world, float)
+            ng = np.linalg.norm(g)
+            self._load = self.params.assumed_load * (g / ng if ng > 0 else g)
+        return self._load
+
+    def _step_of(self, finger: str) -> float:
+        """The rotation [rad] the state S_finger commands."""
+        return 0.0 if finger in self.params.still else self.params.step_angle
+
+    def _hold_angles(self) -> list[float]:
+        """The rotations [rad] a finger that regrasps now holds through: 0 and the cumulated
+        steps of the states that follow in the order (``hold_steps`` of them)."""
+        p = self.params
+        steps = p.hold_steps or (len(p.grasp_fingers) - 1)
+        angles, a = [0.0], 0.0
+        for j in range(1, steps + 1):
+            a += self._step_of(p.order[(self.k + j) % len(p.order)])
+            angles.append(a)
+        return angles
+
+    # -- predictions from the estimates -----------------------------------------------------
+
+    def group_hold(self, ctrl, fingers) -> tuple[float, float]:
+        """(stability (eq. 2), friction needed to carry the assumed load [-]) of the contacts
+        of ``fingers`` as the controller estimates them."""
+        est = ctrl.estimator
+        rows = self.hand.finger_indices(fingers)
+        if not np.all(est.valid[rows]) or ctrl.T_object is None:
+            return 0.0, self.friction_need.mu_max
+        G_state = ExplorationState(
+            ctrl.cfg, est.p_world, est.n_world, est.valid, int(rows[0]), rows, ctrl.T_object
+        )
+        s = stability_value(G_state)
+        need = self.friction_need(
+            est.p_world[rows], est.n_world[rows], ctrl.T_object[:3, 3], self._load_world(ctrl)
+        )
+        return s, need
+
+    def predicted_margins(self, ctrl, fingers, angle: float) -> dict[str, float]:
+        """Each finger's worst joint margin [-] while its contact travels with the object by
+        ``angle`` [rad] about the gait's axis (predicted by IK from the measured joints)."""
+        est = ctrl.estimator
+        q = ctrl.cfg.q
+        out = {}
+        for f in fingers:
+            i = self.hand.finger_index(f)
+            p = est.p_world[i]
+            if not est.valid[i] or ctrl.T_object is None:
+                out[f] = joint_margin(self.hand, f, q)
+                continue
+            angles = np.linspace(0.0, angle, 3)[1:]
+            targets = travelled_contacts(p, ctrl.T_object, self.axis_world, angles)
+            pred = self.predictor.predict(f, q, p, targets)
+            out[f] = min(pred.worst_margin, joint_margin(self.hand, f, q))
+        return out
+
+    def guard(self, ctrl, finger: str) -> GuardVerdict:
+        """Can the state S_finger succeed? Predicted from the estimates only."""
+        p = self.params
+        holding = self._passive(finger)
+        s, need = self.group_hold(ctrl, holding)
+        joints = self.predicted_margins(ctrl, holding, self._step_of(finger))
+        threshold = self.s_threshold or 0.0
+        group = "".join(self.LETTERS[f] for f in holding)
+        if s < threshold:
+            reason = f"stability {s:.3g} of {group} below {threshold:.3g}"
+        elif need > p.assumed_mu:
+            reason = f"{group} needs mu {need:.2f} > {p.assumed_mu} to hold {p.assumed_load} N"
+        elif min(joints.values()) < p.guard_margin:
+            worst = min(joints, key=joints.get)
+            reason = f"{worst} joint margin {joints[worst]:.3f} < {p.guard_margin} after the step"
+        else:
+            reason = ""
+        return GuardVerdict(finger, not reason, reason, s, need, joints)
+
+    def joint_margins(self, ctrl) -> dict[str, float]:
+        """Every grasp finger's joint margin [-] at the measured joints."""
+        return {f: joint_margin(self.hand, f, ctrl.cfg.q) for f in self.params.grasp_fingers}
+
     # -- the schedule -----------------------------------------------------------------------
 
     def __call__(self, t: float, obs: Observation, ctrl: LocalManipulationController) -> str:
@@ -213,91 +403,143 @@ class FingerGait:
                 self.T_ref = ctrl.T_object.copy()
                 self.home = ctrl.estimator.p_world.copy()
                 ctrl.set_target(self.T_ref)
-                first = self.hand.finger_indices(self._passive(p.order[0]))
-                est = ctrl.estimator
-                if np.all(est.valid[first]):
-                    G_state = self._state_for(ctrl, p.order[0], p.order[0])
-                    self.s_threshold = p.stability_threshold * stability_value(G_state)
+                weakest = min(
+                    stability_value(self._state_for(ctrl, f, f)) for f in dict.fromkeys(p.order)
+                )
+                if weakest > 0:
+                    self.s_threshold = p.stability_threshold * weakest
+                self.margins.append({"t": t, "finger": None, **self.joint_margins(ctrl)})
                 self._enter(t, "S_none")
         elif self.state == "S_none":
-            if self.angle_goal is not None and abs(self.angle) >= abs(self.angle_goal) - 1e-9:
-                self._enter(t, "done", "", None, "rotation reached")
-            elif (worst := self._range_left(ctrl)) is not None:
-                finger, ratio = worst
-                self._enter(t, "done", "", None, f"joint range exhausted: {finger} at {ratio:.2f}")
-            elif t - self.t_state >= p.hold_time and self._all_held(ctrl):
-                self.k += 1
-                finger = p.order[self.k % len(p.order)]
-                ctrl.set_roles(passive=self._passive(finger), active=finger)
-                ctrl.set_handoff(finger, 0.0)
-                self._enter(t, "S_X", "release", finger)
+            self._s_none(t, ctrl)
         elif self.state == "S_X":
             self._s_x(t, ctrl)
-        if self.state not in ("failed", "done", "grasp", "stabilise", "start"):
-            self._check_stability(t, ctrl)
+        if self.state in ("S_none", "S_X"):
+            self._check_drop(t, ctrl)
         if self.state.startswith("S_"):
             self._record_cloud(t, ctrl)
+        self._t_prev = t
         return self._label()
+
+    def _s_none(self, t: float, ctrl) -> None:
+        p = self.params
+        if self.angle_goal is not None and abs(self.angle) >= abs(self.angle_goal) - 1e-9:
+            self._enter(t, "done", "", None, "rotation reached")
+            return
+        if (worst := self._range_left(ctrl)) is not None:
+            finger, ratio = worst
+            self._enter(t, "done", "", None, f"joint range exhausted: {finger} at {ratio:.2f}")
+            return
+        if t - self.t_state < p.hold_time or not self._all_held(ctrl):
+            return
+        n = len(p.order)
+        for j in range(1, n + 1):
+            finger = p.order[(self.k + j) % n]
+            if p.guard:
+                verdict = self.guard(ctrl, finger)
+                self.decisions.append(
+                    {
+                        "t": t,
+                        "finger": finger,
+                        "enter": verdict.ok,
+                        "reason": verdict.reason,
+                        "stability": verdict.stability,
+                        "friction_need": verdict.friction_need,
+                        "joint_margins": verdict.joint_margins,
+                    }
+                )
+                if not verdict.ok:
+                    self.events.append(GaitEvent(t, "S_none", "guard", finger, verdict.reason))
+                    continue
+            self.k += j
+            ctrl.active_force = dict(p.touch_forces).get(finger, ctrl.params.f_active)
+            ctrl.set_roles(passive=self._passive(finger), active=finger)
+            ctrl.set_handoff(finger, 0.0)
+            self._enter(t, "S_X", "release", finger)
+            return
+        why = "no state passes the guard: " + "; ".join(d["reason"] for d in self.decisions[-n:])
+        self._stop(t, ctrl, why)
 
     def _all_held(self, ctrl) -> bool:
         rows = self.hand.finger_indices(self.params.grasp_fingers)
         return bool(np.all(ctrl.estimator.valid[rows]))
+
+    def _start_explorer(self, t, finger) -> None:
+        p = self.params
+        self._next_active = p.order[(self.k + 1) % len(p.order)]
+        threshold = self.s_threshold or 0.0
+        if p.objective == "anticipating":
+            angles = self._hold_angles()
+            need = None
+            if p.guard:
+                need = _GroupFrictionNeed(self, self._passive(self._next_active))
+            objective = AnticipatingObjective(
+                threshold,
+                self.axis_world,
+                angles,
+                self.predictor,
+                knee=p.range_knee,
+                width=p.range_width,
+                friction_need=need,
+                mu=p.assumed_mu,
+            )
+        else:
+            primary = HomeObjective(self.home) if p.objective == "home" else None
+            objective = HierarchicalObjective(
+                threshold, relative=False, limit_exponent=p.limit_exponent, primary=primary
+            )
+        self.explorer = SurfaceExplorer(objective, p.exploration, p.estimator, self.rng)
+        self._t_explore = t
 
     def _s_x(self, t: float, ctrl: LocalManipulationController) -> None:
         p = self.params
         finger = self.finger
         dt = t - self.t_state
         passive = self.hand.finger_indices(self._passive(finger))
-        if self.step in ("release", "move", "explore") and not np.all(
-            ctrl.estimator.valid[passive]
-        ):
-            # a holding finger lost its contact: end the turn, the active finger comes back
-            ctrl.set_tangent_velocity(finger, np.zeros(3))
-            ctrl.set_handoff(finger, 1.0)
-            self._enter(t, "S_X", "regrasp", finger, f"passive contact lost during {self.step}")
-            return
+        held = bool(np.all(ctrl.estimator.valid[passive]))
+        if self.step in ("release", "move", "explore") and not held:
+            # a holding finger lost its contact: pause (the controller re-approaches it)
+            if self.lost_since is None:
+                self.lost_since = t
+                self.contact_pauses += 1
+                lost = [self.hand.finger_names[i] for i in passive if not ctrl.estimator.valid[i]]
+                self.events.append(
+                    GaitEvent(t, "S_X", self.step, finger, f"holding contact lost: {lost}")
+                )
+            if t - self.lost_since > p.contact_wait:
+                self.lost_since = None
+                self._end_exploration(t, ctrl, f"holding contact lost during {self.step}")
+                return
+        elif self.lost_since is not None:
+            self.events.append(GaitEvent(t, "S_X", self.step, finger, "holding contact back"))
+            self.lost_since = None
+        paused = self.lost_since is not None
         if self.step == "release":
             ctrl.set_handoff(finger, min_jerk(dt / p.release_time))
-            if dt >= p.release_time:
+            if dt >= p.release_time and not paused:
                 ctrl.set_handoff(None)
                 self.angle_start = self.angle
+                self.move_clock = 0.0
                 self._enter(t, "S_X", "move", finger)
+                if p.overlap:
+                    self._start_explorer(t, finger)
         elif self.step == "move":
-            s = min_jerk(dt / p.move_time)
-            self.angle = self.angle_start + s * p.step_angle
+            if not paused:
+                self.move_clock += t - self._t_prev
+            s = min_jerk(self.move_clock / p.move_time)
+            step = self._step_of(finger)
+            self.angle = self.angle_start + s * step
             ctrl.set_target(self._target(self.angle))
-            if dt >= p.move_time:
-                nxt = p.order[(self.k + 1) % len(p.order)]
-                primary = HomeObjective(self.home) if p.objective == "home" else None
-                objective = HierarchicalObjective(
-                    self.s_threshold or 0.0,
-                    relative=False,
-                    limit_exponent=p.limit_exponent,
-                    primary=primary,
-                )
-                self.explorer = SurfaceExplorer(objective, p.exploration, p.estimator, self.rng)
-                self._next_active = nxt
+            if p.overlap:
+                self._explore_step(ctrl, finger, paused)
+            if self.move_clock >= p.move_time:
+                if not p.overlap:
+                    self._start_explorer(t, finger)
                 self._enter(t, "S_X", "explore", finger)
         elif self.step == "explore":
-            v = self.explorer.step(self._state_for(ctrl, finger, self._next_active))
-            ctrl.set_tangent_velocity(finger, v)
-            if self.explorer.done or dt >= p.explore_time:
-                ctrl.set_tangent_velocity(finger, np.zeros(3))
-                hist = self.explorer.history
-                modes = [m for _, m in hist]
-                self.explorations.append(
-                    {
-                        "t": t,
-                        "finger": finger,
-                        "cycles": self.explorer.cycles,
-                        "stop": self.explorer.reason or "time",
-                        "modes": {m: modes.count(m) for m in set(modes)},
-                        "first": hist[0][0] if hist else None,
-                        "last": hist[-1][0] if hist else None,
-                    }
-                )
-                ctrl.set_handoff(finger, 1.0)
-                self._enter(t, "S_X", "regrasp", finger, self.explorer.reason or "time")
+            self._explore_step(ctrl, finger, paused)
+            if self.explorer.done or t - self._t_explore >= p.explore_time:
+                self._end_exploration(t, ctrl, self.explorer.reason or "time")
         elif self.step == "regrasp":
             ctrl.set_handoff(finger, 1.0 - min_jerk(dt / p.regrasp_time))
             i = self.hand.finger_index(finger)
@@ -305,9 +547,37 @@ class FingerGait:
                 ctrl.set_handoff(None)
                 ctrl.set_roles(passive=p.grasp_fingers)
                 self.regrasps += 1
+                self.margins.append({"t": t, "finger": finger, **self.joint_margins(ctrl)})
                 self._enter(t, "S_none")
             elif dt >= p.regrasp_time + p.regrasp_timeout:
-                self._fail(t, ctrl, f"regrasp of {finger} found no contact")
+                self._stop(t, ctrl, f"regrasp of {finger} found no contact", failed=True)
+
+    def _explore_step(self, ctrl, finger, paused: bool) -> None:
+        if paused or self.explorer.done:
+            ctrl.set_tangent_velocity(finger, np.zeros(3))
+            return
+        v = self.explorer.step(self._state_for(ctrl, finger, self._next_active))
+        ctrl.set_tangent_velocity(finger, v)
+
+    def _end_exploration(self, t, ctrl, why: str) -> None:
+        finger = self.finger
+        ctrl.set_tangent_velocity(finger, np.zeros(3))
+        if self.explorer is not None and self.step in ("move", "explore"):
+            hist = self.explorer.history
+            modes = [m for _, m in hist]
+            self.explorations.append(
+                {
+                    "t": t,
+                    "finger": finger,
+                    "cycles": self.explorer.cycles,
+                    "stop": why,
+                    "modes": {m: modes.count(m) for m in set(modes)},
+                    "first": hist[0][0] if hist else None,
+                    "last": hist[-1][0] if hist else None,
+                }
+            )
+        ctrl.set_handoff(finger, 1.0)
+        self._enter(t, "S_X", "regrasp", finger, why)
 
     def _effective_manipulability(self, ctrl, finger: str) -> float:
         """sqrt(det(J J^T)) of ``finger`` at its contact over the joints not at a limit.
@@ -339,15 +609,64 @@ class FingerGait:
                 return finger, m / ref
         return None
 
-    def _check_stability(self, t: float, ctrl) -> None:
+    def _check_drop(self, t: float, ctrl) -> None:
+        """A drop, seen in the estimates: too few holding contacts, or the tracked pose far
+        from its target."""
+        p = self.params
         holding = np.flatnonzero(ctrl.estimator.valid & (ctrl.roles == 1))
-        if self.state != "failed" and len(holding) < 2:
-            self._fail(t, ctrl, f"only {len(holding)} passive contacts left")
+        why = None
+        if len(holding) >= 2:
+            self._few_since = None
+        elif self._few_since is None:
+            self._few_since = t
+        if self._few_since is not None and t - self._few_since >= p.drop_wait:
+            why = f"only {len(holding)} passive contacts left for {p.drop_wait} s"
+        elif ctrl.T_object is not None and ctrl.T_target is not None:
+            T, Tt = ctrl.T_object, ctrl.T_target
+            d = float(np.linalg.norm(T[:3, 3] - Tt[:3, 3]))
+            a = float(np.linalg.norm(pin.log3(Tt[:3, :3].T @ T[:3, :3])))
+            if d > p.drop_distance or a > p.drop_angle:
+                why = f"tracked pose {d * 1000:.1f} mm / {a:.2f} rad off its target"
+        if why is not None:
+            self.drop_detected_at = t
+            self._stop(t, ctrl, f"drop detected: {why}", failed=True)
 
-    def _fail(self, t: float, ctrl, why: str) -> None:
-        self.failure = why
+    def _stop(self, t: float, ctrl, why: str, failed: bool = False) -> None:
+        """End the gait holding with every finger that still touches, the object where it is."""
+        if failed:
+            self.failure = why
         ctrl.set_handoff(None)
+        if self.finger is not None:
+            ctrl.set_tangent_velocity(self.finger, np.zeros(3))
         ctrl.set_roles(passive=self.params.grasp_fingers)
         if ctrl.T_object is not None:
             ctrl.set_target(ctrl.T_object)
-        self._enter(t, "failed", "", None, why)
+        self._enter(t, "failed" if failed else "stopped", "", None, why)
+
+
+class _GroupFrictionNeed:
+    """``friction_need(state)`` for the anticipating objective: the friction the group that
+    holds next needs to carry the assumed load, re-evaluated every ``every`` cycles (it costs a
+    few linear programs)."""
+
+    def __init__(self, gait: FingerGait, fingers, every: int = 10):
+        self.gait = gait
+        self.rows = gait.hand.finger_indices(fingers)
+        self.every = every
+        self._k = 0
+        self._last = gait.friction_need.mu_max
+
+    def __call__(self, state: ExplorationState) -> float:
+        if self._k % self.every == 0:
+            g = self.gait
+            if state.T_world_object is None or not np.all(state.valid[self.rows]):
+                self._last = g.friction_need.mu_max
+            else:
+                self._last = g.friction_need(
+                    state.p_world_contact[self.rows],
+                    state.n_world_contact[self.rows],
+                    state.T_world_object[:3, 3],
+                    g._load if g._load is not None else np.zeros(3),
+                )
+        self._k += 1
+        return self._last

@@ -136,6 +136,13 @@ CONDITIONS: dict[str, dict] = {
     "links_+3%": _condition(link_scale_error=0.03),
     "links_+5%": _condition(link_scale_error=0.05),
     "links_-5%": _condition(link_scale_error=-0.05),
+    # the finger gait (benchmarks.trials:gait_trial): goal rotation [deg] and axis (hand frame)
+    "gait360_paper": _condition(degrees=360.0),
+    "gait360_noise_x2": _condition(noise=2.0, degrees=360.0),
+    "gait180_ellipsoid": _condition(shape="ellipsoid", diameter=0.05, length=0.06, degrees=180.0),
+    "gait180_sphere_d60": _condition(diameter=0.06, degrees=180.0),
+    "gait180_axis_y": _condition(degrees=180.0, axis="y"),
+    "gait180_axis_z": _condition(degrees=180.0, axis="z"),
 }
 
 _GRID_NAMES: dict[str, tuple[str, ...]] = {
@@ -151,6 +158,14 @@ _GRID_NAMES: dict[str, tuple[str, ...]] = {
     "smoke": ("paper", "noise_x2"),
 }
 _GRID_NAMES["campaign"] = tuple(dict.fromkeys(n for g in _GRID_NAMES.values() for n in g))
+# the gait's grids (not in the local controller's campaign)
+_GRID_NAMES["gait360"] = ("gait360_paper", "gait360_noise_x2")
+_GRID_NAMES["gait180"] = (
+    "gait180_ellipsoid",
+    "gait180_sphere_d60",
+    "gait180_axis_y",
+    "gait180_axis_z",
+)
 
 #: named grids: grid name -> {condition name: parameters}. ``campaign`` is every condition;
 #: ``selftest`` drives :func:`_selftest_trial` (for trying the machinery in seconds).

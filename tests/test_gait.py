@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -17,6 +19,9 @@ from handctl.synthesis import synthesize_sphere_grasp
 # the scripted plant's object does not move, so the gait's rotation steps are tiny here: the
 # test is about the state machine, the MuJoCo test below about the rotation
 FAST = GaitParams(
+    guard=False,
+    overlap=False,
+    still=(),
     step_angle=1e-4,
     grasp_time=0.3,
     stabilise_time=0.2,
@@ -140,10 +145,41 @@ def test_gait_parameters_are_checked():
         GaitParams(release_time=0.0)
 
 
-def test_one_gait_cycle_on_mujoco_rotates_without_a_drop():
+def test_guard_refuses_a_state_whose_holding_group_cannot_hold(mounted):
+    # palm down, F, M and R alone need far more friction than assumed to carry the sphere
+    # (all on one side of it): the thumb's state is refused, the ring finger's taken instead
+    params = dataclasses.replace(FAST, guard=True, order=("th", "rf"), guard_margin=0.0)
+    hand, plant, ctrl = scripted(mounted)
+    gait = FingerGait(plant, hand, params)
+    Episode(plant, ctrl, gait).run(1.2)
+    refused = [d for d in gait.decisions if not d["enter"]]
+    assert refused and refused[0]["finger"] == "th"
+    assert refused[0]["friction_need"] > params.assumed_mu
+    assert "FMR" in refused[0]["reason"]
+    entered = [(e.finger, e.step) for e in gait.events if e.step == "release"]
+    assert entered[0] == ("rf", "release")
+    assert any(e.step == "guard" and e.finger == "th" for e in gait.events)
+
+
+def test_a_gait_that_cannot_go_on_stops_holding(mounted):
+    params = dataclasses.replace(FAST, guard=True, order=("th",), guard_margin=0.0)
+    hand, plant, ctrl = scripted(mounted)
+    gait = FingerGait(plant, hand, params)
+    Episode(plant, ctrl, gait).run(1.0)
+    assert gait.state == "stopped" and gait.failure is None
+    assert "no state passes the guard" in gait.events[-1].note
+    # every grasp finger holds, the object's target stays where the object is
+    assert np.all(ctrl.roles[hand.finger_indices(FAST.grasp_fingers)] == 1)
+    assert np.all(ctrl.estimator.valid[hand.finger_indices(FAST.grasp_fingers)])
+
+
+def test_one_gait_cycle_on_mujoco_the_thumb_explores_without_a_drop():
     from benchmarks.exp_demo import run_demo
 
-    s = run_demo(0, degrees=4 * np.rad2deg(GaitParams().step_angle))
+    gp = GaitParams()
+    # R, M, F turn the sphere a step each, T explores while F, M, R hold; R turns again
+    s = run_demo(1, degrees=np.rad2deg(3.5 * gp.step_angle))
     assert not s["dropped"]
-    assert s["regrasps"] == 4
-    assert s["rotation_rad"] > 0.9 * 4 * GaitParams().step_angle
+    assert s["explorations_per_finger"]["th"] == 1
+    assert [e["finger"] for e in s["explorations"]][:4] == ["rf", "mf", "ff", "th"]
+    assert s["rotation_rad"] > 0.9 * 3 * gp.step_angle

@@ -1,0 +1,231 @@
+"""What the finger gait predicts from the controller's estimates, before it commits to a state.
+
+No object model is needed: a contact that holds travels rigidly with the object, and the gait
+knows the rotation it is about to command. From the tracked pose, the estimated contacts and
+the measured joints this module predicts
+
+- where a holding finger's contact will be after the coming rotation steps
+  (:func:`travelled_contacts`), and the finger's joints there (:class:`HoldPredictor`: damped
+  least-squares IK of the contact's material point on the distal link);
+- how much joint range each finger keeps (:func:`joint_margin`: the smallest distance of its
+  joints to a limit, as a fraction of the range, 0 at a limit and 0.5 in the middle);
+- how much friction a group of contacts needs to carry the object's weight
+  (:class:`FrictionNeed`: linear programs over linearised friction cones about the estimated
+  normals, for an *assumed* load along gravity; the true friction and mass stay unknown to the
+  controller, which compares the need with an assumed coefficient).
+
+Everything here reads estimates only; the simulator's truth never enters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from handctl import validation as check
+from handctl.hand import HandConfiguration, HandModel
+
+
+def travelled_contacts(
+    p_world: np.ndarray, T_world_object: np.ndarray, axis_world: np.ndarray, angles
+) -> np.ndarray:
+    """Contact points (K, 3) [m] after the object turns by each of ``angles`` [rad] about
+    ``axis_world`` through the tracked object origin (the gait's target motion), the contacts
+    travelling rigidly with it."""
+    c = np.asarray(T_world_object, float)[:3, 3]
+    p = np.asarray(p_world, float) - c
+    axis = np.asarray(axis_world, float)
+    return np.array([c + pin.exp3(axis * float(a)) @ p for a in angles])
+
+
+def joint_margin(hand: HandModel, finger: str, q: np.ndarray) -> float:
+    """Smallest distance of ``finger``'s joints to a limit, as a fraction of the range [-]
+    (0 at a limit, 0.5 in the middle of every range; negative beyond a limit)."""
+    idx = hand.finger_joint_indices(finger)
+    lo, hi = hand.lower[idx], hand.upper[idx]
+    rel = (np.asarray(q, float)[idx] - lo) / (hi - lo)
+    return float(np.min(np.minimum(rel, 1.0 - rel)))
+
+
+def range_factor(rel_margins: np.ndarray, knee: float = 0.05, width: float = 0.02) -> float:
+    """A smooth joint-range penalty in (0, 1): ``Π_j 1 / (1 + exp(-(r_j - knee) / width))`` of
+    the joints' relative margins r_j (fraction of the range to the nearer limit, negative
+    beyond it). Unlike Tsai's product it keeps a slope at and beyond a limit, so a finger whose
+    predicted hold runs past a limit still sees which way is better."""
+    z = (np.asarray(rel_margins, float) - knee) / width
+    return float(np.prod(1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))))
+
+
+@dataclass(frozen=True)
+class HoldPrediction:
+    """A finger's predicted hold: per predicted contact point (K of them) the joints (K, nq)
+    [rad], each of the finger's joints' relative margin (K, n_i) [-] (negative beyond a limit),
+    the manipulability (K,) and the IK residual (K,) [m]."""
+
+    q: np.ndarray
+    joint_margins: np.ndarray
+    manipulability: np.ndarray
+    residual: np.ndarray
+
+    @property
+    def margin(self) -> np.ndarray:
+        """The smallest joint margin (K,) [-] per predicted point."""
+        return self.joint_margins.min(axis=1)
+
+    @property
+    def worst_margin(self) -> float:
+        return float(np.min(self.margin))
+
+
+class HoldPredictor:
+    """Predicts a finger's joints while its contact travels to given points.
+
+    The contact's material point is fixed on the distal link at the measured q; each predicted
+    point is reached by ``iterations`` damped least-squares steps over the finger's own joints
+    from the measured q (joints clamped to their limits, as the hand's servos are), so a point
+    out of reach shows as a residual. The joints are not clamped: a hold that would run a
+    joint past its limit shows as a negative margin (the servo would stop there, the contact
+    would be lost or dragged), which tells how far past.
+
+    hand: the hand model. iterations: IK steps per point (each one kinematics update) [-].
+    damping: of the least squares [m].
+    """
+
+    def __init__(self, hand: HandModel, iterations: int = 2, damping: float = 0.005):
+        self.hand = hand
+        self.iterations = check.integer("HoldPredictor", "iterations", iterations, minimum=1)
+        self.damping = check.number("HoldPredictor", "damping", damping, strict=True)
+        self.cfg = HandConfiguration(hand)
+
+    def predict(
+        self,
+        finger: str,
+        q: np.ndarray,
+        p_world_contact: np.ndarray,
+        p_world_targets: np.ndarray,
+        knee: float | None = None,
+        width: float = 0.02,
+    ) -> HoldPrediction:
+        """Predicted hold of ``finger`` from joints ``q`` (nq,) and its contact (3,) [m] at each
+        of ``p_world_targets`` (K, 3) [m]; the manipulability is eq. (3), times the smooth
+        joint-range penalty :func:`range_factor` with ``knee`` and ``width`` unless ``knee`` is
+        None."""
+        hand, cfg = self.hand, self.cfg
+        idx = hand.finger_joint_indices(finger)
+        lo, hi = hand.lower[idx], hand.upper[idx]
+        cfg.update(q)
+        T_tip = cfg.tip_pose(finger)
+        p_tip = T_tip[:3, :3].T @ (np.asarray(p_world_contact, float) - T_tip[:3, 3])
+        lam2 = self.damping**2
+        targets = np.atleast_2d(np.asarray(p_world_targets, float))
+        K = targets.shape[0]
+        qs = np.repeat(np.asarray(q, float)[None], K, axis=0)
+        margins, manips, resid = np.empty((K, len(idx))), np.empty(K), np.empty(K)
+        for k in range(K):
+            qk = qs[k]
+            for it in range(self.iterations + 1):
+                if it:
+                    cfg.update(qk)
+                T_tip = cfg.tip_pose(finger)
+                p = T_tip[:3, :3] @ p_tip + T_tip[:3, 3]
+                J = cfg.finger_jacobian(finger, p)
+                e = targets[k] - p
+                if it == self.iterations:
+                    break
+                dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(3), e)
+                qk[idx] += dq
+            resid[k] = float(np.linalg.norm(e))
+            rel = (qk[idx] - lo) / (hi - lo)
+            margins[k] = np.minimum(rel, 1.0 - rel)
+            m = float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+            manips[k] = m if knee is None else m * range_factor(margins[k], knee, width)
+        return HoldPrediction(qs, margins, manips, resid)
+
+
+class FrictionNeed:
+    """The least friction coefficient [-] with which a group of contacts can carry a load.
+
+    Bisection over the coefficient of linear programs (HiGHS, through scipy): is there a set of
+    contact forces inside the linearised cones (``n_faces``-sided pyramids) about the estimated
+    normals, with normal components in ``[f_min, f_max]``, that balances the load and its
+    moment about the tracked object origin? A graded measure (lower is better) that tells an
+    exploring finger which way is better while the group cannot hold yet, where a yes/no check
+    is flat. Returns ``mu_max`` when even that cannot hold, or for fewer than two contacts.
+
+    mu_max: the search's upper end [-]. iterations: bisection steps (resolution mu_max / 2^k).
+    f_min, f_max: normal force bounds [N]. n_faces: sides of the linearised cones.
+    """
+
+    def __init__(
+        self,
+        mu_max: float = 2.0,
+        iterations: int = 7,
+        f_min: float = 0.05,
+        f_max: float = 3.0,
+        n_faces: int = 6,
+    ):
+        owner = "FrictionNeed"
+        self.mu_max = check.number(owner, "mu_max", mu_max, strict=True)
+        self.iterations = check.integer(owner, "iterations", iterations, minimum=1)
+        self.f_min = check.number(owner, "f_min", f_min)
+        self.f_max = check.number(owner, "f_max", f_max, strict=True)
+        self.n_faces = check.integer(owner, "n_faces", n_faces, minimum=3)
+        a = 2 * np.pi * np.arange(self.n_faces) / self.n_faces
+        self._faces = np.column_stack([np.cos(a), np.sin(a)])
+
+    def __call__(self, p_world_contact, n_world_contact, p_world_object, load_world) -> float:
+        """``p_world_contact`` (m, 3) [m], outward normals (object to finger) (m, 3), the load
+        (3,) [N] at ``p_world_object`` (3,) [m] -> the friction needed [-]."""
+        from scipy.optimize import linprog
+
+        p = np.asarray(p_world_contact, float)
+        n = np.asarray(n_world_contact, float)
+        m = p.shape[0]
+        if m < 2 or not (np.all(np.isfinite(p)) and np.all(np.isfinite(n))):
+            return self.mu_max
+        # forces f_i = a_i nu_i + b_i1 t_i1 + b_i2 t_i2 (nu inward); variables x = (a, b1, b2)
+        nu = -n / np.linalg.norm(n, axis=1)[:, None]
+        t1 = np.cross(nu, np.where(np.abs(nu[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
+        t1 /= np.linalg.norm(t1, axis=1)[:, None]
+        t2 = np.cross(nu, t1)
+        r = p - np.asarray(p_world_object, float)
+        A_eq = np.zeros((6, 3 * m))
+        for i in range(m):
+            for j, d in enumerate((nu[i], t1[i], t2[i])):
+                A_eq[:3, 3 * i + j] = d
+                A_eq[3:, 3 * i + j] = np.cross(r[i], d)
+        b_eq = -np.concatenate([np.asarray(load_world, float), np.zeros(3)])
+        bounds = [
+            (self.f_min, self.f_max) if j == 0 else (None, None) for _ in range(m) for j in range(3)
+        ]
+
+        def feasible(mu: float) -> bool:
+            rows = []
+            for i in range(m):
+                for c, s_ in self._faces:
+                    row = np.zeros(3 * m)
+                    row[3 * i : 3 * i + 3] = (-mu, c, s_)
+                    rows.append(row)
+            res = linprog(
+                np.zeros(3 * m),
+                A_ub=np.array(rows),
+                b_ub=np.zeros(len(rows)),
+                A_eq=A_eq,
+                b_eq=b_eq,
+                bounds=bounds,
+                method="highs",
+            )
+            return res.status == 0
+
+        if not feasible(self.mu_max):
+            return self.mu_max
+        lo, hi = 0.0, self.mu_max
+        for _ in range(self.iterations):
+            mid = 0.5 * (lo + hi)
+            if feasible(mid):
+                hi = mid
+            else:
+                lo = mid
+        return hi

@@ -1,0 +1,159 @@
+"""The gait's predictions from the estimates: holds that travel with the object, joint margins,
+the friction a group needs, and the anticipating objective built on them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handctl.exploration import AnticipatingObjective, ExplorationState
+from handctl.prediction import (
+    FrictionNeed,
+    HoldPredictor,
+    joint_margin,
+    range_factor,
+    travelled_contacts,
+)
+from handctl.synthesis import synthesize_sphere_grasp
+
+
+@pytest.fixture(scope="module")
+def grasp():
+    from sim.scene import mounted_hand
+
+    hand = mounted_hand("shadow")
+    return hand, synthesize_sphere_grasp(hand, 0.025)
+
+
+def test_travelled_contacts_turn_rigidly_about_the_object_origin():
+    T = np.eye(4)
+    T[:3, 3] = (0.1, 0.2, 0.3)
+    p = T[:3, 3] + np.array([0.025, 0.0, 0.0])
+    out = travelled_contacts(p, T, np.array([0.0, 0.0, 1.0]), [0.0, np.pi / 2, np.pi])
+    np.testing.assert_allclose(out[0], p, atol=1e-15)
+    np.testing.assert_allclose(out[1], T[:3, 3] + (0.0, 0.025, 0.0), atol=1e-15)
+    np.testing.assert_allclose(out[2], T[:3, 3] + (-0.025, 0.0, 0.0), atol=1e-15)
+    # distances to the origin are kept
+    np.testing.assert_allclose(np.linalg.norm(out - T[:3, 3], axis=1), 0.025, rtol=1e-12)
+
+
+def test_predicted_joints_put_the_contact_where_it_travels(grasp):
+    hand, g = grasp
+    predictor = HoldPredictor(hand, iterations=3)
+    cfg = hand.configuration()
+    axis = hand.T_world_base.rotation[:, 0]
+    for finger, p in zip(g.fingers, g.p_world_contact, strict=True):
+        targets = travelled_contacts(p, g.T_world_object(), axis, np.deg2rad([2.0, 5.0, 10.0]))
+        pred = predictor.predict(finger, g.q, p, targets)
+        # the material point of the distal link that touches now, at the predicted joints
+        cfg.update(g.q)
+        T0 = cfg.tip_pose(finger)
+        local = T0[:3, :3].T @ (p - T0[:3, 3])
+        for qk, target, res in zip(pred.q, targets, pred.residual, strict=True):
+            cfg.update(qk)
+            Tk = cfg.tip_pose(finger)
+            reached = Tk[:3, :3] @ local + Tk[:3, 3]
+            assert np.linalg.norm(reached - target) == pytest.approx(res, abs=2e-5)
+            assert res < 3e-4, (finger, res)
+            # only the finger's own joints move
+            others = np.setdiff1d(np.arange(hand.nq), hand.finger_joint_indices(finger))
+            np.testing.assert_array_equal(qk[others], g.q[others])
+
+
+def test_joint_margin_is_the_nearest_limit_as_a_fraction_of_the_range(grasp):
+    hand, g = grasp
+    idx = hand.finger_joint_indices("ff")
+    q = g.q.copy()
+    q[idx] = 0.5 * (hand.lower[idx] + hand.upper[idx])
+    assert joint_margin(hand, "ff", q) == pytest.approx(0.5)
+    q[idx[1]] = hand.lower[idx[1]]
+    assert joint_margin(hand, "ff", q) == pytest.approx(0.0, abs=1e-12)
+    q[idx[1]] = hand.lower[idx[1]] - 0.1 * (hand.upper[idx[1]] - hand.lower[idx[1]])
+    assert joint_margin(hand, "ff", q) == pytest.approx(-0.1)
+
+
+def test_range_factor_is_smooth_and_keeps_a_slope_past_a_limit():
+    assert range_factor([0.05], knee=0.05, width=0.02) == pytest.approx(0.5)
+    r = np.linspace(-0.2, 0.5, 50)
+    f = np.array([range_factor([x]) for x in r])
+    assert np.all(np.diff(f) > 0)  # strictly better further from a limit, also beyond it
+    assert f[0] > 0
+    assert range_factor([0.5, 0.5, 0.5]) > 0.99
+
+
+def test_friction_need_known_answers():
+    need = FrictionNeed(f_max=3.0, iterations=8)
+    c = np.zeros(3)
+    # two antipodal contacts on x, a 0.5 N load along -z: each carries 0.25 N tangentially
+    # with at most 3 N normal force: mu = 0.25 / 3
+    p = np.array([[0.025, 0.0, 0.0], [-0.025, 0.0, 0.0]])
+    mu = need(p, p / 0.025, c, np.array([0.0, 0.0, -0.5]))
+    assert 0.25 / 3.0 <= mu <= 0.25 / 3.0 + 2.0 / 2**8 + 1e-9
+    # a tripod under the sphere, the load pressing it into the tripod: almost no friction
+    a = np.deg2rad(30.0)
+    tripod = np.array(
+        [[np.sin(a) * np.cos(b), np.sin(a) * np.sin(b), -np.cos(a)] for b in (0, 2.1, 4.2)]
+    )
+    assert need(tripod * 0.025, tripod, c, np.array([0.0, 0.0, -0.5])) < 0.05
+    # the same tripod over the sphere carries a load that pulls the sphere away from it only by
+    # squeezing, with much friction
+    over = tripod * (1, 1, -1)
+    assert need(over * 0.025, over, c, np.array([0.0, 0.0, -0.5])) > 1.0
+    # contacts in a line with the load cannot hold it at any friction
+    line = np.array([[0.0, 0.0, 0.025], [0.0, 0.0, 0.03]])
+    assert need(line, np.array([[0, 0, 1.0], [0, 0, 1.0]]), c, (0.0, 0.0, -0.5)) == need.mu_max
+    # fewer than two contacts cannot hold
+    assert need(p[:1], p[:1] / 0.025, c, np.zeros(3)) == need.mu_max
+
+
+def _state(hand, g, finger):
+    cfg = hand.configuration(g.q)
+    i = hand.finger_index(finger)
+    p = np.full((len(hand.finger_names), 3), np.nan)
+    n = np.full_like(p, np.nan)
+    valid = np.zeros(len(hand.finger_names), dtype=bool)
+    for f, pc, nc in zip(g.fingers, g.p_world_contact, g.n_world_contact, strict=True):
+        k = hand.finger_index(f)
+        p[k], n[k], valid[k] = pc, nc, True
+    rest = hand.finger_indices([f for f in g.fingers if f != finger])
+    return ExplorationState(cfg, p, n, valid, i, rest, g.T_world_object()), p[i]
+
+
+def test_anticipating_objective_is_the_worst_over_the_predicted_hold(grasp):
+    hand, g = grasp
+    axis = hand.T_world_base.rotation[:, 0]
+    predictor = HoldPredictor(hand)
+    state, p = _state(hand, g, "rf")
+    now = AnticipatingObjective(0.0, axis, [0.0], predictor)
+    v0, mode = now.value(state)
+    assert mode == "anticipating"
+    # at angle 0 the prediction is the measured configuration: eq. (3) times the penalty
+    cfg = hand.configuration(g.q)
+    idx = hand.finger_joint_indices("rf")
+    rel = (g.q[idx] - hand.lower[idx]) / (hand.upper[idx] - hand.lower[idx])
+    m = cfg.manipulability("rf", p) * range_factor(np.minimum(rel, 1 - rel), 0.05, 0.02)
+    assert v0 == pytest.approx(m, rel=1e-9)
+    steps = np.deg2rad([0.0, 5.0, 10.0, 15.0])
+    ahead = AnticipatingObjective(0.0, axis, steps, predictor)
+    v, _ = ahead.value(state)
+    pred = ahead.last_prediction
+    assert v == pytest.approx(pred.manipulability.min()) and v <= v0 + 1e-15
+    # the turn the other way is a different hold
+    back = AnticipatingObjective(0.0, axis, -steps, predictor)
+    assert back.value(state)[0] != pytest.approx(v)
+
+
+def test_anticipating_objective_switches_hierarchically(grasp):
+    hand, g = grasp
+    axis = hand.T_world_base.rotation[:, 0]
+    state, _ = _state(hand, g, "ff")
+    predictor = HoldPredictor(hand)
+    # the next group's stability below the threshold: its stability is followed
+    high = AnticipatingObjective(1e3, axis, [0.0], predictor)
+    assert high.value(state)[1] == "stability"
+    # the next group needs more friction than assumed: the finger climbs 1 / (0.1 + need)
+    hold = AnticipatingObjective(0.0, axis, [0.0], predictor, friction_need=lambda s: 0.9, mu=0.5)
+    value, mode = hold.value(state)
+    assert mode == "hold" and value == pytest.approx(1.0 / 1.0)
+    ok = AnticipatingObjective(0.0, axis, [0.0], predictor, friction_need=lambda s: 0.2, mu=0.5)
+    assert ok.value(state)[1] == "anticipating"
