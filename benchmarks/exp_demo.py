@@ -62,6 +62,7 @@ def run_demo(
     progress: bool = False,
     video: str | None = None,
     viewer: bool = False,
+    turns: int | None = None,
 ) -> dict:
     setup = setup or demo_setup()
     gp = gait_params or GaitParams()
@@ -69,6 +70,7 @@ def run_demo(
     hand, grasp, plant, ctrl = build(setup, seed)
     gait = FingerGait(plant, hand, gp, np.random.default_rng(seed))
     gait.angle_goal = np.deg2rad(degrees) * np.sign(gp.step_angle)
+    gait.turns_goal = turns
     steps = int(np.ceil(abs(np.deg2rad(degrees) / gp.step_angle)))
     # a guard's skip costs a state without a step: allow half as many states again
     duration = gp.grasp_time + gp.stabilise_time + 1.5 * steps * step_time(gp) + 2.0

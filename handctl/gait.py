@@ -236,7 +236,7 @@ class FingerGait:
         self.rng = rng or np.random.default_rng(0)
         self.axis_world = palm_axis(hand, self.params.axis)
         self.predictor = HoldPredictor(hand)
-        self.friction_need = FrictionNeed()
+        self.friction_need = FrictionNeed(iterations=5)
         self.events: list[GaitEvent] = []
         self.cloud: list[tuple[float, int, np.ndarray]] = []  # (t, finger, p_object)
         self.explorations: list[dict] = []
@@ -259,6 +259,8 @@ class FingerGait:
         self.drop_detected_at: float | None = None
         self.contact_pauses = 0
         self.angle_goal: float | None = None  # stop in S_none once this rotation is reached
+        self.turns_goal: int | None = None  # ... or once this many states S_X were visited
+        self.turns = 0
         self._m_ref: dict[str, float] = {}  # effective manipulability at the gait's start
         self.home: np.ndarray | None = None  # contact points at the gait's start (world)
         self._next_active: str | None = None
@@ -426,6 +428,9 @@ class FingerGait:
         if self.angle_goal is not None and abs(self.angle) >= abs(self.angle_goal) - 1e-9:
             self._enter(t, "done", "", None, "rotation reached")
             return
+        if self.turns_goal is not None and self.turns >= self.turns_goal:
+            self._enter(t, "done", "", None, f"{self.turns} states visited")
+            return
         if (worst := self._range_left(ctrl)) is not None:
             finger, ratio = worst
             self._enter(t, "done", "", None, f"joint range exhausted: {finger} at {ratio:.2f}")
@@ -452,6 +457,7 @@ class FingerGait:
                     self.events.append(GaitEvent(t, "S_none", "guard", finger, verdict.reason))
                     continue
             self.k += j
+            self.turns += 1
             ctrl.active_force = dict(p.touch_forces).get(finger, ctrl.params.f_active)
             ctrl.set_roles(passive=self._passive(finger), active=finger)
             ctrl.set_handoff(finger, 0.0)

@@ -183,3 +183,25 @@ def test_one_gait_cycle_on_mujoco_the_thumb_explores_without_a_drop():
     assert s["explorations_per_finger"]["th"] == 1
     assert [e["finger"] for e in s["explorations"]][:4] == ["rf", "mf", "ff", "th"]
     assert s["rotation_rad"] > 0.9 * 3 * gp.step_angle
+
+
+def test_a_holding_contact_lost_for_a_moment_pauses_the_move(mounted):
+    from sim.sensing import Dropout, SensingFaults
+
+    # the fore finger holds in S_R; its reading drops out for 200 ms during R's move (longer
+    # than the estimator bridges)
+    params = dataclasses.replace(FAST, move_time=0.3)
+    t_move = params.grasp_time + params.stabilise_time + params.hold_time + params.release_time
+    faults = SensingFaults(dropouts=(Dropout("ff", t_move + 0.02, t_move + 0.22),))
+    hand, plant, ctrl = scripted(mounted, faults)
+    gait = FingerGait(plant, hand, params)
+    Episode(plant, ctrl, gait).run(t_move + 0.8)
+    notes = [(e.step, e.note) for e in gait.events if e.finger == "rf"]
+    lost = [k for k, (step, note) in enumerate(notes) if note.startswith("holding contact lost")]
+    assert lost, notes
+    assert notes[lost[0]][0] == "move" and notes[lost[0] + 1][1] == "holding contact back"
+    # the turn went on: the move finished the whole step, the exploration followed
+    steps = [step for step, _ in notes]
+    assert steps.index("explore") > lost[0] and "regrasp" in steps
+    assert gait.contact_pauses == 1 and gait.failure is None
+    assert gait.angle >= params.step_angle - 1e-12
