@@ -233,6 +233,8 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         "other_link_contacts_max": int(np.max(log["other_contacts"])),
         "drop_detected_at_s": gait.drop_detected_at,
         "contact_pauses": gait.contact_pauses,
+        "reanchors": gait.reanchors,
+        "aborts": gait.aborts,
         "explorations_per_finger": {
             f: sum(1 for e in gait.explorations if e["finger"] == f) for f in gait.params.order
         },

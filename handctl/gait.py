@@ -89,6 +89,9 @@ class GaitParams:
         ``"anticipating"`` (the joint-range-aware manipulability over the predicted hold),
         ``"manipulability"`` (the paper's, at the current contact) or ``"home"`` (the contact
         point of the initial grasp, :class:`handctl.exploration.HomeObjective`).
+    hold_groups: which holding groups the anticipating objective's friction need covers:
+        ``"next"`` (the paper's: the group that holds while the next finger explores) or
+        ``"all"`` (every group the exploring finger will hold in until its next turn).
     hold_steps: rotation steps the anticipating objective predicts (0: the number of grasp
         fingers minus one, the steps a finger holds between two of its explorations) [-].
     estimator: gradient estimator of the exploration (``"algorithm1"`` or ``"lsq"``).
@@ -102,12 +105,18 @@ class GaitParams:
         0.5 N is a 50 g object).
     contact_wait: how long the move waits for a lost holding contact to come back [s].
     drop_distance, drop_angle: the tracked pose this far from its target [m], [rad] is a drop.
+    abort_angle, abort_distance: in S_X, a tracked pose this far off its target [rad], [m] ends
+        the turn at once (the active finger regrasps): the holding group is losing the object.
+    reanchor_angle, reanchor_distance: in S_none, a tracked pose this far off its target [rad],
+        [m] restarts the target from the object's pose (after a slip; 0: never).
     drop_wait: fewer than two holding contacts for this long is a drop [s] (a contact's
         reading may drop out for a moment).
     touch_forces: per finger, the normal force of its exploration [N] where it is not the
         controller's ``f_active`` (the paper's 0.1 N), e.g. ``(("th", 0.4),)``.
     still: the fingers whose state holds the object where it is instead of moving it (the
         finger explores while the others only hold).
+    repair: when no state that moves the object passes the guard, take one whose holding group
+        only holds still while the finger explores (a repair turn, no joint travels).
     range_stop: the gait ends (``done``) in S_none when a grasp finger's manipulability over
         its joints not at a limit falls below this fraction of its start value [-] (0: off).
     exploration: parameters of Algorithm 1.
@@ -115,22 +124,23 @@ class GaitParams:
 
     order: tuple[str, ...] = ("rf", "mf", "ff", "th")
     grasp_fingers: tuple[str, ...] = ("th", "ff", "mf", "rf")
-    step_angle: float = float(np.deg2rad(5.0))
+    step_angle: float = float(np.deg2rad(6.0))
     axis: str | tuple[float, float, float] = "x"
     grasp_time: float = 0.5
     stabilise_time: float = 0.7
     hold_time: float = 0.1
-    release_time: float = 0.4
-    move_time: float = 0.8
-    regrasp_time: float = 0.4
+    release_time: float = 0.3
+    move_time: float = 0.6
+    regrasp_time: float = 0.3
     regrasp_timeout: float = 1.0
-    explore_time: float = 1.2
+    explore_time: float = 1.0
     overlap: bool = True
     stability_threshold: float = 0.5
     limit_exponent: float = 0.25
     range_knee: float = 0.08
     range_width: float = 0.03
     objective: str = "anticipating"
+    hold_groups: str = "next"
     hold_steps: int = 0
     estimator: str = "lsq"
     guard: bool = True
@@ -141,15 +151,22 @@ class GaitParams:
     drop_distance: float = 0.015
     drop_angle: float = 0.5
     drop_wait: float = 0.1
+    abort_angle: float = 0.04
+    abort_distance: float = 0.002
+    reanchor_angle: float = 0.15
+    reanchor_distance: float = 0.005
     touch_forces: tuple[tuple[str, float], ...] = (("th", 0.3),)
     still: tuple[str, ...] = ("th",)
+    repair: bool = True
     range_stop: float = 0.0
     exploration: ExplorationParams = field(
-        default_factory=lambda: ExplorationParams(gain=0.05, max_cycles=240, min_cycles=80)
+        default_factory=lambda: ExplorationParams(gain=0.05, max_cycles=200, min_cycles=80)
     )
 
     def __post_init__(self):
         owner = "GaitParams"
+        if self.hold_groups not in ("next", "all"):
+            raise ParameterError(f"hold_groups must be 'next' or 'all', got {self.hold_groups!r}")
         if self.objective not in OBJECTIVES:
             raise ParameterError(
                 f"gait objective must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}"
@@ -178,15 +195,25 @@ class GaitParams:
             "assumed_load",
             "contact_wait",
             "drop_wait",
+            "reanchor_angle",
+            "reanchor_distance",
             "range_stop",
         ):
             check.number(owner, name, getattr(self, name))
-        for name in ("assumed_mu", "drop_distance", "drop_angle", "range_width"):
+        for name in (
+            "assumed_mu",
+            "drop_distance",
+            "drop_angle",
+            "range_width",
+            "abort_angle",
+            "abort_distance",
+        ):
             check.number(owner, name, getattr(self, name), strict=True)
         check.number(owner, "step_angle", abs(self.step_angle))
         check.integer(owner, "hold_steps", self.hold_steps)
         check.flag(owner, "overlap", self.overlap)
         check.flag(owner, "guard", self.guard)
+        check.flag(owner, "repair", self.repair)
         if self.overlap and self.explore_time < self.move_time:
             raise ParameterError(
                 "GaitParams.explore_time must be >= move_time with overlap (the exploration "
@@ -258,6 +285,8 @@ class FingerGait:
         self.failure: str | None = None
         self.drop_detected_at: float | None = None
         self.contact_pauses = 0
+        self.reanchors = 0
+        self.aborts = 0
         self.angle_goal: float | None = None  # stop in S_none once this rotation is reached
         self.turns_goal: int | None = None  # ... or once this many states S_X were visited
         self.turns = 0
@@ -267,6 +296,7 @@ class FingerGait:
         self._t_prev = 0.0
         self._load = None
         self._few_since: float | None = None
+        self._still_turn = False
 
     # -- helpers ----------------------------------------------------------------------------
 
@@ -315,6 +345,10 @@ class FingerGait:
         """The rotation [rad] the state S_finger commands."""
         return 0.0 if finger in self.params.still else self.params.step_angle
 
+    def _turn_step(self, finger: str) -> float:
+        """The rotation [rad] of the state being visited (0 for a repair turn)."""
+        return 0.0 if self._still_turn else self._step_of(finger)
+
     def _hold_angles(self) -> list[float]:
         """The rotations [rad] a finger that regrasps now holds through: 0 and the cumulated
         steps of the states that follow in the order (``hold_steps`` of them)."""
@@ -328,9 +362,28 @@ class FingerGait:
 
     # -- predictions from the estimates -----------------------------------------------------
 
-    def group_hold(self, ctrl, fingers) -> tuple[float, float]:
-        """(stability (eq. 2), friction needed to carry the assumed load [-]) of the contacts
-        of ``fingers`` as the controller estimates them."""
+    def touch_force(self, ctrl, finger: str) -> float:
+        """The normal force [N] ``finger`` touches with while it explores."""
+        return dict(self.params.touch_forces).get(finger, ctrl.params.f_active)
+
+    def group_load(self, ctrl, p_world, n_world, toucher: str | None):
+        """(force (3,) [N], moment about the tracked origin (3,) [N m]) a holding group
+        carries: the assumed weight along gravity, and the push of the finger ``toucher``
+        exploring meanwhile (its touch force into the object at its estimated contact)."""
+        force = self._load_world(ctrl).copy()
+        moment = np.zeros(3)
+        if toucher is not None:
+            i = self.hand.finger_index(toucher)
+            n = n_world[i]
+            if np.all(np.isfinite(n)) and np.all(np.isfinite(p_world[i])):
+                f = -self.touch_force(ctrl, toucher) * n
+                force += f
+                moment += np.cross(p_world[i] - ctrl.T_object[:3, 3], f)
+        return force, moment
+
+    def group_hold(self, ctrl, fingers, toucher: str | None = None) -> tuple[float, float]:
+        """(stability (eq. 2), friction needed to carry the load of :meth:`group_load` [-]) of
+        the contacts of ``fingers`` as the controller estimates them."""
         est = ctrl.estimator
         rows = self.hand.finger_indices(fingers)
         if not np.all(est.valid[rows]) or ctrl.T_object is None:
@@ -339,8 +392,9 @@ class FingerGait:
             ctrl.cfg, est.p_world, est.n_world, est.valid, int(rows[0]), rows, ctrl.T_object
         )
         s = stability_value(G_state)
+        force, moment = self.group_load(ctrl, est.p_world, est.n_world, toucher)
         need = self.friction_need(
-            est.p_world[rows], est.n_world[rows], ctrl.T_object[:3, 3], self._load_world(ctrl)
+            est.p_world[rows], est.n_world[rows], ctrl.T_object[:3, 3], force, moment
         )
         return s, need
 
@@ -362,12 +416,13 @@ class FingerGait:
             out[f] = min(pred.worst_margin, joint_margin(self.hand, f, q))
         return out
 
-    def guard(self, ctrl, finger: str) -> GuardVerdict:
-        """Can the state S_finger succeed? Predicted from the estimates only."""
+    def guard(self, ctrl, finger: str, still: bool = False) -> GuardVerdict:
+        """Can the state S_finger succeed (``still``: without a move)? Predicted from the
+        estimates only."""
         p = self.params
         holding = self._passive(finger)
-        s, need = self.group_hold(ctrl, holding)
-        joints = self.predicted_margins(ctrl, holding, self._step_of(finger))
+        s, need = self.group_hold(ctrl, holding, toucher=finger)
+        joints = self.predicted_margins(ctrl, holding, 0.0 if still else self._step_of(finger))
         threshold = self.s_threshold or 0.0
         group = "".join(self.LETTERS[f] for f in holding)
         if s < threshold:
@@ -435,42 +490,52 @@ class FingerGait:
             finger, ratio = worst
             self._enter(t, "done", "", None, f"joint range exhausted: {finger} at {ratio:.2f}")
             return
+        self._reanchor(t, ctrl)
         if t - self.t_state < p.hold_time or not self._all_held(ctrl):
             return
         n = len(p.order)
-        for j in range(1, n + 1):
-            finger = p.order[(self.k + j) % n]
-            if p.guard:
-                verdict = self.guard(ctrl, finger)
-                self.decisions.append(
-                    {
-                        "t": t,
-                        "finger": finger,
-                        "enter": verdict.ok,
-                        "reason": verdict.reason,
-                        "stability": verdict.stability,
-                        "friction_need": verdict.friction_need,
-                        "joint_margins": verdict.joint_margins,
-                    }
-                )
-                if not verdict.ok:
-                    self.events.append(GaitEvent(t, "S_none", "guard", finger, verdict.reason))
-                    continue
-            self.k += j
-            self.turns += 1
-            ctrl.active_force = dict(p.touch_forces).get(finger, ctrl.params.f_active)
-            ctrl.set_roles(passive=self._passive(finger), active=finger)
-            ctrl.set_handoff(finger, 0.0)
-            self._enter(t, "S_X", "release", finger)
-            return
-        why = "no state passes the guard: " + "; ".join(d["reason"] for d in self.decisions[-n:])
-        self._stop(t, ctrl, why)
+        # a state that moves the object; else, with ``repair``, one that only explores (its
+        # holding group holds still: no joint travels) so that a finger can reposition
+        passes = (False, True) if p.repair and p.guard else (False,)
+        for still in passes:
+            for j in range(1, n + 1):
+                finger = p.order[(self.k + j) % n]
+                if still and finger in p.still:
+                    continue  # its state is still anyway: judged in the first pass
+                if p.guard:
+                    verdict = self.guard(ctrl, finger, still)
+                    self.decisions.append(
+                        {
+                            "t": t,
+                            "finger": finger,
+                            "still": still,
+                            "enter": verdict.ok,
+                            "reason": verdict.reason,
+                            "stability": verdict.stability,
+                            "friction_need": verdict.friction_need,
+                            "joint_margins": verdict.joint_margins,
+                        }
+                    )
+                    if not verdict.ok:
+                        note = ("repair: " if still else "") + verdict.reason
+                        self.events.append(GaitEvent(t, "S_none", "guard", finger, note))
+                        continue
+                self.k += j
+                self.turns += 1
+                self._still_turn = still
+                ctrl.active_force = self.touch_force(ctrl, finger)
+                ctrl.set_roles(passive=self._passive(finger), active=finger)
+                ctrl.set_handoff(finger, 0.0)
+                self._enter(t, "S_X", "release", finger, "repair (no move)" if still else "")
+                return
+        tried = [d["reason"] for d in self.decisions[-n * len(passes) :]]
+        self._stop(t, ctrl, "no state passes the guard: " + "; ".join(tried))
 
     def _all_held(self, ctrl) -> bool:
         rows = self.hand.finger_indices(self.params.grasp_fingers)
         return bool(np.all(ctrl.estimator.valid[rows]))
 
-    def _start_explorer(self, t, finger) -> None:
+    def _start_explorer(self, t, finger, ctrl) -> None:
         p = self.params
         self._next_active = p.order[(self.k + 1) % len(p.order)]
         threshold = self.s_threshold or 0.0
@@ -478,7 +543,11 @@ class FingerGait:
             angles = self._hold_angles()
             need = None
             if p.guard:
-                need = _GroupFrictionNeed(self, self._passive(self._next_active))
+                if p.hold_groups == "all":  # every group the finger holds in until its next turn
+                    touchers = [f for f in dict.fromkeys(p.order) if f != finger]
+                else:
+                    touchers = [self._next_active]
+                need = _GroupFrictionNeed(self, ctrl, touchers)
             objective = AnticipatingObjective(
                 threshold,
                 self.axis_world,
@@ -520,6 +589,14 @@ class FingerGait:
             self.events.append(GaitEvent(t, "S_X", self.step, finger, "holding contact back"))
             self.lost_since = None
         paused = self.lost_since is not None
+        if self.step in ("release", "move", "explore") and (off := self._pose_off(ctrl)):
+            d, a = off
+            if d > p.abort_distance or a > p.abort_angle:
+                self.aborts += 1
+                self._end_exploration(
+                    t, ctrl, f"aborted: tracked pose {d * 1000:.1f} mm / {a:.3f} rad off"
+                )
+                return
         if self.step == "release":
             ctrl.set_handoff(finger, min_jerk(dt / p.release_time))
             if dt >= p.release_time and not paused:
@@ -528,19 +605,18 @@ class FingerGait:
                 self.move_clock = 0.0
                 self._enter(t, "S_X", "move", finger)
                 if p.overlap:
-                    self._start_explorer(t, finger)
+                    self._start_explorer(t, finger, ctrl)
         elif self.step == "move":
             if not paused:
                 self.move_clock += t - self._t_prev
             s = min_jerk(self.move_clock / p.move_time)
-            step = self._step_of(finger)
-            self.angle = self.angle_start + s * step
+            self.angle = self.angle_start + s * self._turn_step(finger)
             ctrl.set_target(self._target(self.angle))
             if p.overlap:
                 self._explore_step(ctrl, finger, paused)
             if self.move_clock >= p.move_time:
                 if not p.overlap:
-                    self._start_explorer(t, finger)
+                    self._start_explorer(t, finger, ctrl)
                 self._enter(t, "S_X", "explore", finger)
         elif self.step == "explore":
             self._explore_step(ctrl, finger, paused)
@@ -615,6 +691,34 @@ class FingerGait:
                 return finger, m / ref
         return None
 
+    @staticmethod
+    def _pose_off(ctrl) -> tuple[float, float] | None:
+        """(distance [m], angle [rad]) of the tracked pose from its target, None if unknown."""
+        if ctrl.T_object is None or ctrl.T_target is None:
+            return None
+        T, Tt = ctrl.T_object, ctrl.T_target
+        d = float(np.linalg.norm(T[:3, 3] - Tt[:3, 3]))
+        return d, float(np.linalg.norm(pin.log3(Tt[:3, :3].T @ T[:3, :3])))
+
+    def _reanchor(self, t: float, ctrl) -> None:
+        """After a slip (the tracked pose more than ``reanchor_angle`` or ``reanchor_distance``
+        off its target while all four hold), the target restarts from where the object is: the
+        gait goes on from there instead of forcing the fingers after a pose they lost."""
+        p = self.params
+        if p.reanchor_angle <= 0 or ctrl.T_object is None or ctrl.T_target is None:
+            return
+        T, Tt = ctrl.T_object, ctrl.T_target
+        d = float(np.linalg.norm(T[:3, 3] - Tt[:3, 3]))
+        a = float(np.linalg.norm(pin.log3(Tt[:3, :3].T @ T[:3, :3])))
+        if a > p.reanchor_angle or d > p.reanchor_distance:
+            # T_ref such that the target at the current commanded angle is the object's pose
+            self.T_ref = rotation_about(T, self.axis_world, -self.angle)
+            ctrl.set_target(self._target(self.angle))
+            self.reanchors += 1
+            self.events.append(
+                GaitEvent(t, "S_none", "reanchor", None, f"{d * 1000:.1f} mm / {a:.3f} rad off")
+            )
+
     def _check_drop(self, t: float, ctrl) -> None:
         """A drop, seen in the estimates: too few holding contacts, or the tracked pose far
         from its target."""
@@ -651,13 +755,16 @@ class FingerGait:
 
 
 class _GroupFrictionNeed:
-    """``friction_need(state)`` for the anticipating objective: the friction the group that
-    holds next needs to carry the assumed load, re-evaluated every ``every`` cycles (it costs a
-    few linear programs)."""
+    """``friction_need(state)`` for the anticipating objective: the most friction any of the
+    groups that hold while one of ``touchers`` explores needs to carry the weight and that
+    finger's touch (:meth:`FingerGait.group_load`), with the exploring finger's contact where
+    it is now; re-evaluated every ``every`` cycles (each costs a few linear programs)."""
 
-    def __init__(self, gait: FingerGait, fingers, every: int = 10):
+    def __init__(self, gait: FingerGait, ctrl, touchers, every: int = 10):
         self.gait = gait
-        self.rows = gait.hand.finger_indices(fingers)
+        self.ctrl = ctrl
+        self.touchers = list(touchers)
+        self.groups = [gait.hand.finger_indices(gait._passive(f)) for f in self.touchers]
         self.every = every
         self._k = 0
         self._last = gait.friction_need.mu_max
@@ -665,14 +772,15 @@ class _GroupFrictionNeed:
     def __call__(self, state: ExplorationState) -> float:
         if self._k % self.every == 0:
             g = self.gait
-            if state.T_world_object is None or not np.all(state.valid[self.rows]):
-                self._last = g.friction_need.mu_max
-            else:
-                self._last = g.friction_need(
-                    state.p_world_contact[self.rows],
-                    state.n_world_contact[self.rows],
-                    state.T_world_object[:3, 3],
-                    g._load if g._load is not None else np.zeros(3),
-                )
+            worst = 0.0
+            for toucher, rows in zip(self.touchers, self.groups, strict=True):
+                if state.T_world_object is None or not np.all(state.valid[rows]):
+                    worst = g.friction_need.mu_max
+                    break
+                P, N = state.p_world_contact, state.n_world_contact
+                force, moment = g.group_load(self.ctrl, P, N, toucher)
+                need = g.friction_need(P[rows], N[rows], state.T_world_object[:3, 3], force, moment)
+                worst = max(worst, need)
+            self._last = worst
         self._k += 1
         return self._last

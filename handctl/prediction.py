@@ -175,9 +175,12 @@ class FrictionNeed:
         a = 2 * np.pi * np.arange(self.n_faces) / self.n_faces
         self._faces = np.column_stack([np.cos(a), np.sin(a)])
 
-    def __call__(self, p_world_contact, n_world_contact, p_world_object, load_world) -> float:
+    def __call__(
+        self, p_world_contact, n_world_contact, p_world_object, load_world, moment_world=None
+    ) -> float:
         """``p_world_contact`` (m, 3) [m], outward normals (object to finger) (m, 3), the load
-        (3,) [N] at ``p_world_object`` (3,) [m] -> the friction needed [-]."""
+        (3,) [N] at ``p_world_object`` (3,) [m] and its moment about that point (3,) [N m]
+        -> the friction needed [-]."""
         from scipy.optimize import linprog
 
         p = np.asarray(p_world_contact, float)
@@ -196,7 +199,8 @@ class FrictionNeed:
             for j, d in enumerate((nu[i], t1[i], t2[i])):
                 A_eq[:3, 3 * i + j] = d
                 A_eq[3:, 3 * i + j] = np.cross(r[i], d)
-        b_eq = -np.concatenate([np.asarray(load_world, float), np.zeros(3)])
+        moment = np.zeros(3) if moment_world is None else np.asarray(moment_world, float)
+        b_eq = -np.concatenate([np.asarray(load_world, float), moment])
         bounds = [
             (self.f_min, self.f_max) if j == 0 else (None, None) for _ in range(m) for j in range(3)
         ]
