@@ -1,0 +1,398 @@
+"""The centroid force planner of the paper (III-B): its QPs, workspaces and solver paths."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from handctl.errors import ForcePlanError
+from handctl.forces.centroid_geometry import _centroid_geometry, _CentroidGeometry
+from handctl.forces.closed_form import _centroid_closed_form
+from handctl.forces.daqp_backend import _DAQPCentroid
+from handctl.forces.osqp_workspace import (
+    _OSQP_PRIMAL_INFEASIBLE,
+    _OSQP_PRIMAL_INFEASIBLE_INACCURATE,
+    _OSQP_SOLVED,
+    _diag_csc,
+    _OSQPWorkspace,
+    _triu_csc,
+)
+from handctl.forces.params import CentroidParams, ForcePlanParameterError, OSQPSettings
+from handctl.forces.plan import (
+    CLOSED_FORM,
+    DAQP_DIRECT,
+    PERSISTENT,
+    STATUS_DEGENERATE,
+    STATUS_INACCURATE,
+    STATUS_OPTIMAL,
+    STATUS_RELAXED,
+    STATUS_RESIDUAL,
+    STATUS_TOO_FEW,
+    ForcePlan,
+    QPProblem,
+    _all_passive,
+    _zero_plan,
+)
+from handctl.forces.qpsolvers_backend import _iterations, solve
+from handctl.forces.validation import (
+    ForcePlanInputError,
+    _check_passive,
+    _check_positions,
+    _check_solver,
+    _check_vector,
+)
+
+
+class _CentroidWorkspaces:
+    """The persistent OSQP workspaces of a centroid planner, one set per (rank, m)."""
+
+    def __init__(self, params: CentroidParams, settings: OSQPSettings) -> None:
+        self.params = params
+        self.settings = settings
+        self._main: dict[tuple[int, int], tuple] = {}
+        self._relax: dict[int, tuple] = {}
+
+    def main(self, geo: _CentroidGeometry):
+        """Stage-A workspace: x = f (m,), rows [Dr (r); I_m].
+
+        Returns (ws, Ax, Ax_Dr: view (r, m) of the Dr entries in Ax, l, u)."""
+        r, m = geo.r, geo.m
+        entry = self._main.get((r, m))
+        if entry is None:
+            par = self.params
+            data = np.ones((m, r + 1))
+            data[:, :r] = np.array(geo.Dr).T
+            indices = np.empty((m, r + 1), dtype=np.int64)
+            indices[:, :r] = np.arange(r)
+            indices[:, r] = r + np.arange(m)
+            A = sp.csc_matrix(
+                (data.ravel(), indices.ravel(), np.arange(m + 1) * (r + 1)), shape=(r + m, m)
+            )
+            l = np.concatenate((geo.rhs, np.full(m, par.f_min)))  # noqa: E741
+            u = np.concatenate((geo.rhs, np.full(m, par.f_max)))
+            P = _diag_csc(np.ones(m))
+            ws = _OSQPWorkspace(P, np.full(m, -par.f_nominal), A, l, u, self.settings)
+            Ax = data.ravel().copy()
+            entry = (ws, Ax, Ax.reshape(m, r + 1)[:, :r].T, l, u)
+            self._main[(r, m)] = entry
+        return entry
+
+    def relax(self, m: int, D: np.ndarray):
+        """Stage-1 relaxation workspace: x = f (m,), P = D^T D + eps I (dense triu), rows I_m."""
+        entry = self._relax.get(m)
+        if entry is None:
+            par = self.params
+            P, rows, cols = _triu_csc(D.T @ D + par.relax_regularisation * np.eye(m))
+            A = _diag_csc(np.ones(m))
+            lo, hi = np.full(m, par.f_min), np.full(m, par.f_max)
+            ws = _OSQPWorkspace(P, np.zeros(m), A, lo, hi, self.settings)
+            entry = (ws, rows, cols)
+            self._relax[m] = entry
+        return entry
+
+
+# --------------------------------------------------------------------------------------------
+# centroid planner: QPs in qpsolvers' form
+
+
+def _centroid_qp(geo: _CentroidGeometry, params: CentroidParams, rhs=None) -> QPProblem:
+    m = geo.m
+    return QPProblem(
+        P=np.eye(m),
+        q=np.full(m, -params.f_nominal),
+        G=None,
+        h=None,
+        A=np.array(geo.Dr, dtype=np.float64).reshape(geo.r, m),
+        b=np.array(geo.rhs if rhs is None else rhs, dtype=np.float64),
+        lb=np.full(m, params.f_min),
+        ub=np.full(m, params.f_max),
+        kind="centroid",
+        directions=np.array(geo.d),
+    )
+
+
+def _centroid_relaxation_qp(geo: _CentroidGeometry, params: CentroidParams) -> QPProblem:
+    m = geo.m
+    D = np.array(geo.d).T
+    eps = params.relax_regularisation
+    return QPProblem(
+        P=D.T @ D + eps * np.eye(m),
+        q=-(D.T @ np.array(geo.b)) - eps * params.f_nominal,
+        G=None,
+        h=None,
+        A=None,
+        b=None,
+        lb=np.full(m, params.f_min),
+        ub=np.full(m, params.f_max),
+        kind="centroid-relaxation",
+        directions=np.array(geo.d),
+    )
+
+
+def _centroid_geometry_checked(p_world_contact, f_ext, params, passive) -> _CentroidGeometry:
+    p = _check_positions(p_world_contact)
+    f = _check_vector(f_ext, "f_ext", 3)
+    mask = _check_passive(passive, p.shape[0])
+    if mask is not None:
+        p = p[mask]
+    if p.shape[0] < 2:
+        raise ForcePlanInputError(
+            f"the centroid QP needs >= 2 passive contacts (nc, 3); got {p.shape[0]}"
+        )
+    geo = _centroid_geometry(p.tolist(), tuple((-f).tolist()), params.rank_tol, params.min_distance)
+    if geo is None:
+        raise ForcePlanInputError(
+            f"a passive contact lies within min_distance={params.min_distance} m of the centroid"
+        )
+    return geo
+
+
+def build_centroid_qp(
+    p_world_contact, f_ext, params: CentroidParams | None = None, passive=None
+) -> QPProblem:
+    """The centroid planner's QP (the "hard" stage) in qpsolvers' form.
+
+    Variables ``x = f`` (m,) [N], the magnitudes along ``directions`` of the m passive contacts.
+    ``min 1/2 |f|^2 - f_nominal sum f`` (= ``1/2 sum (f_i - f_nominal)^2`` + const) s.t.
+    ``Q D f = -Q f_ext`` (Q (r, 3): orthonormal basis of span{d_i}, r = its rank; the part of
+    ``f_ext`` outside it cannot be balanced) and ``f_min <= f <= f_max``.
+
+    Args:
+        p_world_contact: contact positions (nc, 3) [m].
+        f_ext: external force on the object to compensate (3,) [N] (e.g. ``m * g``).
+        params: :class:`CentroidParams` (defaults if None).
+        passive: optional bool mask (nc,) of the contacts to plan over (default all).
+
+    Raises:
+        ForcePlanError: bad input, fewer than 2 passive contacts, a contact on the centroid.
+    """
+    params = CentroidParams() if params is None else params
+    return _centroid_qp(_centroid_geometry_checked(p_world_contact, f_ext, params, passive), params)
+
+
+def build_centroid_relaxation_qp(
+    p_world_contact, f_ext, params: CentroidParams | None = None, passive=None
+) -> QPProblem:
+    """Stage 1 of the infeasibility relaxation, in qpsolvers' form.
+
+    ``min 1/2 |D f + f_ext|^2 + eps/2 |f - f_nominal|^2`` s.t. ``f_min <= f <= f_max``
+    (``eps = params.relax_regularisation``). Arguments as :func:`build_centroid_qp`.
+    """
+    params = CentroidParams() if params is None else params
+    geo = _centroid_geometry_checked(p_world_contact, f_ext, params, passive)
+    return _centroid_relaxation_qp(geo, params)
+
+
+class CentroidForcePlanner:
+    """The paper's force planner (III-B): magnitudes along directions toward the contact centroid.
+
+    Args:
+        params: :class:`CentroidParams` (defaults: f_min 0.1 N, f_nominal 1 N, f_max 5 N).
+        solver: ``"osqp-persistent"`` (default), ``"closed-form"`` (KKT solution in Python floats
+            when no bound is active, the persistent OSQP path otherwise), ``"daqp-direct"``
+            (dense DAQP, warm active set) or a qpsolvers name.
+        osqp_settings: settings of the persistent workspaces.
+
+    The planner keeps one OSQP workspace per (rank of the directions, number of passive
+    contacts) and reuses it; a change of the contact count (a finger starts or ends exploring)
+    switches workspaces transparently (each built on first use). See the module docstring.
+    """
+
+    def __init__(
+        self,
+        params: CentroidParams | None = None,
+        solver: str = PERSISTENT,
+        osqp_settings: OSQPSettings | None = None,
+    ) -> None:
+        self.params = CentroidParams() if params is None else params
+        if not isinstance(self.params, CentroidParams):
+            raise ForcePlanParameterError(
+                f"params must be a CentroidParams; got {type(self.params).__name__}"
+            )
+        self.solver = _check_solver(solver, (CLOSED_FORM, DAQP_DIRECT))
+        self.osqp_settings = OSQPSettings() if osqp_settings is None else osqp_settings
+        self.reset()
+
+    def reset(self) -> None:
+        """Drop the workspaces (they are rebuilt on the next call)."""
+        self._ws = _CentroidWorkspaces(self.params, self.osqp_settings)
+        self._daqp: dict[tuple[int, int], _DAQPCentroid] = {}
+
+    def plan(self, p_world_contact, f_ext, passive=None, *, check: bool = True) -> ForcePlan:
+        """Plan the force magnitudes of the passive contacts.
+
+        Args:
+            p_world_contact: contact positions (nc, 3) [m], world frame.
+            f_ext: external force on the object to compensate (3,) [N], e.g. ``m * g`` of an
+                estimated mass; the planned forces satisfy ``sum f_i d_i = -f_ext`` (on the part
+                of ``f_ext`` in span{d_i}).
+            passive: optional bool mask (nc,): the contacts that hold the object. Non-passive
+                (exploring) contacts get zero force and are left out of the centroid. None = all.
+            check: validate the inputs (shape, finiteness, mask). ``False`` on a hot path whose
+                inputs are known good (float64 arrays of the right shapes).
+
+        Returns:
+            :class:`ForcePlan` with ``magnitudes`` (nc,), ``directions`` (nc, 3), ``forces``
+            (nc, 3). Infeasibility and degenerate geometry give a status, never an exception:
+            fewer than 2 passive contacts -> ``"too-few-contacts"``, a contact on the centroid ->
+            ``"degenerate"`` (zero forces, residual ``|f_ext|``).
+
+        Raises:
+            ForcePlanError: bad input (with ``check``) or an unexpected solver failure.
+        """
+        if check:
+            p_world_contact = _check_positions(p_world_contact)
+            f_ext = _check_vector(f_ext, "f_ext", 3)
+            passive = _check_passive(passive, p_world_contact.shape[0])
+        nc = p_world_contact.shape[0]
+        p = p_world_contact if passive is None else p_world_contact[passive]
+        fx, fy, fz = f_ext.tolist()
+        if p.shape[0] < 2:
+            resid = math.hypot(fx, fy, fz)
+            return _zero_plan(nc, STATUS_TOO_FEW, resid, self.solver, passive, "centroid")
+        par = self.params
+        geo = _centroid_geometry(p.tolist(), (-fx, -fy, -fz), par.rank_tol, par.min_distance)
+        if geo is None:
+            resid = math.hypot(fx, fy, fz)
+            return _zero_plan(nc, STATUS_DEGENERATE, resid, self.solver, passive, "centroid")
+        if self.solver == PERSISTENT:
+            f, status, t, iters, used = self._solve_persistent(geo)
+        elif self.solver == CLOSED_FORM:
+            f, status, t, iters, used = self._solve_closed_form(geo)
+        elif self.solver == DAQP_DIRECT:
+            f, status, t, iters, used = self._solve_daqp(geo)
+        else:
+            f, status, t, iters, used = self._solve_qpsolvers(geo, self.solver)
+        return self._result(nc, passive, geo, f, status, t, iters, used)
+
+    # -- solver paths: each returns (f (list or array, m), status, time, iterations, solver) --
+
+    def _status_ok(self, geo: _CentroidGeometry) -> str:
+        return STATUS_OPTIMAL if geo.unreachable <= self.params.residual_tol else STATUS_RESIDUAL
+
+    def _solve_persistent(self, geo: _CentroidGeometry):
+        ws, Ax, Ax_Dr, l, u = self._ws.main(geo)  # noqa: E741
+        Ax_Dr[...] = geo.Dr
+        r = geo.r
+        l[:r] = geo.rhs
+        u[:r] = geo.rhs
+        t0 = time.perf_counter()
+        # (pushing l and u even when unchanged, rank 3: skipping it changes OSQP's iterates in
+        # the last bits, measured; the push is ~2 us)
+        ws.push(l=l, u=u, Ax=Ax)
+        x, status_val, iters = ws.solve()
+        t = time.perf_counter() - t0
+        if status_val == _OSQP_SOLVED:
+            return x, self._status_ok(geo), t, iters, PERSISTENT
+        if status_val in (_OSQP_PRIMAL_INFEASIBLE, _OSQP_PRIMAL_INFEASIBLE_INACCURATE):
+            x, t1, it1 = self._relax_persistent(geo, ws, l, u)
+            return x, STATUS_RELAXED, t + t1, iters + it1, PERSISTENT
+        return x, STATUS_INACCURATE, t, iters, PERSISTENT
+
+    def _relax_persistent(self, geo: _CentroidGeometry, ws_main, l, u):  # noqa: E741
+        par = self.params
+        m = geo.m
+        D = np.array(geo.d).T  # (3, m)
+        ws, rows, cols = self._ws.relax(m, D)
+        M = D.T @ D
+        M.flat[:: m + 1] += par.relax_regularisation
+        q = -(D.T @ np.array(geo.b)) - par.relax_regularisation * par.f_nominal
+        t0 = time.perf_counter()
+        ws.push(q=q, Px=np.ascontiguousarray(M[rows, cols]))
+        x1, _, it1 = ws.solve()
+        f1 = np.clip(x1, par.f_min, par.f_max)  # feasible for stage 2 by construction
+        target = np.array(geo.Dr).reshape(geo.r, m) @ f1
+        r = geo.r
+        l[:r] = target
+        u[:r] = target
+        ws_main.push(l=l, u=u)
+        x2, status2, it2 = ws_main.solve()
+        t = time.perf_counter() - t0
+        return (x2 if status2 == _OSQP_SOLVED else f1), t, it1 + it2
+
+    def _solve_closed_form(self, geo: _CentroidGeometry):
+        par = self.params
+        t0 = time.perf_counter()
+        f = _centroid_closed_form(geo, par.f_nominal)
+        t = time.perf_counter() - t0
+        if f is not None and min(f) >= par.f_min and max(f) <= par.f_max:
+            return f, self._status_ok(geo), t, 0, CLOSED_FORM
+        f, status, t1, iters, used = self._solve_persistent(geo)
+        return f, status, t + t1, iters, used
+
+    def _solve_daqp(self, geo: _CentroidGeometry):
+        key = (geo.r, geo.m)
+        ws = self._daqp.get(key)
+        if ws is None:
+            ws = self._daqp[key] = _DAQPCentroid(geo.r, geo.m, self.params)
+        t0 = time.perf_counter()
+        x, flag, iters = ws.solve(geo)
+        t = time.perf_counter() - t0
+        if flag == 1:
+            return x, self._status_ok(geo), t, iters, DAQP_DIRECT
+        # infeasible (or a DAQP failure): the relaxation through qpsolvers' DAQP
+        f, status, t1, _, _ = self._solve_qpsolvers(geo, "daqp")
+        return f, status, t + t1, iters, DAQP_DIRECT
+
+    def _solve_qpsolvers(self, geo: _CentroidGeometry, solver: str):
+        par = self.params
+        sol = solve(_centroid_qp(geo, par), solver)
+        t, iters = sol.solve_time, _iterations(sol)
+        if sol.found and sol.x is not None:
+            return sol.x, self._status_ok(geo), t, iters, solver
+        sol1 = solve(_centroid_relaxation_qp(geo, par), solver)
+        t += sol1.solve_time
+        if not sol1.found or sol1.x is None:
+            raise ForcePlanError(f"{solver} failed on the (always feasible) relaxation QP")
+        f1 = np.clip(sol1.x, par.f_min, par.f_max)
+        target = np.array(geo.Dr).reshape(geo.r, geo.m) @ f1
+        sol2 = solve(_centroid_qp(geo, par, rhs=target), solver)
+        t += sol2.solve_time
+        f = sol2.x if sol2.found and sol2.x is not None else f1
+        return f, STATUS_RELAXED, t, None, solver
+
+    def _result(self, nc, passive, geo, f, status, t, iters, used) -> ForcePlan:
+        f_list = f.tolist() if isinstance(f, np.ndarray) else f
+        if status == STATUS_INACCURATE:
+            # the solver stopped early: its iterate may lie outside the bounds (which are the
+            # fingertips' limits) or not be a number at all; hold it to them
+            lo, hi, nominal = self.params.f_min, self.params.f_max, self.params.f_nominal
+            f_list = [min(max(v, lo), hi) if math.isfinite(v) else nominal for v in f_list]
+        bx, by, bz = geo.b
+        rx = ry = rz = 0.0
+        for fi, (x, y, z) in zip(f_list, geo.d, strict=False):
+            rx += fi * x
+            ry += fi * y
+            rz += fi * z
+        rx -= bx
+        ry -= by
+        rz -= bz
+        resid = math.hypot(rx, ry, rz)
+        mags = np.array(f_list)
+        dirs = np.array(geo.d)
+        if passive is None:
+            magnitudes, directions = mags, dirs
+            mask = _all_passive(nc)
+        else:
+            magnitudes = np.zeros(nc)
+            magnitudes[passive] = mags
+            directions = np.zeros((nc, 3))
+            directions[passive] = dirs
+            mask = passive.copy()
+        if status == STATUS_OPTIMAL and resid > self.params.residual_tol:
+            status = STATUS_INACCURATE
+        return ForcePlan(
+            magnitudes=magnitudes,
+            status=status,
+            equilibrium_residual=resid,
+            torque_residual=0.0,
+            solve_time_s=t,
+            iterations=iters,
+            solver=used,
+            passive=mask,
+            planner="centroid",
+            _directions=directions,
+        )

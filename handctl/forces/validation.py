@@ -1,0 +1,103 @@
+"""Validation of the planners' public inputs (shape, finiteness, range, solver names)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from handctl.errors import ForcePlanError, InputError
+from handctl.forces.plan import DAQP_DIRECT, PERSISTENT
+
+
+class ForcePlanInputError(ForcePlanError, InputError):
+    """A force planner got an argument of the wrong shape, non-finite, or out of range."""
+
+
+# --------------------------------------------------------------------------------------------
+# input validation
+
+
+def _as_array(value, name: str) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ForcePlanInputError(
+            f"{name} must be a float array; got {type(value).__name__}"
+        ) from exc
+
+
+def _check_finite(arr: np.ndarray, name: str) -> None:
+    if not np.all(np.isfinite(arr)):
+        raise ForcePlanInputError(f"{name} contains NaN or inf: {arr!r}")
+
+
+def _check_contacts(value, name: str = "p_world_contact") -> np.ndarray:
+    arr = _as_array(value, name)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ForcePlanInputError(f"{name} must have shape (nc, 3); got shape {arr.shape}")
+    _check_finite(arr, name)
+    return arr
+
+
+#: Largest contact or reference coordinate accepted [m]. Far beyond any hand (a position this
+#: large is a unit or frame error), and far enough below float64's range (1e308) that squared
+#: distances and the QP data built from them stay finite.
+MAX_POSITION = 1e6
+
+
+def _check_positions(value, name: str = "p_world_contact", shape: tuple | None = None):
+    """Finite positions (nc, 3) (or ``shape``) [m], each coordinate within MAX_POSITION."""
+    arr = _check_contacts(value, name) if shape is None else _check_vector(value, name, shape[0])
+    if arr.size and not float(np.abs(arr).max()) <= MAX_POSITION:
+        raise ForcePlanInputError(
+            f"{name} has a coordinate beyond {MAX_POSITION:g} m (max |x| = "
+            f"{float(np.abs(arr).max()):.3g} m): positions must be in metres, near the hand"
+        )
+    return arr
+
+
+def _check_vector(value, name: str, size: int) -> np.ndarray:
+    arr = _as_array(value, name)
+    if arr.shape != (size,):
+        raise ForcePlanInputError(f"{name} must have shape ({size},); got shape {arr.shape}")
+    _check_finite(arr, name)
+    return arr
+
+
+def _check_normals(value, nc: int) -> np.ndarray:
+    arr = _as_array(value, "n_world_contact")
+    if arr.shape != (nc, 3):
+        raise ForcePlanInputError(
+            f"n_world_contact must have shape ({nc}, 3) like p_world_contact; got shape {arr.shape}"
+        )
+    _check_finite(arr, "n_world_contact")
+    norms = np.sqrt(np.einsum("ij,ij->i", arr, arr))
+    bad = np.flatnonzero(np.abs(norms - 1.0) > 1e-6)
+    if bad.size:
+        raise ForcePlanInputError(
+            f"n_world_contact rows must be unit vectors; rows {bad.tolist()} have norms "
+            f"{norms[bad].tolist()}"
+        )
+    return arr
+
+
+def _check_passive(value, nc: int) -> np.ndarray | None:
+    if value is None:
+        return None
+    arr = np.asarray(value)
+    if arr.shape != (nc,) or arr.dtype != np.bool_:
+        raise ForcePlanInputError(
+            f"passive must be a bool array of shape ({nc},); got dtype {arr.dtype}, "
+            f"shape {arr.shape}"
+        )
+    return arr
+
+
+def _check_solver(solver: str, extra: tuple[str, ...] = ()) -> str:
+    import qpsolvers
+
+    valid = (PERSISTENT, *extra, *qpsolvers.available_solvers)
+    if solver == DAQP_DIRECT and "daqp" not in qpsolvers.available_solvers:
+        raise ForcePlanInputError("solver 'daqp-direct' needs the daqp package (pip install daqp)")
+    if solver not in valid:
+        raise ForcePlanInputError(f"solver must be one of {', '.join(valid)}; got {solver!r}")
+    return solver
