@@ -9,6 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from handctl.errors import ForcePlanError
+from handctl.forces import kernels
 from handctl.forces.centroid_geometry import _centroid_geometry, _CentroidGeometry
 from handctl.forces.closed_form import _centroid_closed_form
 from handctl.forces.daqp_backend import _DAQPCentroid
@@ -34,6 +35,7 @@ from handctl.forces.plan import (
     ForcePlan,
     QPProblem,
     _all_passive,
+    _new_plan,
     _zero_plan,
 )
 from handctl.forces.qpsolvers_backend import _iterations, solve
@@ -55,24 +57,24 @@ class _CentroidWorkspaces:
         self._main: dict[tuple[int, int], tuple] = {}
         self._relax: dict[int, tuple] = {}
 
-    def main(self, geo: _CentroidGeometry):
-        """Stage-A workspace: x = f (m,), rows [Dr (r); I_m].
+    def main(self, r: int, m: int, Dr, rhs):
+        """Stage-A workspace: x = f (m,), rows [Dr (r, m); I_m]; ``Dr``, ``rhs`` (r,) are this
+        cycle's values (used when the workspace is built).
 
         Returns (ws, Ax, Ax_Dr: view (r, m) of the Dr entries in Ax, l, u)."""
-        r, m = geo.r, geo.m
         entry = self._main.get((r, m))
         if entry is None:
             par = self.params
             data = np.ones((m, r + 1))
-            data[:, :r] = np.array(geo.Dr).T
+            data[:, :r] = np.asarray(Dr, dtype=np.float64).reshape(r, m).T
             indices = np.empty((m, r + 1), dtype=np.int64)
             indices[:, :r] = np.arange(r)
             indices[:, r] = r + np.arange(m)
             A = sp.csc_matrix(
                 (data.ravel(), indices.ravel(), np.arange(m + 1) * (r + 1)), shape=(r + m, m)
             )
-            l = np.concatenate((geo.rhs, np.full(m, par.f_min)))  # noqa: E741
-            u = np.concatenate((geo.rhs, np.full(m, par.f_max)))
+            l = np.concatenate((rhs, np.full(m, par.f_min)))  # noqa: E741
+            u = np.concatenate((rhs, np.full(m, par.f_max)))
             P = _diag_csc(np.ones(m))
             ws = _OSQPWorkspace(P, np.full(m, -par.f_nominal), A, l, u, self.settings)
             Ax = data.ravel().copy()
@@ -220,6 +222,7 @@ class CentroidForcePlanner:
         """Drop the workspaces (they are rebuilt on the next call)."""
         self._ws = _CentroidWorkspaces(self.params, self.osqp_settings)
         self._daqp: dict[tuple[int, int], _DAQPCentroid] = {}
+        self._buffers: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def plan(self, p_world_contact, f_ext, passive=None, *, check: bool = True) -> ForcePlan:
         """Plan the force magnitudes of the passive contacts.
@@ -249,10 +252,16 @@ class CentroidForcePlanner:
             passive = _check_passive(passive, p_world_contact.shape[0])
         nc = p_world_contact.shape[0]
         p = p_world_contact if passive is None else p_world_contact[passive]
-        fx, fy, fz = f_ext.tolist()
-        if p.shape[0] < 2:
+        m = p.shape[0]
+        if m < 2:
+            fx, fy, fz = f_ext.tolist()
             resid = math.hypot(fx, fy, fz)
             return _zero_plan(nc, STATUS_TOO_FEW, resid, self.solver, passive, "centroid")
+        if self.solver in (PERSISTENT, CLOSED_FORM):
+            plan = self._plan_compiled(nc, passive, p, f_ext)
+            if plan is not None:
+                return plan
+        fx, fy, fz = f_ext.tolist()
         par = self.params
         geo = _centroid_geometry(p.tolist(), (-fx, -fy, -fz), par.rank_tol, par.min_distance)
         if geo is None:
@@ -268,13 +277,97 @@ class CentroidForcePlanner:
             f, status, t, iters, used = self._solve_qpsolvers(geo, self.solver)
         return self._result(nc, passive, geo, f, status, t, iters, used)
 
+    def _plan_compiled(self, nc: int, passive, p: np.ndarray, f_ext: np.ndarray):
+        """The hot path of ``"closed-form"`` and ``"osqp-persistent"``: geometry (and for the
+        closed form the exact bounded solution) in one compiled call; OSQP on the kept
+        workspace when the closed form does not apply. None: the kernel's fast rank test
+        failed (near-collinear or near-coplanar contacts), the Python path takes over."""
+        par = self.params
+        m = p.shape[0]
+        Dr, rhs = self._kernel_buffers(m)
+        d = np.empty((m, 3))
+        f = np.empty(m)
+        closed = self.solver == CLOSED_FORM
+        t0 = time.perf_counter()
+        code, r, unreachable, rx, ry, rz, rounds = kernels.centroid_plan(
+            p, f_ext, par.rank_tol, par.min_distance, par.f_min, par.f_max, par.f_nominal,
+            closed, d, Dr, rhs, f,
+        )  # fmt: skip
+        status = STATUS_OPTIMAL if unreachable <= par.residual_tol else STATUS_RESIDUAL
+        if code == kernels.CODE_FREE or code == kernels.CODE_BOUNDED:
+            t = time.perf_counter() - t0
+            resid = math.hypot(rx, ry, rz)
+            iters = 0 if code == kernels.CODE_FREE else rounds
+            return self._plan(nc, passive, d, f, status, resid, t, iters, CLOSED_FORM)
+        if code == kernels.CODE_DEGENERATE:
+            fx, fy, fz = f_ext.tolist()
+            resid = math.hypot(fx, fy, fz)
+            return _zero_plan(nc, STATUS_DEGENERATE, resid, self.solver, passive, "centroid")
+        if code == kernels.CODE_SLOW_RANK:
+            return None
+        # OSQP on the kept workspace of this (rank, contact count): only values change
+        entry = self._ws._main.get((r, m))
+        if entry is None:
+            entry = self._ws.main(r, m, Dr[:r], rhs[:r])
+        ws, Ax, Ax_Dr, l, u = entry  # noqa: E741
+        Ax_Dr[...] = Dr[:r]
+        l[:r] = rhs[:r]
+        u[:r] = rhs[:r]
+        t0 = time.perf_counter()
+        ws.push(l=l, u=u, Ax=Ax)
+        x, status_val, iters = ws.solve()
+        t = time.perf_counter() - t0
+        if status_val == _OSQP_SOLVED:
+            pass
+        elif status_val in (_OSQP_PRIMAL_INFEASIBLE, _OSQP_PRIMAL_INFEASIBLE_INACCURATE):
+            # rare: the relaxation works on the Python-float geometry
+            fx, fy, fz = f_ext.tolist()
+            geo = _centroid_geometry(p.tolist(), (-fx, -fy, -fz), par.rank_tol, par.min_distance)
+            x, t1, it1 = self._relax_persistent(geo, ws, l, u)
+            return self._result(
+                nc, passive, geo, x, STATUS_RELAXED, t + t1, iters + it1, PERSISTENT
+            )
+        else:
+            status = STATUS_INACCURATE
+            # the solver stopped early: hold its iterate to the bounds (the fingertips' limits)
+            x = np.where(
+                np.isfinite(x), np.minimum(np.maximum(x, par.f_min), par.f_max), par.f_nominal
+            )
+        rx, ry, rz = kernels.centroid_residual(x, d, f_ext)
+        return self._plan(nc, passive, d, x, status, math.hypot(rx, ry, rz), t, iters, PERSISTENT)
+
+    def _kernel_buffers(self, m: int):
+        """(Dr (3, m), rhs (3,)): scratch arrays of the compiled path, reused (no plan keeps
+        them)."""
+        buf = self._buffers.get(m)
+        if buf is None:
+            buf = self._buffers[m] = (np.empty((3, m)), np.empty(3))
+        return buf
+
+    def _plan(self, nc, passive, d, f, status, resid, t, iters, used) -> ForcePlan:
+        """The ForcePlan of magnitudes ``f`` (m,) along ``d`` (m, 3) (arrays the plan keeps)."""
+        if passive is None:
+            magnitudes, directions = f, d
+            mask = _all_passive(nc)
+        else:
+            magnitudes = np.zeros(nc)
+            magnitudes[passive] = f
+            directions = np.zeros((nc, 3))
+            directions[passive] = d
+            mask = passive.copy()
+        if status == STATUS_OPTIMAL and resid > self.params.residual_tol:
+            status = STATUS_INACCURATE
+        return _new_plan(
+            magnitudes, status, resid, 0.0, t, iters, used, mask, "centroid", None, directions, None
+        )
+
     # -- solver paths: each returns (f (list or array, m), status, time, iterations, solver) --
 
     def _status_ok(self, geo: _CentroidGeometry) -> str:
         return STATUS_OPTIMAL if geo.unreachable <= self.params.residual_tol else STATUS_RESIDUAL
 
     def _solve_persistent(self, geo: _CentroidGeometry):
-        ws, Ax, Ax_Dr, l, u = self._ws.main(geo)  # noqa: E741
+        ws, Ax, Ax_Dr, l, u = self._ws.main(geo.r, geo.m, geo.Dr, geo.rhs)  # noqa: E741
         Ax_Dr[...] = geo.Dr
         r = geo.r
         l[:r] = geo.rhs

@@ -9,6 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from handctl.errors import ForcePlanError
+from handctl.forces import kernels
 from handctl.forces.cone_geometry import (
     _cone_cost,
     _cone_geometry,
@@ -36,6 +37,7 @@ from handctl.forces.plan import (
     ForcePlan,
     QPProblem,
     _all_passive,
+    _new_plan,
     _zero_plan,
 )
 from handctl.forces.qpsolvers_backend import _iterations, solve
@@ -47,6 +49,10 @@ from handctl.forces.validation import (
     _check_solver,
     _check_vector,
 )
+
+_NO_REF = np.zeros(3)  # placeholder reference when the centroid is the reference
+_NO_AX = np.zeros(1)  # placeholder A data when the kernel is not to write it
+_NO_POS = np.zeros(0, dtype=np.int64)
 
 
 def _cone_qp(geo: _ConeGeometry, params: FrictionConeParams, rhs=None) -> QPProblem:
@@ -274,6 +280,7 @@ class FrictionConePlanner:
         """Drop the workspaces (they are rebuilt on the next call)."""
         self._ws = _ConeWorkspaces(self.params, self.osqp_settings)
         self._daqp: dict[int, _DAQPCone] = {}
+        self._geometry: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def plan(
         self,
@@ -322,32 +329,43 @@ class FrictionConePlanner:
             wx, wy, wz = w_ext[:3].tolist()
             resid = math.hypot(wx, wy, wz)
             return _zero_plan(nc, STATUS_TOO_FEW, resid, self.solver, passive, "friction-cone")
-        pts = p.tolist()
+        B, V = self._buffers(m)
         if p_world_ref is None:
-            ref = (
-                sum(v[0] for v in pts) / m,
-                sum(v[1] for v in pts) / m,
-                sum(v[2] for v in pts) / m,
-            )
+            ref, use_ref = _NO_REF, False
         else:
-            ref = tuple(p_world_ref.tolist())
-        vals, frames = _cone_geometry(pts, n.tolist(), ref)
-        vals = np.array(vals)  # one conversion, shared by the solver update and the residual
+            ref, use_ref = p_world_ref, True
         if self.solver == PERSISTENT:
-            x, status, t, iters = self._solve_persistent(m, vals, frames, w_ext)
-        elif self.solver == DAQP_DIRECT:
-            x, status, t, iters = self._solve_daqp(m, vals, frames, w_ext)
+            entry = self._ws._main.get(m)
+            if entry is None:  # first use of this contact count: build the workspace
+                kernels.cone_geometry(p, n, ref, use_ref, _NO_AX, _NO_POS, B, V)
+                entry = self._ws.main(m, V.reshape(-1), -w_ext)
+            else:
+                ws, Ax, g_pos, l, u = entry  # noqa: E741
+                kernels.cone_geometry(p, n, ref, use_ref, Ax, g_pos, B, V)
+                np.negative(w_ext, out=l[:6])
+                u[:6] = l[:6]
+            x, status, t, iters = self._solve_persistent(entry, V, B, w_ext)
         else:
-            geo = _ConeGeometry(vals, frames, w_ext)
-            x, status, t, iters = self._solve_qpsolvers(geo, self.solver)
-        return self._result(nc, passive, vals, frames, w_ext, x, status, t, iters)
+            kernels.cone_geometry(p, n, ref, use_ref, _NO_AX, _NO_POS, B, V)
+            vals = V.reshape(-1)
+            if self.solver == DAQP_DIRECT:
+                x, status, t, iters = self._solve_daqp(m, vals, B, w_ext)
+            else:
+                geo = _ConeGeometry(vals, B, w_ext)
+                x, status, t, iters = self._solve_qpsolvers(geo, self.solver)
+        return self._result(nc, passive, V, B, w_ext, x, status, t, iters)
 
-    def _solve_persistent(self, m: int, vals: np.ndarray, frames: list, w_ext: np.ndarray):
-        b = -w_ext
-        ws, Ax, g_pos, l, u = self._ws.main(m, vals, b)  # noqa: E741
-        Ax[g_pos] = vals
-        l[:6] = b
-        u[:6] = b
+    def _buffers(self, m: int):
+        """Per-cycle geometry arrays of m passive contacts, reused (no plan keeps them)."""
+        buf = self._geometry.get(m)
+        if buf is None:
+            buf = self._geometry[m] = (np.empty((m, 3, 3)), np.empty((m, 3, 6)))
+        return buf
+
+    def _solve_persistent(self, entry, V: np.ndarray, B: np.ndarray, w_ext: np.ndarray):
+        """Push the new values (A's grasp-matrix entries, the equality's bounds) into the kept
+        workspace (same sparsity) and solve warm."""
+        ws, Ax, _, l, u = entry  # noqa: E741
         t0 = time.perf_counter()
         ws.push(l=l, u=u, Ax=Ax)
         x, status_val, iters = ws.solve()
@@ -355,7 +373,7 @@ class FrictionConePlanner:
         if status_val == _OSQP_SOLVED:
             return x, STATUS_OPTIMAL, t, iters
         if status_val in (_OSQP_PRIMAL_INFEASIBLE, _OSQP_PRIMAL_INFEASIBLE_INACCURATE):
-            geo = _ConeGeometry(vals, frames, w_ext)
+            geo = _ConeGeometry(V.reshape(-1), B, w_ext)
             x, t1, it1 = self._relax_persistent(geo, ws, l, u)
             return x, STATUS_RELAXED, t + t1, iters + it1
         return x, STATUS_INACCURATE, t, iters
@@ -380,7 +398,7 @@ class FrictionConePlanner:
             x2 = np.concatenate((lam1, [0.0])) if self.params.objective == "max-margin" else lam1
         return x2, t, it1 + it2
 
-    def _solve_daqp(self, m: int, vals: np.ndarray, frames: list, w_ext: np.ndarray):
+    def _solve_daqp(self, m: int, vals: np.ndarray, frames: np.ndarray, w_ext: np.ndarray):
         ws = self._daqp.get(m)
         if ws is None:
             ws = self._daqp[m] = _DAQPCone(m, self.params)
@@ -394,7 +412,13 @@ class FrictionConePlanner:
         try:
             x, status, t1, _ = self._solve_qpsolvers(geo, "daqp")
         except ForcePlanError:
-            x, status, t1, _ = self._solve_persistent(m, vals, frames, w_ext)
+            entry = self._ws.main(m, vals, -w_ext)
+            ws, Ax, g_pos, l, u = entry  # noqa: E741
+            Ax[g_pos] = vals
+            np.negative(w_ext, out=l[:6])
+            u[:6] = l[:6]
+            V = vals.reshape(m, 3, 6)
+            x, status, t1, _ = self._solve_persistent(entry, V, frames, w_ext)
         return x, status, t + t1, iters
 
     def _solve_qpsolvers(self, geo: _ConeGeometry, solver: str):
@@ -414,25 +438,14 @@ class FrictionConePlanner:
         x = sol2.x if sol2.found and sol2.x is not None else lam1
         return x, STATUS_RELAXED, t, None
 
-    def _result(self, nc, passive, vals, frames, w_ext, x, status, t, iters) -> ForcePlan:
-        m = len(frames)
+    def _result(self, nc, passive, V, B, w_ext, x, status, t, iters) -> ForcePlan:
+        m = B.shape[0]
         lam = x[: 3 * m]
-        lam_l = lam.tolist()
-        forces_l = []
-        for i, (t1, t2, nn) in enumerate(frames):
-            a, b, c = lam_l[3 * i : 3 * i + 3]
-            forces_l.append(
-                (
-                    a * t1[0] + b * t2[0] + c * nn[0],
-                    a * t1[1] + b * t2[1] + c * nn[1],
-                    a * t1[2] + b * t2[2] + c * nn[2],
-                )
-            )
-        w0, w1, w2, w3, w4, w5 = (lam @ vals.reshape(3 * m, 6) + w_ext).tolist()
+        f = np.empty((m, 3))
+        fn = np.empty(m)
+        w0, w1, w2, w3, w4, w5 = kernels.cone_result(lam, B, V, w_ext, f, fn)
         f_res = math.hypot(w0, w1, w2)
         t_res = math.hypot(w3, w4, w5)
-        f = np.array(forces_l)
-        fn = np.array(lam_l[2::3])
         if passive is None:
             forces, magnitudes = f, fn
             mask = _all_passive(nc)
@@ -445,16 +458,17 @@ class FrictionConePlanner:
         tol = self.params.residual_tol
         if status == STATUS_OPTIMAL and (f_res > tol or t_res > tol):
             status = STATUS_INACCURATE
-        return ForcePlan(
-            magnitudes=magnitudes,
-            status=status,
-            equilibrium_residual=f_res,
-            torque_residual=t_res,
-            solve_time_s=t,
-            iterations=iters,
-            solver=self.solver,
-            passive=mask,
-            planner="friction-cone",
-            _forces=forces,
-            _cone=(lam.reshape(m, 3), self._face_t, self._mu_c),
+        return _new_plan(
+            magnitudes,
+            status,
+            f_res,
+            t_res,
+            t,
+            iters,
+            self.solver,
+            mask,
+            "friction-cone",
+            forces,
+            None,
+            (lam.reshape(m, 3), self._face_t, self._mu_c),
         )

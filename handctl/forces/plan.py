@@ -3,7 +3,7 @@ QPs in qpsolvers' form (:class:`QPProblem`)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 
 import numpy as np
@@ -171,6 +171,18 @@ class QPProblem:
             return x[:, None] * self.directions
         m = self.frames.shape[0]
         return (x[: 3 * m].reshape(m, 1, 3) @ self.frames)[:, 0, :]
+
+
+_PLAN_FIELDS = tuple(f.name for f in fields(ForcePlan))
+
+
+def _new_plan(*values) -> ForcePlan:
+    """``ForcePlan(*values)`` (every field, in order) without the frozen dataclass's
+    ``__init__``, which sets each of its 12 fields through ``object.__setattr__`` (~2 us a plan
+    on the hot path). The instance is the same: equal, same ``__dict__``."""
+    plan = object.__new__(ForcePlan)
+    plan.__dict__.update(zip(_PLAN_FIELDS, values, strict=True))
+    return plan
 
 
 _ALL_PASSIVE: dict[int, np.ndarray] = {}

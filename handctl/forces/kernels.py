@@ -1,0 +1,377 @@
+"""Compiled kernels of the planners' hot paths (numba ``njit(cache=True)``).
+
+Each kernel does in one call what the Python-float code of :mod:`~handctl.forces.centroid_geometry`,
+:mod:`~handctl.forces.closed_form` and :mod:`~handctl.forces.cone_geometry` does in many small
+steps, over arrays the caller preallocates. The float operations are those of the Python code, in
+the same order (numba does not contract ``a * b + c`` into FMA without ``fastmath``), so where
+both compute the same thing they agree bit for bit; the tests hold them to the Python reference.
+
+The centroid kernel also solves the bounded QP exactly: a small active-set loop over the box
+``f_min <= f_i <= f_max`` (the closed form on the free contacts, the bounds' multipliers from the
+KKT system), accepted only when the KKT conditions hold, otherwise left to OSQP.
+
+The first call of each kernel in a fresh interpreter compiles it or loads it from numba's cache
+(``__pycache__`` next to this file); :func:`warm_up` does that up front.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# codes returned by centroid_plan
+CODE_FREE = 0  # no bound active: the closed form (exact)
+CODE_BOUNDED = 1  # some bounds active: the active-set solution, KKT checked (exact)
+CODE_GEOMETRY_ONLY = 2  # geometry done, QP not solved (solve=False) or the active set gave up
+CODE_DEGENERATE = 3  # a contact within min_distance of the centroid
+CODE_SLOW_RANK = 4  # the fast rank test failed: the caller takes the numpy (eigh) path
+
+
+@njit(cache=True)
+def _solve_small(r, M, res, y):
+    """Solve ``M y = res`` for the symmetric r x r (r <= 3) M given as its upper triangle row by
+    row (6, 3 or 1 entries), by the adjugate as in :func:`_centroid_closed_form`. False if
+    singular (det <= 0)."""
+    if r == 3:
+        a, b, c, e, g, k = M[0], M[1], M[2], M[3], M[4], M[5]
+        A00 = e * k - g * g
+        A01 = c * g - b * k
+        A02 = b * g - c * e
+        det = a * A00 + b * A01 + c * A02
+        if not det > 0.0:
+            return False
+        A11 = a * k - c * c
+        A12 = b * c - a * g
+        A22 = a * e - b * b
+        r0, r1, r2 = res[0], res[1], res[2]
+        inv = 1.0 / det
+        y[0] = (A00 * r0 + A01 * r1 + A02 * r2) * inv
+        y[1] = (A01 * r0 + A11 * r1 + A12 * r2) * inv
+        y[2] = (A02 * r0 + A12 * r1 + A22 * r2) * inv
+        return True
+    if r == 2:
+        a, b, c = M[0], M[1], M[2]
+        det = a * c - b * b
+        if not det > 0.0:
+            return False
+        y[0] = (c * res[0] - b * res[1]) / det
+        y[1] = (a * res[1] - b * res[0]) / det
+        return True
+    if not M[0] > 0.0:
+        return False
+    y[0] = res[0] / M[0]
+    return True
+
+
+@njit(cache=True)
+def centroid_plan(p, f_ext, rank_tol, min_distance, f_min, f_max, f_nominal, solve, d, Dr, rhs, f):
+    """Geometry of the centroid QP and (``solve``) its exact solution.
+
+    Args:
+        p: passive contact positions (m, 3) [m], m >= 2.
+        f_ext: external force on the object (3,) [N]; ``b = -f_ext``.
+        rank_tol, min_distance, f_min, f_max, f_nominal: as :class:`CentroidParams`.
+        solve: also solve the QP (closed form, then the active set over the bounds).
+        d: out (m, 3), unit directions toward the centroid.
+        Dr: out (3, m), the first r rows hold ``Q D``.
+        rhs: out (3,), the first r entries hold ``Q b``.
+        f: out (m,), the magnitudes [N] (codes 0 and 1).
+
+    Returns:
+        ``(code, r, unreachable, rx, ry, rz, iterations)``: a ``CODE_*`` value, the rank of the
+        directions, the part of f_ext outside their span [N], the equilibrium residual
+        ``sum f_i d_i - b`` (codes 0 and 1) and the active-set iterations.
+    """
+    m = p.shape[0]
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    for i in range(m):
+        cx += p[i, 0]
+        cy += p[i, 1]
+        cz += p[i, 2]
+    inv = 1.0 / m
+    cx *= inv
+    cy *= inv
+    cz *= inv
+    sxx = sxy = sxz = syy = syz = szz = 0.0
+    sdx = sdy = sdz = 0.0
+    for i in range(m):
+        x = cx - p[i, 0]
+        y = cy - p[i, 1]
+        z = cz - p[i, 2]
+        dist = math.sqrt(x * x + y * y + z * z)
+        if dist < min_distance:
+            return CODE_DEGENERATE, 0, 0.0, 0.0, 0.0, 0.0, 0
+        s = 1.0 / dist
+        x *= s
+        y *= s
+        z *= s
+        d[i, 0] = x
+        d[i, 1] = y
+        d[i, 2] = z
+        sdx += x
+        sdy += y
+        sdz += z
+        sxx += x * x
+        sxy += x * y
+        sxz += x * z
+        syy += y * y
+        syz += y * z
+        szz += z * z
+    # range basis Q (r rows); identity when r = 3
+    Q = np.empty((3, 3))
+    identity = False
+    if m == 2:
+        r = 1
+        Q[0, 0] = d[0, 0]
+        Q[0, 1] = d[0, 1]
+        Q[0, 2] = d[0, 2]
+    elif m == 3:
+        ex, ey, ez = d[0, 0], d[0, 1], d[0, 2]
+        vx, vy, vz = d[1, 0], d[1, 1], d[1, 2]
+        c = vx * ex + vy * ey + vz * ez
+        vx -= c * ex
+        vy -= c * ey
+        vz -= c * ez
+        nv = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if not nv > rank_tol:
+            return CODE_SLOW_RANK, 0, 0.0, 0.0, 0.0, 0.0, 0
+        r = 2
+        Q[0, 0] = ex
+        Q[0, 1] = ey
+        Q[0, 2] = ez
+        Q[1, 0] = vx / nv
+        Q[1, 1] = vy / nv
+        Q[1, 2] = vz / nv
+    else:
+        det = (
+            sxx * (syy * szz - syz * syz)
+            - sxy * (sxy * szz - syz * sxz)
+            + sxz * (sxy * syz - syy * sxz)
+        )
+        tr3 = (sxx + syy + szz) / 3.0
+        if not det > 27.0 * rank_tol * rank_tol * tr3 * tr3 * tr3:
+            return CODE_SLOW_RANK, 0, 0.0, 0.0, 0.0, 0.0, 0
+        r = 3
+        identity = True
+    bx, by, bz = -f_ext[0], -f_ext[1], -f_ext[2]
+    unreachable = 0.0
+    if identity:
+        for i in range(m):
+            Dr[0, i] = d[i, 0]
+            Dr[1, i] = d[i, 1]
+            Dr[2, i] = d[i, 2]
+        rhs[0] = bx
+        rhs[1] = by
+        rhs[2] = bz
+    else:
+        rr = 0.0
+        for a in range(r):
+            qx, qy, qz = Q[a, 0], Q[a, 1], Q[a, 2]
+            for i in range(m):
+                Dr[a, i] = qx * d[i, 0] + qy * d[i, 1] + qz * d[i, 2]
+            rhs[a] = qx * bx + qy * by + qz * bz
+            rr += rhs[a] * rhs[a]
+        rest = bx * bx + by * by + bz * bz - rr
+        unreachable = math.sqrt(rest) if rest > 0.0 else 0.0
+    if not solve:
+        return CODE_GEOMETRY_ONLY, r, unreachable, 0.0, 0.0, 0.0, 0
+    code, iters = _active_set(m, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f)
+    if code == CODE_GEOMETRY_ONLY:
+        return code, r, unreachable, 0.0, 0.0, 0.0, iters
+    rx = ry = rz = 0.0
+    for i in range(m):
+        rx += f[i] * d[i, 0]
+        ry += f[i] * d[i, 1]
+        rz += f[i] * d[i, 2]
+    return code, r, unreachable, rx - bx, ry - by, rz - bz, iters
+
+
+@njit(cache=True)
+def _active_set(m, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f):
+    """``min |f - f_nom|^2 s.t. Dr f = rhs, f_min <= f <= f_max`` by an active set over the
+    bounds: solve the equality QP on the free contacts in closed form, free the fixed contact
+    whose bound multiplier has the wrong sign, or fix the free contact that violates its bound
+    most; stop when the KKT conditions hold (exact) or after a few rounds (then OSQP solves it).
+    Returns (code, rounds)."""
+    state = np.zeros(m, dtype=np.int8)  # 0 free, -1 at f_min, +1 at f_max
+    M = np.empty(6)
+    res = np.empty(3)
+    y = np.empty(3)
+    # multiplier tolerance: relative to the gradient's scale, far below any physical force
+    tol = 1e-12 * (1.0 + abs(f_nominal) + abs(f_max))
+    for rounds in range(1, 4 * m + 4):
+        n_free = 0
+        sdx = sdy = sdz = 0.0
+        for i in range(m):
+            if state[i] == 0:
+                n_free += 1
+                sdx += d[i, 0]
+                sdy += d[i, 1]
+                sdz += d[i, 2]
+        if n_free < r:
+            return CODE_GEOMETRY_ONLY, rounds
+        # M = Dr_F Dr_F^T (upper triangle row by row), res = rhs - f_nom Q sd_F - Dr_W f_W
+        k = 0
+        for a in range(r):
+            for c in range(a, r):
+                s = 0.0
+                for i in range(m):
+                    if state[i] == 0:
+                        s += Dr[a, i] * Dr[c, i]
+                M[k] = s
+                k += 1
+        for a in range(r):
+            if identity:
+                sa = sdx if a == 0 else (sdy if a == 1 else sdz)
+            else:
+                sa = Q[a, 0] * sdx + Q[a, 1] * sdy + Q[a, 2] * sdz
+            fixed = 0.0
+            for i in range(m):
+                if state[i] != 0:
+                    fixed += Dr[a, i] * (f_min if state[i] < 0 else f_max)
+            res[a] = rhs[a] - f_nominal * sa - fixed
+        if not _solve_small(r, M, res, y):
+            return CODE_GEOMETRY_ONLY, rounds
+        if identity:
+            gx, gy, gz = y[0], y[1], y[2]
+        else:
+            gx = gy = gz = 0.0
+            for a in range(r):
+                gx += y[a] * Q[a, 0]
+                gy += y[a] * Q[a, 1]
+                gz += y[a] * Q[a, 2]
+        worst_free = -1
+        worst_free_by = 0.0
+        worst_fixed = -1
+        worst_fixed_by = tol
+        for i in range(m):
+            # unconstrained value f_nom + d_i . g (summed as the Python closed form sums it)
+            v = f_nominal + gx * d[i, 0] + gy * d[i, 1] + gz * d[i, 2]
+            if state[i] == 0:
+                f[i] = v
+                if v < f_min and f_min - v > worst_free_by:
+                    worst_free, worst_free_by = i, f_min - v
+                elif v > f_max and v - f_max > worst_free_by:
+                    worst_free, worst_free_by = i, v - f_max
+            else:
+                f[i] = f_min if state[i] < 0 else f_max
+                # stationarity: f_i - (f_nom + d_i . g) = mu_lo - mu_hi
+                mu = f[i] - v
+                wrong = -mu if state[i] < 0 else mu
+                if wrong > worst_fixed_by:
+                    worst_fixed, worst_fixed_by = i, wrong
+        if worst_fixed >= 0:
+            state[worst_fixed] = 0
+        elif worst_free >= 0:
+            state[worst_free] = -1 if f[worst_free] < f_min else 1
+        else:
+            bounded = False
+            for i in range(m):
+                if state[i] != 0:
+                    bounded = True
+            return (CODE_BOUNDED if bounded else CODE_FREE), rounds
+    return CODE_GEOMETRY_ONLY, 4 * m + 4
+
+
+@njit(cache=True)
+def centroid_residual(f, d, f_ext):
+    """``sum_i f_i d_i + f_ext`` as (rx, ry, rz) [N] (the order of the Python ``_result``)."""
+    rx = ry = rz = 0.0
+    for i in range(d.shape[0]):
+        rx += f[i] * d[i, 0]
+        ry += f[i] * d[i, 1]
+        rz += f[i] * d[i, 2]
+    return rx + f_ext[0], ry + f_ext[1], rz + f_ext[2]
+
+
+@njit(cache=True)
+def cone_geometry(p, n, ref, use_ref, Ax, g_pos, B, V):
+    """Contact frames and grasp-matrix columns of the cone QP (as :func:`_cone_geometry`).
+
+    Args:
+        p, n: passive contacts (m, 3) [m] and unit inward normals (m, 3).
+        ref: torque reference (3,) [m]; used when ``use_ref``, else the centroid of ``p``.
+        Ax: the workspace's A data; the 18 m grasp-matrix entries go to ``Ax[g_pos]``
+            (``g_pos`` empty: not written).
+        B: out (m, 3, 3) frames, rows [t1, t2, n].
+        V: out (m, 3, 6) columns ``[B_i[c]; (p_i - p_ref) x B_i[c]]``.
+    """
+    m = p.shape[0]
+    if use_ref:
+        px, py, pz = ref[0], ref[1], ref[2]
+    else:
+        px = py = pz = 0.0
+        for i in range(m):
+            px += p[i, 0]
+        for i in range(m):
+            py += p[i, 1]
+        for i in range(m):
+            pz += p[i, 2]
+        px /= m
+        py /= m
+        pz /= m
+    for i in range(m):
+        x, y, z = n[i, 0], n[i, 1], n[i, 2]
+        rx = p[i, 0] - px
+        ry = p[i, 1] - py
+        rz = p[i, 2] - pz
+        s = math.copysign(1.0, z)
+        k = 1.0 / (1.0 + s * z)
+        wx = x * k
+        wy = y * k
+        ax, ay, az = 1.0 - x * wx, -x * wy, -x * s
+        bx, by, bz = -s * y * wx, s * (1.0 - y * wy), -y
+        B[i, 0, 0], B[i, 0, 1], B[i, 0, 2] = ax, ay, az
+        B[i, 1, 0], B[i, 1, 1], B[i, 1, 2] = bx, by, bz
+        B[i, 2, 0], B[i, 2, 1], B[i, 2, 2] = x, y, z
+        for c in range(3):
+            ux, uy, uz = B[i, c, 0], B[i, c, 1], B[i, c, 2]
+            V[i, c, 0] = ux
+            V[i, c, 1] = uy
+            V[i, c, 2] = uz
+            V[i, c, 3] = ry * uz - rz * uy
+            V[i, c, 4] = rz * ux - rx * uz
+            V[i, c, 5] = rx * uy - ry * ux
+    if g_pos.shape[0]:
+        flat = V.reshape(-1)
+        for j in range(flat.shape[0]):
+            Ax[g_pos[j]] = flat[j]
+
+
+@njit(cache=True)
+def cone_result(x, B, V, w_ext, forces, fn):
+    """World forces ``f_i = B_i^T lam_i`` into ``forces`` (m, 3), normal components into ``fn``
+    (m,); returns the wrench residual ``G_loc lam + w_ext`` as (force, torque) norms' squares'
+    components ``(w0, ..., w5)``."""
+    m = B.shape[0]
+    w = np.zeros(6)
+    for i in range(m):
+        a, b, c = x[3 * i], x[3 * i + 1], x[3 * i + 2]
+        for j in range(3):
+            forces[i, j] = a * B[i, 0, j] + b * B[i, 1, j] + c * B[i, 2, j]
+        fn[i] = c
+        for j in range(6):
+            w[j] += a * V[i, 0, j] + b * V[i, 1, j] + c * V[i, 2, j]
+    for j in range(6):
+        w[j] += w_ext[j]
+    return w[0], w[1], w[2], w[3], w[4], w[5]
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) every kernel once, on tiny problems."""
+    p = np.array([[0.02, 0.0, 0.0], [-0.01, 0.017, 0.0], [-0.01, -0.017, 0.003]])
+    b = np.array([0.0, 0.0, -0.5])
+    out = (np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3))
+    centroid_plan(p, b, 1e-9, 1e-6, 0.1, 5.0, 1.0, True, *out)
+    centroid_residual(out[3], out[0], b)
+    n = -p / np.sqrt((p * p).sum(axis=1))[:, None]
+    cone_geometry(
+        p, n, np.zeros(3), False, np.zeros(1), np.zeros(0, np.int64),
+        np.empty((3, 3, 3)), np.empty((3, 3, 6)),
+    )  # fmt: skip
+    cone_result(np.zeros(9), np.zeros((3, 3, 3)), np.zeros((3, 3, 6)), np.zeros(6),
+                np.empty((3, 3)), np.empty(3))  # fmt: skip
