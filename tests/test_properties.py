@@ -508,7 +508,9 @@ def test_cone_plan_is_finite_or_raises_force_plan_error(
     if plan is not None:
         check_plan(plan, np.asarray(p).shape[0], None)
         if plan.cone_margin is not None:
-            assert not math.isnan(plan.cone_margin) or not plan.passive.any()
+            # NaN only where no forces were planned (documented: fewer than 2 passive contacts)
+            no_plan = plan.status == "too-few-contacts" or not plan.passive.any()
+            assert not math.isnan(plan.cone_margin) or no_plan
 
 
 @FAST

@@ -47,6 +47,8 @@ from handctl.forces.validation import (
     _check_vector,
 )
 
+_NO_DATA = np.zeros(0)  # no workspace data for the kernel to fill
+
 
 class _CentroidWorkspaces:
     """The persistent OSQP workspaces of a centroid planner, one set per (rank, m)."""
@@ -222,7 +224,7 @@ class CentroidForcePlanner:
         """Drop the workspaces (they are rebuilt on the next call)."""
         self._ws = _CentroidWorkspaces(self.params, self.osqp_settings)
         self._daqp: dict[tuple[int, int], _DAQPCentroid] = {}
-        self._buffers: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._slots: dict[int, list] = {}  # per contact count: the compiled path's state
 
     def plan(self, p_world_contact, f_ext, passive=None, *, check: bool = True) -> ForcePlan:
         """Plan the force magnitudes of the passive contacts.
@@ -284,14 +286,21 @@ class CentroidForcePlanner:
         failed (near-collinear or near-coplanar contacts), the Python path takes over."""
         par = self.params
         m = p.shape[0]
-        Dr, rhs = self._kernel_buffers(m)
+        slot = self._slots.get(m)
+        if slot is None:  # scratch Dr (3, m), rhs (3,); the last workspace of m contacts
+            slot = self._slots[m] = [np.empty((3, m)), np.empty(3), -1, None]
+        Dr, rhs, r_ws, entry = slot
+        if entry is None:
+            Ax = l = u = _NO_DATA  # noqa: E741
+        else:
+            ws, Ax, _, l, u = entry  # noqa: E741
         d = np.empty((m, 3))
         f = np.empty(m)
         closed = self.solver == CLOSED_FORM
         t0 = time.perf_counter()
         code, r, unreachable, rx, ry, rz, rounds = kernels.centroid_plan(
             p, f_ext, par.rank_tol, par.min_distance, par.f_min, par.f_max, par.f_nominal,
-            closed, d, Dr, rhs, f,
+            closed, d, Dr, rhs, f, Ax, l, u, r_ws,
         )  # fmt: skip
         status = STATUS_OPTIMAL if unreachable <= par.residual_tol else STATUS_RESIDUAL
         if code == kernels.CODE_FREE or code == kernels.CODE_BOUNDED:
@@ -306,16 +315,15 @@ class CentroidForcePlanner:
         if code == kernels.CODE_SLOW_RANK:
             return None
         # OSQP on the kept workspace of this (rank, contact count): only values change
-        entry = self._ws._main.get((r, m))
-        if entry is None:
+        if r != r_ws:  # the kernel did not fill this workspace's data: another rank
             entry = self._ws.main(r, m, Dr[:r], rhs[:r])
-        ws, Ax, Ax_Dr, l, u = entry  # noqa: E741
-        Ax_Dr[...] = Dr[:r]
-        l[:r] = rhs[:r]
-        u[:r] = rhs[:r]
+            ws, Ax, Ax_Dr, l, u = entry  # noqa: E741
+            Ax_Dr[...] = Dr[:r]
+            l[:r] = rhs[:r]
+            u[:r] = rhs[:r]
+            slot[2], slot[3] = r, entry
         t0 = time.perf_counter()
-        ws.push(l=l, u=u, Ax=Ax)
-        x, status_val, iters = ws.solve()
+        x, status_val, iters = ws.update_solve(l, u, Ax)
         t = time.perf_counter() - t0
         if status_val == _OSQP_SOLVED:
             pass
@@ -335,14 +343,6 @@ class CentroidForcePlanner:
             )
         rx, ry, rz = kernels.centroid_residual(x, d, f_ext)
         return self._plan(nc, passive, d, x, status, math.hypot(rx, ry, rz), t, iters, PERSISTENT)
-
-    def _kernel_buffers(self, m: int):
-        """(Dr (3, m), rhs (3,)): scratch arrays of the compiled path, reused (no plan keeps
-        them)."""
-        buf = self._buffers.get(m)
-        if buf is None:
-            buf = self._buffers[m] = (np.empty((3, m)), np.empty(3))
-        return buf
 
     def _plan(self, nc, passive, d, f, status, resid, t, iters, used) -> ForcePlan:
         """The ForcePlan of magnitudes ``f`` (m,) along ``d`` (m, 3) (arrays the plan keeps)."""
@@ -375,8 +375,7 @@ class CentroidForcePlanner:
         t0 = time.perf_counter()
         # (pushing l and u even when unchanged, rank 3: skipping it changes OSQP's iterates in
         # the last bits, measured; the push is ~2 us)
-        ws.push(l=l, u=u, Ax=Ax)
-        x, status_val, iters = ws.solve()
+        x, status_val, iters = ws.update_solve(l, u, Ax)
         t = time.perf_counter() - t0
         if status_val == _OSQP_SOLVED:
             return x, self._status_ok(geo), t, iters, PERSISTENT

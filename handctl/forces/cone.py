@@ -55,6 +55,11 @@ _NO_AX = np.zeros(1)  # placeholder A data when the kernel is not to write it
 _NO_POS = np.zeros(0, dtype=np.int64)
 
 
+def _geometry_only(p, n, ref, use_ref, w_ext, B, V) -> None:
+    """The cone kernel filling only B and V (no workspace data)."""
+    kernels.cone_geometry(p, n, ref, use_ref, w_ext, _NO_AX, _NO_POS, _NO_AX, _NO_AX, B, V)
+
+
 def _cone_qp(geo: _ConeGeometry, params: FrictionConeParams, rhs=None) -> QPProblem:
     m = geo.B.shape[0]
     margin = params.objective == "max-margin"
@@ -337,16 +342,16 @@ class FrictionConePlanner:
         if self.solver == PERSISTENT:
             entry = self._ws._main.get(m)
             if entry is None:  # first use of this contact count: build the workspace
-                kernels.cone_geometry(p, n, ref, use_ref, _NO_AX, _NO_POS, B, V)
+                kernels.cone_geometry(
+                    p, n, ref, use_ref, w_ext, _NO_AX, _NO_POS, _NO_AX, _NO_AX, B, V
+                )
                 entry = self._ws.main(m, V.reshape(-1), -w_ext)
             else:
                 ws, Ax, g_pos, l, u = entry  # noqa: E741
-                kernels.cone_geometry(p, n, ref, use_ref, Ax, g_pos, B, V)
-                np.negative(w_ext, out=l[:6])
-                u[:6] = l[:6]
+                kernels.cone_geometry(p, n, ref, use_ref, w_ext, Ax, g_pos, l, u, B, V)
             x, status, t, iters = self._solve_persistent(entry, V, B, w_ext)
         else:
-            kernels.cone_geometry(p, n, ref, use_ref, _NO_AX, _NO_POS, B, V)
+            _geometry_only(p, n, ref, use_ref, w_ext, B, V)
             vals = V.reshape(-1)
             if self.solver == DAQP_DIRECT:
                 x, status, t, iters = self._solve_daqp(m, vals, B, w_ext)
@@ -367,8 +372,7 @@ class FrictionConePlanner:
         workspace (same sparsity) and solve warm."""
         ws, Ax, _, l, u = entry  # noqa: E741
         t0 = time.perf_counter()
-        ws.push(l=l, u=u, Ax=Ax)
-        x, status_val, iters = ws.solve()
+        x, status_val, iters = ws.update_solve(l, u, Ax)
         t = time.perf_counter() - t0
         if status_val == _OSQP_SOLVED:
             return x, STATUS_OPTIMAL, t, iters

@@ -66,7 +66,24 @@ def _solve_small(r, M, res, y):
 
 
 @njit(cache=True)
-def centroid_plan(p, f_ext, rank_tol, min_distance, f_min, f_max, f_nominal, solve, d, Dr, rhs, f):
+def centroid_plan(
+    p,
+    f_ext,
+    rank_tol,
+    min_distance,
+    f_min,
+    f_max,
+    f_nominal,
+    solve,
+    d,
+    Dr,
+    rhs,
+    f,
+    Ax,
+    l,  # noqa: E741
+    u,
+    r_ws,
+):
     """Geometry of the centroid QP and (``solve``) its exact solution.
 
     Args:
@@ -78,6 +95,9 @@ def centroid_plan(p, f_ext, rank_tol, min_distance, f_min, f_max, f_nominal, sol
         Dr: out (3, m), the first r rows hold ``Q D``.
         rhs: out (3,), the first r entries hold ``Q b``.
         f: out (m,), the magnitudes [N] (codes 0 and 1).
+        Ax, l, u: the data and bounds of the OSQP workspace of rank ``r_ws`` (rows
+            ``[Dr (r); I_m]``): when the rank found equals ``r_ws``, ``Dr`` goes into ``Ax`` and
+            ``rhs`` into ``l[:r]``, ``u[:r]`` (the values the workspace needs this cycle).
 
     Returns:
         ``(code, r, unreachable, rx, ry, rz, iterations)``: a ``CODE_*`` value, the rank of the
@@ -177,6 +197,13 @@ def centroid_plan(p, f_ext, rank_tol, min_distance, f_min, f_max, f_nominal, sol
             rr += rhs[a] * rhs[a]
         rest = bx * bx + by * by + bz * bz - rr
         unreachable = math.sqrt(rest) if rest > 0.0 else 0.0
+    if r == r_ws:
+        for i in range(m):
+            for a in range(r):
+                Ax[i * (r + 1) + a] = Dr[a, i]
+        for a in range(r):
+            l[a] = rhs[a]
+            u[a] = rhs[a]
     if not solve:
         return CODE_GEOMETRY_ONLY, r, unreachable, 0.0, 0.0, 0.0, 0
     code, iters = _active_set(m, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f)
@@ -289,14 +316,16 @@ def centroid_residual(f, d, f_ext):
 
 
 @njit(cache=True)
-def cone_geometry(p, n, ref, use_ref, Ax, g_pos, B, V):
+def cone_geometry(p, n, ref, use_ref, w_ext, Ax, g_pos, l, u, B, V):  # noqa: E741
     """Contact frames and grasp-matrix columns of the cone QP (as :func:`_cone_geometry`).
 
     Args:
         p, n: passive contacts (m, 3) [m] and unit inward normals (m, 3).
         ref: torque reference (3,) [m]; used when ``use_ref``, else the centroid of ``p``.
+        w_ext: external wrench (6,); ``-w_ext`` goes to ``l[:6]`` and ``u[:6]`` (the wrench
+            balance's bounds) when ``g_pos`` is not empty.
         Ax: the workspace's A data; the 18 m grasp-matrix entries go to ``Ax[g_pos]``
-            (``g_pos`` empty: not written).
+            (``g_pos`` empty: neither ``Ax`` nor ``l``, ``u`` is written).
         B: out (m, 3, 3) frames, rows [t1, t2, n].
         V: out (m, 3, 6) columns ``[B_i[c]; (p_i - p_ref) x B_i[c]]``.
     """
@@ -340,6 +369,9 @@ def cone_geometry(p, n, ref, use_ref, Ax, g_pos, B, V):
         flat = V.reshape(-1)
         for j in range(flat.shape[0]):
             Ax[g_pos[j]] = flat[j]
+        for j in range(6):
+            l[j] = -w_ext[j]
+            u[j] = -w_ext[j]
 
 
 @njit(cache=True)
@@ -366,12 +398,13 @@ def warm_up() -> None:
     p = np.array([[0.02, 0.0, 0.0], [-0.01, 0.017, 0.0], [-0.01, -0.017, 0.003]])
     b = np.array([0.0, 0.0, -0.5])
     out = (np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3))
-    centroid_plan(p, b, 1e-9, 1e-6, 0.1, 5.0, 1.0, True, *out)
+    z = np.zeros(12)
+    centroid_plan(p, b, 1e-9, 1e-6, 0.1, 5.0, 1.0, True, *out, z, z, z, 2)
     centroid_residual(out[3], out[0], b)
     n = -p / np.sqrt((p * p).sum(axis=1))[:, None]
     cone_geometry(
-        p, n, np.zeros(3), False, np.zeros(1), np.zeros(0, np.int64),
-        np.empty((3, 3, 3)), np.empty((3, 3, 6)),
+        p, n, np.zeros(3), False, np.zeros(6), np.zeros(1), np.zeros(0, np.int64),
+        np.zeros(6), np.zeros(6), np.empty((3, 3, 3)), np.empty((3, 3, 6)),
     )  # fmt: skip
     cone_result(np.zeros(9), np.zeros((3, 3, 3)), np.zeros((3, 3, 6)), np.zeros(6),
                 np.empty((3, 3)), np.empty(3))  # fmt: skip

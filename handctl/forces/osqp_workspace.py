@@ -17,6 +17,7 @@ _OSQP_SOLVED = 1
 _OSQP_SOLVED_INACCURATE = 2
 _OSQP_PRIMAL_INFEASIBLE = 3
 _OSQP_PRIMAL_INFEASIBLE_INACCURATE = 4
+_OSQP_MAX_ITER_REACHED = 7
 
 
 # --------------------------------------------------------------------------------------------
@@ -34,14 +35,21 @@ class _OSQPWorkspace:
         "_refine_above",
         "_polishing",
         "refinements",
+        "continuations",
+        "_max_iter",
+        "_fallback_iter",
     )
 
     def __init__(self, P, q, A, l, u, settings: OSQPSettings) -> None:  # noqa: E741
         self._eps = (settings.eps_abs, settings.eps_rel)
-        self._refine_eps = settings.refine_eps
+        eps = settings.refine_eps
+        self._refine_eps = (eps,) if isinstance(eps, (int, float)) else tuple(eps)
         self._refine_above = settings.refine_prim_res
         self._polishing = bool(settings.polishing)
         self.refinements = 0  # how often the fast tolerance was not enough (for benchmarks)
+        self.continuations = 0  # how often max_iter was not enough
+        self._max_iter = int(settings.max_iter)
+        self._fallback_iter = int(settings.max_iter_fallback)
         self.solver = osqp.OSQP()
         try:
             self.solver.setup(P, q, A, l, u, **settings.as_kwargs())
@@ -69,12 +77,45 @@ class _OSQPWorkspace:
     def solve(self) -> tuple[np.ndarray, int, int]:
         """Solve (warm-started) -> (x, OSQP status value, iterations).
 
-        A solution that polishing did not refine (or whose primal residual, the max constraint
-        violation, exceeds ``refine_prim_res``) is solved again, warm, at the tolerance
-        ``refine_eps``, so that the loose fast tolerances never show in the result.
+        A solve that reaches ``max_iter`` goes on, warm, up to ``max_iter_fallback``. A solution
+        that polishing did not refine (or whose primal residual, the max constraint violation,
+        exceeds ``refine_prim_res``) is solved again, warm, at the tolerances of
+        ``refine_eps`` in turn, so that the loose fast tolerances never show in the result.
         """
-        x, status, iters, prim_res, polish = self._solve()
-        if status in (_OSQP_SOLVED, _OSQP_SOLVED_INACCURATE) and (
+        return self._finish(*self._solve())
+
+    def update_solve(self, l, u, Ax) -> tuple[np.ndarray, int, int]:  # noqa: E741
+        """:meth:`push` of ``l``, ``u`` and ``Ax``, then :meth:`solve`, in one call (the hot path
+        of both planners: the fewest Python steps between the OSQP calls)."""
+        ext = self._ext
+        if ext is None:
+            self.push(l=l, u=u, Ax=Ax)
+            return self.solve()
+        try:
+            ext.update_data_vec(q=None, l=l, u=u)
+            ext.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
+            ext.solve()
+            info = ext.info
+            status, polish, prim_res = info.status_val, info.status_polish, info.prim_res
+            x = ext.solution.x
+        except Exception as exc:  # noqa: BLE001
+            raise ForcePlanError(f"OSQP update or solve failed: {exc!r}") from exc
+        if status == _OSQP_SOLVED and polish == 1 and not prim_res > self._refine_above:
+            return x, status, info.iter  # the common case: polished, exact
+        return self._finish(x, status, info.iter, prim_res, polish)
+
+    def _finish(self, x, status, iters, prim_res, polish):
+        """The fallbacks after a fast solve: continue past ``max_iter``, refine."""
+        if status == _OSQP_MAX_ITER_REACHED and self._fallback_iter > self._max_iter:
+            self.continuations += 1
+            solver = self.solver
+            try:
+                solver.update_settings(max_iter=self._fallback_iter)
+                x, status, it, prim_res, polish = self._solve()
+            finally:
+                solver.update_settings(max_iter=self._max_iter)
+            iters += it
+        if (status == _OSQP_SOLVED or status == _OSQP_SOLVED_INACCURATE) and (
             prim_res > self._refine_above or (self._polishing and polish != 1)
         ):
             x, status, it2, _, _ = self._refine()
@@ -95,13 +136,28 @@ class _OSQPWorkspace:
             raise ForcePlanError(f"OSQP solve failed: {exc!r}") from exc
 
     def _refine(self):
+        """Re-solve warm at each tolerance of ``refine_eps`` in turn (with the fallback
+        iteration budget: refinements are the rare calls) until polishing succeeds with a
+        primal residual within ``refine_prim_res``, or the last tolerance is done."""
         self.refinements += 1
         solver = self.solver
+        iters = 0
         try:
-            solver.update_settings(eps_abs=self._refine_eps, eps_rel=self._refine_eps)
-            return self._solve()
+            solver.update_settings(max_iter=max(self._max_iter, self._fallback_iter))
+            for eps in self._refine_eps:
+                solver.update_settings(eps_abs=eps, eps_rel=eps)
+                x, status, it, prim_res, polish = self._solve()
+                iters += it
+                if (
+                    status == _OSQP_SOLVED
+                    and prim_res <= self._refine_above
+                    and (not self._polishing or polish == 1)
+                ):
+                    break
+            return x, status, iters, prim_res, polish
         finally:
             solver.update_settings(eps_abs=self._eps[0], eps_rel=self._eps[1])
+            solver.update_settings(max_iter=self._max_iter)
 
 
 def _triu_pattern(n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -147,21 +147,35 @@ class FrictionConeParams:
 class OSQPSettings:
     """Settings of the persistent OSQP workspaces (see the OSQP documentation).
 
-    Chosen by measurement on the planners' problems (warm-started, inputs changing slightly per
-    call like a control loop; ``handctl bench forces``): loose ADMM tolerances (1e-4) with
-    solution polishing, which recovers the exact active-set solution (residuals ~1e-15) in all
-    but a few per cent of the calls; those few (primal residual after polishing above
-    ``refine_prim_res``) are re-solved warm at ``refine_eps``, so the 1e-6 residual holds on every
-    call. Termination is checked every 5 iterations (OSQP's default of 25 wastes iterations on
-    warm-started problems); rho = 1 halves the iterations of the 4-contact cone QP; the
-    adaptive-rho interval is fixed (OSQP's default is time-based, hence not reproducible).
+    Chosen by measurement on a sequence of planner inputs recorded in the Fig. 5 closed loop
+    (``handctl bench forces``, docs/forces.md), for a real-time loop where consecutive problems
+    differ little and the workspace warm-starts from the previous cycle's solution:
+
+    * ``scaling = 0``: OSQP recomputes its Ruiz scaling at every matrix update, which moves the
+      scaled space under the warm start; without it a 4-contact cone solve takes 5 ADMM
+      iterations instead of 18, and the update 2 us instead of 10 (these problems are well
+      scaled: forces ~1 N, lever arms ~2 cm);
+    * loose ADMM tolerances (``eps = 1e-3``) with solution polishing, which recovers the exact
+      active-set solution (residuals ~1e-15) in 98 % of the calls; the others (polishing failed
+      or primal residual above ``refine_prim_res``) are re-solved warm at the tolerances of
+      ``refine_eps`` in turn (1e-6, then 1e-9 if that still does not polish), so the 1e-6
+      residual holds on every call;
+    * ``max_iter = 200`` per solve (~150 us on the 4-contact cone QP), never reached in the
+      recorded closed loop; a solve that reaches it (a problem far from the last one: a new
+      grasp) goes on warm up to ``max_iter_fallback``, and one that reaches that too is
+      reported ``"inaccurate"`` (never an exception; the centroid planner clips its iterate
+      into the force bounds);
+    * termination checked every 5 iterations (OSQP's default of 25 wastes iterations on
+      warm-started problems); rho = 1; the adaptive-rho interval is fixed (OSQP's default is
+      time-based, hence not reproducible).
     """
 
-    eps_abs: float = 1e-4
-    eps_rel: float = 1e-4
+    eps_abs: float = 1e-3
+    eps_rel: float = 1e-3
     eps_prim_inf: float = 1e-5
     eps_dual_inf: float = 1e-5
-    max_iter: int = 4000
+    max_iter: int = 200
+    max_iter_fallback: int = 4000
     polishing: bool = True
     polish_refine_iter: int = 3
     check_termination: int = 5
@@ -170,11 +184,12 @@ class OSQPSettings:
     rho: float = 1.0
     sigma: float = 1e-6
     alpha: float = 1.6
-    scaling: int = 10
+    scaling: int = 0
     warm_starting: bool = True
-    #: a solution with a primal residual above this [N] is re-solved at ``refine_eps``
+    #: a solution with a primal residual above this [N] (or whose polishing failed) is re-solved
+    #: warm at the tolerances ``refine_eps`` in turn until one polishes
     refine_prim_res: float = 1e-7
-    refine_eps: float = 1e-9
+    refine_eps: float | tuple[float, ...] = (1e-6, 1e-9)
     #: use OSQP's compiled solver object directly for updates and solves (skips ~15 us of
     #: Python bookkeeping of the ``osqp.OSQP`` wrapper per call); falls back to the public API
     #: if the installed osqp does not have it.
@@ -185,12 +200,22 @@ class OSQPSettings:
             _positive(name, getattr(self, name), allow_zero=True)
         for name in ("eps_prim_inf", "eps_dual_inf", "rho", "sigma", "refine_prim_res"):
             _positive(name, getattr(self, name))
-        _positive("refine_eps", self.refine_eps)
+        ladder = (
+            (self.refine_eps,) if isinstance(self.refine_eps, (int, float)) else self.refine_eps
+        )
+        if not isinstance(ladder, tuple) or not ladder:
+            raise ForcePlanParameterError(
+                f"refine_eps must be a number > 0 or a non-empty tuple of them; got "
+                f"{self.refine_eps!r}"
+            )
+        for eps in ladder:
+            _positive("refine_eps", eps)
         _positive("alpha", self.alpha)
         if not self.alpha < 2.0:
             raise ForcePlanParameterError(f"alpha must be in (0, 2); got {self.alpha!r}")
         for name, low in (
             ("max_iter", 1),
+            ("max_iter_fallback", 1),
             ("polish_refine_iter", 0),
             ("check_termination", 0),
             ("adaptive_rho_interval", 0),
@@ -205,7 +230,7 @@ class OSQPSettings:
                 raise ForcePlanParameterError(f"{name} must be True or False; got {value!r}")
 
     def as_kwargs(self) -> dict:
-        own = ("fast_bindings", "refine_prim_res", "refine_eps")
+        own = ("fast_bindings", "refine_prim_res", "refine_eps", "max_iter_fallback")
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in own}
         out["verbose"] = False
         return out
