@@ -1,15 +1,26 @@
-"""Force planners: timing of the solver paths, and the centroid vs friction-cone comparison.
+"""Force planners: timing of the solver paths on a replayed closed loop, and the comparison.
 
 Timing (all rows measured in this run, side by side): the centroid and the friction-cone planner
-with 3 and 4 contacts, through
+on a sequence of planner inputs recorded from the MuJoCo Fig. 5 closed loop
+(``benchmarks.harness.build(Setup(), seed)``, :class:`handctl.scenarios.Fig5Schedule`, paper
+noise, ~900 plans: grasp, stabilise, relax with the handoff's second plan, rotate), replayed in
+order as the controller plans them (its main planner and its handoff planner, each with its own
+workspace), so that each warm start sees the previous cycle's problem. The cone planner gets the
+same contacts, the estimator's inward normals and the weight estimate acting at the tracked
+object centre (wrench about the passive centroid). Rows by passive contact count (3c, 4c):
 
-* ``osqp-persistent``: the planner's persistent OSQP workspace, warm-started, inputs changing
-  slightly on every call like a control loop (contacts +-0.1 mm, normals +-0.3 deg, load +-2 %),
+* ``osqp-persistent``: the planner's persistent OSQP workspace (values pushed, warm start),
   input checks skipped (``check=False``) as on the hot path; ``+checks`` rows keep them;
-* ``closed-form`` (centroid): the KKT solution in Python floats, OSQP fallback if a bound is active;
+* ``closed-form`` (centroid): the compiled closed form with an exact active set over the force
+  bounds, OSQP only where that does not apply;
 * ``daqp-direct``: dense DAQP called directly on kept arrays, warm-started with the last active set;
 * ``qpsolvers-<solver>``: the same QP rebuilt and solved by ``qpsolvers.solve_problem`` each call,
   for every installed solver among osqp, daqp, quadprog.
+
+Each call is timed on its own (``perf_counter_ns``) over ``--replays`` replays of the sequence
+after one untimed replay; the report's ``details`` hold per row the iterations per solve (mean,
+p50, p95, max), the OSQP refinements and continuations, the statuses and the largest deviation
+of the forces from ``daqp-direct`` (exact).
 
 Comparison (``--compare N``, on by default): N random hand-like grasps of a 5 cm sphere (thumb
 opposite three fingers in a band about the equator, the whole grasp tilted up to 45 deg against
@@ -19,19 +30,22 @@ force, force and torque residuals (about the sphere centre), the fraction of con
 force would slip out of the circular friction cone at mu = 0.3 / 0.5 / 1.0, and the median of the
 smallest cone margin ``mu - |f_t| / f_n`` at mu = 0.5.
 
-    handctl bench forces [--json FILE] [--n N] [--compare N]
+    handctl bench forces [--json FILE] [--replays N] [--compare N] [--seed S]
     python -m benchmarks.bench_forces --json forces.json
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
+import time
+from collections import Counter
 
 import numpy as np
 import qpsolvers
 
-from benchmarks.common import Timing, print_table, report, time_call, write_json
+from benchmarks.common import Timing, print_table, report, write_json
 from handctl import forces as F
 
 RADIUS = 0.025  # [m] the paper's sphere of 5 cm diameter
@@ -39,6 +53,11 @@ MASS = 0.05  # [kg]
 GRAVITY = np.array([0.0, 0.0, -9.81])  # [m/s^2]
 QP_SOLVERS = [s for s in ("osqp", "daqp", "quadprog") if s in qpsolvers.available_solvers]
 MUS = (0.3, 0.5, 1.0)
+#: the targets of issue 12 (median / p95 [us] on the replayed closed loop)
+TARGETS = {
+    "friction-cone/4c/osqp-persistent": (30.0, 100.0),
+    "centroid/4c/osqp-persistent": (15.0, None),
+}
 
 
 # --------------------------------------------------------------------------------------------
@@ -63,97 +82,165 @@ def hand_grasp(rng: np.random.Generator, tilt_deg: float = 45.0):
     return RADIUS * u, -u
 
 
-class _Stream:
-    """Pre-computed inputs changing slightly call by call, cycled (a control loop's view)."""
+# --------------------------------------------------------------------------------------------
+# the closed-loop sequence
 
-    def __init__(self, rng, p, n, f_ext, count: int = 500):
-        self.p = [p + rng.normal(scale=1e-4, size=p.shape) for _ in range(count)]
-        normals = []
-        for _ in range(count):
-            m = n + rng.normal(scale=5e-3, size=n.shape)
-            normals.append(m / np.linalg.norm(m, axis=1)[:, None])
-        self.n = normals
-        self.f = [f_ext * (1.0 + rng.normal(scale=0.02)) for _ in range(count)]
-        self.w = [np.concatenate((f, np.zeros(3))) for f in self.f]
-        self.k = 0
-        self.count = count
 
-    def next(self) -> int:
-        self.k = (self.k + 1) % self.count
-        return self.k
+class _Recorder:
+    """Stands in for a controller's planner: records each plan's inputs, then plans."""
+
+    def __init__(self, inner, controller, log: list, tag: str):
+        self.inner, self.controller, self.log, self.tag = inner, controller, log, tag
+
+    def plan(self, p_world_contact, f_ext, passive=None, *, check=True):
+        est = self.controller.estimator
+        # the contacts are rows of the estimator's arrays: their normals are the same rows
+        rows = [int(np.flatnonzero((est.p_world == q).all(axis=1))[0]) for q in p_world_contact]
+        centre = self.controller.pose_filter.T[:3, 3].copy()
+        self.log.append(
+            (self.tag, p_world_contact.copy(), -est.n_world[rows], f_ext.copy(), centre)
+        )
+        return self.inner.plan(p_world_contact, f_ext, passive, check=check)
+
+
+def record_closed_loop(seed: int) -> list[tuple]:
+    """The planner inputs of one MuJoCo Fig. 5 episode, in order:
+    ``(planner, p (m, 3), n_inward (m, 3), f_ext (3,), w_ext (6,))``; ``planner`` is
+    ``"main"`` or ``"handoff"`` (the controller's second plan while a finger hands its load
+    over), ``w_ext`` the weight estimate at the tracked object centre, about the passive
+    centroid."""
+    from benchmarks.harness import Setup, build
+    from handctl.episode import Episode
+    from handctl.scenarios import Fig5Params, Fig5Schedule
+
+    hand, _, plant, ctrl = build(Setup(), seed)
+    log: list[tuple] = []
+    ctrl.planner = _Recorder(ctrl.planner, ctrl, log, "main")
+    ctrl._handoff_planner = _Recorder(ctrl._handoff_planner, ctrl, log, "handoff")
+    params = Fig5Params()
+    Episode(plant, ctrl, Fig5Schedule(plant, hand, params)).run(params.duration)
+    out = []
+    for tag, p, n, f, c in log:
+        torque = np.cross(c - p.mean(axis=0), f)
+        out.append((tag, p, n, f, np.concatenate((f, torque))))
+    return out
 
 
 # --------------------------------------------------------------------------------------------
 # timing
 
 
-def _centroid_call(planner, s: _Stream, check: bool):
-    def call():
-        k = s.next()
-        return planner.plan(s.p[k], s.f[k], check=check)
-
-    return call
+def _planner(kind: str, solver: str):
+    if kind == "centroid":
+        return F.CentroidForcePlanner(solver=solver)
+    return F.FrictionConePlanner(solver=solver)
 
 
-def _cone_call(planner, s: _Stream, check: bool):
-    def call():
-        k = s.next()
-        return planner.plan(s.p[k], s.n[k], s.w[k], check=check)
-
-    return call
+def _workspaces(planner) -> list:
+    return [entry[0] for entry in planner._ws._main.values()]
 
 
-def _stats(planner, call, n: int) -> dict:
-    plans = [call() for _ in range(n)]
-    iters = [p.iterations for p in plans if p.iterations is not None]
-    out = {
-        "optimal_fraction": float(np.mean([p.status in ("optimal", "residual") for p in plans])),
-        "max_residual_N": float(max(p.equilibrium_residual for p in plans)),
-        "mean_iterations": float(np.mean(iters)) if iters else None,
-    }
-    if planner.solver == F.PERSISTENT:
-        wss = [entry[0] for entry in planner._ws._main.values()]
+def replay(kind: str, solver: str, sequence: list, replays: int, check: bool = False) -> dict:
+    """Replay the sequence through fresh planners (one per controller planner) ``replays``
+    times after one untimed replay; per call: time [us], contacts, iterations, status, and the
+    forces of the first timed replay."""
+    planners = {"main": _planner(kind, solver), "handoff": _planner(kind, solver)}
+    clock = time.perf_counter_ns
+    n = len(sequence)
+    times = np.empty((replays, n))
+    iters = np.full((replays, n), -1)
+    statuses: list[str] = []
+    forces = []
+    for r in range(-1, replays):
+        gc.collect()
+        for k, (tag, p, nrm, f, w) in enumerate(sequence):
+            planner = planners[tag]
+            if kind == "centroid":
+                t0 = clock()
+                plan = planner.plan(p, f, check=check)
+                t1 = clock()
+            else:
+                t0 = clock()
+                plan = planner.plan(p, nrm, w, check=check)
+                t1 = clock()
+            if r < 0:
+                continue
+            times[r, k] = (t1 - t0) * 1e-3
+            iters[r, k] = -1 if plan.iterations is None else plan.iterations
+            statuses.append(plan.status)
+            if r == 0:
+                forces.append(plan.forces)
+    out = {"times_us": times, "iterations": iters, "statuses": statuses, "forces": forces}
+    if solver == F.PERSISTENT or solver == F.CLOSED_FORM:
+        wss = [ws for pl in planners.values() for ws in _workspaces(pl)]
         out["refinements"] = int(sum(ws.refinements for ws in wss))
+        out["continuations"] = int(sum(ws.continuations for ws in wss))
     return out
 
 
-def timing_rows(n: int, seed: int) -> tuple[list[Timing], dict, dict]:
-    rng = np.random.default_rng(seed)
-    p4, n4 = hand_grasp(rng)
-    f_ext = MASS * GRAVITY
-    streams = {4: _Stream(rng, p4, n4, f_ext), 3: _Stream(rng, p4[:3], n4[:3], f_ext)}
-    n_slow = max(200, n // 5)
+def _details(run: dict, mask: np.ndarray, reference: list | None) -> dict:
+    its = run["iterations"][:, mask].ravel()
+    its = its[its >= 0]
+    statuses = np.array(run["statuses"]).reshape(run["times_us"].shape)[:, mask].ravel()
+    out: dict = {
+        "status": dict(sorted(Counter(statuses.tolist()).items())),
+    }
+    if its.size:
+        out["iterations"] = {
+            "mean": float(its.mean()),
+            "p50": float(np.median(its)),
+            "p95": float(np.percentile(its, 95)),
+            "max": int(its.max()),
+        }
+    for key in ("refinements", "continuations"):
+        if key in run:
+            out[key + "_all_contact_counts"] = run[key]
+    if reference is not None:
+        idx = np.flatnonzero(mask)
+        dev = max(float(np.abs(run["forces"][k] - reference[k]).max()) for k in idx)
+        out["max_force_deviation_from_daqp_N"] = dev
+    return out
+
+
+def timing_rows(sequence: list, replays: int) -> tuple[list[Timing], dict, dict]:
+    counts = np.array([len(entry[1]) for entry in sequence])
+    slow_replays = 1
+    have_daqp = "daqp" in qpsolvers.available_solvers
     rows: list[Timing] = []
     details: dict[str, dict] = {}
-    ratios: dict[str, float] = {}
-    for nc in (3, 4):
-        s = streams[nc]
+    for kind in ("centroid", "friction-cone"):
         paths = [
-            ("osqp-persistent", F.PERSISTENT, False, n),
-            ("osqp-persistent+checks", F.PERSISTENT, True, n),
-            ("closed-form", F.CLOSED_FORM, False, n),
+            ("osqp-persistent", F.PERSISTENT, False, replays),
+            ("osqp-persistent+checks", F.PERSISTENT, True, replays),
         ]
-        if "daqp" in qpsolvers.available_solvers:
-            paths.append(("daqp-direct", F.DAQP_DIRECT, False, n))
-        paths += [(f"qpsolvers-{q}", q, False, n_slow) for q in QP_SOLVERS]
-        for label, solver, check, count in paths:
-            planner = F.CentroidForcePlanner(solver=solver)
-            call = _centroid_call(planner, s, check)
-            name = f"centroid/{nc}c/{label}"
-            rows.append(time_call(name, call, n=count, warmup=min(200, count)))
-            details[name] = _stats(planner, call, 200)
-        for label, solver, check, count in paths:
-            if solver == F.CLOSED_FORM:
+        if kind == "centroid":
+            paths.append(("closed-form", F.CLOSED_FORM, False, replays))
+        if have_daqp:
+            paths.insert(0, ("daqp-direct", F.DAQP_DIRECT, False, replays))
+        paths += [(f"qpsolvers-{q}", q, False, slow_replays) for q in QP_SOLVERS]
+        runs = {label: replay(kind, solver, sequence, count, check) for label, solver, check,
+                count in paths}  # fmt: skip
+        reference = runs["daqp-direct"]["forces"] if have_daqp else None
+        for nc in (3, 4):
+            mask = counts == nc
+            if not mask.any():
                 continue
-            planner = F.FrictionConePlanner(solver=solver)
-            call = _cone_call(planner, s, check)
-            name = f"friction-cone/{nc}c/{label}"
-            rows.append(time_call(name, call, n=count, warmup=min(200, count)))
-            details[name] = _stats(planner, call, 200)
+            for label, *_ in paths:
+                name = f"{kind}/{nc}c/{label}"
+                t = runs[label]["times_us"][:, mask].ravel()
+                rows.append(Timing(name, float(np.median(t)), float(np.percentile(t, 95)), t.size))
+                details[name] = _details(runs[label], mask, reference)
+    return rows, _ratios(rows), details
+
+
+def _ratios(rows: list[Timing]) -> dict[str, float]:
     med = {r.name: r.median_us for r in rows}
+    ratios: dict[str, float] = {}
     for planner in ("centroid", "friction-cone"):
         for nc in (3, 4):
-            base = med[f"{planner}/{nc}c/osqp-persistent"]
+            base = med.get(f"{planner}/{nc}c/osqp-persistent")
+            if base is None:
+                continue
             for q in QP_SOLVERS:
                 ratios[f"{planner}/{nc}c: qpsolvers-{q} / osqp-persistent"] = (
                     med[f"{planner}/{nc}c/qpsolvers-{q}"] / base
@@ -168,7 +255,40 @@ def timing_rows(n: int, seed: int) -> tuple[list[Timing], dict, dict]:
                 ratios[f"{planner}/{nc}c: qpsolvers-osqp / daqp-direct"] = (
                     med[f"{planner}/{nc}c/qpsolvers-osqp"] / direct
                 )
-    return rows, ratios, details
+    return ratios
+
+
+def print_iterations(details: dict) -> None:
+    print()
+    print("| row | iterations mean | p50 | p95 | max | refinements | statuses |")
+    print("|---|--:|--:|--:|--:|--:|---|")
+    for name, d in details.items():
+        it = d.get("iterations")
+        if it is None:
+            continue
+        status = ", ".join(f"{k} {v}" for k, v in d["status"].items())
+        ref = d.get("refinements_all_contact_counts", "")
+        print(
+            f"| {name} | {it['mean']:.1f} | {it['p50']:.0f} | {it['p95']:.0f} | {it['max']} "
+            f"| {ref} | {status} |"
+        )
+
+
+def check_targets(rows: list[Timing]) -> dict[str, dict]:
+    by_name = {r.name: r for r in rows}
+    out = {}
+    for name, (median, p95) in TARGETS.items():
+        r = by_name.get(name)
+        if r is None:
+            continue
+        met = r.median_us <= median and (p95 is None or r.p95_us <= p95)
+        out[name] = {"median_us": median, "p95_us": p95, "met": bool(met)}
+        p95_text = "" if p95 is None else f", p95 {r.p95_us:.1f} us (<= {p95:.0f})"
+        print(
+            f"target {name}: median {r.median_us:.1f} us (<= {median:.0f}){p95_text}: "
+            f"{'met' if met else 'NOT met'}"
+        )
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -285,7 +405,7 @@ def run(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument("--json", metavar="FILE", help="write the report to FILE")
     parser.add_argument(
-        "--n", type=int, default=2000, help="timed calls per fast row (default 2000)"
+        "--replays", type=int, default=5, help="timed replays of the sequence (default 5)"
     )
     parser.add_argument(
         "--compare",
@@ -294,10 +414,21 @@ def run(argv: list[str] | None = None) -> dict:
         metavar="N",
         help="grasps in the planner comparison (0: skip; default 200)",
     )
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the Fig. 5 episode")
     args = parser.parse_args(argv)
-    rows, ratios, details = timing_rows(args.n, args.seed)
+    t0 = time.perf_counter()
+    sequence = record_closed_loop(args.seed)
+    record_s = time.perf_counter() - t0
+    counts = np.array([len(entry[1]) for entry in sequence])
+    print(
+        f"recorded {len(sequence)} plans of a Fig. 5 closed loop (seed {args.seed}) in "
+        f"{record_s:.1f} s: {int((counts == 3).sum())} with 3 contacts, "
+        f"{int((counts == 4).sum())} with 4"
+    )
+    rows, ratios, details = timing_rows(sequence, max(1, args.replays))
     print_table(rows, ratios)
+    print_iterations(details)
+    targets = check_targets(rows)
     comparison = compare(args.compare, args.seed + 1) if args.compare > 0 else []
     if comparison:
         print_comparison(comparison)
@@ -306,8 +437,19 @@ def run(argv: list[str] | None = None) -> dict:
         rows,
         ratios,
         details=details,
+        targets=targets,
         comparison=comparison,
-        settings={"osqp": F.OSQPSettings().as_kwargs(), "n": args.n, "seed": args.seed},
+        sequence={
+            "source": "MuJoCo Fig. 5 closed loop (benchmarks.harness.build(Setup(), seed))",
+            "seed": args.seed,
+            "plans": len(sequence),
+            "plans_by_contacts": {str(k): int((counts == k).sum()) for k in np.unique(counts)},
+        },
+        settings={
+            "osqp": F.OSQPSettings().as_kwargs(),
+            "replays": args.replays,
+            "seed": args.seed,
+        },
     )
     if args.json:
         write_json(out, args.json)
