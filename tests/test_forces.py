@@ -143,17 +143,86 @@ def test_centroid_persistent_and_qpsolvers_agree(solver):
             np.testing.assert_allclose(a.magnitudes, b.magnitudes, atol=1e-5)
 
 
-def test_centroid_closed_form_matches_osqp_and_falls_back_when_a_bound_is_active():
+def test_centroid_closed_form_solves_bounded_plans_exactly_and_leaves_infeasible_to_osqp():
     rng = np.random.default_rng(3)
     cf, qp = F.CentroidForcePlanner(solver="closed-form"), F.CentroidForcePlanner()
-    used = set()
-    for _ in range(40):
+    par = cf.params
+    kinds = set()
+    for _ in range(60):
         p, _ = random_grasp(rng, 4)
         f_ext = small_load(rng, 2.5)
         a, b = cf.plan(p, f_ext), qp.plan(p, f_ext)
-        used.add(a.solver)
+        assert a.status == b.status
         np.testing.assert_allclose(a.magnitudes, b.magnitudes, atol=1e-6)
-    assert used == {"closed-form", "osqp-persistent"}
+        bounded = bool(np.any((a.magnitudes == par.f_min) | (a.magnitudes == par.f_max)))
+        if a.status == "infeasible-relaxed":
+            kinds.add("relaxed")
+            assert a.solver == "osqp-persistent"  # the active set gives up; OSQP relaxes
+            continue
+        assert a.solver == "closed-form" and a.status == "optimal"
+        assert a.equilibrium_residual <= 1e-12
+        assert (a.iterations > 0) == bounded  # active-set rounds only when a bound holds
+        kinds.add("bounded" if bounded else "free")
+    assert kinds == {"free", "bounded", "relaxed"}
+
+
+def test_centroid_compiled_closed_form_is_the_python_float_one_bit_for_bit():
+    from handctl.forces.centroid_geometry import _centroid_geometry
+    from handctl.forces.closed_form import _centroid_closed_form
+
+    rng = np.random.default_rng(31)
+    planner = F.CentroidForcePlanner(solver="closed-form")
+    par = planner.params
+    compared = 0
+    for nc in (2, 3, 4, 5):
+        for _ in range(30):
+            p, _ = random_grasp(rng, nc)
+            f_ext = small_load(rng, 0.2)
+            plan = planner.plan(p, f_ext)
+            b = tuple((-f_ext).tolist())
+            geo = _centroid_geometry(p.tolist(), b, par.rank_tol, par.min_distance)
+            ref = _centroid_closed_form(geo, par.f_nominal)
+            if ref is None or min(ref) < par.f_min or max(ref) > par.f_max:
+                continue  # a bound is active: no Python closed form to compare with
+            assert plan.iterations == 0 and plan.solver == "closed-form"
+            np.testing.assert_array_equal(plan.magnitudes, np.array(ref))
+            np.testing.assert_array_equal(plan.directions, np.array(geo.d))
+            compared += 1
+    assert compared > 60
+
+
+def test_centroid_active_set_satisfies_kkt_and_matches_the_reference_solvers():
+    """Bounded plans of the active set: feasible, and the box multipliers have the right sign
+    (the KKT conditions of the convex QP, hence its optimum), equal to quadprog's."""
+    rng = np.random.default_rng(32)
+    planner = F.CentroidForcePlanner(solver="closed-form")
+    par = planner.params
+    checked = 0
+    for _ in range(80):
+        nc = int(rng.integers(3, 6))
+        p, _ = random_grasp(rng, nc)
+        f_ext = small_load(rng, 1.5)
+        plan = planner.plan(p, f_ext)
+        if plan.solver != "closed-form" or plan.iterations == 0:
+            continue
+        problem = F.build_centroid_qp(p, f_ext)
+        f = plan.magnitudes
+        assert np.all(f >= par.f_min - 1e-15) and np.all(f <= par.f_max + 1e-15)
+        A = problem.A  # (r, m): f - f_nom = A^T y + mu_lo - mu_hi
+        y, *_ = np.linalg.lstsq(A.T, f - par.f_nominal, rcond=None)
+        mu = f - par.f_nominal - A.T @ y
+        free = (f > par.f_min + 1e-12) & (f < par.f_max - 1e-12)
+        if free.sum() >= A.shape[0]:  # y is determined by the free contacts
+            y, *_ = np.linalg.lstsq(A[:, free].T, (f - par.f_nominal)[free], rcond=None)
+            mu = f - par.f_nominal - A.T @ y
+            assert np.all(np.abs(mu[free]) <= 1e-9)
+            assert np.all(mu[f <= par.f_min + 1e-12] >= -1e-9)
+            assert np.all(mu[f >= par.f_max - 1e-12] <= 1e-9)
+        if "quadprog" in qpsolvers.available_solvers:
+            sol = F.solve(problem, "quadprog")
+            np.testing.assert_allclose(sol.x, f, atol=1e-9)
+        checked += 1
+    assert checked >= 10
 
 
 def test_centroid_passive_mask_leaves_the_exploring_finger_out():
@@ -420,3 +489,116 @@ def test_pyramid_margins_and_cone_angles():
     assert m[0] == pytest.approx(0.2) and m[1] == -np.inf
     assert F.pyramid_margins(f, n, 0.5, 8)[0] <= m[0]  # inscribed pyramid is conservative
     np.testing.assert_allclose(F.cone_angles(f, n), [np.arctan(0.3), np.pi])
+
+
+# --- compiled kernels and the real-time OSQP path ---------------------------------------------
+
+
+def test_cone_kernel_geometry_is_the_python_float_one_bit_for_bit():
+    from handctl.forces import kernels
+    from handctl.forces.cone_geometry import _cone_geometry
+
+    rng = np.random.default_rng(41)
+    for nc in (2, 3, 4, 5):
+        p, n = random_grasp(rng, nc)
+        n[0] = [0.0, 0.0, -1.0]  # the tangent basis' branch at z = -1 ...
+        n[1] = [0.6, 0.0, 0.8]  # ... and a positive z
+        for ref, use_ref in ((np.zeros(3), False), (rng.uniform(-0.05, 0.05, 3), True)):
+            B, V = np.empty((nc, 3, 3)), np.empty((nc, 3, 6))
+            z = np.zeros(6)
+            kernels.cone_geometry(p, n, ref, use_ref, z, z, np.zeros(0, np.int64), z, z, B, V)
+            pts = p.tolist()
+            r = (
+                tuple(ref.tolist())
+                if use_ref
+                else tuple(sum(v[k] for v in pts) / nc for k in range(3))
+            )
+            vals, frames = _cone_geometry(pts, n.tolist(), r)
+            np.testing.assert_array_equal(V.reshape(-1), np.array(vals))
+            np.testing.assert_array_equal(B, np.array(frames))
+
+
+def test_plans_built_without_the_dataclass_init_equal_the_dataclass():
+    from handctl.forces.plan import _new_plan
+
+    values = (np.ones(3), "optimal", 1e-9, 0.0, 1e-5, 4, "osqp-persistent",
+              np.ones(3, bool), "centroid", None, np.eye(3), None)  # fmt: skip
+    fast, slow = _new_plan(*values), F.ForcePlan(*values)
+    assert fast == slow and repr(fast) == repr(slow)
+    assert fast.__dict__.keys() == slow.__dict__.keys()
+    np.testing.assert_array_equal(fast.forces, slow.forces)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.status = "residual"
+
+
+def _slow_drift(rng, nc, steps):
+    """A grasp moving slowly, cycle by cycle (contacts +-0.01 mm, normals +-0.03 deg, load
+    +-0.2 %), like consecutive control cycles of filtered contact estimates."""
+    p, n = random_grasp(rng, nc)
+    f = np.array([0.0, 0.0, -0.5])
+    for _ in range(steps):
+        p = p + rng.normal(scale=1e-5, size=p.shape)
+        n = n + rng.normal(scale=5e-4, size=n.shape)
+        n /= np.linalg.norm(n, axis=1)[:, None]
+        f = f * (1.0 + rng.normal(scale=0.002))
+        yield p, n, f
+
+
+@pytest.mark.skipif(not DIRECT, reason="needs daqp")
+@pytest.mark.parametrize("planner_kind", ["centroid", "friction-cone"])
+def test_warm_started_osqp_needs_few_iterations_on_a_slowly_moving_grasp(planner_kind):
+    """Consecutive problems that differ little: the kept workspace warm-starts and converges
+    in a handful of ADMM iterations (10-15 here, 5 on the recorded closed loop; cold, the same
+    problems take 25-90), exact to the dense active-set solver."""
+    rng = np.random.default_rng(42)
+    if planner_kind == "centroid":
+        osqp_pl, exact = F.CentroidForcePlanner(), F.CentroidForcePlanner(solver="daqp-direct")
+    else:
+        osqp_pl, exact = F.FrictionConePlanner(), F.FrictionConePlanner(solver="daqp-direct")
+    iters, cold = [], []
+    for k, (p, n, f) in enumerate(_slow_drift(rng, 4, 120)):
+        if planner_kind == "centroid":
+            a, b = osqp_pl.plan(p, f), exact.plan(p, f)
+            c = F.CentroidForcePlanner().plan(p, f) if k % 20 == 0 else None
+        else:
+            w = np.concatenate((f, np.zeros(3)))
+            a, b = osqp_pl.plan(p, n, w), exact.plan(p, n, w)
+            c = F.FrictionConePlanner().plan(p, n, w) if k % 20 == 0 else None
+        assert a.status == b.status == "optimal"
+        np.testing.assert_allclose(a.forces, b.forces, atol=1e-7)
+        if k:
+            iters.append(a.iterations)
+        if c is not None:
+            cold.append(c.iterations)
+    assert np.median(iters) <= 15 and np.median(iters) <= 0.7 * np.median(cold)
+
+
+def test_a_solve_past_max_iter_continues_to_the_fallback_budget():
+    rng = np.random.default_rng(43)
+    p, n = random_grasp(rng, 4)
+    w = np.concatenate((small_load(rng), np.zeros(3)))
+    tight = F.OSQPSettings(max_iter=5, max_iter_fallback=4000)
+    reference = F.FrictionConePlanner().plan(p, n, w)
+    planner = F.FrictionConePlanner(osqp_settings=tight)
+    plan = planner.plan(p, n, w)  # cold: far more than 5 iterations
+    assert plan.status == "optimal" and plan.iterations > 5
+    np.testing.assert_allclose(plan.forces, reference.forces, atol=1e-7)
+    assert planner._ws._main[4][0].continuations == 1
+    # without a larger fallback budget the stop is reported, never raised; forces in bounds
+    capped = F.OSQPSettings(max_iter=5, max_iter_fallback=5, polishing=False)
+    centroid = F.CentroidForcePlanner(osqp_settings=capped).plan(p, w[:3] * 8.0)
+    assert centroid.status == "inaccurate"
+    assert np.all((centroid.magnitudes >= 0.1) & (centroid.magnitudes <= 5.0))
+
+
+def test_refine_eps_is_a_tolerance_or_a_ladder_of_them():
+    assert F.OSQPSettings().refine_eps == (1e-6, 1e-9)
+    rng = np.random.default_rng(44)
+    p, _ = random_grasp(rng, 4)
+    f = small_load(rng)
+    one = F.CentroidForcePlanner(osqp_settings=F.OSQPSettings(refine_eps=1e-9)).plan(p, f)
+    np.testing.assert_allclose(one.magnitudes, F.CentroidForcePlanner().plan(p, f).magnitudes,
+                               atol=1e-9)  # fmt: skip
+    for bad in ((), (1e-6, -1.0), "1e-9"):
+        with pytest.raises(F.ForcePlanParameterError, match="refine_eps"):
+            F.OSQPSettings(refine_eps=bad)
