@@ -23,6 +23,7 @@ from handctl.forces.osqp_workspace import (
 )
 from handctl.forces.params import CentroidParams, ForcePlanParameterError, OSQPSettings
 from handctl.forces.plan import (
+    _ALL_PASSIVE,
     CLOSED_FORM,
     DAQP_DIRECT,
     PERSISTENT,
@@ -225,6 +226,9 @@ class CentroidForcePlanner:
         self._ws = _CentroidWorkspaces(self.params, self.osqp_settings)
         self._daqp: dict[tuple[int, int], _DAQPCentroid] = {}
         self._slots: dict[int, list] = {}  # per contact count: the compiled path's state
+        self._closed_form = self.solver == CLOSED_FORM
+        par = self.params
+        self._par = np.array([par.rank_tol, par.min_distance, par.f_min, par.f_max, par.f_nominal])
 
     def plan(self, p_world_contact, f_ext, passive=None, *, check: bool = True) -> ForcePlan:
         """Plan the force magnitudes of the passive contacts.
@@ -255,6 +259,30 @@ class CentroidForcePlanner:
         nc = p_world_contact.shape[0]
         p = p_world_contact if passive is None else p_world_contact[passive]
         m = p.shape[0]
+        slot = self._slots.get(m) if self._closed_form else None
+        if slot is not None:
+            # the controller's hot path, inlined (each Python call costs ~1 us with the caches
+            # a simulator step leaves): the compiled closed form with the exact active set
+            d = np.empty((m, 3))
+            f = np.empty(m)
+            t0 = time.perf_counter()
+            code, _, unreachable, rx, ry, rz, rounds = kernels.centroid_closed_form(
+                p, f_ext, self._par, d, f, slot[0], slot[1]
+            )
+            if code <= kernels.CODE_BOUNDED and passive is None:
+                t = time.perf_counter() - t0
+                tol = self.params.residual_tol
+                resid = math.hypot(rx, ry, rz)
+                status = STATUS_OPTIMAL if unreachable <= tol else STATUS_RESIDUAL
+                if resid > tol and status == STATUS_OPTIMAL:
+                    status = STATUS_INACCURATE
+                iters = 0 if code == kernels.CODE_FREE else rounds
+                mask = _ALL_PASSIVE.get(nc)
+                if mask is None:
+                    mask = _all_passive(nc)
+                return _new_plan(
+                    f, status, resid, 0.0, t, iters, CLOSED_FORM, mask, "centroid", None, d, None
+                )
         if m < 2:
             fx, fy, fz = f_ext.tolist()
             resid = math.hypot(fx, fy, fz)
@@ -284,30 +312,35 @@ class CentroidForcePlanner:
         closed form the exact bounded solution) in one compiled call; OSQP on the kept
         workspace when the closed form does not apply. None: the kernel's fast rank test
         failed (near-collinear or near-coplanar contacts), the Python path takes over."""
-        par = self.params
         m = p.shape[0]
         slot = self._slots.get(m)
         if slot is None:  # scratch Dr (3, m), rhs (3,); the last workspace of m contacts
             slot = self._slots[m] = [np.empty((3, m)), np.empty(3), -1, None]
         Dr, rhs, r_ws, entry = slot
+        d = np.empty((m, 3))
+        if self.solver == CLOSED_FORM:
+            f = np.empty(m)
+            t0 = time.perf_counter()
+            code, r, unreachable, rx, ry, rz, rounds = kernels.centroid_closed_form(
+                p, f_ext, self._par, d, f, Dr, rhs
+            )
+            if code <= kernels.CODE_BOUNDED:  # solved exactly (free or with bounds)
+                t = time.perf_counter() - t0
+                par = self.params
+                status = STATUS_OPTIMAL if unreachable <= par.residual_tol else STATUS_RESIDUAL
+                resid = math.hypot(rx, ry, rz)
+                iters = 0 if code == kernels.CODE_FREE else rounds
+                return self._plan(nc, passive, d, f, status, resid, t, iters, CLOSED_FORM)
+            # the active set gave up (infeasible bounds), or a degenerate geometry: below
         if entry is None:
             Ax = l = u = _NO_DATA  # noqa: E741
         else:
             ws, Ax, _, l, u = entry  # noqa: E741
-        d = np.empty((m, 3))
-        f = np.empty(m)
-        closed = self.solver == CLOSED_FORM
-        t0 = time.perf_counter()
-        code, r, unreachable, rx, ry, rz, rounds = kernels.centroid_plan(
-            p, f_ext, par.rank_tol, par.min_distance, par.f_min, par.f_max, par.f_nominal,
-            closed, d, Dr, rhs, f, Ax, l, u, r_ws,
-        )  # fmt: skip
+        code, r, unreachable, _, _, _, _ = kernels.centroid_osqp_data(
+            p, f_ext, self._par, d, Dr, rhs, Ax, l, u, r_ws
+        )
+        par = self.params
         status = STATUS_OPTIMAL if unreachable <= par.residual_tol else STATUS_RESIDUAL
-        if code == kernels.CODE_FREE or code == kernels.CODE_BOUNDED:
-            t = time.perf_counter() - t0
-            resid = math.hypot(rx, ry, rz)
-            iters = 0 if code == kernels.CODE_FREE else rounds
-            return self._plan(nc, passive, d, f, status, resid, t, iters, CLOSED_FORM)
         if code == kernels.CODE_DEGENERATE:
             fx, fy, fz = f_ext.tolist()
             resid = math.hypot(fx, fy, fz)

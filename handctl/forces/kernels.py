@@ -66,6 +66,27 @@ def _solve_small(r, M, res, y):
 
 
 @njit(cache=True)
+def centroid_closed_form(p, f_ext, par, d, f, Dr, rhs):
+    """:func:`centroid_plan` solving the QP (the controller's hot path; few arguments, since
+    the dispatcher's cost grows with them): ``par`` = (rank_tol, min_distance, f_min, f_max,
+    f_nominal)."""
+    none = np.empty(0)
+    return centroid_plan(
+        p, f_ext, par[0], par[1], par[2], par[3], par[4], True, d, Dr, rhs, f, none, none, none, -1
+    )
+
+
+@njit(cache=True)
+def centroid_osqp_data(p, f_ext, par, d, Dr, rhs, Ax, l, u, r_ws):  # noqa: E741
+    """:func:`centroid_plan`'s geometry only, filling the OSQP workspace data of rank ``r_ws``
+    (``par`` as :func:`centroid_closed_form`)."""
+    f = np.empty(0)
+    return centroid_plan(
+        p, f_ext, par[0], par[1], par[2], par[3], par[4], False, d, Dr, rhs, f, Ax, l, u, r_ws
+    )
+
+
+@njit(cache=True)
 def centroid_plan(
     p,
     f_ext,
@@ -398,8 +419,11 @@ def warm_up() -> None:
     p = np.array([[0.02, 0.0, 0.0], [-0.01, 0.017, 0.0], [-0.01, -0.017, 0.003]])
     b = np.array([0.0, 0.0, -0.5])
     out = (np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3))
+    par = np.array([1e-9, 1e-6, 0.1, 5.0, 1.0])
+    d, Dr, rhs, f = out
+    centroid_closed_form(p, b, par, d, f, Dr, rhs)
     z = np.zeros(12)
-    centroid_plan(p, b, 1e-9, 1e-6, 0.1, 5.0, 1.0, True, *out, z, z, z, 2)
+    centroid_osqp_data(p, b, par, d, Dr, rhs, z, z, z, 2)
     centroid_residual(out[3], out[0], b)
     n = -p / np.sqrt((p * p).sum(axis=1))[:, None]
     cone_geometry(
