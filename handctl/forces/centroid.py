@@ -219,6 +219,7 @@ class CentroidForcePlanner:
             )
         self.solver = _check_solver(solver, (CLOSED_FORM, DAQP_DIRECT))
         self.osqp_settings = OSQPSettings() if osqp_settings is None else osqp_settings
+        kernels.warm_up()  # compile or load the kernels now, not in a control cycle
         self.reset()
 
     def reset(self) -> None:

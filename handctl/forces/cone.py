@@ -276,6 +276,7 @@ class FrictionConePlanner:
             )
         self.solver = _check_solver(solver, (DAQP_DIRECT,))
         self.osqp_settings = OSQPSettings() if osqp_settings is None else osqp_settings
+        kernels.warm_up()  # compile or load the kernels now, not in a control cycle
         C = self.params.face_coefficients
         self._face_t = np.ascontiguousarray(C[:, :2].T)  # (2, k)
         self._mu_c = -float(C[0, 2])

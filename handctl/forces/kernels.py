@@ -414,8 +414,16 @@ def cone_result(x, B, V, w_ext, forces, fn):
     return w[0], w[1], w[2], w[3], w[4], w[5]
 
 
+_warm = False
+
+
 def warm_up() -> None:
-    """Compile (or load from the cache) every kernel once, on tiny problems."""
+    """Compile (or load from the cache) every kernel once, on tiny problems; the planners call
+    it when they are built, so that no control cycle pays for it (~5 s to compile, ~0.2 s to
+    load from the cache). Later calls return at once."""
+    global _warm
+    if _warm:
+        return
     p = np.array([[0.02, 0.0, 0.0], [-0.01, 0.017, 0.0], [-0.01, -0.017, 0.003]])
     b = np.array([0.0, 0.0, -0.5])
     out = (np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3))
@@ -432,3 +440,4 @@ def warm_up() -> None:
     )  # fmt: skip
     cone_result(np.zeros(9), np.zeros((3, 3, 3)), np.zeros((3, 3, 6)), np.zeros(6),
                 np.empty((3, 3)), np.empty(3))  # fmt: skip
+    _warm = True
