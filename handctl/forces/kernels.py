@@ -414,6 +414,31 @@ def cone_result(x, B, V, w_ext, forces, fn):
     return w[0], w[1], w[2], w[3], w[4], w[5]
 
 
+@njit(cache=True)
+def max_abs(a):
+    """``max |a_i|`` of a contiguous 1-D float array (0 if empty); NaN if any entry is NaN (inf
+    if any is infinite): one pass for the finiteness and range checks of the inputs."""
+    s = 0.0
+    for i in range(a.shape[0]):
+        v = abs(a[i])
+        if v != v:
+            return np.nan
+        if v > s:
+            s = v
+    return s
+
+
+@njit(cache=True)
+def first_non_unit_row(a, tol):
+    """Index of the first row of ``a`` (m, 3) whose norm differs from 1 by more than ``tol``
+    (as ``abs(sqrt(x.x) - 1) > tol``), -1 if none."""
+    for i in range(a.shape[0]):
+        x, y, z = a[i, 0], a[i, 1], a[i, 2]
+        if abs(math.sqrt(x * x + y * y + z * z) - 1.0) > tol:
+            return i
+    return -1
+
+
 _warm = False
 
 
@@ -440,4 +465,6 @@ def warm_up() -> None:
     )  # fmt: skip
     cone_result(np.zeros(9), np.zeros((3, 3, 3)), np.zeros((3, 3, 6)), np.zeros(6),
                 np.empty((3, 3)), np.empty(3))  # fmt: skip
+    max_abs(np.zeros(3))
+    first_non_unit_row(n, 1e-6)
     _warm = True

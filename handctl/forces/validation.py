@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from handctl.errors import ForcePlanError, InputError
+from handctl.forces import kernels
 from handctl.forces.plan import DAQP_DIRECT, PERSISTENT
 
 
@@ -25,8 +28,13 @@ def _as_array(value, name: str) -> np.ndarray:
         ) from exc
 
 
+def _max_abs(arr: np.ndarray) -> float:
+    """max |x| over the array (NaN if any entry is NaN), in one compiled pass."""
+    return kernels.max_abs(np.ascontiguousarray(arr).reshape(-1))
+
+
 def _check_finite(arr: np.ndarray, name: str) -> None:
-    if not np.all(np.isfinite(arr)):
+    if not math.isfinite(_max_abs(arr)):
         raise ForcePlanInputError(f"{name} contains NaN or inf: {arr!r}")
 
 
@@ -46,11 +54,19 @@ MAX_POSITION = 1e6
 
 def _check_positions(value, name: str = "p_world_contact", shape: tuple | None = None):
     """Finite positions (nc, 3) (or ``shape``) [m], each coordinate within MAX_POSITION."""
-    arr = _check_contacts(value, name) if shape is None else _check_vector(value, name, shape[0])
-    if arr.size and not float(np.abs(arr).max()) <= MAX_POSITION:
+    arr = _as_array(value, name)
+    if shape is None:
+        if arr.ndim != 2 or arr.shape[1] != 3:
+            raise ForcePlanInputError(f"{name} must have shape (nc, 3); got shape {arr.shape}")
+    elif arr.shape != (shape[0],):
+        raise ForcePlanInputError(f"{name} must have shape ({shape[0]},); got shape {arr.shape}")
+    largest = _max_abs(arr)
+    if not math.isfinite(largest):
+        raise ForcePlanInputError(f"{name} contains NaN or inf: {arr!r}")
+    if largest > MAX_POSITION:
         raise ForcePlanInputError(
             f"{name} has a coordinate beyond {MAX_POSITION:g} m (max |x| = "
-            f"{float(np.abs(arr).max()):.3g} m): positions must be in metres, near the hand"
+            f"{largest:.3g} m): positions must be in metres, near the hand"
         )
     return arr
 
@@ -70,9 +86,9 @@ def _check_normals(value, nc: int) -> np.ndarray:
             f"n_world_contact must have shape ({nc}, 3) like p_world_contact; got shape {arr.shape}"
         )
     _check_finite(arr, "n_world_contact")
-    norms = np.sqrt(np.einsum("ij,ij->i", arr, arr))
-    bad = np.flatnonzero(np.abs(norms - 1.0) > 1e-6)
-    if bad.size:
+    if kernels.first_non_unit_row(np.ascontiguousarray(arr), 1e-6) >= 0:
+        norms = np.sqrt(np.einsum("ij,ij->i", arr, arr))
+        bad = np.flatnonzero(np.abs(norms - 1.0) > 1e-6)
         raise ForcePlanInputError(
             f"n_world_contact rows must be unit vectors; rows {bad.tolist()} have norms "
             f"{norms[bad].tolist()}"
