@@ -39,8 +39,11 @@ Solvers
     ``"osqp-persistent"`` (default): one OSQP workspace per problem shape (number of passive
     contacts; for the centroid planner also the rank of the directions), set up once; each cycle
     only the changing values of ``A`` and ``l``/``u`` are pushed and the solver warm-starts from
-    the previous solution. ``"closed-form"`` (centroid only): the KKT solution in numpy, exact
-    when no bound is active, with the persistent OSQP path as fallback when one is.
+    the previous solution (settings for a real-time loop: :class:`OSQPSettings`).
+    ``"closed-form"`` (centroid only): one compiled call (:mod:`~handctl.forces.kernels`) for the
+    geometry, the KKT solution and, when a bound is violated, an exact active set over the force
+    bounds; the persistent OSQP path only when the bounds make the plan infeasible.
+    ``"daqp-direct"``: dense DAQP on kept arrays with a warm active set.
     Any name in ``qpsolvers.available_solvers``: the QP of ``build_*`` solved by
     :func:`solve` (``qpsolvers.solve_problem``), for validation and comparison.
 

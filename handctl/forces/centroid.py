@@ -196,9 +196,10 @@ class CentroidForcePlanner:
 
     Args:
         params: :class:`CentroidParams` (defaults: f_min 0.1 N, f_nominal 1 N, f_max 5 N).
-        solver: ``"osqp-persistent"`` (default), ``"closed-form"`` (KKT solution in Python floats
-            when no bound is active, the persistent OSQP path otherwise), ``"daqp-direct"``
-            (dense DAQP, warm active set) or a qpsolvers name.
+        solver: ``"osqp-persistent"`` (default), ``"closed-form"`` (compiled KKT solution with
+            an exact active set over the bounds, the persistent OSQP path only when the bounds
+            make the plan infeasible), ``"daqp-direct"`` (dense DAQP, warm active set) or a
+            qpsolvers name.
         osqp_settings: settings of the persistent workspaces.
 
     The planner keeps one OSQP workspace per (rank of the directions, number of passive

@@ -49,10 +49,10 @@ class ForcePlan:
             the centroid, where it is 0 by construction (all lines of action meet there), so it
             is reported as 0.0 and not computed.
         solve_time_s: wall time of the solver call(s) [s] (not the geometry around them).
-        iterations: solver iterations (sum over stages); 0 for the closed form; None where the
-            solver does not report them.
+        iterations: solver iterations (sum over stages); for ``"closed-form"`` 0 when no bound
+            is active, else the active-set rounds; None where the solver does not report them.
         solver: the solver that produced the answer (``"closed-form"`` falls back to
-            ``"osqp-persistent"`` when a bound is active).
+            ``"osqp-persistent"`` when the bounds make the plan infeasible).
         passive: (nc,) bool, the contacts the plan distributed force over.
         planner: ``"centroid"`` or ``"friction-cone"``.
 
