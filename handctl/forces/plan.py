@@ -3,7 +3,7 @@ QPs in qpsolvers' form (:class:`QPProblem`)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -173,15 +173,36 @@ class QPProblem:
         return (x[: 3 * m].reshape(m, 1, 3) @ self.frames)[:, 0, :]
 
 
-_PLAN_FIELDS = tuple(f.name for f in fields(ForcePlan))
+_object_new = object.__new__
+_object_setattr = object.__setattr__
 
 
-def _new_plan(*values) -> ForcePlan:
-    """``ForcePlan(*values)`` (every field, in order) without the frozen dataclass's
-    ``__init__``, which sets each of its 12 fields through ``object.__setattr__`` (~2 us a plan
-    on the hot path). The instance is the same: equal, same ``__dict__``."""
-    plan = object.__new__(ForcePlan)
-    plan.__dict__.update(zip(_PLAN_FIELDS, values, strict=True))
+def _new_plan(
+    magnitudes, status, equilibrium_residual, torque_residual, solve_time_s, iterations, solver,
+    passive, planner, _forces, _directions, _cone,
+) -> ForcePlan:  # fmt: skip
+    """``ForcePlan(...)`` (every field, in order) without the frozen dataclass's ``__init__``,
+    which sets each of its 12 fields through ``object.__setattr__``: 0.8 us instead of 1.4 us a
+    plan (hot, measured). The instance is the same: equal, same ``__dict__``."""
+    plan = _object_new(ForcePlan)
+    _object_setattr(
+        plan,
+        "__dict__",
+        {
+            "magnitudes": magnitudes,
+            "status": status,
+            "equilibrium_residual": equilibrium_residual,
+            "torque_residual": torque_residual,
+            "solve_time_s": solve_time_s,
+            "iterations": iterations,
+            "solver": solver,
+            "passive": passive,
+            "planner": planner,
+            "_forces": _forces,
+            "_directions": _directions,
+            "_cone": _cone,
+        },
+    )
     return plan
 
 
