@@ -21,7 +21,9 @@ class ForcePlanInputError(ForcePlanError, InputError):
 
 def _as_array(value, name: str) -> np.ndarray:
     try:
-        return np.asarray(value, dtype=np.float64)
+        # C order: the compiled kernels are specialised for contiguous arrays (another layout
+        # would compile a new specialisation in the middle of a control cycle)
+        return np.asarray(value, dtype=np.float64, order="C")
     except (TypeError, ValueError) as exc:
         raise ForcePlanInputError(
             f"{name} must be a float array; got {type(value).__name__}"
