@@ -584,11 +584,30 @@ def test_a_solve_past_max_iter_continues_to_the_fallback_budget():
     assert plan.status == "optimal" and plan.iterations > 5
     np.testing.assert_allclose(plan.forces, reference.forces, atol=1e-7)
     assert planner._ws._main[4][0].continuations == 1
-    # without a larger fallback budget the stop is reported, never raised; forces in bounds
+    # a solve that still stops without a verdict is relaxed (never raises), forces in bounds,
+    # and the status says the plan is not the proven optimum
     capped = F.OSQPSettings(max_iter=5, max_iter_fallback=5, polishing=False)
     centroid = F.CentroidForcePlanner(osqp_settings=capped).plan(p, w[:3] * 8.0)
-    assert centroid.status == "inaccurate"
+    assert centroid.status in ("infeasible-relaxed", "inaccurate")
     assert np.all((centroid.magnitudes >= 0.1) & (centroid.magnitudes <= 5.0))
+
+
+def test_a_borderline_infeasible_plan_that_stalls_osqp_is_relaxed_like_daqp():
+    """Random grasp 2506 of this stream: the bounds barely forbid equilibrium; ADMM reaches
+    max_iter and the fallback budget without an infeasibility certificate, and the planner
+    relaxes the plan as DAQP's exact path does, instead of returning a stalled iterate."""
+    rng = np.random.default_rng(99)
+    for _ in range(2507):
+        nc = int(rng.integers(2, 6))
+        p, _ = random_grasp(rng, nc)
+        f_ext = rng.uniform(-3, 3, 3) * rng.uniform(0, 1)
+    assert nc == 4
+    plan = F.CentroidForcePlanner().plan(p, f_ext)
+    exact = F.CentroidForcePlanner(solver="quadprog").plan(p, f_ext)
+    assert exact.status == plan.status == "infeasible-relaxed"
+    assert plan.iterations > 200  # it did stall past max_iter
+    assert plan.equilibrium_residual == pytest.approx(exact.equilibrium_residual, abs=1e-6)
+    np.testing.assert_allclose(plan.magnitudes, exact.magnitudes, atol=1e-6)
 
 
 def test_refine_eps_is_a_tolerance_or_a_ladder_of_them():
@@ -602,3 +621,20 @@ def test_refine_eps_is_a_tolerance_or_a_ladder_of_them():
     for bad in ((), (1e-6, -1.0), "1e-9"):
         with pytest.raises(F.ForcePlanParameterError, match="refine_eps"):
             F.OSQPSettings(refine_eps=bad)
+
+
+def test_the_active_set_searches_the_bound_patterns_when_its_rounds_cycle():
+    """Random grasp 659 of this stream (5 contacts, two bounds active): the round-by-round
+    active set does not settle; the search over the 3^5 bound patterns finds the KKT point,
+    equal to quadprog's."""
+    rng = np.random.default_rng(99)
+    for _ in range(660):
+        nc = int(rng.integers(2, 6))
+        p, _ = random_grasp(rng, nc)
+        f_ext = rng.uniform(-3, 3, 3) * rng.uniform(0, 1)
+    assert nc == 5
+    plan = F.CentroidForcePlanner(solver="closed-form").plan(p, f_ext)
+    assert plan.solver == "closed-form" and plan.status == "optimal"
+    assert plan.iterations > 4 * nc + 3  # the rounds gave up, the pattern search did not
+    exact = F.CentroidForcePlanner(solver="quadprog").plan(p, f_ext)
+    np.testing.assert_allclose(plan.magnitudes, exact.magnitudes, atol=1e-9)

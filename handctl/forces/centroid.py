@@ -10,7 +10,7 @@ import scipy.sparse as sp
 
 from handctl.errors import ForcePlanError
 from handctl.forces import kernels
-from handctl.forces.centroid_geometry import _centroid_geometry, _CentroidGeometry
+from handctl.forces.centroid_geometry import _centroid_geometry, _CentroidGeometry, _dot
 from handctl.forces.closed_form import _centroid_closed_form
 from handctl.forces.daqp_backend import _DAQPCentroid
 from handctl.forces.osqp_workspace import (
@@ -360,22 +360,14 @@ class CentroidForcePlanner:
         t0 = time.perf_counter()
         x, status_val, iters = ws.update_solve(l, u, Ax)
         t = time.perf_counter() - t0
-        if status_val == _OSQP_SOLVED:
-            pass
-        elif status_val in (_OSQP_PRIMAL_INFEASIBLE, _OSQP_PRIMAL_INFEASIBLE_INACCURATE):
-            # rare: the relaxation works on the Python-float geometry
+        if status_val != _OSQP_SOLVED:
+            # rare: infeasible, or stopped without a verdict (a borderline-infeasible problem
+            # can stall ADMM): the relaxation, on the Python-float geometry, is always feasible
             fx, fy, fz = f_ext.tolist()
             geo = _centroid_geometry(p.tolist(), (-fx, -fy, -fz), par.rank_tol, par.min_distance)
             x, t1, it1 = self._relax_persistent(geo, ws, l, u)
-            return self._result(
-                nc, passive, geo, x, STATUS_RELAXED, t + t1, iters + it1, PERSISTENT
-            )
-        else:
-            status = STATUS_INACCURATE
-            # the solver stopped early: hold its iterate to the bounds (the fingertips' limits)
-            x = np.where(
-                np.isfinite(x), np.minimum(np.maximum(x, par.f_min), par.f_max), par.f_nominal
-            )
+            status = self._relaxed_status(geo, x, status_val)
+            return self._result(nc, passive, geo, x, status, t + t1, iters + it1, PERSISTENT)
         rx, ry, rz = kernels.centroid_residual(x, d, f_ext)
         return self._plan(nc, passive, d, x, status, math.hypot(rx, ry, rz), t, iters, PERSISTENT)
 
@@ -414,10 +406,18 @@ class CentroidForcePlanner:
         t = time.perf_counter() - t0
         if status_val == _OSQP_SOLVED:
             return x, self._status_ok(geo), t, iters, PERSISTENT
+        x, t1, it1 = self._relax_persistent(geo, ws, l, u)  # infeasible, or stopped
+        return x, self._relaxed_status(geo, x, status_val), t + t1, iters + it1, PERSISTENT
+
+    def _relaxed_status(self, geo: _CentroidGeometry, f, status_val: int) -> str:
+        """Status of a relaxed plan: ``"infeasible-relaxed"`` when OSQP proved the bounds
+        infeasible; after a solve that stopped without a verdict, the plan's own balance decides
+        (the relaxation's optimum balances whenever the QP is feasible)."""
         if status_val in (_OSQP_PRIMAL_INFEASIBLE, _OSQP_PRIMAL_INFEASIBLE_INACCURATE):
-            x, t1, it1 = self._relax_persistent(geo, ws, l, u)
-            return x, STATUS_RELAXED, t + t1, iters + it1, PERSISTENT
-        return x, STATUS_INACCURATE, t, iters, PERSISTENT
+            return STATUS_RELAXED
+        f = f.tolist() if isinstance(f, np.ndarray) else f
+        gap = max(abs(_dot(row, f) - v) for row, v in zip(geo.Dr, geo.rhs, strict=True))
+        return self._status_ok(geo) if gap <= self.params.residual_tol else STATUS_RELAXED
 
     def _relax_persistent(self, geo: _CentroidGeometry, ws_main, l, u):  # noqa: E741
         par = self.params

@@ -53,6 +53,7 @@ from handctl.forces.validation import (
 _NO_REF = np.zeros(3)  # placeholder reference when the centroid is the reference
 _NO_AX = np.zeros(1)  # placeholder A data when the kernel is not to write it
 _NO_POS = np.zeros(0, dtype=np.int64)
+_STALLED = "stalled"  # internal: relaxed after a solve that stopped without a verdict
 
 
 def _geometry_only(p, n, ref, use_ref, w_ext, B, V) -> None:
@@ -377,11 +378,12 @@ class FrictionConePlanner:
         t = time.perf_counter() - t0
         if status_val == _OSQP_SOLVED:
             return x, STATUS_OPTIMAL, t, iters
-        if status_val in (_OSQP_PRIMAL_INFEASIBLE, _OSQP_PRIMAL_INFEASIBLE_INACCURATE):
-            geo = _ConeGeometry(V.reshape(-1), B, w_ext)
-            x, t1, it1 = self._relax_persistent(geo, ws, l, u)
-            return x, STATUS_RELAXED, t + t1, iters + it1
-        return x, STATUS_INACCURATE, t, iters
+        # infeasible, or stopped without a verdict (a borderline-infeasible problem can stall
+        # ADMM): the relaxation is always feasible; after a stall its balance decides the status
+        geo = _ConeGeometry(V.reshape(-1), B, w_ext)
+        x, t1, it1 = self._relax_persistent(geo, ws, l, u)
+        infeasible = status_val in (_OSQP_PRIMAL_INFEASIBLE, _OSQP_PRIMAL_INFEASIBLE_INACCURATE)
+        return x, (STATUS_RELAXED if infeasible else _STALLED), t + t1, iters + it1
 
     def _relax_persistent(self, geo: _ConeGeometry, ws_main, l, u):  # noqa: E741
         Gl = geo.G_loc
@@ -461,7 +463,9 @@ class FrictionConePlanner:
             magnitudes[passive] = fn
             mask = passive.copy()
         tol = self.params.residual_tol
-        if status == STATUS_OPTIMAL and (f_res > tol or t_res > tol):
+        if status == _STALLED:  # relaxed after a stalled solve: balanced means it was feasible
+            status = STATUS_OPTIMAL if f_res <= tol and t_res <= tol else STATUS_RELAXED
+        elif status == STATUS_OPTIMAL and (f_res > tol or t_res > tol):
             status = STATUS_INACCURATE
         return _new_plan(
             magnitudes,

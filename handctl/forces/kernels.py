@@ -239,90 +239,135 @@ def centroid_plan(
 
 
 @njit(cache=True)
+def _solve_state(state, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f, M, res, y, tol):
+    """The equality QP with the contacts of ``state`` (0 free, -1 at f_min, +1 at f_max) fixed:
+    the closed form on the free contacts into ``f``. Returns ``(kind, worst_free, worst_fixed)``:
+    kind 0 = the KKT conditions hold (the optimum), 1 = they do not (the free contact that
+    violates its bound most, the fixed contact whose multiplier has the wrong sign most; -1 if
+    none), 2 = no solution (fewer free contacts than the rank, or singular)."""
+    m = d.shape[0]
+    n_free = 0
+    sdx = sdy = sdz = 0.0
+    for i in range(m):
+        if state[i] == 0:
+            n_free += 1
+            sdx += d[i, 0]
+            sdy += d[i, 1]
+            sdz += d[i, 2]
+    if n_free < r:
+        return 2, -1, -1
+    # M = Dr_F Dr_F^T (upper triangle row by row), res = rhs - f_nom Q sd_F - Dr_W f_W
+    k = 0
+    for a in range(r):
+        for c in range(a, r):
+            s = 0.0
+            for i in range(m):
+                if state[i] == 0:
+                    s += Dr[a, i] * Dr[c, i]
+            M[k] = s
+            k += 1
+    for a in range(r):
+        if identity:
+            sa = sdx if a == 0 else (sdy if a == 1 else sdz)
+        else:
+            sa = Q[a, 0] * sdx + Q[a, 1] * sdy + Q[a, 2] * sdz
+        fixed = 0.0
+        for i in range(m):
+            if state[i] != 0:
+                fixed += Dr[a, i] * (f_min if state[i] < 0 else f_max)
+        res[a] = rhs[a] - f_nominal * sa - fixed
+    if not _solve_small(r, M, res, y):
+        return 2, -1, -1
+    if identity:
+        gx, gy, gz = y[0], y[1], y[2]
+    else:
+        gx = gy = gz = 0.0
+        for a in range(r):
+            gx += y[a] * Q[a, 0]
+            gy += y[a] * Q[a, 1]
+            gz += y[a] * Q[a, 2]
+    worst_free = -1
+    worst_free_by = 0.0
+    worst_fixed = -1
+    worst_fixed_by = tol
+    for i in range(m):
+        # unconstrained value f_nom + d_i . g (summed as the Python closed form sums it)
+        v = f_nominal + gx * d[i, 0] + gy * d[i, 1] + gz * d[i, 2]
+        if state[i] == 0:
+            f[i] = v
+            if v < f_min and f_min - v > worst_free_by:
+                worst_free, worst_free_by = i, f_min - v
+            elif v > f_max and v - f_max > worst_free_by:
+                worst_free, worst_free_by = i, v - f_max
+        else:
+            f[i] = f_min if state[i] < 0 else f_max
+            # stationarity: f_i - (f_nom + d_i . g) = mu_lo - mu_hi
+            mu = f[i] - v
+            wrong = -mu if state[i] < 0 else mu
+            if wrong > worst_fixed_by:
+                worst_fixed, worst_fixed_by = i, wrong
+    if worst_free < 0 and worst_fixed < 0:
+        return 0, -1, -1
+    return 1, worst_free, worst_fixed
+
+
+#: largest contact count whose 3^m bound patterns the active set searches when its rounds fail
+MAX_ENUMERATED = 6
+
+
+@njit(cache=True)
 def _active_set(m, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f):
     """``min |f - f_nom|^2 s.t. Dr f = rhs, f_min <= f <= f_max`` by an active set over the
     bounds: solve the equality QP on the free contacts in closed form, free the fixed contact
     whose bound multiplier has the wrong sign, or fix the free contact that violates its bound
-    most; stop when the KKT conditions hold (exact) or after a few rounds (then OSQP solves it).
-    Returns (code, rounds)."""
+    most, until the KKT conditions hold (the unique optimum of this strictly convex QP). If that
+    does not settle in 4 m + 3 rounds (it can cycle), every pattern of free / lower / upper
+    contacts is tried (3^m closed forms, m <= MAX_ENUMERATED); none satisfying the KKT
+    conditions means the bounds make the plan infeasible (then OSQP relaxes it).
+    Returns (code, rounds: closed forms solved)."""
     state = np.zeros(m, dtype=np.int8)  # 0 free, -1 at f_min, +1 at f_max
     M = np.empty(6)
     res = np.empty(3)
     y = np.empty(3)
     # multiplier tolerance: relative to the gradient's scale, far below any physical force
     tol = 1e-12 * (1.0 + abs(f_nominal) + abs(f_max))
-    for rounds in range(1, 4 * m + 4):
-        n_free = 0
-        sdx = sdy = sdz = 0.0
-        for i in range(m):
-            if state[i] == 0:
-                n_free += 1
-                sdx += d[i, 0]
-                sdy += d[i, 1]
-                sdz += d[i, 2]
-        if n_free < r:
-            return CODE_GEOMETRY_ONLY, rounds
-        # M = Dr_F Dr_F^T (upper triangle row by row), res = rhs - f_nom Q sd_F - Dr_W f_W
-        k = 0
-        for a in range(r):
-            for c in range(a, r):
-                s = 0.0
-                for i in range(m):
-                    if state[i] == 0:
-                        s += Dr[a, i] * Dr[c, i]
-                M[k] = s
-                k += 1
-        for a in range(r):
-            if identity:
-                sa = sdx if a == 0 else (sdy if a == 1 else sdz)
-            else:
-                sa = Q[a, 0] * sdx + Q[a, 1] * sdy + Q[a, 2] * sdz
-            fixed = 0.0
-            for i in range(m):
-                if state[i] != 0:
-                    fixed += Dr[a, i] * (f_min if state[i] < 0 else f_max)
-            res[a] = rhs[a] - f_nominal * sa - fixed
-        if not _solve_small(r, M, res, y):
-            return CODE_GEOMETRY_ONLY, rounds
-        if identity:
-            gx, gy, gz = y[0], y[1], y[2]
-        else:
-            gx = gy = gz = 0.0
-            for a in range(r):
-                gx += y[a] * Q[a, 0]
-                gy += y[a] * Q[a, 1]
-                gz += y[a] * Q[a, 2]
-        worst_free = -1
-        worst_free_by = 0.0
-        worst_fixed = -1
-        worst_fixed_by = tol
-        for i in range(m):
-            # unconstrained value f_nom + d_i . g (summed as the Python closed form sums it)
-            v = f_nominal + gx * d[i, 0] + gy * d[i, 1] + gz * d[i, 2]
-            if state[i] == 0:
-                f[i] = v
-                if v < f_min and f_min - v > worst_free_by:
-                    worst_free, worst_free_by = i, f_min - v
-                elif v > f_max and v - f_max > worst_free_by:
-                    worst_free, worst_free_by = i, v - f_max
-            else:
-                f[i] = f_min if state[i] < 0 else f_max
-                # stationarity: f_i - (f_nom + d_i . g) = mu_lo - mu_hi
-                mu = f[i] - v
-                wrong = -mu if state[i] < 0 else mu
-                if wrong > worst_fixed_by:
-                    worst_fixed, worst_fixed_by = i, wrong
+    rounds = 0
+    for _ in range(4 * m + 3):
+        rounds += 1
+        kind, worst_free, worst_fixed = _solve_state(
+            state, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f, M, res, y, tol
+        )
+        if kind == 0:
+            return _code_of(state), rounds
+        if kind == 2:
+            break
         if worst_fixed >= 0:
             state[worst_fixed] = 0
-        elif worst_free >= 0:
-            state[worst_free] = -1 if f[worst_free] < f_min else 1
         else:
-            bounded = False
-            for i in range(m):
-                if state[i] != 0:
-                    bounded = True
-            return (CODE_BOUNDED if bounded else CODE_FREE), rounds
-    return CODE_GEOMETRY_ONLY, 4 * m + 4
+            state[worst_free] = -1 if f[worst_free] < f_min else 1
+    if m > MAX_ENUMERATED:
+        return CODE_GEOMETRY_ONLY, rounds
+    total = 3**m
+    for pattern in range(total):
+        x = pattern
+        for i in range(m):
+            state[i] = x % 3 - 1
+            x //= 3
+        rounds += 1
+        kind, _, _ = _solve_state(
+            state, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f, M, res, y, tol
+        )
+        if kind == 0:
+            return _code_of(state), rounds
+    return CODE_GEOMETRY_ONLY, rounds
+
+
+@njit(cache=True)
+def _code_of(state):
+    for i in range(state.shape[0]):
+        if state[i] != 0:
+            return CODE_BOUNDED
+    return CODE_FREE
 
 
 @njit(cache=True)

@@ -162,9 +162,10 @@ class OSQPSettings:
       residual holds on every call;
     * ``max_iter = 200`` per solve (~150 us on the 4-contact cone QP), never reached in the
       recorded closed loop; a solve that reaches it (a problem far from the last one: a new
-      grasp) goes on warm up to ``max_iter_fallback``, and one that reaches that too is
-      reported ``"inaccurate"`` (never an exception; the centroid planner clips its iterate
-      into the force bounds);
+      grasp) goes on warm up to ``max_iter_fallback``; one that stops there too (a
+      borderline-infeasible problem can stall ADMM without an infeasibility certificate) is
+      relaxed like an infeasible one (always feasible, never an exception): ``"optimal"`` if
+      the relaxed plan balances, else ``"infeasible-relaxed"``;
     * termination checked every 5 iterations (OSQP's default of 25 wastes iterations on
       warm-started problems); rho = 1; the adaptive-rho interval is fixed (OSQP's default is
       time-based, hence not reproducible).
