@@ -32,6 +32,8 @@ class _OSQPWorkspace:
         "_ext",
         "_eps",
         "_refine_eps",
+        "_refine_polish_iter",
+        "_polish_iter",
         "_refine_above",
         "_polishing",
         "refinements",
@@ -44,6 +46,8 @@ class _OSQPWorkspace:
         self._eps = (settings.eps_abs, settings.eps_rel)
         eps = settings.refine_eps
         self._refine_eps = (eps,) if isinstance(eps, (int, float)) else tuple(eps)
+        self._polish_iter = int(settings.polish_refine_iter)
+        self._refine_polish_iter = max(self._polish_iter, int(settings.refine_polish_iter))
         self._refine_above = settings.refine_prim_res
         self._polishing = bool(settings.polishing)
         self.refinements = 0  # how often the fast tolerance was not enough (for benchmarks)
@@ -136,16 +140,21 @@ class _OSQPWorkspace:
             raise ForcePlanError(f"OSQP solve failed: {exc!r}") from exc
 
     def _refine(self):
-        """Re-solve warm at each tolerance of ``refine_eps`` in turn (with the fallback
-        iteration budget: refinements are the rare calls) until polishing succeeds with a
-        primal residual within ``refine_prim_res``, or the last tolerance is done."""
+        """Re-solve warm, polishing with ``refine_polish_iter`` refinement iterations: first at
+        the fast tolerance (ADMM has converged: polish again, more precisely; enough for an
+        ill-conditioned KKT system), then at each tolerance of ``refine_eps`` in turn (with the
+        fallback iteration budget: refinements are the rare calls), until polishing succeeds
+        with a primal residual within ``refine_prim_res``, or the last tolerance is done."""
         self.refinements += 1
         solver = self.solver
         iters = 0
         try:
-            solver.update_settings(max_iter=max(self._max_iter, self._fallback_iter))
-            for eps in self._refine_eps:
-                solver.update_settings(eps_abs=eps, eps_rel=eps)
+            solver.update_settings(
+                max_iter=max(self._max_iter, self._fallback_iter),
+                polish_refine_iter=self._refine_polish_iter,
+            )
+            for eps_abs, eps_rel in (self._eps, *((e, e) for e in self._refine_eps)):
+                solver.update_settings(eps_abs=eps_abs, eps_rel=eps_rel)
                 x, status, it, prim_res, polish = self._solve()
                 iters += it
                 if (
@@ -155,9 +164,13 @@ class _OSQPWorkspace:
                 ):
                     break
             return x, status, iters, prim_res, polish
+        except ForcePlanError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - OSQP's errors are re-raised as ours
+            raise ForcePlanError(f"OSQP refinement failed: {exc!r}") from exc
         finally:
             solver.update_settings(eps_abs=self._eps[0], eps_rel=self._eps[1])
-            solver.update_settings(max_iter=self._max_iter)
+            solver.update_settings(max_iter=self._max_iter, polish_refine_iter=self._polish_iter)
 
 
 def _triu_pattern(n: int) -> tuple[np.ndarray, np.ndarray]:

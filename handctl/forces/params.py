@@ -189,8 +189,10 @@ class OSQPSettings:
     warm_starting: bool = True
     #: a solution with a primal residual above this [N] (or whose polishing failed) is re-solved
     #: warm at the tolerances ``refine_eps`` in turn until one polishes
-    refine_prim_res: float = 1e-7
+    refine_prim_res: float = 1e-10
     refine_eps: float | tuple[float, ...] = (1e-6, 1e-9)
+    #: iterative-refinement steps of the polishing in a refinement (3 in the fast solve)
+    refine_polish_iter: int = 25
     #: use OSQP's compiled solver object directly for updates and solves (skips ~15 us of
     #: Python bookkeeping of the ``osqp.OSQP`` wrapper per call); falls back to the public API
     #: if the installed osqp does not have it.
@@ -218,6 +220,7 @@ class OSQPSettings:
             ("max_iter", 1),
             ("max_iter_fallback", 1),
             ("polish_refine_iter", 0),
+            ("refine_polish_iter", 0),
             ("check_termination", 0),
             ("adaptive_rho_interval", 0),
             ("scaling", 0),
@@ -231,7 +234,13 @@ class OSQPSettings:
                 raise ForcePlanParameterError(f"{name} must be True or False; got {value!r}")
 
     def as_kwargs(self) -> dict:
-        own = ("fast_bindings", "refine_prim_res", "refine_eps", "max_iter_fallback")
+        own = (
+            "fast_bindings",
+            "refine_prim_res",
+            "refine_eps",
+            "max_iter_fallback",
+            "refine_polish_iter",
+        )
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in own}
         out["verbose"] = False
         return out
