@@ -157,9 +157,10 @@ class OSQPSettings:
       scaled: forces ~1 N, lever arms ~2 cm);
     * loose ADMM tolerances (``eps = 1e-3``) with solution polishing, which recovers the exact
       active-set solution (residuals ~1e-15) in 98 % of the calls; the others (polishing failed
-      or primal residual above ``refine_prim_res``) are re-solved warm at the tolerances of
-      ``refine_eps`` in turn (1e-6, then 1e-9 if that still does not polish), so the 1e-6
-      residual holds on every call;
+      or primal residual above ``refine_prim_res``) are polished again with
+      ``refine_polish_iter`` refinement steps, then re-solved warm at the tolerances of
+      ``refine_eps`` in turn (1e-6, then 1e-9) until one polishes, so the 1e-6 residual holds
+      on every call;
     * ``max_iter = 200`` per solve (~150 us on the 4-contact cone QP), never reached in the
       recorded closed loop; a solve that reaches it (a problem far from the last one: a new
       grasp) goes on warm up to ``max_iter_fallback``; one that stops there too (a
