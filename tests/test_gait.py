@@ -177,12 +177,14 @@ def test_one_gait_cycle_on_mujoco_the_thumb_explores_without_a_drop():
     from benchmarks.exp_demo import run_demo
 
     gp = GaitParams()
-    # R, M, F turn the sphere a step each, T explores while F, M, R hold; R turns again
-    s = run_demo(1, degrees=np.rad2deg(3.5 * gp.step_angle))
-    assert not s["dropped"]
-    assert s["explorations_per_finger"]["th"] == 1
-    assert [e["finger"] for e in s["explorations"]][:4] == ["rf", "mf", "ff", "th"]
-    assert s["rotation_rad"] > 0.9 * 3 * gp.step_angle
+    # R, M, F turn the sphere a step each, T explores while F, M, R hold it still, and the
+    # gait goes on to the goal (the guard may send a finger to explore again first)
+    s = run_demo(2, degrees=np.rad2deg(3.5 * gp.step_angle))
+    assert not s["dropped"] and s["gait_end"] == "done"
+    thumb = [e for e in s["explorations"] if e["finger"] == "th"]
+    assert len(thumb) == 1 and thumb[0]["cycles"] > 50
+    assert not thumb[0]["stop"].startswith("aborted")
+    assert s["rotation_rad"] > 0.9 * 3.5 * gp.step_angle
 
 
 def test_a_holding_contact_lost_for_a_moment_pauses_the_move(mounted):
