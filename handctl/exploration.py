@@ -270,11 +270,11 @@ class AnticipatingObjective(Objective):
     state: the friction the next holding group needs to carry the object's weight, e.g. the
     gait's :class:`handctl.prediction.FrictionNeed` of that group) comes before both: while it
     exceeds ``mu`` the finger climbs ``1 / (0.1 + need)`` (mode ``"hold"``), to a grasp that
-    group can hold.
+    group can hold, and goes on until the need is below ``hysteresis * mu``.
 
     threshold: stability level [unit of eq. (2)]. axis_world: rotation axis (3,). angles: the
     predicted rotations [rad] (K,). predictor: a HoldPredictor. knee, width: of the penalty
-    (relative joint margins [-]). mu: the friction coefficient assumed [-].
+    (relative joint margins [-]). mu: the friction coefficient assumed [-]. hysteresis: [-].
     """
 
     name = "anticipating"
@@ -289,6 +289,7 @@ class AnticipatingObjective(Objective):
         width: float = 0.02,
         friction_need=None,
         mu: float = 0.5,
+        hysteresis: float = 0.7,
     ):
         self.threshold = float(threshold)
         self.axis = np.asarray(axis_world, dtype=float)
@@ -300,12 +301,17 @@ class AnticipatingObjective(Objective):
         self.width = check.number("AnticipatingObjective", "width", width, strict=True)
         self.friction_need = friction_need
         self.mu = check.number("AnticipatingObjective", "mu", mu, strict=True)
+        self.hysteresis = check.number("AnticipatingObjective", "hysteresis", hysteresis)
+        self._holding = False
         self.last_prediction = None
 
     def value(self, state):
         if self.friction_need is not None:
             need = self.friction_need(state)
-            if need > self.mu:
+            # hysteresis: once climbing, go on until the group holds with some friction to spare
+            limit = self.mu * (self.hysteresis if self._holding else 1.0)
+            self._holding = need > limit
+            if self._holding:
                 return 1.0 / (0.1 + need), "hold"
         s = stability_value(state)
         if s < self.threshold:

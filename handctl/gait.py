@@ -158,6 +158,7 @@ class GaitParams:
     touch_forces: tuple[tuple[str, float], ...] = (("th", 0.3),)
     still: tuple[str, ...] = ("th",)
     repair: bool = True
+    max_repairs: int = 4
     range_stop: float = 0.0
     exploration: ExplorationParams = field(
         default_factory=lambda: ExplorationParams(gain=0.05, max_cycles=200, min_cycles=80)
@@ -211,6 +212,7 @@ class GaitParams:
             check.number(owner, name, getattr(self, name), strict=True)
         check.number(owner, "step_angle", abs(self.step_angle))
         check.integer(owner, "hold_steps", self.hold_steps)
+        check.integer(owner, "max_repairs", self.max_repairs)
         check.flag(owner, "overlap", self.overlap)
         check.flag(owner, "guard", self.guard)
         check.flag(owner, "repair", self.repair)
@@ -297,6 +299,7 @@ class FingerGait:
         self._load = None
         self._few_since: float | None = None
         self._still_turn = False
+        self._repairs = 0  # consecutive repair turns
 
     # -- helpers ----------------------------------------------------------------------------
 
@@ -496,7 +499,8 @@ class FingerGait:
         n = len(p.order)
         # a state that moves the object; else, with ``repair``, one that only explores (its
         # holding group holds still: no joint travels) so that a finger can reposition
-        passes = (False, True) if p.repair and p.guard else (False,)
+        repair = p.repair and p.guard and self._repairs < p.max_repairs
+        passes = (False, True) if repair else (False,)
         for still in passes:
             for j in range(1, n + 1):
                 finger = p.order[(self.k + j) % n]
@@ -523,6 +527,7 @@ class FingerGait:
                 self.k += j
                 self.turns += 1
                 self._still_turn = still
+                self._repairs = self._repairs + 1 if still else 0
                 ctrl.active_force = self.touch_force(ctrl, finger)
                 ctrl.set_roles(passive=self._passive(finger), active=finger)
                 ctrl.set_handoff(finger, 0.0)
