@@ -38,7 +38,7 @@ import pinocchio as pin
 
 from handctl import validation as check
 from handctl.errors import ControlError, ParameterError
-from handctl.estimation import ContactEstimator, EstimatorParams, PoseFilter
+from handctl.estimation import ContactEstimator, EstimatorParams, make_pose_filter
 from handctl.hand import HandModel, batched_inv
 from handctl.plant import Command, Observation
 
@@ -61,6 +61,13 @@ class ControlParams:
     kp_position: gain of the contact position error of eq. (1) [1/s].
     feedforward: move the contacts with the target's own motion each cycle (rigid motion of
         eq. (1) from O'(t - dt) to O'(t)), besides the feedback on the error.
+    feedforward_lead: the feedforward leads the target by this much [s]: the target's motion
+        of the last cycle plus this times its change (what the servos and the contacts' give lose).
+    feedforward_active: the active finger's contact also moves with the target's motion (it
+        rests on the surface the object turns under it), besides its exploration velocity.
+    feedforward_retarget: a target set to the controller's own estimate (``set_target`` of
+        ``T_object``: "hold where it is") is fed forward and predicted as a motion of the target
+        (False: it is a new set-point, the target did not move).
     kd_position: damping on the object's measured motion [-]: each cycle the contacts move
         against the object's motion of the last cycle times this gain (0: the paper's pure P).
     kp_force: proportional gain of the force PI [-] (times the finger's compliance [m/N]).
@@ -77,6 +84,9 @@ class ControlParams:
     force_direction: ``"centroid"`` (the paper: towards the contacts' centroid) or
         ``"normal"`` (along the estimated contact normal).
     ik_damping: damping of the least-squares inverse kinematics [m].
+    ik_joint_limits: a joint the step would drive past its limit is left out and the finger's
+        other joints solved again for the contact displacement (False: it is clipped at the
+        limit and that share of the displacement is lost).
     posture_gain: null-space pull towards the rest posture [1/s].
     max_joint_step: largest change of a joint target per cycle [rad].
     max_contact_step: largest effective contact displacement per cycle [m].
@@ -89,6 +99,10 @@ class ControlParams:
     kd_position: float = 2.0
     max_force_rate: float = 5.0
     feedforward: bool = True
+    feedforward_lead: float = 0.0
+    feedforward_active: bool = False
+    feedforward_retarget: bool = True
+    ik_joint_limits: bool = False
     kp_force: float = 0.5
     ki_force: float = 10.0
     servo_stiffness: float = 3.0
@@ -124,6 +138,7 @@ class ControlParams:
             "ik_damping",
             "posture_gain",
             "contact_compliance",
+            "feedforward_lead",
         ):
             check.number(owner, name, getattr(self, name))
         for name in (
@@ -145,7 +160,8 @@ class ControlParams:
         limits = check.vector(owner, "max_pose_error", self.max_pose_error, 2)
         if min(limits) <= 0:
             raise ParameterError(f"ControlParams.max_pose_error must be > 0, got {limits}")
-        check.flag(owner, "feedforward", self.feedforward)
+        for name in ("feedforward", "feedforward_active", "feedforward_retarget", "ik_joint_limits"):
+            check.flag(owner, name, getattr(self, name))
         if not isinstance(self.estimator, EstimatorParams):
             raise ParameterError(
                 f"ControlParams.estimator must be EstimatorParams, got {self.estimator!r}"
@@ -254,7 +270,7 @@ class LocalManipulationController:
         self.roles = np.zeros(nf, dtype=int)
         self.q_rest = hand.neutral() if q_rest is None else hand.check_q(q_rest, "q_rest").copy()
         self.estimator = ContactEstimator(hand.tip_radii, self.dt, self.params.estimator)
-        self.pose_filter = PoseFilter(self.dt, self.params.estimator.pose_tau)
+        self.pose_filter = make_pose_filter(self.dt, self.params.estimator)
         self.f_ext = self.params.mass_estimate * np.asarray(self.params.gravity_world, float)
         self.f_desired = np.zeros(nf)
         self.f_normal_setpoint = np.zeros(nf)  # what the normal sensor should read [N]
@@ -264,6 +280,7 @@ class LocalManipulationController:
         self.T_target: np.ndarray | None = None
         self.T_target_prev: np.ndarray | None = None
         self._T_obj_prev: np.ndarray | None = None
+        self._ff_twist_prev: np.ndarray | None = None  # the target's last twist (the lead)
         self.active_force = self.params.f_active  # [N], a schedule may ramp it
         self.q_cmd: np.ndarray | None = None
         self.stats = {"rejected_observations": 0, "lost_contacts": 0, "plan_status": {}}
@@ -286,6 +303,7 @@ class LocalManipulationController:
         self.tangent_velocity[:] = 0.0
         self.T_target = None if T_target is None else np.array(T_target, dtype=float)
         self.T_target_prev = None
+        self._ff_twist_prev = None
 
     def set_roles(self, passive=(), active=None) -> None:
         """Fingers that hold (passive), the one that explores (active); all others are free."""
@@ -308,6 +326,13 @@ class LocalManipulationController:
             ) from None
         if not check.is_rigid(T):
             raise ControlError(f"target pose must be a finite rigid (4, 4) transform, got {T!r}")
+        if (
+            not self.params.feedforward_retarget
+            and self.T_target_prev is not None
+            and self.pose_filter.T is not None
+            and np.array_equal(T, self.pose_filter.T)
+        ):
+            self.T_target_prev = T.copy()  # a new set-point where the object is: no motion
         self.T_target = T.copy()
 
     def set_tangent_velocity(self, finger: str, v_world: np.ndarray) -> None:
@@ -362,7 +387,10 @@ class LocalManipulationController:
         held = roles != FREE
         self.stats["lost_contacts"] += int(np.count_nonzero(was_valid & ~est.valid & held))
         self._T_obj_prev = None if self.pose_filter.T is None else self.pose_filter.T.copy()
-        T_obj = self.pose_filter.update(obs.T_world_object)
+        motion = None  # the motion the feedforward commands: the target's over the last cycle
+        if self.T_target is not None and self.T_target_prev is not None:
+            motion = self.T_target @ _rigid_inverse(self.T_target_prev)
+        T_obj = self.pose_filter.update(obs.T_world_object, motion)
         if self.T_target is None:
             self.T_target = T_obj.copy()
         # contact Jacobians of every finger that holds or seeks: at the contact, else the pad
@@ -456,7 +484,8 @@ class LocalManipulationController:
             dp_pos_rows = (p_now @ A[:3, :3].T + A[:3, 3]).tolist()
             ff = F is not None and p.feedforward
             if ff:
-                dp_ff_rows = (p_now @ (F[:3, :3] - _EYE4[:3, :3]).T + F[:3, 3]).tolist()
+                F_ff = self._lead(F) if p.feedforward_lead > 0 else F
+                dp_ff_rows = (p_now @ (F_ff[:3, :3] - _EYE4[:3, :3]).T + F_ff[:3, 3]).tolist()
             active = is_active.tolist()
             if any(active):
                 velocity = self.tangent_velocity.tolist()
@@ -476,7 +505,7 @@ class LocalManipulationController:
                 s = (x0 * u0 + x2 * u2) + x1 * u1
                 x0, x1, x2 = x0 - u0 * s, x1 - u1 * s, x2 - u2 * s
                 if ff:
-                    if active[i]:
+                    if active[i] and not p.feedforward_active:
                         x0, x1, x2 = x0 + 0.0, x1 + 0.0, x2 + 0.0
                     else:
                         f0, f1, f2 = dp_ff_rows[i]
@@ -548,6 +577,13 @@ class LocalManipulationController:
             # = np.linalg.norm(d, axis=1), without its wrapper
             directions[rows] = d / np.sqrt(np.add.reduce(d * d, axis=1))[:, None]
 
+    def _lead(self, F: np.ndarray) -> np.ndarray:
+        """The target's motion ``F`` (4, 4) of the last cycle led by ``feedforward_lead``."""
+        xi = pin.log6(F).vector
+        xi_prev = xi if self._ff_twist_prev is None else self._ff_twist_prev
+        self._ff_twist_prev = xi
+        return pin.exp6(xi + (self.params.feedforward_lead / self.dt) * (xi - xi_prev)).homogeneous
+
     def _pose_error(self, T_obj: np.ndarray) -> np.ndarray:
         """``O' O^-1`` clipped to ``max_pose_error``: the rigid motion eq. (1) asks for."""
         M = self.T_target @ _rigid_inverse(T_obj)
@@ -563,6 +599,22 @@ class LocalManipulationController:
             M[:3, 3] -= shift * (1 - max_t / n)
         return M
 
+    def _ik_without_blocked(self, idx, q_ext, dp, J, dq, pinv):
+        """Solve again without the joints the step would drive past a limit (the others of
+        the finger take their share of the contact displacement)."""
+        nv = self._nv
+        lower = np.append(self.hand.lower, 0.0)[idx]
+        upper = np.append(self.hand.upper, 0.0)[idx]
+        q_try = q_ext[idx] + dq
+        blocked = ((q_try < lower) | (q_try > upper)) & (idx < nv)
+        if not blocked.any():
+            return J, pinv, dq
+        J = np.where(blocked[:, None, :], 0.0, J)
+        JT = J.transpose(0, 2, 1)
+        A = J @ JT + (self.params.ik_damping**2) * _EYE3
+        pinv = JT @ batched_inv(A)
+        return J, pinv, (pinv @ dp[:, :, None])[..., 0]
+
     def _ik(self, rows: np.ndarray, dp: np.ndarray, J: np.ndarray) -> None:
         """Joint target steps realising contact displacements ``dp`` (k, 3) of fingers ``rows``.
 
@@ -577,6 +629,8 @@ class LocalManipulationController:
         rest_ext = np.concatenate((self.q_rest, _ZERO1))
         pinv = JT @ batched_inv(A)  # (k, w, 3): damped pseudo-inverse
         dq = (pinv @ dp[:, :, None])[..., 0]  # (k, w)
+        if p.ik_joint_limits:
+            J, pinv, dq = self._ik_without_blocked(idx, q_ext, dp, J, dq, pinv)
         # posture in the null space of each finger's contact Jacobian
         N = self._eye_w - pinv @ J
         dq_posture = p.posture_gain * self.dt * (rest_ext[idx] - q_ext[idx])

@@ -22,6 +22,11 @@ import numpy as np
 import pinocchio as pin
 
 from handctl import validation as check
+from handctl.errors import ParameterError
+
+#: the pose filters :func:`make_pose_filter` builds (``EstimatorParams.pose_filter``)
+POSE_FILTERS = ("kalman", "lowpass")
+_EYE3 = np.eye(3)
 
 
 @dataclass(frozen=True)
@@ -30,10 +35,22 @@ class EstimatorParams:
 
     contact_tau: time constant of the contact direction on the pad [s].
     force_tau: time constant of the normal force [s].
-    pose_tau: time constant of the tracked object pose [s].
+    pose_tau: time constant of the tracked object pose [s] (``pose_filter="lowpass"``).
     position_sigma: contact position noise the fusion assumes [m] (the paper's 3 mm).
     normal_sigma: contact normal noise the fusion assumes [rad].
     dropout_grace: a contact that goes unreported for at most this long is bridged [s].
+    pose_filter: ``"kalman"`` (:class:`PoseKalmanFilter`: predicts with the commanded object
+        motion, corrects with the tracked pose by the gains of its noise model) or
+        ``"lowpass"`` (:class:`PoseFilter`, first order with ``pose_tau``).
+    pose_position_sigma: noise of the tracked object position the Kalman filter assumes, per
+        axis [m] (the tracker's specification; the paper's 0.5 mm).
+    pose_rotation_sigma: noise of the tracked object orientation, per axis [rad] (0.005 rad).
+    pose_position_walk: how fast the object's position departs from the commanded motion, as a
+        random walk [m/sqrt(s)] (the Kalman filter's process noise).
+    pose_rotation_walk: the same for the orientation [rad/sqrt(s)].
+    pose_position_accel: random acceleration of that departure [m/s^(3/2)] (0: no velocity
+        state, the departure is a pure random walk).
+    pose_rotation_accel: the same for the orientation [rad/s^(3/2)].
     """
 
     contact_tau: float = 0.10
@@ -42,12 +59,33 @@ class EstimatorParams:
     position_sigma: float = 0.003
     normal_sigma: float = 0.1
     dropout_grace: float = 0.12
+    pose_filter: str = "kalman"
+    pose_position_sigma: float = 0.0005
+    pose_rotation_sigma: float = 0.005
+    pose_position_walk: float = 0.002
+    pose_rotation_walk: float = 0.02
+    pose_position_accel: float = 0.0
+    pose_rotation_accel: float = 0.0
 
     def __post_init__(self):
-        for name in ("contact_tau", "force_tau", "pose_tau", "dropout_grace"):
+        for name in (
+            "contact_tau",
+            "force_tau",
+            "pose_tau",
+            "dropout_grace",
+            "pose_position_walk",
+            "pose_rotation_walk",
+            "pose_position_accel",
+            "pose_rotation_accel",
+        ):
             check.number("EstimatorParams", name, getattr(self, name))
-        for name in ("position_sigma", "normal_sigma"):
+        for name in ("position_sigma", "normal_sigma", "pose_position_sigma", "pose_rotation_sigma"):
             check.number("EstimatorParams", name, getattr(self, name), strict=True)
+        if self.pose_filter not in POSE_FILTERS:
+            raise ParameterError(
+                f"EstimatorParams.pose_filter must be one of {', '.join(POSE_FILTERS)}, "
+                f"got {self.pose_filter!r}"
+            )
 
 
 def _gain(dt: float, tau: float) -> float:
@@ -217,7 +255,8 @@ class PoseFilter:
     def reset(self) -> None:
         self.T = None
 
-    def update(self, T_meas: np.ndarray) -> np.ndarray:
+    def update(self, T_meas: np.ndarray, motion: np.ndarray | None = None) -> np.ndarray:
+        """Fold in a tracked pose (4, 4); ``motion`` is ignored (the low-pass has no model)."""
         if self.T is None:
             self.T = np.array(T_meas, dtype=float)
             return self.T
@@ -228,3 +267,129 @@ class PoseFilter:
         R = T[:3, :3]
         T[:3, :3] = R @ pin.exp3(a * pin.log3(R.T @ T_meas[:3, :3]))
         return T
+
+
+class _OffsetCovariance:
+    """Covariance of a Kalman filter's (offset, rate) state, shared by three isotropic axes.
+
+    The offset is how far the object is from where the commanded motion alone would have put
+    it, its rate how fast that grows. Process model over one period ``dt`` [s]: the offset
+    integrates the rate and walks (``walk`` [unit/sqrt(s)]); the rate walks with a random
+    acceleration (``accel`` [unit/s^(3/2)]). Measurement: the offset plus white noise
+    ``sigma`` [unit]. Plain floats: the covariance does not depend on the data.
+    """
+
+    def __init__(self, dt: float, sigma: float, walk: float, accel: float):
+        self.dt = dt
+        self.r = sigma * sigma
+        qa, qw = accel * accel, walk * walk
+        self._q00 = qa * dt**3 / 3.0 + qw * dt
+        self._q01 = qa * dt * dt / 2.0
+        self._q11 = qa * dt
+        self.p00 = self.r  # the first reading sets the offset; the rate starts known (rest)
+        self.p01 = 0.0
+        self.p11 = 0.0
+
+    def reset(self) -> None:
+        self.p00, self.p01, self.p11 = self.r, 0.0, 0.0
+
+    def gains(self) -> tuple[float, float]:
+        """Predict one period, then correct with one reading: the gains (offset, rate [1/s])."""
+        dt = self.dt
+        p00 = self.p00 + 2.0 * dt * self.p01 + dt * dt * self.p11 + self._q00
+        p01 = self.p01 + dt * self.p11 + self._q01
+        p11 = self.p11 + self._q11
+        s = p00 + self.r
+        k0, k1 = p00 / s, p01 / s
+        self.p00 = (1.0 - k0) * p00
+        self.p01 = (1.0 - k0) * p01
+        self.p11 = p11 - k1 * p01
+        return k0, k1
+
+
+class PoseKalmanFilter:
+    """Kalman filter of a tracked object pose (4, 4) that knows the motion it commanded.
+
+    dt: control period [s].
+    params: the noise model (``pose_position_sigma``, ``pose_rotation_sigma``: the tracker's
+        noise per axis [m], [rad]) and the process model (``pose_*_walk``, ``pose_*_accel``: how
+        the object departs from the commanded motion) of :class:`EstimatorParams`.
+
+    Each period the estimate is first moved by ``motion``, the rigid motion (4, 4, world frame)
+    the controller commanded the object over the last period, and by the estimated rate of
+    departure from it; then corrected towards the tracked pose by the Kalman gains of the
+    position and of the orientation (the orientation on SO(3): ``R <- exp(k log(R_meas R^T)) R``).
+    Position and orientation are filtered apart, each with one covariance for its three axes
+    (isotropic noise). Where the object moves as commanded, the estimate follows it without the
+    lag of a low-pass, and the gains only need to follow the departures, which are slow.
+
+    ``T``: the estimate (None before the first reading). ``v_world`` (3,) [m/s] and
+    ``w_world`` (3,) [rad/s]: the estimated rates of departure from the commanded motion.
+    """
+
+    def __init__(self, dt: float, params: EstimatorParams | None = None):
+        p = params or EstimatorParams()
+        self.dt = float(dt)
+        self.params = p
+        self._position = _OffsetCovariance(
+            self.dt, p.pose_position_sigma, p.pose_position_walk, p.pose_position_accel
+        )
+        self._rotation = _OffsetCovariance(
+            self.dt, p.pose_rotation_sigma, p.pose_rotation_walk, p.pose_rotation_accel
+        )
+        self._rates = p.pose_position_accel > 0 or p.pose_rotation_accel > 0
+        self.T: np.ndarray | None = None
+        self.v_world = np.zeros(3)
+        self.w_world = np.zeros(3)
+
+    def reset(self) -> None:
+        self.T = None
+        self.v_world = np.zeros(3)
+        self.w_world = np.zeros(3)
+        self._position.reset()
+        self._rotation.reset()
+
+    @property
+    def position_variance(self) -> float:
+        """The filter's variance of its position estimate, per axis [m^2]."""
+        return self._position.p00
+
+    @property
+    def rotation_variance(self) -> float:
+        """The filter's variance of its orientation estimate, per axis [rad^2]."""
+        return self._rotation.p00
+
+    def update(self, T_meas: np.ndarray, motion: np.ndarray | None = None) -> np.ndarray:
+        """Fold in a tracked pose ``T_meas`` (4, 4); ``motion`` (4, 4): the commanded rigid
+        motion of the object over the last period, world frame (None: standing still)."""
+        if self.T is None:
+            self.T = np.array(T_meas, dtype=float)
+            return self.T
+        T, dt = self.T, self.dt
+        if motion is not None:
+            T[:] = motion @ T
+        if self._rates:
+            T[:3, 3] += dt * self.v_world
+            T[:3, :3] = pin.exp3(dt * self.w_world) @ T[:3, :3]
+        kp0, kp1 = self._position.gains()
+        kr0, kr1 = self._rotation.gains()
+        e_p = T_meas[:3, 3] - T[:3, 3]
+        R = T[:3, :3]
+        e_r = pin.log3(T_meas[:3, :3] @ R.T)  # world frame
+        T[:3, 3] += kp0 * e_p
+        R = pin.exp3(kr0 * e_r) @ R
+        # one Newton step of the polar projection keeps R a rotation: a commanded motion made
+        # from poses that are rotations to round-off would otherwise compound their error
+        T[:3, :3] = R @ (1.5 * _EYE3 - 0.5 * (R.T @ R))
+        if self._rates:
+            self.v_world += kp1 * e_p
+            self.w_world += kr1 * e_r
+        return T
+
+
+def make_pose_filter(dt: float, params: EstimatorParams | None = None):
+    """The pose filter ``params.pose_filter`` names, for control period ``dt`` [s]."""
+    p = params or EstimatorParams()
+    if p.pose_filter == "kalman":
+        return PoseKalmanFilter(dt, p)
+    return PoseFilter(dt, p.pose_tau)
