@@ -38,7 +38,12 @@ import pinocchio as pin
 
 from handctl import validation as check
 from handctl.errors import ControlError, ParameterError
-from handctl.estimation import ContactEstimator, EstimatorParams, make_pose_filter
+from handctl.estimation import (
+    ContactEstimator,
+    EstimatorParams,
+    HeldContactMotion,
+    make_pose_filter,
+)
 from handctl.hand import HandModel, batched_inv
 from handctl.plant import Command, Observation
 
@@ -271,6 +276,7 @@ class LocalManipulationController:
         self.q_rest = hand.neutral() if q_rest is None else hand.check_q(q_rest, "q_rest").copy()
         self.estimator = ContactEstimator(hand.tip_radii, self.dt, self.params.estimator)
         self.pose_filter = make_pose_filter(self.dt, self.params.estimator)
+        self.held_motion = HeldContactMotion()
         self.f_ext = self.params.mass_estimate * np.asarray(self.params.gravity_world, float)
         self.f_desired = np.zeros(nf)
         self.f_normal_setpoint = np.zeros(nf)  # what the normal sensor should read [N]
@@ -299,6 +305,7 @@ class LocalManipulationController:
         self.q_cmd = self.hand.clamp(q_cmd)
         self.estimator.reset()
         self.pose_filter.reset()
+        self.held_motion.reset()
         self.force_error_prev[:] = 0.0
         self.tangent_velocity[:] = 0.0
         self.T_target = None if T_target is None else np.array(T_target, dtype=float)
@@ -375,6 +382,7 @@ class LocalManipulationController:
 
         est = self.estimator
         was_valid = est.valid
+        p_world_prev = est.p_world
         est.update(
             rotations,
             centres,
@@ -387,8 +395,12 @@ class LocalManipulationController:
         held = roles != FREE
         self.stats["lost_contacts"] += int(np.count_nonzero(was_valid & ~est.valid & held))
         self._T_obj_prev = None if self.pose_filter.T is None else self.pose_filter.T.copy()
-        motion = None  # the motion the feedforward commands: the target's over the last cycle
-        if self.T_target is not None and self.T_target_prev is not None:
+        # the object's motion over the last cycle: as the holding fingertips measured it, else
+        # as the feedforward commanded it (the target's)
+        motion = None
+        if p.estimator.pose_prediction == "fingers":
+            motion = self.held_motion.update(H, p_world_prev, was_valid & est.valid & (roles == PASSIVE))
+        if motion is None and self.T_target is not None and self.T_target_prev is not None:
             motion = self.T_target @ _rigid_inverse(self.T_target_prev)
         T_obj = self.pose_filter.update(obs.T_world_object, motion)
         if self.T_target is None:

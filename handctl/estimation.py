@@ -26,6 +26,8 @@ from handctl.errors import ParameterError
 
 #: the pose filters :func:`make_pose_filter` builds (``EstimatorParams.pose_filter``)
 POSE_FILTERS = ("kalman", "lowpass")
+#: what the Kalman filter predicts the object's motion from (``EstimatorParams.pose_prediction``)
+POSE_PREDICTIONS = ("target", "fingers")
 _EYE3 = np.eye(3)
 
 
@@ -51,6 +53,10 @@ class EstimatorParams:
     pose_position_accel: random acceleration of that departure [m/s^(3/2)] (0: no velocity
         state, the departure is a pure random walk).
     pose_rotation_accel: the same for the orientation [rad/s^(3/2)].
+    pose_prediction: the object's motion over a period the Kalman filter predicts with:
+        ``"target"`` (the target's motion, which the feedforward commands) or ``"fingers"``
+        (:class:`HeldContactMotion`: the motion the holding fingertips measured through the
+        joint encoders; the target's where fewer than three fingers hold).
     """
 
     contact_tau: float = 0.10
@@ -66,6 +72,7 @@ class EstimatorParams:
     pose_rotation_walk: float = 0.02
     pose_position_accel: float = 0.0
     pose_rotation_accel: float = 0.0
+    pose_prediction: str = "target"
 
     def __post_init__(self):
         for name in (
@@ -81,6 +88,11 @@ class EstimatorParams:
             check.number("EstimatorParams", name, getattr(self, name))
         for name in ("position_sigma", "normal_sigma", "pose_position_sigma", "pose_rotation_sigma"):
             check.number("EstimatorParams", name, getattr(self, name), strict=True)
+        if self.pose_prediction not in POSE_PREDICTIONS:
+            raise ParameterError(
+                f"EstimatorParams.pose_prediction must be one of {', '.join(POSE_PREDICTIONS)}, "
+                f"got {self.pose_prediction!r}"
+            )
         if self.pose_filter not in POSE_FILTERS:
             raise ParameterError(
                 f"EstimatorParams.pose_filter must be one of {', '.join(POSE_FILTERS)}, "
@@ -393,3 +405,51 @@ def make_pose_filter(dt: float, params: EstimatorParams | None = None):
     if p.pose_filter == "kalman":
         return PoseKalmanFilter(dt, p)
     return PoseFilter(dt, p.pose_tau)
+
+
+def rigid_fit(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """The rigid motion (4, 4) that best maps points ``P`` (k, 3) onto ``Q`` (k, 3), k >= 3,
+    in least squares (Kabsch: the SVD of the centred cross-covariance, no reflection)."""
+    p_mean, q_mean = P.mean(axis=0), Q.mean(axis=0)
+    C = (P - p_mean).T @ (Q - q_mean)
+    U, _, Vt = np.linalg.svd(C)
+    D = np.eye(3)
+    D[2, 2] = 1.0 if np.linalg.det(Vt.T @ U.T) >= 0 else -1.0
+    M = np.eye(4)
+    M[:3, :3] = Vt.T @ D @ U.T
+    M[:3, 3] = q_mean - M[:3, :3] @ p_mean
+    return M
+
+
+class HeldContactMotion:
+    """The object's motion over the last period as the fingertips that hold it measure it.
+
+    Where a fingertip holds the object without slipping, the object's point at the contact
+    moves with the fingertip's material point there; the joint encoders place the fingertips
+    precisely. So the last period's contact points, carried with their fingertips' motion,
+    give three or more point pairs, and their rigid fit is the object's motion (world frame).
+    """
+
+    def __init__(self):
+        self._tips_prev: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._tips_prev = None
+
+    def update(self, tips: np.ndarray, p_world_prev: np.ndarray, held: np.ndarray):
+        """The motion (4, 4) over the last period, or None (fewer than 3 holding contacts).
+
+        tips: fingertip transforms now (nf, 4, 4) (``T_world_tip``).
+        p_world_prev: the contact estimates of the last period (nf, 3) [m].
+        held: (nf,) bool, the fingers that held the object over the whole period.
+        """
+        tips_prev, self._tips_prev = self._tips_prev, np.array(tips, dtype=float)
+        rows = np.flatnonzero(held)
+        if tips_prev is None or len(rows) < 3:
+            return None
+        P = p_world_prev[rows]
+        A, B = tips_prev[rows], self._tips_prev[rows]
+        # R_now R_prev^T (p - c_prev) + c_now, per finger
+        local = np.einsum("kji,kj->ki", A[:, :3, :3], P - A[:, :3, 3])
+        Q = np.einsum("kij,kj->ki", B[:, :3, :3], local) + B[:, :3, 3]
+        return rigid_fit(P, Q)
