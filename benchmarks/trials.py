@@ -49,8 +49,12 @@ def setup_of(condition: dict, base: Setup | None = None) -> Setup:
 
 def fig5_trial(condition: dict, seed: int) -> dict:
     from benchmarks.exp_fig5 import run_fig5
+    from handctl.scenarios import Fig5Params
 
-    s = run_fig5(seed, setup_of(condition))
+    params = Fig5Params(
+        angle=np.deg2rad(float(condition.get("degrees", 5.0))), axis=condition.get("axis", "x")
+    )
+    s = run_fig5(seed, setup_of(condition), params)
     ok = (not s["dropped"]) and s["rotation_rad"] >= SUCCESS_FRACTION * s["angle_rad"]
     keep = (
         "rotation_rad",

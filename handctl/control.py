@@ -100,14 +100,14 @@ class ControlParams:
         rotation [rad] (a large error is corrected over several cycles).
     """
 
-    kp_position: float = 16.0
+    kp_position: float = 32.0
     kd_position: float = 2.0
     max_force_rate: float = 5.0
     feedforward: bool = True
-    feedforward_lead: float = 0.0
-    feedforward_active: bool = False
-    feedforward_retarget: bool = True
-    ik_joint_limits: bool = False
+    feedforward_lead: float = 0.02
+    feedforward_active: bool = True
+    feedforward_retarget: bool = False
+    ik_joint_limits: bool = True
     kp_force: float = 0.5
     ki_force: float = 10.0
     servo_stiffness: float = 3.0

@@ -68,11 +68,11 @@ class EstimatorParams:
     pose_filter: str = "kalman"
     pose_position_sigma: float = 0.0005
     pose_rotation_sigma: float = 0.005
-    pose_position_walk: float = 0.002
-    pose_rotation_walk: float = 0.02
+    pose_position_walk: float = 0.0005
+    pose_rotation_walk: float = 0.002
     pose_position_accel: float = 0.0
-    pose_rotation_accel: float = 0.0
-    pose_prediction: str = "target"
+    pose_rotation_accel: float = 0.05
+    pose_prediction: str = "fingers"
 
     def __post_init__(self):
         for name in (

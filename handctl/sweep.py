@@ -143,6 +143,10 @@ CONDITIONS: dict[str, dict] = {
     "gait180_sphere_d60": _condition(diameter=0.06, degrees=180.0),
     "gait180_axis_y": _condition(degrees=180.0, axis="y"),
     "gait180_axis_z": _condition(degrees=180.0, axis="z"),
+    # Fig. 5's rotation of 10 degrees instead of 5, about the hand's x, y, z axes (fig5_trial)
+    "rot10_x": _condition(degrees=10.0, axis="x"),
+    "rot10_y": _condition(degrees=10.0, axis="y"),
+    "rot10_z": _condition(degrees=10.0, axis="z"),
 }
 
 _GRID_NAMES: dict[str, tuple[str, ...]] = {
@@ -166,6 +170,9 @@ _GRID_NAMES["gait180"] = (
     "gait180_axis_y",
     "gait180_axis_z",
 )
+#: Fig. 5's accuracy at 5 degrees about x and 10 about x, y, z (``fig5_trial``; not in
+#: ``campaign``)
+_GRID_NAMES["accuracy"] = ("paper", "rot10_x", "rot10_y", "rot10_z")
 
 #: named grids: grid name -> {condition name: parameters}. ``campaign`` is every condition;
 #: ``selftest`` drives :func:`_selftest_trial` (for trying the machinery in seconds).
