@@ -7,10 +7,15 @@ fingertip radius) is far too large to feed the control law unfiltered. Two facts
   encoders place precisely. So the contact is estimated as a *direction on the pad*, in the tip
   frame, where it moves only as slowly as the finger rolls; the precise kinematics map it back to
   the world. The normal follows from the same direction (a sphere's normal is radial).
-- The object moves slowly relative to the control rate: a first-order filter on the tracked pose.
+- The object moves as the fingertips that hold it move (where they do not slip), and those the
+  encoders measure precisely: the tracked pose goes through a Kalman filter
+  (:class:`PoseKalmanFilter`) that predicts the object's motion with the holding fingertips'
+  (:class:`HeldContactMotion`), or with the target's, which the controller commands, and
+  corrects it with the tracker's reading by the gains of the tracker's noise model.
 
-Every filter here is a first-order low-pass with time constant ``tau`` [s] at the control period
-``dt`` [s]: ``x <- x + a (z - x)``, ``a = dt / (tau + dt)``.
+The contact and force filters are first-order low-passes with time constant ``tau`` [s] at the
+control period ``dt`` [s]: ``x <- x + a (z - x)``, ``a = dt / (tau + dt)`` (and so is the pose
+filter :class:`PoseFilter`, the one before the Kalman filter).
 """
 
 from __future__ import annotations
@@ -410,14 +415,18 @@ def make_pose_filter(dt: float, params: EstimatorParams | None = None):
 def rigid_fit(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """The rigid motion (4, 4) that best maps points ``P`` (k, 3) onto ``Q`` (k, 3), k >= 3,
     in least squares (Kabsch: the SVD of the centred cross-covariance, no reflection)."""
-    p_mean, q_mean = P.mean(axis=0), Q.mean(axis=0)
-    C = (P - p_mean).T @ (Q - q_mean)
-    U, _, Vt = np.linalg.svd(C)
-    D = np.eye(3)
-    D[2, 2] = 1.0 if np.linalg.det(Vt.T @ U.T) >= 0 else -1.0
+    k = len(P)
+    p_mean = np.add.reduce(P, axis=0) / k
+    q_mean = np.add.reduce(Q, axis=0) / k
+    U, _, Vt = np.linalg.svd((P - p_mean).T @ (Q - q_mean))
+    R = Vt.T @ U.T
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    if a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) < 0:
+        Vt[2] = -Vt[2]  # the nearest rotation, not a reflection
+        R = Vt.T @ U.T
     M = np.eye(4)
-    M[:3, :3] = Vt.T @ D @ U.T
-    M[:3, 3] = q_mean - M[:3, :3] @ p_mean
+    M[:3, :3] = R
+    M[:3, 3] = q_mean - R @ p_mean
     return M
 
 
@@ -450,6 +459,6 @@ class HeldContactMotion:
         P = p_world_prev[rows]
         A, B = tips_prev[rows], self._tips_prev[rows]
         # R_now R_prev^T (p - c_prev) + c_now, per finger
-        local = np.einsum("kji,kj->ki", A[:, :3, :3], P - A[:, :3, 3])
-        Q = np.einsum("kij,kj->ki", B[:, :3, :3], local) + B[:, :3, 3]
+        carry = B[:, :3, :3] @ A[:, :3, :3].transpose(0, 2, 1)
+        Q = (carry @ (P - A[:, :3, 3])[:, :, None])[..., 0] + B[:, :3, 3]
         return rigid_fit(P, Q)
