@@ -26,6 +26,7 @@ from benchmarks.harness import MOUNTS, OBJECTS, Setup, build
 from handctl.control import ControlParams
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.errors import ExperimentError
+from handctl.estimation import EstimatorParams
 from handctl.gait import FingerGait, GaitParams
 from handctl.grasp import _grasp_matrix_unchecked, stability
 from handctl.scenarios import pose_errors
@@ -37,13 +38,29 @@ from handctl.shape import fit_quadric, fit_sphere
 DEMO_MOUNT = "fingers-down"
 
 
+#: the gait's controller: the passive fingers' forces along the estimated contact normals (on
+#: the sphere they meet at its centre, where gravity acts; the paper's directions towards the
+#: contacts' centroid push F, M and R, all on one side of the sphere while the thumb explores,
+#: along its surface), and the local controller as it was before the Fig. 5 accuracy tuning
+#: (kp 16, no feedforward lead, the low-pass pose filter, IK without the joint-limit rule):
+#: on the tuning seeds 0-19 at 90 deg that tuning dropped the sphere in 10 of 20 gaits, these
+#: settings in 3 (README "Finger gait"). The Kalman filter's prediction from the holding
+#: fingertips follows fingers that slide over the object, where the gait needs the camera.
+GAIT_CONTROL = ControlParams(
+    force_direction="normal",
+    kp_position=16.0,
+    feedforward_lead=0.0,
+    feedforward_active=False,
+    ik_joint_limits=False,
+    estimator=EstimatorParams(pose_filter="lowpass"),
+)
+
+
 def demo_setup(**changes) -> Setup:
-    """The demo's Setup: :data:`DEMO_MOUNT`, and the passive fingers' forces along the estimated
-    contact normals (on the sphere they meet at its centre, where gravity acts; the paper's
-    directions towards the contacts' centroid push F, M and R, all on one side while the thumb
-    explores, along the surface: measured in README "Finger gait")."""
+    """The demo's Setup: :data:`DEMO_MOUNT` and :data:`GAIT_CONTROL` unless ``changes`` say
+    otherwise."""
     changes.setdefault("mount", DEMO_MOUNT)
-    changes.setdefault("control", ControlParams(force_direction="normal"))
+    changes.setdefault("control", GAIT_CONTROL)
     return Setup(**changes)
 
 

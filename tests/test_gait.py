@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from benchmarks.exp_demo import GAIT_CONTROL
 from benchmarks.harness import PREGRASP_GAP
 from handctl.control import LocalManipulationController
 from handctl.episode import Episode
@@ -72,7 +73,9 @@ def scripted(mounted, faults=None):
     q_pre = retract(hand, grasp.q, grasp.fingers, grasp.n_world_contact, PREGRASP_GAP)
     plant.reset(q_pre, grasp.T_world_object(), seed=0)
     plant = ScriptedPlant(plant)
-    ctrl = LocalManipulationController(hand, plant.control_dt, q_rest=grasp.q)
+    # the gait's controller (the demo's): the pose from the camera, not predicted from the
+    # fingertips, which move here while the scripted object stays where it is
+    ctrl = LocalManipulationController(hand, plant.control_dt, GAIT_CONTROL, q_rest=grasp.q)
     ctrl.reset(q_pre)
     for finger, n in zip(grasp.fingers, grasp.n_world_contact, strict=True):
         ctrl.set_approach(finger, n)
