@@ -36,6 +36,7 @@ from enum import IntEnum
 import numpy as np
 import pinocchio as pin
 
+from handctl import kernels
 from handctl import validation as check
 from handctl.errors import ControlError, ParameterError
 from handctl.estimation import ContactEstimator, EstimatorParams, PoseFilter
@@ -191,6 +192,27 @@ def _finite_observation(obs: Observation, nq: int, nf: int) -> bool:
         return False
 
 
+def _observation_ok(obs: Observation, nq: int, nf: int) -> bool:
+    """:func:`_finite_observation` with the readings checked by a compiled kernel."""
+    try:
+        q, c, T = obs.q, obs.in_contact, obs.T_world_object
+        if (
+            q.shape != (nq,)
+            or obs.dq.shape != (nq,)
+            or c.shape != (nf,)
+            or obs.p_world_contact.shape != (nf, 3)
+            or obs.n_world_contact.shape != (nf, 3)
+            or obs.f_normal.shape != (nf,)
+            or T.shape != (4, 4)
+        ):
+            return False
+        return kernels.observation_ok(
+            float(obs.t), q, obs.dq, obs.f_normal, c, obs.p_world_contact, obs.n_world_contact, T
+        )
+    except (TypeError, ValueError, AttributeError):
+        return False
+
+
 _EYE4 = np.eye(4)
 _EYE3 = np.eye(3)
 _ZERO1 = np.zeros(1)
@@ -215,6 +237,9 @@ class LocalManipulationController:
         planner of :mod:`handctl.forces` (closed form while no bound is active, its persistent
         OSQP workspace otherwise).
     q_rest: rest posture (nq,) [rad] the null space pulls towards (the grasp configuration).
+    compiled: run the cycle's per-finger passes as the compiled kernels of
+        :mod:`handctl.kernels` (the default); False runs the float implementation they replaced
+        (:meth:`step_python`, the tests' reference: the same commands to round-off).
     """
 
     def __init__(
@@ -224,7 +249,9 @@ class LocalManipulationController:
         params: ControlParams | None = None,
         planner=None,
         q_rest: np.ndarray | None = None,
+        compiled: bool = True,
     ):
+        self.compiled = check.flag("LocalManipulationController", "compiled", compiled)
         if (
             isinstance(dt, bool)
             or not isinstance(dt, int | float)
@@ -253,7 +280,9 @@ class LocalManipulationController:
         self.nf = nf
         self.roles = np.zeros(nf, dtype=int)
         self.q_rest = hand.neutral() if q_rest is None else hand.check_q(q_rest, "q_rest").copy()
-        self.estimator = ContactEstimator(hand.tip_radii, self.dt, self.params.estimator)
+        self.estimator = ContactEstimator(
+            hand.tip_radii, self.dt, self.params.estimator, compiled=self.compiled
+        )
         self.pose_filter = PoseFilter(self.dt, self.params.estimator.pose_tau)
         self.f_ext = self.params.mass_estimate * np.asarray(self.params.gravity_world, float)
         self.f_desired = np.zeros(nf)
@@ -272,6 +301,9 @@ class LocalManipulationController:
         self._v_index = hand.finger_v_index
         self._nv = hand.nv
         self._eye_w = np.eye(hand.finger_v_index.shape[1])
+        # the kernels' constants, once (np.cos as the float implementation takes it)
+        self._cos_max_rotation = float(np.cos(self.params.max_pose_error[1]))
+        self._lower, self._upper = hand.lower, hand.upper
         self.profile = False
         self.timing_ns: dict[str, list[int]] = {name: [] for name in PHASES}
 
@@ -333,6 +365,152 @@ class LocalManipulationController:
 
     def step(self, obs: Observation) -> Command:
         """One control cycle: an observation in, joint targets out."""
+        if self.q_cmd is None:
+            raise ControlError("call reset(q_cmd) before step()")
+        if not self.compiled:
+            return self.step_python(obs)
+        clock = time.perf_counter_ns
+        t0 = clock()
+        if not _observation_ok(obs, self.hand.nq, self.nf):
+            self.stats["rejected_observations"] += 1
+            log.warning("observation at t=%r rejected (non-finite, wrong shape or type)", obs.t)
+            return Command(self.q_cmd.copy())
+        p = self.params
+        cfg = self.cfg
+        cfg.update(obs.q)
+        H = cfg.tip_transforms()
+        centres = H[:, :3, 3]
+        t1 = clock()
+
+        # -- contact and pose estimates; who holds, who is planned ---------------------------
+        est = self.estimator
+        was_valid = est.valid
+        est.fold(
+            H[:, :3, :3],
+            centres,
+            obs.in_contact,
+            obs.p_world_contact,
+            obs.n_world_contact,
+            obs.f_normal,
+        )
+        roles = self.roles
+        held_rows, points, engaged, passive, f_desired, directions, n_engaged, lost = (
+            kernels.contact_sets(
+                roles, was_valid, est.valid, est.p_world, est.n_world, centres, self.active_force
+            )
+        )
+        self.stats["lost_contacts"] += lost
+        self._T_obj_prev = None if self.pose_filter.T is None else self.pose_filter.T.copy()
+        T_obj = self.pose_filter.update(obs.T_world_object)
+        if self.T_target is None:
+            self.T_target = T_obj.copy()
+        # contact Jacobians of every finger that holds or seeks: at the contact, else the pad
+        J_held = cfg.contact_jacobians(points, held_rows)  # (k, 3, w)
+        t2 = clock()
+
+        # -- force plan over the passive contacts (the active finger gets zero) --------------
+        status = "none"
+        if len(passive) >= 2:
+            plan = self.planner.plan(kernels.rows_of(est.p_world, passive), self.f_ext, check=False)
+            status = plan.status
+            self.stats["plan_status"][status] = self.stats["plan_status"].get(status, 0) + 1
+            f_desired[passive] = plan.magnitudes
+            if p.force_direction == "centroid":
+                directions[passive] = plan.directions
+            if self.handoff is not None and engaged[self.handoff[0]]:
+                self._blend_handoff(passive, est, f_desired, directions)
+        t3 = clock()
+
+        # -- control law: force set-points' slew limit, force PI, position law (eq. 1) -------
+        T_target = self.T_target
+        if n_engaged:
+            A, F, use_ff = self._contact_motion(T_obj)
+        else:
+            A, F, use_ff = _EYE4, _EYE4, False  # not read: no finger is engaged
+        dp, self.f_desired, self.f_normal_setpoint, self.force_error_prev = kernels.control_law(
+            roles,
+            est.valid,
+            engaged,
+            self._engaged_prev,
+            held_rows,
+            J_held,
+            directions,
+            est.n_world,
+            f_desired,
+            self.f_desired,
+            est.force,
+            self.force_error_prev,
+            self.f_normal_setpoint,
+            est.p_world,
+            self.tangent_velocity,
+            est.n_last,
+            A,
+            F,
+            use_ff,
+            p.max_force_rate * self.dt,
+            p.contact_compliance,
+            p.servo_stiffness,
+            p.kp_force,
+            p.ki_force * self.dt,
+            self.dt,
+            p.approach_speed * self.dt,
+            p.max_contact_step,
+        )
+        self._engaged_prev = engaged
+        self.T_target_prev = T_target.copy()
+        t4 = clock()
+
+        # -- inverse kinematics --------------------------------------------------------------
+        if len(held_rows):
+            self.q_cmd = kernels.inverse_kinematics(
+                held_rows,
+                dp,
+                J_held,
+                self._v_index,
+                self.q_cmd,
+                self.q_rest,
+                self._lower,
+                self._upper,
+                p.ik_damping**2,
+                p.posture_gain * self.dt,
+                p.max_joint_step,
+            )
+        t5 = clock()
+        self.last_record = CycleRecord(obs.t, status)
+        if self.profile:
+            for name, dt_ns in zip(
+                PHASES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4), strict=True
+            ):
+                self.timing_ns[name].append(dt_ns)
+        return Command(self.q_cmd.copy())
+
+    def _contact_motion(self, T_obj: np.ndarray):
+        """``(A, F, use_ff)`` of :func:`handctl.kernels.contact_motion` for this cycle: eq. (1)'s
+        pose error clipped to ``max_pose_error``, the damping and the feedforward."""
+        p = self.params
+        M, cos_angle = kernels.pose_error(self.T_target, T_obj)
+        max_t, max_r = p.max_pose_error
+        if cos_angle < self._cos_max_rotation:  # rare: a large rotation error, clip its angle
+            w = pin.log3(M[:3, :3])
+            M[:3, :3] = pin.exp3(w * (max_r / np.linalg.norm(w)))
+        prev_target, prev_obj = self.T_target_prev, self._T_obj_prev
+        return kernels.contact_motion(
+            M,
+            T_obj,
+            self.T_target,
+            _EYE4 if prev_target is None else prev_target,
+            _EYE4 if prev_obj is None else prev_obj,
+            prev_target is not None,
+            prev_obj is not None,
+            p.kp_position * self.dt,
+            p.kd_position,
+            max_t,
+            p.feedforward,
+        )
+
+    def step_python(self, obs: Observation) -> Command:
+        """:meth:`step` in numpy and plain Python floats: the implementation the compiled kernels
+        replaced, kept as their reference (the tests compare the two)."""
         if self.q_cmd is None:
             raise ControlError("call reset(q_cmd) before step()")
         clock = time.perf_counter_ns

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from handctl import kernels
 from handctl import validation as check
 
 
@@ -59,14 +60,23 @@ class ContactEstimator:
 
     radii: pad sphere radius per finger (nf,) [m].
     dt: control period [s].
+    compiled: run :meth:`update` as the compiled kernel (:func:`handctl.kernels.update_contacts`);
+        False runs :meth:`update_python`, the float implementation it replaced (the reference).
 
     State per finger: ``valid`` (a contact is believed to exist), ``u_tip`` (unit direction from
     the pad centre to the contact, in the tip frame), ``force`` (filtered normal force [N]) and
     ``missing`` (how long the sensor has not reported it [s]).
     """
 
-    def __init__(self, radii: np.ndarray, dt: float, params: EstimatorParams | None = None):
+    def __init__(
+        self,
+        radii: np.ndarray,
+        dt: float,
+        params: EstimatorParams | None = None,
+        compiled: bool = True,
+    ):
         self.params = params or EstimatorParams()
+        self.compiled = check.flag("ContactEstimator", "compiled", compiled)
         self.radii = np.asarray(radii, dtype=float)
         self.dt = float(dt)
         nf = len(self.radii)
@@ -108,6 +118,64 @@ class ContactEstimator:
         centres: pad sphere centres (nf, 3) [m].
         in_contact, p_meas (nf, 3), n_meas (nf, 3), f_meas (nf,): the tactile readings.
         """
+        if not self.compiled:
+            self.update_python(rotations, centres, in_contact, p_meas, n_meas, f_meas)
+            return
+        self.fold(
+            np.asarray(rotations, dtype=float),
+            np.asarray(centres, dtype=float),
+            np.asarray(in_contact, dtype=bool),
+            np.asarray(p_meas, dtype=float),
+            np.asarray(n_meas, dtype=float),
+            np.asarray(f_meas, dtype=float),
+        )
+
+    def fold(self, rotations, centres, in_contact, p_meas, n_meas, f_meas) -> None:
+        """:meth:`update` on arrays already of the right dtypes (the controller's hot path):
+        float64 (nf, 3, 3), (nf, 3), bool (nf,), (nf, 3), (nf, 3), (nf,). New state arrays every
+        cycle (callers may hold the previous ones, e.g. the last valid mask)."""
+        (
+            self.valid,
+            self.u_tip,
+            self.force,
+            self.missing,
+            self.p_world,
+            self.n_world,
+            self.n_last,
+            lost,
+        ) = kernels.update_contacts(
+            rotations,
+            centres,
+            in_contact,
+            p_meas,
+            n_meas,
+            f_meas,
+            self.valid,
+            self.u_tip,
+            self.force,
+            self.missing,
+            self.n_last,
+            self._w_position,
+            self.radii,
+            self._w_normal,
+            self._a_contact,
+            self._a_force,
+            self.dt,
+            self.params.dropout_grace,
+        )
+        self.lost_events += lost
+
+    def update_python(
+        self,
+        rotations: np.ndarray,
+        centres: np.ndarray,
+        in_contact: np.ndarray,
+        p_meas: np.ndarray,
+        n_meas: np.ndarray,
+        f_meas: np.ndarray,
+    ) -> None:
+        """:meth:`update` in plain Python floats: the implementation the compiled kernel
+        replaced, kept as its reference (the tests require the same bits)."""
         # Plain Python floats per finger: a hand has a handful of fingers, and each numpy call
         # on a (nf, 3) array costs about as much as a finger's whole arithmetic. The operations
         # and their order are those of the vectorised form (numpy's einsum adds a contiguous

@@ -1,0 +1,620 @@
+"""Compiled kernels of the control cycle: the per-finger passes over small preallocated arrays.
+
+A hand has a handful of fingers, so every numpy call on a (nf, 3) array costs about as much as
+the arithmetic of all fingers; in plain Python floats the interpreter's cost per operation is what
+remains. These functions are compiled once by numba (``njit(cache=True)``: the machine code is
+cached on disk, so only the first run on a machine pays the compilation) and run the per-finger
+loops at the speed of C. Python only orchestrates: Pinocchio computes the kinematics, the force
+planner its plan, and these kernels the rest of the cycle.
+
+Numerics. No ``fastmath``: the compiled loops keep IEEE semantics and the order of operations
+written here, which is the order of the implementations they replace (those stay in
+:mod:`handctl.estimation` and :mod:`handctl.control` as the tests' reference), so the results are
+the same bits. Where those took a numpy matrix product (OpenBLAS), the sums here are written in
+the order OpenBLAS's small kernels take them, with the fused multiply-adds they use
+(:func:`_fma`); where they took ``np.einsum``, in its order (two accumulators, even and odd
+terms); numpy's 3x3 inverse (LAPACK ``gesv`` on the identity) is ``np.linalg.solve`` here, the
+same LAPACK routine. Those orders were measured on this stack (x86-64 with FMA, scipy-openblas
+0.3.x): on another BLAS the reference itself rounds differently, and the two agree to round-off
+(the tests' tolerance is 1e-12).
+
+Clips follow ``np.minimum``/``np.maximum``: a NaN passes through (:func:`_np_max`,
+:func:`_np_min`), so a fault upstream stays visible instead of being clipped into a number.
+
+Every kernel is pure: it returns new arrays and leaves its inputs untouched (callers, e.g. the
+episode's log, may hold the arrays of the previous cycle).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numba.core import types
+from numba.extending import intrinsic
+
+# cache: compile once per machine (numba stores the code next to this file, or in the user's
+# cache directory when site-packages is read-only); error_model "numpy": a division by zero
+# gives inf/NaN as in numpy (then caught by the callers' checks) instead of raising.
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """``a * b + c`` rounded once (LLVM's ``llvm.fma.f64``: the FMA instruction where the CPU
+    has one, else libm's exact ``fma``)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+@njit(**_JIT)
+def _dot3(x0, x1, x2, y0, y1, y2):
+    """A 3-term dot as OpenBLAS's gemm and dot kernels take it: ``x0 y0``, then fused ``+ x1 y1``
+    and ``+ x2 y2``."""
+    return _fma(x2, y2, _fma(x1, y1, x0 * y0))
+
+
+@njit(**_JIT)
+def _gemv3(x0, x1, x2, y0, y1, y2):
+    """A 3-term dot as OpenBLAS's gemv (row-major, no transpose) takes it: ``x1 y1``, then
+    fused ``+ x0 y0`` and ``+ x2 y2``."""
+    return _fma(x2, y2, _fma(x0, y0, x1 * y1))
+
+
+@njit(**_JIT)
+def _einsum_sum(p, n):
+    """``p[0] + ... + p[n-1]`` as ``np.einsum`` reduces a contiguous axis: the even and the odd
+    terms in two accumulators, added at the end (for 3 terms: ``(p0 + p2) + p1``)."""
+    even = p[0]
+    odd = p[1] if n > 1 else 0.0
+    for j in range(2, n, 2):
+        even += p[j]
+    for j in range(3, n, 2):
+        odd += p[j]
+    return even + odd if n > 1 else even
+
+
+@njit(**_JIT)
+def _np_max(a, b):
+    """``np.maximum(a, b)`` of two floats (NaN in either gives NaN, as numpy)."""
+    return a if (a >= b or a != a) else b
+
+
+@njit(**_JIT)
+def _np_min(a, b):
+    """``np.minimum(a, b)`` of two floats (NaN in either gives NaN, as numpy)."""
+    return a if (a <= b or a != a) else b
+
+
+# -- checks of the hot path -------------------------------------------------------------------
+
+
+@njit(**_JIT)
+def rotation_ok(T, tol):
+    """True if the upper-left 3x3 block of ``T`` is orthonormal with det +1 (within ``tol``).
+
+    The same arithmetic as :func:`handctl.validation.is_rotation` (its reference)."""
+    a, b, c = T[0, 0], T[0, 1], T[0, 2]
+    d, e, f = T[1, 0], T[1, 1], T[1, 2]
+    g, h, i = T[2, 0], T[2, 1], T[2, 2]
+    worst = abs(a * a + b * b + c * c - 1.0)
+    worst = max(worst, abs(d * d + e * e + f * f - 1.0))
+    worst = max(worst, abs(g * g + h * h + i * i - 1.0))
+    worst = max(worst, abs(a * d + b * e + c * f))
+    worst = max(worst, abs(a * g + b * h + c * i))
+    worst = max(worst, abs(d * g + e * h + f * i))
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    # NaN: every comparison is False, so a NaN entry fails here (max() keeps the first NaN
+    # only if it comes first, hence the explicit test)
+    if worst != worst:
+        return False
+    return worst < tol and det > 0
+
+
+@njit(**_JIT)
+def rigid_ok(T, tol):
+    """True if ``T`` (4, 4) is finite, its rotation block a rotation and its last row 0 0 0 1."""
+    for i in range(4):
+        for j in range(4):
+            if not math.isfinite(T[i, j]):
+                return False
+    bottom = max(abs(T[3, 0]), abs(T[3, 1]), abs(T[3, 2]), abs(T[3, 3] - 1.0))
+    return rotation_ok(T, tol) and bottom < tol
+
+
+@njit(**_JIT)
+def observation_ok(t, q, dq, f_normal, in_contact, p_contact, n_contact, T):
+    """Every reading that should be a number is one (contact readings only where in contact;
+    the sum of squares is finite, so a value beyond ~1e154 is refused too), and the tracked pose
+    ``T`` (4, 4) has a rotation block. Shapes are the caller's to check."""
+    acc = 0.0
+    for x in q:
+        acc += x * x
+    for x in dq:
+        acc += x * x
+    for x in f_normal:
+        acc += x * x
+    for i in range(in_contact.shape[0]):
+        if in_contact[i]:
+            for k in range(3):
+                v = p_contact[i, k] + n_contact[i, k]
+                acc += v * v
+    for i in range(4):
+        for j in range(4):
+            acc += T[i, j] * T[i, j]
+    if not math.isfinite(acc + t):
+        return False
+    return rotation_ok(T, 1e-3)
+
+
+# -- contact estimation -----------------------------------------------------------------------
+
+
+@njit(**_JIT)
+def update_contacts(
+    rotations,
+    centres,
+    in_contact,
+    p_meas,
+    n_meas,
+    f_meas,
+    was_valid,
+    u_old,
+    force_old,
+    missing_old,
+    n_last_old,
+    w_position,
+    radii,
+    w_normal,
+    a_contact,
+    a_force,
+    dt,
+    grace,
+):
+    """One reading folded into the contact estimates (see :class:`ContactEstimator.update`).
+
+    rotations (nf, 3, 3) ``R_world_tip``, centres (nf, 3) [m]; the tactile readings; the state
+    (valid, u_tip, force, missing, n_last) of the last cycle; per-finger weight of the position
+    reading and pad radius (nf,); the normal's weight; the filter gains; dt and the dropout
+    grace [s]. Returns the new state ``(valid, u_tip, force, missing, p_world, n_world, n_last,
+    lost)`` with ``lost`` the number of contacts declared lost now.
+    """
+    nf = rotations.shape[0]
+    valid = np.empty(nf, dtype=np.bool_)
+    u_tip = np.empty((nf, 3))
+    force = np.empty(nf)
+    missing = np.empty(nf)
+    p_world = np.empty((nf, 3))
+    n_world = np.empty((nf, 3))
+    n_last = np.empty((nf, 3))
+    w_n_neg = -w_normal
+    lost = 0
+    for i in range(nf):
+        r00, r01, r02 = rotations[i, 0, 0], rotations[i, 0, 1], rotations[i, 0, 2]
+        r10, r11, r12 = rotations[i, 1, 0], rotations[i, 1, 1], rotations[i, 1, 2]
+        r20, r21, r22 = rotations[i, 2, 0], rotations[i, 2, 1], rotations[i, 2, 2]
+        cx, cy, cz = centres[i, 0], centres[i, 1], centres[i, 2]
+        was = bool(was_valid[i])
+        o0, o1, o2 = u_old[i, 0], u_old[i, 1], u_old[i, 2]
+        fo = force_old[i]
+        seen = bool(in_contact[i])
+        u0 = u1 = u2 = un = 0.0
+        if seen:
+            # the direction from the pad centre to the reading, in the tip frame, fused with
+            # the reading's normal (d = R^T (p - c), u = -w_n R^T n + w_p d / |d|)
+            x, y, z = p_meas[i, 0] - cx, p_meas[i, 1] - cy, p_meas[i, 2] - cz
+            d0 = r00 * x + r10 * y + r20 * z
+            d1 = r01 * x + r11 * y + r21 * z
+            d2 = r02 * x + r12 * y + r22 * z
+            dn = math.sqrt(d0 * d0 + d2 * d2 + d1 * d1)
+            nx, ny, nz = n_meas[i, 0], n_meas[i, 1], n_meas[i, 2]
+            s = w_position[i] / (1e-9 if dn < 1e-9 else dn)
+            u0 = (r00 * nx + r10 * ny + r20 * nz) * w_n_neg + d0 * s
+            u1 = (r01 * nx + r11 * ny + r21 * nz) * w_n_neg + d1 * s
+            u2 = (r02 * nx + r12 * ny + r22 * nz) * w_n_neg + d2 * s
+            un = math.sqrt(u0 * u0 + u2 * u2 + u1 * u1)
+            seen = un > 1e-12  # a reading that gives no direction is no reading
+        if seen:
+            u0, u1, u2 = u0 / un, u1 / un, u2 / un
+            f = f_meas[i]
+            if was:
+                v0 = o0 + a_contact * (u0 - o0)
+                v1 = o1 + a_contact * (u1 - o1)
+                v2 = o2 + a_contact * (u2 - o2)
+                vn = math.sqrt(v0 * v0 + v2 * v2 + v1 * v1)
+                vn = 1e-12 if vn < 1e-12 else vn
+                o0, o1, o2 = v0 / vn, v1 / vn, v2 / vn
+                fo = fo + a_force * (f - fo)
+            else:  # fresh: start from the reading
+                o0, o1, o2 = u0, u1, u2
+                fo = f
+            gone = 0.0
+            now = True
+        else:
+            fo = fo + a_force * (0.0 - fo)
+            # readings missing: bridge short dropouts, then declare the contact lost
+            gone = missing_old[i] + dt if was else 0.0
+            now = was and not gone > grace
+            if was and not now:
+                lost += 1
+        valid[i] = now
+        u_tip[i, 0], u_tip[i, 1], u_tip[i, 2] = o0, o1, o2
+        force[i] = fo
+        missing[i] = gone
+        if now:
+            e0 = r00 * o0 + r02 * o2 + r01 * o1
+            e1 = r10 * o0 + r12 * o2 + r11 * o1
+            e2 = r20 * o0 + r22 * o2 + r21 * o1
+            r = radii[i]
+            p_world[i, 0], p_world[i, 1], p_world[i, 2] = cx + r * e0, cy + r * e1, cz + r * e2
+            n_world[i, 0], n_world[i, 1], n_world[i, 2] = -e0, -e1, -e2
+            n_last[i, 0], n_last[i, 1], n_last[i, 2] = -e0, -e1, -e2
+        else:
+            p_world[i, :] = np.nan
+            n_world[i, :] = np.nan
+            n_last[i, 0], n_last[i, 1], n_last[i, 2] = (
+                n_last_old[i, 0],
+                n_last_old[i, 1],
+                n_last_old[i, 2],
+            )
+    return valid, u_tip, force, missing, p_world, n_world, n_last, lost
+
+
+# -- the controller's bookkeeping between estimation and force plan ---------------------------
+
+
+@njit(**_JIT)
+def contact_sets(roles, was_valid, valid, p_world, n_world, centres, active_force):
+    """Which fingers hold, are engaged, are planned; where their Jacobians are taken.
+
+    roles (nf,) (0 free, 1 passive, 2 active); the contact validity before and after this
+    cycle's estimate; contact points, normals and pad centres (nf, 3); the active finger's force
+    [N]. Returns ``(held_rows, points, engaged, passive, f_desired, directions, n_engaged,
+    lost)``: the fingers that hold or seek (k,) and their Jacobian points (k, 3) (the contact if
+    valid, else the pad centre); the engaged mask (nf,); the passive engaged fingers (m,) in
+    order; the force set-points before the plan (nf,) (the active finger's force where it is
+    engaged, else 0) and the force directions before the plan (nf, 3) (into the object, NaN
+    where no contact); how many fingers are engaged; the held contacts lost this cycle.
+    """
+    nf = roles.shape[0]
+    k = 0
+    m = 0
+    for i in range(nf):
+        if roles[i] != 0:
+            k += 1
+            if valid[i] and roles[i] == 1:
+                m += 1
+    held_rows = np.empty(k, dtype=np.int64)
+    points = np.empty((k, 3))
+    passive = np.empty(m, dtype=np.int64)
+    engaged = np.zeros(nf, dtype=np.bool_)
+    f_desired = np.zeros(nf)
+    directions = np.empty((nf, 3))
+    for i in range(nf):
+        for j in range(3):
+            directions[i, j] = -n_world[i, j]
+    n_engaged = 0
+    lost = 0
+    k = 0
+    m = 0
+    for i in range(nf):
+        if roles[i] == 0:
+            continue
+        held_rows[k] = i
+        src = p_world if valid[i] else centres
+        points[k, 0], points[k, 1], points[k, 2] = src[i, 0], src[i, 1], src[i, 2]
+        k += 1
+        if was_valid[i] and not valid[i]:
+            lost += 1
+        if valid[i]:
+            engaged[i] = True
+            n_engaged += 1
+            if roles[i] == 1:
+                passive[m] = i
+                m += 1
+            elif roles[i] == 2:
+                f_desired[i] = active_force
+    return held_rows, points, engaged, passive, f_desired, directions, n_engaged, lost
+
+
+@njit(**_JIT)
+def rows_of(x, rows):
+    """``x[rows]`` of a (n, 3) array (one call instead of numpy's fancy-indexing machinery)."""
+    out = np.empty((rows.shape[0], 3))
+    for k in range(rows.shape[0]):
+        i = rows[k]
+        out[k, 0], out[k, 1], out[k, 2] = x[i, 0], x[i, 1], x[i, 2]
+    return out
+
+
+# -- pose motions of eq. (1) ------------------------------------------------------------------
+
+
+@njit(**_JIT)
+def _rigid_inverse(T):
+    """Inverse of a rigid transform (4, 4): ``[R^T, -R^T t; 0 0 0 1]``."""
+    out = np.zeros((4, 4))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = T[j, i]
+    for i in range(3):
+        out[i, 3] = _dot3(-T[0, i], -T[1, i], -T[2, i], T[0, 3], T[1, 3], T[2, 3])
+    out[3, 3] = 1.0
+    return out
+
+
+@njit(**_JIT)
+def _matmul4(X, Y):
+    """``X @ Y`` of (4, 4) arrays, summed as OpenBLAS's gemm (a fused chain from the first
+    product)."""
+    out = np.empty((4, 4))
+    for i in range(4):
+        for j in range(4):
+            s = X[i, 0] * Y[0, j]
+            s = _fma(X[i, 1], Y[1, j], s)
+            s = _fma(X[i, 2], Y[2, j], s)
+            out[i, j] = _fma(X[i, 3], Y[3, j], s)
+    return out
+
+
+@njit(**_JIT)
+def pose_error(T_target, T_object):
+    """``O' O^-1`` (4, 4): the rigid motion from the object's pose to the target's, and the
+    cosine of its rotation angle."""
+    M = _matmul4(T_target, _rigid_inverse(T_object))
+    return M, (M[0, 0] + M[1, 1] + M[2, 2] - 1.0) * 0.5
+
+
+@njit(**_JIT)
+def contact_motion(
+    M, T_object, T_target, T_target_prev, T_object_prev, has_target_prev, has_object_prev,
+    kp_dt, kd, max_translation, feedforward,
+):
+    """The affine map of the contact points of eq. (1) and the target's feedforward.
+
+    M: ``O' O^-1`` (4, 4) with its rotation already clipped (see :func:`pose_error`); its
+    translation is clipped here so that the object's centre moves at most ``max_translation``
+    [m]. Returns ``(A, F, use_ff)``: ``A = kp dt (M - I) - kd (V - F)`` with ``V`` the object's
+    measured motion and ``F`` the target's motion over the last cycle (the damping term only
+    when both are known and ``kd > 0``), ``F`` (identity if unknown) and whether the
+    feedforward ``(F - I) p`` applies.
+    """
+    M = M.copy()
+    cx, cy, cz = T_object[0, 3], T_object[1, 3], T_object[2, 3]
+    s0 = _gemv3(M[0, 0], M[0, 1], M[0, 2], cx, cy, cz) + M[0, 3] - cx
+    s1 = _gemv3(M[1, 0], M[1, 1], M[1, 2], cx, cy, cz) + M[1, 3] - cy
+    s2 = _gemv3(M[2, 0], M[2, 1], M[2, 2], cx, cy, cz) + M[2, 3] - cz
+    n = math.sqrt(_dot3(s0, s1, s2, s0, s1, s2))
+    if n > max_translation:
+        shrink = 1 - max_translation / n
+        M[0, 3] -= s0 * shrink
+        M[1, 3] -= s1 * shrink
+        M[2, 3] -= s2 * shrink
+    A = np.empty((4, 4))
+    for i in range(4):
+        for j in range(4):
+            A[i, j] = kp_dt * (M[i, j] - (1.0 if i == j else 0.0))
+    F = np.eye(4)
+    if has_target_prev:
+        F = _matmul4(T_target, _rigid_inverse(T_target_prev))
+        if kd > 0 and has_object_prev:
+            V = _matmul4(T_object, _rigid_inverse(T_object_prev))
+            for i in range(4):
+                for j in range(4):
+                    A[i, j] -= kd * (V[i, j] - F[i, j])
+    return A, F, has_target_prev and feedforward
+
+
+# -- the control law --------------------------------------------------------------------------
+
+
+@njit(**_JIT)
+def control_law(
+    roles,
+    valid,
+    engaged,
+    engaged_prev,
+    held_rows,
+    J_held,
+    directions,
+    n_world,
+    f_planned,
+    f_desired_prev,
+    force,
+    err_prev,
+    setpoint_prev,
+    p_world,
+    tangent_velocity,
+    n_last,
+    A,
+    F,
+    use_ff,
+    step_f,
+    contact_compliance,
+    servo_stiffness,
+    kp_force,
+    ki_dt,
+    dt,
+    approach_step,
+    max_step,
+):
+    """Force set-points' slew limit, force PI, position law and the step clip, per finger.
+
+    The roles (nf,) (0 free, 1 passive, 2 active: explores), the contacts' validity, the
+    engaged masks of this and the last cycle (a holding finger without contact seeks it); the
+    held fingers (k,) and their contact Jacobians (k, 3, w); the force directions and the
+    contact normals (object to finger) (nf, 3); the planned and the last force set-points (nf,) [N];
+    the filtered normal forces [N]; the last force errors and normal set-points (nf,); contact
+    points (nf, 3) [m], the active finger's tangent velocity (nf, 3) [m/s], the last normals
+    (nf, 3); ``A`` and ``F`` (4, 4) from :func:`contact_motion`; the gains and limits.
+    Returns ``(dp, f_desired, setpoint, err)``: the effective contact displacements (nf, 3) [m],
+    the force set-points after the slew limit [N], the normal set-points and the force errors
+    (the last ones and zeros if no finger is engaged).
+    """
+    nf = engaged.shape[0]
+    # slew-rate limit: force set-points change smoothly across role changes; a contact just
+    # made starts from what it measures
+    f_desired = np.empty(nf)
+    for i in range(nf):
+        f_prev = force[i] if (engaged[i] and not engaged_prev[i]) else f_desired_prev[i]
+        f_desired[i] = _np_min(_np_max(f_planned[i], f_prev - step_f), f_prev + step_f)
+    dp = np.zeros((nf, 3))
+    setpoint = setpoint_prev.copy()
+    err = np.zeros(nf)
+    u = np.zeros((nf, 3))  # the force direction of each engaged finger, else 0
+    any_engaged = False
+    for i in range(nf):
+        if engaged[i]:
+            any_engaged = True
+    if any_engaged:
+        # force PI (velocity form) along the planned direction; the error is taken on the
+        # normal reading, which sees the planned force's normal component
+        for i in range(nf):
+            if engaged[i]:
+                d0, d1, d2 = directions[i, 0], directions[i, 1], directions[i, 2]
+                n0, n1, n2 = -n_world[i, 0], -n_world[i, 1], -n_world[i, 2]  # into the object
+                cos = (d0 * n0 + d2 * n2) + d1 * n1
+                cos = 0.2 if cos < 0.2 else cos
+                cos = 1.0 if cos > 1.0 else cos
+                f_expected = f_desired[i] * cos
+                setpoint[i] = f_expected
+                err[i] = f_expected - force[i]
+                u[i, 0], u[i, 1], u[i, 2] = d0, d1, d2
+            else:
+                setpoint[i] = 0.0
+        # gains per finger scaled by the finger's compliance along its force direction (servo
+        # stiffness seen through the Jacobian, plus the contact's)
+        compliance = np.empty(nf)
+        compliance[:] = contact_compliance
+        w = J_held.shape[2]
+        sq = np.empty(w)
+        for k in range(held_rows.shape[0]):
+            i = held_rows[k]
+            for j in range(w):
+                jtu = J_held[k, 0, j] * u[i, 0] + J_held[k, 2, j] * u[i, 2]
+                jtu = jtu + J_held[k, 1, j] * u[i, 1]
+                sq[j] = jtu * jtu
+            compliance[i] += _einsum_sum(sq, w) / servo_stiffness
+        for i in range(nf):
+            if not engaged[i]:
+                continue
+            if roles[i] == 2:  # active: the exploration velocity, no object-following
+                x0 = tangent_velocity[i, 0] * dt
+                x1 = tangent_velocity[i, 1] * dt
+                x2 = tangent_velocity[i, 2] * dt
+            else:
+                p0, p1, p2 = p_world[i, 0], p_world[i, 1], p_world[i, 2]
+                x0 = _dot3(p0, p1, p2, A[0, 0], A[0, 1], A[0, 2]) + A[0, 3]
+                x1 = _dot3(p0, p1, p2, A[1, 0], A[1, 1], A[1, 2]) + A[1, 3]
+                x2 = _dot3(p0, p1, p2, A[2, 0], A[2, 1], A[2, 2]) + A[2, 3]
+            # hybrid: position feedback acts only in the plane orthogonal to the force direction
+            u0, u1, u2 = u[i, 0], u[i, 1], u[i, 2]
+            s = (x0 * u0 + x2 * u2) + x1 * u1
+            x0, x1, x2 = x0 - u0 * s, x1 - u1 * s, x2 - u2 * s
+            if use_ff:
+                if roles[i] == 2:
+                    x0, x1, x2 = x0 + 0.0, x1 + 0.0, x2 + 0.0
+                else:
+                    p0, p1, p2 = p_world[i, 0], p_world[i, 1], p_world[i, 2]
+                    x0 += _dot3(p0, p1, p2, F[0, 0] - 1.0, F[0, 1], F[0, 2]) + F[0, 3]
+                    x1 += _dot3(p0, p1, p2, F[1, 0], F[1, 1] - 1.0, F[1, 2]) + F[1, 3]
+                    x2 += _dot3(p0, p1, p2, F[2, 0], F[2, 1], F[2, 2] - 1.0) + F[2, 3]
+            e = err[i]
+            push = compliance[i] * (kp_force * (e - err_prev[i]) + ki_dt * e)
+            dp[i, 0], dp[i, 1], dp[i, 2] = x0 + u0 * push, x1 + u1 * push, x2 + u2 * push
+    # lost or not yet made contacts of engaged roles: approach along the last normal
+    for i in range(nf):
+        if roles[i] != 0 and not valid[i]:
+            dp[i, 0] = -n_last[i, 0] * approach_step
+            dp[i, 1] = -n_last[i, 1] * approach_step
+            dp[i, 2] = -n_last[i, 2] * approach_step
+    for i in range(nf):
+        x0, x1, x2 = dp[i, 0], dp[i, 1], dp[i, 2]
+        step = math.sqrt((x0 * x0 + x2 * x2) + x1 * x1)
+        step = 1e-15 if step < 1e-15 else step  # NaN stays NaN, as with np.maximum
+        scale = max_step / step
+        scale = 1.0 if scale > 1.0 else scale
+        dp[i, 0], dp[i, 1], dp[i, 2] = x0 * scale, x1 * scale, x2 * scale
+    return dp, f_desired, setpoint, err
+
+
+# -- inverse kinematics -----------------------------------------------------------------------
+
+
+@njit(**_JIT)
+def _gemv(X, v, n):
+    """Row ``X[:n]`` times ``v[:n]`` as OpenBLAS's gemv (row-major, no transpose) sums it: for 3
+    terms :func:`_gemv3`; from 4 on, four products added pairwise ``(p0 + p2) + (p1 + p3)``,
+    then the rest fused one by one."""
+    if n == 3:
+        return _gemv3(X[0], X[1], X[2], v[0], v[1], v[2])
+    if n < 3:
+        s = X[0] * v[0]
+        for j in range(1, n):
+            s = _fma(X[j], v[j], s)
+        return s
+    s = (X[0] * v[0] + X[2] * v[2]) + (X[1] * v[1] + X[3] * v[3])
+    for j in range(4, n):
+        s = _fma(X[j], v[j], s)
+    return s
+
+
+@njit(**_JIT)
+def inverse_kinematics(
+    held_rows, dp, J_held, v_index, q_cmd, q_rest, lower, upper,
+    damping_sq, posture_step, max_joint_step,
+):
+    """Joint targets after the steps that realise the contact displacements ``dp`` (nf, 3) [m].
+
+    Per held finger k (row ``held_rows[k]``, Jacobian ``J_held[k]`` (3, w) over the joints
+    ``v_index[row]``, padded with nv): damped least squares
+    ``dq = J^T (J J^T + damping_sq I)^-1 dp``, the posture pull ``posture_step (q_rest - q)``
+    in the null space of J, each step clipped to ``max_joint_step`` [rad]. Every finger's step
+    is taken from the same ``q_cmd`` (nq,) (a joint of two fingers gets the last one's), the
+    result clamped to [lower, upper]. Returns the new joint targets (nq,) [rad].
+    """
+    nv = q_cmd.shape[0]
+    w = J_held.shape[2]
+    q_new = q_cmd.copy()
+    eye3 = np.eye(3)
+    G = np.empty((3, 3))
+    pinv = np.empty((w, 3))
+    N = np.empty((w, w))
+    post = np.empty(w)
+    dq = np.empty(w)
+    for k in range(held_rows.shape[0]):
+        i = held_rows[k]
+        J = J_held[k]
+        for a in range(3):
+            for b in range(3):
+                s = J[a, 0] * J[b, 0]
+                for j in range(1, w):
+                    s = _fma(J[a, j], J[b, j], s)
+                G[a, b] = s + (damping_sq if a == b else 0.0)
+        Ginv = np.linalg.solve(G, eye3)  # LAPACK gesv, as numpy's inverse
+        for j in range(w):
+            for b in range(3):
+                pinv[j, b] = _dot3(J[0, j], J[1, j], J[2, j], Ginv[0, b], Ginv[1, b], Ginv[2, b])
+        for j in range(w):
+            for m in range(w):
+                pj = _dot3(pinv[j, 0], pinv[j, 1], pinv[j, 2], J[0, m], J[1, m], J[2, m])
+                N[j, m] = (1.0 if j == m else 0.0) - pj
+            v = v_index[i, j]
+            post[j] = posture_step * (q_rest[v] - q_cmd[v]) if v < nv else 0.0
+        for j in range(w):
+            x = _gemv3(pinv[j, 0], pinv[j, 1], pinv[j, 2], dp[i, 0], dp[i, 1], dp[i, 2])
+            # plus the posture step in the null space of J
+            x += _gemv(N[j], post, w)
+            dq[j] = _np_min(_np_max(x, -max_joint_step), max_joint_step)
+        for j in range(w):
+            v = v_index[i, j]
+            if v < nv:
+                q_new[v] = q_cmd[v] + dq[j]
+    for v in range(nv):
+        q_new[v] = _np_min(_np_max(q_new[v], lower[v]), upper[v])
+    return q_new
