@@ -7,6 +7,7 @@ from numbers import Integral, Real
 
 import numpy as np
 
+from handctl import kernels
 from handctl.errors import ParameterError
 
 
@@ -61,7 +62,17 @@ def is_rotation(R: list, tol: float = 1e-3) -> bool:
 
 
 def is_rigid(T: np.ndarray, tol: float = 1e-3) -> bool:
-    """True if T (4, 4) is a finite rigid transform (rotation block orthonormal, det +1)."""
+    """True if T (4, 4) is a finite rigid transform (rotation block orthonormal, det +1).
+
+    The hot path (every ``set_target``): one compiled check (:func:`handctl.kernels.rigid_ok`);
+    :func:`is_rigid_python` is the float implementation it replaced (the tests' reference)."""
+    if T.shape != (4, 4):
+        return False
+    return bool(kernels.rigid_ok(np.asarray(T, dtype=float), float(tol)))
+
+
+def is_rigid_python(T: np.ndarray, tol: float = 1e-3) -> bool:
+    """:func:`is_rigid` in numpy and Python floats (the reference of the compiled check)."""
     if T.shape != (4, 4) or not np.isfinite(T).all():
         return False
     rows = T.tolist()

@@ -1,0 +1,193 @@
+"""The compiled kernels (handctl.kernels) against the float implementations they replaced.
+
+The references are the implementations the controller ran before the kernels: the estimator's
+``update_python``, the controller's ``step_python`` and ``_ik``, ``validation.is_rigid_python``
+and ``control._finite_observation``. The kernels mirror their order of operations (and BLAS's and
+einsum's, see the kernels' docstring), so on this stack the results are the same bits; the
+assertions allow 1e-12, round-off on another BLAS.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from test_control import GRASP, geometric_loop, mounted  # noqa: F401 (fixture)
+from test_estimation import _readings
+
+from handctl import kernels, validation
+from handctl.control import (
+    LocalManipulationController,
+    _finite_observation,
+    _observation_ok,
+)
+from handctl.estimation import ContactEstimator
+
+TOL = 1e-12
+STATE = ("valid", "u_tip", "force", "missing", "p_world", "n_world", "n_last")
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_compiled_contact_estimator_equals_the_float_one(seed):
+    radii = np.array([0.00918, 0.00705, 0.00705, 0.00705, 0.00705])
+    fast = ContactEstimator(radii, 0.005)
+    ref = ContactEstimator(radii, 0.005, compiled=False)
+    events = set()
+    for reading in _readings(np.random.default_rng(seed), 300):
+        was = fast.valid
+        fast.update(*reading)
+        ref.update(*reading)
+        events.add((bool(was.any() and not fast.valid.all()), bool(fast.valid.any())))
+        for name in STATE:
+            a, b = getattr(fast, name), getattr(ref, name)
+            assert a.dtype == b.dtype and a.shape == b.shape, name
+            np.testing.assert_allclose(a, b, rtol=0, atol=TOL, err_msg=name)
+            assert np.array_equal(np.isnan(a), np.isnan(b)), name
+        assert fast.lost_events == ref.lost_events
+    assert fast.lost_events > 0 and len(events) > 1  # the sequence lost and made contacts
+
+
+def _rotations(rng, n):
+    return [pin.exp3(w) for w in rng.normal(size=(n, 3))]
+
+
+def test_rigid_check_equals_the_float_one():
+    rng = np.random.default_rng(4)
+    cases = []
+    for R in _rotations(rng, 200):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, rng.normal(size=3)
+        cases.append(T)
+        bad = T.copy()
+        bad[rng.integers(4), rng.integers(4)] += rng.choice([1e-4, 2e-3, -0.5, 10.0])
+        cases.append(bad)
+        mirrored = T.copy()
+        mirrored[:3, 0] *= -1  # det -1
+        cases.append(mirrored)
+        broken = T.copy()
+        broken[rng.integers(4), rng.integers(4)] = rng.choice([np.nan, np.inf, -np.inf])
+        cases.append(broken)
+    cases += [np.zeros((4, 4)), np.eye(4) * 1e200, np.eye(3)]
+    verdicts = [validation.is_rigid(T) for T in cases]
+    assert verdicts == [validation.is_rigid_python(T) for T in cases]
+    assert any(verdicts) and not all(verdicts)
+
+
+def test_observation_check_equals_the_float_one(mounted):  # noqa: F811
+    plant, ctrl = geometric_loop(mounted)
+    obs = plant.observe()
+    nq, nf = ctrl.hand.nq, ctrl.nf
+    rng = np.random.default_rng(5)
+    cases = [obs]
+    fields = ("q", "dq", "p_world_contact", "n_world_contact", "f_normal", "T_world_object")
+    for _ in range(300):
+        field = fields[rng.integers(len(fields))]
+        arr = np.array(getattr(obs, field), dtype=float, copy=True)
+        flat = arr.reshape(-1)
+        flat[rng.integers(flat.size)] = rng.choice([np.nan, np.inf, 1e200, 0.5, 3.0])
+        cases.append(dataclasses.replace(obs, **{field: arr}))
+    cases.append(dataclasses.replace(obs, t=np.nan))
+    cases.append(dataclasses.replace(obs, in_contact=np.ones(nf, dtype=bool)))
+    cases.append(dataclasses.replace(obs, q=obs.q[:-1]))
+    cases.append(dataclasses.replace(obs, t="0.1 s"))
+    verdicts = [_observation_ok(o, nq, nf) for o in cases]
+    assert verdicts == [_finite_observation(o, nq, nf) for o in cases]
+    assert verdicts[0] and not all(verdicts)
+
+
+@pytest.mark.parametrize("name", ["shadow", "allegro"])
+def test_compiled_inverse_kinematics_equals_the_float_one(request, name):
+    hand = request.getfixturevalue(name)
+    rng = np.random.default_rng(6)
+    ref = LocalManipulationController(hand, 0.005, compiled=False, q_rest=hand.random_q(rng))
+    nf = len(hand.finger_names)
+    for trial in range(40):
+        q = hand.random_q(rng)
+        ref.q_cmd = hand.random_q(rng)
+        cfg = hand.configuration(q)
+        rows = np.sort(rng.choice(nf, size=rng.integers(1, nf + 1), replace=False))
+        points = cfg.tip_positions()[rows] + rng.normal(scale=0.005, size=(rows.size, 3))
+        J = cfg.contact_jacobians(points, rows)
+        # steps from tiny to clipped (the joint step limit is 0.02 rad)
+        dp = rng.normal(scale=10.0 ** rng.uniform(-5, -1), size=(nf, 3))
+        q_before = ref.q_cmd.copy()
+        q_kept = q_before.copy()
+        p = ref.params
+        fast = kernels.inverse_kinematics(
+            rows,
+            dp,
+            J,
+            hand.finger_v_index,
+            q_before,
+            ref.q_rest,
+            hand.lower,
+            hand.upper,
+            p.ik_damping**2,
+            p.posture_gain * ref.dt,
+            p.max_joint_step,
+        )
+        ref._ik(rows, dp[rows], J)
+        np.testing.assert_allclose(fast, ref.q_cmd, rtol=0, atol=TOL, err_msg=f"trial {trial}")
+        np.testing.assert_array_equal(q_before, q_kept)  # the kernel leaves its input alone
+        assert not np.array_equal(fast, q_kept)
+
+
+def _twins(mounted):  # noqa: F811
+    plant, fast = geometric_loop(mounted)
+    ref = LocalManipulationController(
+        fast.hand, fast.dt, fast.params, q_rest=fast.q_rest, compiled=False
+    )
+    ref.reset(fast.q_cmd)
+    ref.estimator.n_last[:] = fast.estimator.n_last
+    ref.set_roles(passive=GRASP)
+    return plant, fast, ref
+
+
+def test_compiled_controller_equals_the_float_one_in_the_loop(mounted):  # noqa: F811
+    """The compiled step and step_python fed the same observations, through role changes, an
+    exploring finger, a handoff, a large target rotation (the clip of eq. 1's error), a bad
+    observation and a lost contact: the same commands and controller state to 1e-12."""
+    plant, fast, ref = _twins(mounted)
+    T0 = plant.observe().T_world_object.copy()
+    turned = T0.copy()
+    turned[:3, :3] = pin.exp3(np.array([0.0, 0.0, 0.4])) @ T0[:3, :3]  # beyond max_pose_error
+    rf = fast.hand.finger_index("rf")
+    checked = 0
+    for k in range(360):
+        obs = plant.observe()
+        for ctrl in (fast, ref):
+            if k == 60:
+                ctrl.set_target(turned)
+            if k == 120:
+                ctrl.set_target(T0)
+                ctrl.set_roles(passive=("th", "ff", "mf"), active="rf")
+                ctrl.set_tangent_velocity("rf", np.array([0.002, -0.001, 0.0005]))
+            if 120 <= k < 200:
+                ctrl.set_handoff("rf", min(1.0, (k - 120) / 60))
+            if k == 200:
+                ctrl.set_handoff(None)
+            if k == 260:  # rf let go: it becomes free, then seeks again
+                ctrl.set_roles(passive=("th", "ff", "mf"))
+            if k == 300:
+                ctrl.set_roles(passive=GRASP)
+        if k == 90:
+            obs = dataclasses.replace(obs, f_normal=obs.f_normal * np.nan)
+        if 230 <= k < 280:  # rf's sensor silent beyond the dropout grace: the contact is lost
+            c = obs.in_contact.copy()
+            c[rf] = False
+            obs = dataclasses.replace(obs, in_contact=c)
+        a, b = fast.step(obs), ref.step(obs)
+        np.testing.assert_allclose(a.q_target, b.q_target, rtol=0, atol=TOL, err_msg=f"k={k}")
+        for name in ("f_desired", "f_normal_setpoint", "force_error_prev"):
+            np.testing.assert_allclose(
+                getattr(fast, name), getattr(ref, name), rtol=0, atol=TOL, err_msg=name
+            )
+        assert fast.last_record == ref.last_record
+        checked += 1
+        plant.apply(a)
+        plant.step()
+    assert fast.stats == ref.stats
+    assert fast.stats["rejected_observations"] == 1 and fast.stats["lost_contacts"] >= 1
+    assert checked == 360
