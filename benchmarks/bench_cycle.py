@@ -25,11 +25,23 @@ Rows (median / p95 per call, in microseconds):
 - ``shadow/closed-loop/cycle``: one whole closed-loop cycle (wall time per control period);
   ``.../plant`` (observe + truth + apply + step), ``.../controller`` (``step`` in place),
   ``.../schedule+logging`` (the rest).
+- ``shadow/cycle/4-contacts/float-reference``: the same replay on the float implementation the
+  compiled kernels replaced (``LocalManipulationController(compiled=False)``), interleaved with
+  the compiled replays (its commands are checked equal too);
+- ``kernels/first-step/cold-cache``: the first ``controller.step`` of a fresh process whose numba
+  cache is empty (the kernels compile), in a subprocess with its own ``NUMBA_CACHE_DIR``;
+  ``kernels/first-step/warm-cache``: the same in a later process (the kernels load from the
+  cache), both after a first step of the float reference (Pinocchio's, the planner's and
+  Python's first-time costs are paid there); ``kernels/import``: importing the controller
+  (numba included) in that process. Each n = 1 (one process); ``kernels/steady-step``: the
+  steps after it on the same synthetic observation (median of 200).
 Ratios: ``closed-loop realtime factor`` (median over episodes), ``plant share of closed loop``,
-``controller share of closed loop``, ``plant-only realtime factor``, ``cycle 4-contacts / target``.
-Targets: median cycle <= 150 us (the real hand's loop is 1 kHz), closed loop >= 10x real time.
+``controller share of closed loop``, ``plant-only realtime factor``, ``cycle 4-contacts / target``,
+``float reference / compiled (4-contacts)``.
+Targets: median cycle <= 60 us, closed loop >= 15x real time (issue 12).
 
-Run: ``handctl bench cycle [--json FILE] [--episodes N] [--replays N] [--seed S]``.
+Run: ``handctl bench cycle [--json FILE] [--episodes N] [--replays N] [--seed S]
+[--no-compile-probe]``.
 """
 
 from __future__ import annotations
@@ -37,6 +49,11 @@ from __future__ import annotations
 import argparse
 import copy
 import gc
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -47,8 +64,8 @@ from handctl.control import PHASES
 from handctl.episode import Episode
 from handctl.scenarios import Fig5Params, Fig5Schedule
 
-TARGET_CYCLE_US = 150.0
-TARGET_REALTIME_FACTOR = 10.0
+TARGET_CYCLE_US = 60.0
+TARGET_REALTIME_FACTOR = 15.0
 FIG5_PHASES = Fig5Schedule.PHASES
 
 
@@ -125,10 +142,12 @@ def _closed_loop(seed: int, params: Fig5Params) -> dict:
     }
 
 
-def _replay(run: dict, params: Fig5Params) -> dict:
-    """Feed the recorded observations to a copy of the pristine controller, timing each step."""
+def _replay(run: dict, params: Fig5Params, compiled: bool = True) -> dict:
+    """Feed the recorded observations to a copy of the pristine controller, timing each step
+    (``compiled=False``: the copy runs the float reference, ``step_python``)."""
     hand = run["hand"]
     ctrl = copy.deepcopy(run["pristine"], memo={id(hand): hand})
+    ctrl.compiled = ctrl.estimator.compiled = compiled
     ctrl.profile = True
     schedule = Fig5Schedule(_NoPlant(), hand, params)
     clock = time.perf_counter_ns
@@ -152,19 +171,112 @@ def _replay(run: dict, params: Fig5Params) -> dict:
     }
 
 
+def _first_step_probe(import_s: float) -> None:
+    """In a fresh process: time the first and later steps of a controller on a synthetic
+    observation (four contacts on the pads, three passive, one active); print JSON.
+
+    The float reference's controller steps first, so that what is first-time for Pinocchio,
+    the planner and Python is paid there; the compiled controller's first step then adds the
+    kernels' compilation (or their load from numba's cache) and nothing else.
+    """
+    from handctl.control import LocalManipulationController
+    from handctl.hand import shadow_hand
+    from handctl.plant import Observation
+
+    hand = shadow_hand()
+    cfg = hand.configuration(hand.neutral())
+    H = cfg.tip_transforms()
+    n = -H[:, :3, 2]  # a direction per pad
+    in_contact = np.array([f != "lf" for f in hand.finger_names])
+    p = np.where(in_contact[:, None], H[:, :3, 3] + hand.tip_radii[:, None] * -n, np.nan)
+    T = np.eye(4)
+    T[:3, 3] = p[in_contact].mean(axis=0)
+
+    def observation(t):
+        return Observation(
+            t=t,
+            q=hand.neutral(),
+            dq=np.zeros(hand.nv),
+            fingers=tuple(hand.finger_names),
+            in_contact=in_contact,
+            p_world_contact=p,
+            n_world_contact=np.where(in_contact[:, None], n, np.nan),
+            f_normal=np.where(in_contact, 1.0, 0.0),
+            T_world_object=T,
+        )
+
+    def controller(compiled):
+        ctrl = LocalManipulationController(hand, 0.005, compiled=compiled)
+        ctrl.reset(hand.neutral())
+        ctrl.set_roles(passive=("th", "ff", "mf"), active="rf")
+        return ctrl
+
+    clock = time.perf_counter
+    controller(False).step(observation(0.0))
+    ctrl = controller(True)
+    t0 = clock()
+    ctrl.set_target(T)
+    ctrl.step(observation(0.0))
+    first = clock() - t0
+    steady = []
+    for k in range(1, 201):
+        t1 = clock()
+        ctrl.step(observation(k * 0.005))
+        steady.append(clock() - t1)
+    print(json.dumps({"import_s": import_s, "first_step_s": first, "steady_step_s": steady}))
+
+
+def _probe_in_subprocess(cache_dir: str) -> dict:
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    code = (
+        "import time; t0 = time.perf_counter(); import handctl.control; "
+        "t = time.perf_counter() - t0; "
+        f"from {__name__} import _first_step_probe; _first_step_probe(t)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _compile_rows() -> list[Timing]:
+    """The kernels' compile time: the first step with an empty numba cache, then with it warm."""
+    with tempfile.TemporaryDirectory(prefix="handctl-numba-") as cache_dir:
+        cold = _probe_in_subprocess(cache_dir)
+        warm = _probe_in_subprocess(cache_dir)
+
+    def one(name, seconds):
+        return Timing(name, seconds * 1e6, seconds * 1e6, 1)
+
+    return [
+        one("kernels/first-step/cold-cache", cold["first_step_s"]),
+        one("kernels/first-step/warm-cache", warm["first_step_s"]),
+        one("kernels/import", warm["import_s"]),
+        _timing("kernels/steady-step", np.asarray(warm["steady_step_s"]) * 1e9),
+    ]
+
+
 def run(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="handctl bench cycle", description=__doc__)
     parser.add_argument("--json", metavar="FILE")
     parser.add_argument("--episodes", type=int, default=3, help="closed-loop episodes")
     parser.add_argument("--replays", type=int, default=5, help="replays of the first episode")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--no-compile-probe",
+        action="store_true",
+        help="skip the two subprocesses that time the kernels' compilation and cache load",
+    )
     args = parser.parse_args(argv)
     params = Fig5Params()
 
     runs = [_closed_loop(args.seed, params) for _ in range(max(1, args.episodes))]
     first = runs[0]
-    replays = [_replay(first, params) for _ in range(max(1, args.replays))]
-    if not all(r["identical"] for r in replays):
+    replays, references = [], []
+    for _ in range(max(1, args.replays)):  # interleaved: compiled, float reference, ...
+        replays.append(_replay(first, params))
+        references.append(_replay(first, params, compiled=False))
+    if not all(r["identical"] for r in replays + references):
         print("warning: a replay's commands differ from the closed loop's (state not reproduced)")
 
     def cat(key, mask_of=None):
@@ -181,6 +293,9 @@ def run(argv: list[str] | None = None) -> dict:
         if samples.size:
             results.append(_timing(f"shadow/cycle/fig5/{name}", samples))
     results.append(_timing("shadow/cycle/all", cat("step_ns")))
+    reference = np.concatenate([r["step_ns"][four(r)] for r in references])
+    reference_row = _timing("shadow/cycle/4-contacts/float-reference", reference)
+    results.append(reference_row)
 
     cycle = np.concatenate([r["cycle_ns"] for r in runs])
     plant = np.concatenate([r["plant_cycle_ns"] for r in runs])
@@ -204,6 +319,7 @@ def run(argv: list[str] | None = None) -> dict:
         "plant share of closed loop": float(np.median(plant_s / wall)),
         "controller share of closed loop": float(np.median(ctrl_s / wall)),
         "cycle 4-contacts / target": median_cycle / TARGET_CYCLE_US,
+        "float reference / compiled (4-contacts)": reference_row.median_us / median_cycle,
     }
     closed_loop = {
         "control_dt_s": float(first["pristine"].dt),
@@ -214,8 +330,10 @@ def run(argv: list[str] | None = None) -> dict:
         "plant_time_s": plant_s.tolist(),
         "controller_time_s": ctrl_s.tolist(),
         "dropped": [r["dropped"] for r in runs],
-        "replay_identical": all(r["identical"] for r in replays),
+        "replay_identical": all(r["identical"] for r in replays + references),
     }
+    if not args.no_compile_probe:
+        results += _compile_rows()
     data = report(
         "cycle",
         results,

@@ -13,8 +13,7 @@ written here, which is the order of the implementations they replace (those stay
 the same bits. Where those took a numpy matrix product (OpenBLAS), the sums here are written in
 the order OpenBLAS's small kernels take them, with the fused multiply-adds they use
 (:func:`_fma`); where they took ``np.einsum``, in its order (two accumulators, even and odd
-terms); numpy's 3x3 inverse (LAPACK ``gesv`` on the identity) is ``np.linalg.solve`` here, the
-same LAPACK routine. Those orders were measured on this stack (x86-64 with FMA, scipy-openblas
+terms); numpy's 3x3 inverse is LAPACK ``gesv`` on the identity here too (:func:`_inverse3`). Those orders were measured on this stack (x86-64 with FMA, scipy-openblas
 0.3.x): on another BLAS the reference itself rounds differently, and the two agree to round-off
 (the tests' tolerance is 1e-12).
 
@@ -33,6 +32,15 @@ import numpy as np
 from numba import njit
 from numba.core import types
 from numba.extending import intrinsic
+from numba.np import linalg as _nb_linalg
+
+# LAPACK's dgesv through numba's own binding (scipy's LAPACK, the same routine numpy's inverse
+# calls), without the checks of np.linalg.solve: a singular or non-finite matrix gives NaN as in
+# numpy's inverse instead of raising, and the kernel compiles in a fraction of the time.
+_nb_linalg.ensure_lapack()
+_xgesv = _nb_linalg._LAPACK().numba_xgesv(types.float64)
+_F_INT = _nb_linalg.F_INT_nptype
+_KIND_DOUBLE = ord("d")
 
 # cache: compile once per machine (numba stores the code next to this file, or in the user's
 # cache directory when site-packages is read-only); error_model "numpy": a division by zero
@@ -547,6 +555,25 @@ def control_law(
 
 
 @njit(**_JIT)
+def _inverse3(G):
+    """The inverse of a 3x3 matrix as numpy's ``inv`` computes it: LAPACK ``gesv`` on the
+    identity (column-major copies in and out); NaN if the matrix is singular."""
+    a = np.empty(9)
+    b = np.zeros(9)
+    for r in range(3):
+        for c in range(3):
+            a[c * 3 + r] = G[r, c]
+    b[0] = b[4] = b[8] = 1.0
+    ipiv = np.empty(3, dtype=_F_INT)
+    info = _xgesv(_KIND_DOUBLE, 3, 3, a.ctypes, 3, ipiv.ctypes, b.ctypes, 3)
+    out = np.empty((3, 3))
+    for r in range(3):
+        for c in range(3):
+            out[r, c] = b[c * 3 + r] if info == 0 else np.nan
+    return out
+
+
+@njit(**_JIT)
 def _gemv(X, v, n):
     """Row ``X[:n]`` times ``v[:n]`` as OpenBLAS's gemv (row-major, no transpose) sums it: for 3
     terms :func:`_gemv3`; from 4 on, four products added pairwise ``(p0 + p2) + (p1 + p3)``,
@@ -581,7 +608,6 @@ def inverse_kinematics(
     nv = q_cmd.shape[0]
     w = J_held.shape[2]
     q_new = q_cmd.copy()
-    eye3 = np.eye(3)
     G = np.empty((3, 3))
     pinv = np.empty((w, 3))
     N = np.empty((w, w))
@@ -596,7 +622,7 @@ def inverse_kinematics(
                 for j in range(1, w):
                     s = _fma(J[a, j], J[b, j], s)
                 G[a, b] = s + (damping_sq if a == b else 0.0)
-        Ginv = np.linalg.solve(G, eye3)  # LAPACK gesv, as numpy's inverse
+        Ginv = _inverse3(G)
         for j in range(w):
             for b in range(3):
                 pinv[j, b] = _dot3(J[0, j], J[1, j], J[2, j], Ginv[0, b], Ginv[1, b], Ginv[2, b])
