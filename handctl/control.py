@@ -301,9 +301,21 @@ class LocalManipulationController:
         self._v_index = hand.finger_v_index
         self._nv = hand.nv
         self._eye_w = np.eye(hand.finger_v_index.shape[1])
-        # the kernels' constants, once (np.cos as the float implementation takes it)
-        self._cos_max_rotation = float(np.cos(self.params.max_pose_error[1]))
+        # the kernels' buffers (the controller's own: nobody else holds them) and constants
+        self._work = {
+            "held_rows": np.zeros(nf, dtype=np.int64),
+            "points": np.zeros((nf, 3)),
+            "passive": np.zeros(nf, dtype=np.int64),
+            "engaged": np.zeros(nf, dtype=bool),
+            "engaged_prev": np.zeros(nf, dtype=bool),
+            "f_planned": np.zeros(nf),
+            "directions": np.zeros((nf, 3)),
+            "dp": np.zeros((nf, 3)),
+            "M": np.eye(4),
+        }
         self._lower, self._upper = hand.lower, hand.upper
+        self._gains_of = None
+        self._control_gains()
         self.profile = False
         self.timing_ns: dict[str, list[int]] = {name: [] for name in PHASES}
 
@@ -384,7 +396,6 @@ class LocalManipulationController:
 
         # -- contact and pose estimates; who holds, who is planned ---------------------------
         est = self.estimator
-        was_valid = est.valid
         est.fold(
             H[:, :3, :3],
             centres,
@@ -393,11 +404,25 @@ class LocalManipulationController:
             obs.n_world_contact,
             obs.f_normal,
         )
-        roles = self.roles
-        held_rows, points, engaged, passive, f_desired, directions, n_engaged, lost = (
-            kernels.contact_sets(
-                roles, was_valid, est.valid, est.p_world, est.n_world, centres, self.active_force
-            )
+        w = self._work
+        engaged, engaged_prev = w["engaged"], w["engaged_prev"]
+        w["engaged"], w["engaged_prev"] = engaged_prev, engaged  # this cycle's, last cycle's
+        engaged, engaged_prev = engaged_prev, engaged
+        f_planned, directions = w["f_planned"], w["directions"]
+        k, m, n_engaged, lost = kernels.contact_sets(
+            self.roles,
+            est.was_valid,
+            est.valid,
+            est.p_world,
+            est.n_world,
+            centres,
+            self.active_force,
+            w["held_rows"],
+            w["points"],
+            w["passive"],
+            engaged,
+            f_planned,
+            directions,
         )
         self.stats["lost_contacts"] += lost
         self._T_obj_prev = None if self.pose_filter.T is None else self.pose_filter.T.copy()
@@ -405,38 +430,39 @@ class LocalManipulationController:
         if self.T_target is None:
             self.T_target = T_obj.copy()
         # contact Jacobians of every finger that holds or seeks: at the contact, else the pad
-        J_held = cfg.contact_jacobians(points, held_rows)  # (k, 3, w)
+        held_rows = w["held_rows"][:k]
+        J_held = cfg.contact_jacobians(w["points"][:k], held_rows)  # (k, 3, w)
         t2 = clock()
 
         # -- force plan over the passive contacts (the active finger gets zero) --------------
         status = "none"
-        if len(passive) >= 2:
+        if m >= 2:
+            passive = w["passive"][:m]
             plan = self.planner.plan(kernels.rows_of(est.p_world, passive), self.f_ext, check=False)
             status = plan.status
             self.stats["plan_status"][status] = self.stats["plan_status"].get(status, 0) + 1
-            f_desired[passive] = plan.magnitudes
+            f_planned[passive] = plan.magnitudes
             if p.force_direction == "centroid":
                 directions[passive] = plan.directions
             if self.handoff is not None and engaged[self.handoff[0]]:
-                self._blend_handoff(passive, est, f_desired, directions)
+                self._blend_handoff(passive, est, f_planned, directions)
         t3 = clock()
 
         # -- control law: force set-points' slew limit, force PI, position law (eq. 1) -------
-        T_target = self.T_target
-        if n_engaged:
-            A, F, use_ff = self._contact_motion(T_obj)
-        else:
-            A, F, use_ff = _EYE4, _EYE4, False  # not read: no finger is engaged
-        dp, self.f_desired, self.f_normal_setpoint, self.force_error_prev = kernels.control_law(
-            roles,
+        nf = self.nf
+        f_desired, setpoint, err = np.empty(nf), np.empty(nf), np.empty(nf)
+        dp = w["dp"]
+        T_target, T_prev, T_obj_prev = self.T_target, self.T_target_prev, self._T_obj_prev
+        args = [
+            self.roles,
             est.valid,
             engaged,
-            self._engaged_prev,
+            engaged_prev,
             held_rows,
             J_held,
             directions,
             est.n_world,
-            f_desired,
+            f_planned,
             self.f_desired,
             est.force,
             self.force_error_prev,
@@ -444,25 +470,34 @@ class LocalManipulationController:
             est.p_world,
             self.tangent_velocity,
             est.n_last,
-            A,
-            F,
-            use_ff,
-            p.max_force_rate * self.dt,
-            p.contact_compliance,
-            p.servo_stiffness,
-            p.kp_force,
-            p.ki_force * self.dt,
-            self.dt,
-            p.approach_speed * self.dt,
-            p.max_contact_step,
-        )
-        self._engaged_prev = engaged
+            T_target,
+            T_obj,
+            _EYE4 if T_prev is None else T_prev,
+            _EYE4 if T_obj_prev is None else T_obj_prev,
+            T_prev is not None,
+            T_obj_prev is not None,
+            w["M"],
+            False,
+            self._control_gains(),
+            f_desired,
+            setpoint,
+            err,
+            dp,
+        ]
+        if kernels.control_law(*args):  # rare: a large rotation error, clip its angle
+            M = w["M"]
+            rotation = pin.log3(M[:3, :3])
+            M[:3, :3] = pin.exp3(rotation * (p.max_pose_error[1] / np.linalg.norm(rotation)))
+            args[23] = True
+            kernels.control_law(*args)
+        self.f_desired, self.f_normal_setpoint, self.force_error_prev = f_desired, setpoint, err
         self.T_target_prev = T_target.copy()
         t4 = clock()
 
         # -- inverse kinematics --------------------------------------------------------------
-        if len(held_rows):
-            self.q_cmd = kernels.inverse_kinematics(
+        if k:
+            q_new = np.empty(self.hand.nq)
+            kernels.inverse_kinematics(
                 held_rows,
                 dp,
                 J_held,
@@ -471,10 +506,10 @@ class LocalManipulationController:
                 self.q_rest,
                 self._lower,
                 self._upper,
-                p.ik_damping**2,
-                p.posture_gain * self.dt,
-                p.max_joint_step,
+                self._ik_gains,
+                q_new,
             )
+            self.q_cmd = q_new
         t5 = clock()
         self.last_record = CycleRecord(obs.t, status)
         if self.profile:
@@ -484,29 +519,32 @@ class LocalManipulationController:
                 self.timing_ns[name].append(dt_ns)
         return Command(self.q_cmd.copy())
 
-    def _contact_motion(self, T_obj: np.ndarray):
-        """``(A, F, use_ff)`` of :func:`handctl.kernels.contact_motion` for this cycle: eq. (1)'s
-        pose error clipped to ``max_pose_error``, the damping and the feedforward."""
+    def _control_gains(self) -> np.ndarray:
+        """The constants of :func:`handctl.kernels.control_law` (rebuilt if ``params`` is
+        replaced), and of the IK in ``_ik_gains``."""
         p = self.params
-        M, cos_angle = kernels.pose_error(self.T_target, T_obj)
-        max_t, max_r = p.max_pose_error
-        if cos_angle < self._cos_max_rotation:  # rare: a large rotation error, clip its angle
-            w = pin.log3(M[:3, :3])
-            M[:3, :3] = pin.exp3(w * (max_r / np.linalg.norm(w)))
-        prev_target, prev_obj = self.T_target_prev, self._T_obj_prev
-        return kernels.contact_motion(
-            M,
-            T_obj,
-            self.T_target,
-            _EYE4 if prev_target is None else prev_target,
-            _EYE4 if prev_obj is None else prev_obj,
-            prev_target is not None,
-            prev_obj is not None,
-            p.kp_position * self.dt,
-            p.kd_position,
-            max_t,
-            p.feedforward,
-        )
+        if self._gains_of is not p:
+            dt = self.dt
+            values = {
+                "step_f": p.max_force_rate * dt,
+                "contact_compliance": p.contact_compliance,
+                "servo_stiffness": p.servo_stiffness,
+                "kp_force": p.kp_force,
+                "ki_dt": p.ki_force * dt,
+                "dt": dt,
+                "approach_step": p.approach_speed * dt,
+                "max_step": p.max_contact_step,
+                "kp_dt": p.kp_position * dt,
+                "kd": p.kd_position,
+                "max_translation": p.max_pose_error[0],
+                # np.cos, as the float implementation takes it
+                "cos_max_rotation": float(np.cos(p.max_pose_error[1])),
+                "feedforward": 1.0 if p.feedforward else 0.0,
+            }
+            self._gains = np.array([values[name] for name in kernels.CONTROL_GAINS])
+            self._ik_gains = np.array([p.ik_damping**2, p.posture_gain * dt, p.max_joint_step])
+            self._gains_of = p
+        return self._gains
 
     def step_python(self, obs: Observation) -> Command:
         """:meth:`step` in numpy and plain Python floats: the implementation the compiled kernels

@@ -65,7 +65,10 @@ class ContactEstimator:
 
     State per finger: ``valid`` (a contact is believed to exist), ``u_tip`` (unit direction from
     the pad centre to the contact, in the tip frame), ``force`` (filtered normal force [N]) and
-    ``missing`` (how long the sensor has not reported it [s]).
+    ``missing`` (how long the sensor has not reported it [s]); the estimates ``p_world``,
+    ``n_world`` (NaN where no contact), ``n_last`` (the last believed normal) and ``was_valid``
+    (``valid`` before the last update). Each update makes new arrays (callers may keep the last
+    ones).
     """
 
     def __init__(
@@ -81,6 +84,7 @@ class ContactEstimator:
         self.dt = float(dt)
         nf = len(self.radii)
         self.valid = np.zeros(nf, dtype=bool)
+        self.was_valid = np.zeros(nf, dtype=bool)  # ``valid`` before the last update
         self.u_tip = np.zeros((nf, 3))
         self.force = np.zeros(nf)
         self.missing = np.zeros(nf)
@@ -94,6 +98,10 @@ class ContactEstimator:
         self._radii_list = self.radii.tolist()
         self._a_contact = _gain(self.dt, self.params.contact_tau)
         self._a_force = _gain(self.dt, self.params.force_tau)
+        self._nf = nf
+        self._gains = np.array(
+            [self._w_normal, self._a_contact, self._a_force, self.dt, self.params.dropout_grace]
+        )
         self.lost_events = 0
 
     def reset(self) -> None:
@@ -134,16 +142,11 @@ class ContactEstimator:
         """:meth:`update` on arrays already of the right dtypes (the controller's hot path):
         float64 (nf, 3, 3), (nf, 3), bool (nf,), (nf, 3), (nf, 3), (nf,). New state arrays every
         cycle (callers may hold the previous ones, e.g. the last valid mask)."""
-        (
-            self.valid,
-            self.u_tip,
-            self.force,
-            self.missing,
-            self.p_world,
-            self.n_world,
-            self.n_last,
-            lost,
-        ) = kernels.update_contacts(
+        nf = self._nf
+        empty = np.empty
+        valid, u_tip, force, missing = empty(nf, bool), empty((nf, 3)), empty(nf), empty(nf)
+        p_world, n_world, n_last = empty((nf, 3)), empty((nf, 3)), empty((nf, 3))
+        self.lost_events += kernels.update_contacts(
             rotations,
             centres,
             in_contact,
@@ -157,13 +160,18 @@ class ContactEstimator:
             self.n_last,
             self._w_position,
             self.radii,
-            self._w_normal,
-            self._a_contact,
-            self._a_force,
-            self.dt,
-            self.params.dropout_grace,
+            self._gains,
+            valid,
+            u_tip,
+            force,
+            missing,
+            p_world,
+            n_world,
+            n_last,
         )
-        self.lost_events += lost
+        self.was_valid = self.valid
+        self.valid, self.u_tip, self.force, self.missing = valid, u_tip, force, missing
+        self.p_world, self.n_world, self.n_last = p_world, n_world, n_last
 
     def update_python(
         self,
@@ -183,6 +191,7 @@ class ContactEstimator:
         #   d = R^T (p - c), u = -w_n R^T n + w_p d / |d|, u /= |u| (no direction: no reading),
         #   u_tip <- u (fresh) or normalise(u_tip + a (u - u_tip)), force <- low-pass (fresh: f),
         #   p_world = c + r R u_tip, n_world = -R u_tip.
+        self.was_valid = self.valid
         rot = np.asarray(rotations, dtype=float).tolist()
         cen = np.asarray(centres, dtype=float).tolist()
         c_in = np.asarray(in_contact, dtype=bool).tolist()

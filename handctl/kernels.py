@@ -178,28 +178,26 @@ def update_contacts(
     n_last_old,
     w_position,
     radii,
-    w_normal,
-    a_contact,
-    a_force,
-    dt,
-    grace,
+    gains,
+    valid,
+    u_tip,
+    force,
+    missing,
+    p_world,
+    n_world,
+    n_last,
 ):
     """One reading folded into the contact estimates (see :class:`ContactEstimator.update`).
 
     rotations (nf, 3, 3) ``R_world_tip``, centres (nf, 3) [m]; the tactile readings; the state
-    (valid, u_tip, force, missing, n_last) of the last cycle; per-finger weight of the position
-    reading and pad radius (nf,); the normal's weight; the filter gains; dt and the dropout
-    grace [s]. Returns the new state ``(valid, u_tip, force, missing, p_world, n_world, n_last,
-    lost)`` with ``lost`` the number of contacts declared lost now.
+    of the last cycle (valid, u_tip, force, missing, n_last); per-finger weight of the position
+    reading and pad radius (nf,); ``gains`` = (normal's weight, contact and force filter gains,
+    dt [s], dropout grace [s]). Writes the new state into ``valid`` (nf,) bool, ``u_tip``
+    (nf, 3), ``force``, ``missing`` (nf,), ``p_world``, ``n_world``, ``n_last`` (nf, 3) (arrays
+    other than the old state's); returns the number of contacts declared lost now.
     """
+    w_normal, a_contact, a_force, dt, grace = gains[0], gains[1], gains[2], gains[3], gains[4]
     nf = rotations.shape[0]
-    valid = np.empty(nf, dtype=np.bool_)
-    u_tip = np.empty((nf, 3))
-    force = np.empty(nf)
-    missing = np.empty(nf)
-    p_world = np.empty((nf, 3))
-    n_world = np.empty((nf, 3))
-    n_last = np.empty((nf, 3))
     w_n_neg = -w_normal
     lost = 0
     for i in range(nf):
@@ -270,47 +268,49 @@ def update_contacts(
                 n_last_old[i, 1],
                 n_last_old[i, 2],
             )
-    return valid, u_tip, force, missing, p_world, n_world, n_last, lost
+    return lost
 
 
 # -- the controller's bookkeeping between estimation and force plan ---------------------------
 
 
 @njit(**_JIT)
-def contact_sets(roles, was_valid, valid, p_world, n_world, centres, active_force):
+def contact_sets(
+    roles,
+    was_valid,
+    valid,
+    p_world,
+    n_world,
+    centres,
+    active_force,
+    held_rows,
+    points,
+    passive,
+    engaged,
+    f_desired,
+    directions,
+):
     """Which fingers hold, are engaged, are planned; where their Jacobians are taken.
 
     roles (nf,) (0 free, 1 passive, 2 active); the contact validity before and after this
     cycle's estimate; contact points, normals and pad centres (nf, 3); the active finger's force
-    [N]. Returns ``(held_rows, points, engaged, passive, f_desired, directions, n_engaged,
-    lost)``: the fingers that hold or seek (k,) and their Jacobian points (k, 3) (the contact if
-    valid, else the pad centre); the engaged mask (nf,); the passive engaged fingers (m,) in
-    order; the force set-points before the plan (nf,) (the active finger's force where it is
-    engaged, else 0) and the force directions before the plan (nf, 3) (into the object, NaN
-    where no contact); how many fingers are engaged; the held contacts lost this cycle.
+    [N]. Writes, in the leading rows of the buffers of nf rows: ``held_rows`` (the k fingers
+    that hold or seek) and ``points`` (their Jacobian points: the contact if valid, else the pad
+    centre), ``passive`` (the m passive engaged fingers, in order); and the whole of
+    ``engaged`` (nf,) bool, ``f_desired`` (nf,) (the force set-points before the plan: the
+    active finger's force where it is engaged, else 0) and ``directions`` (nf, 3) (into the
+    object, NaN where no contact). Returns ``(k, m, engaged count, held contacts lost now)``.
     """
     nf = roles.shape[0]
     k = 0
     m = 0
-    for i in range(nf):
-        if roles[i] != 0:
-            k += 1
-            if valid[i] and roles[i] == 1:
-                m += 1
-    held_rows = np.empty(k, dtype=np.int64)
-    points = np.empty((k, 3))
-    passive = np.empty(m, dtype=np.int64)
-    engaged = np.zeros(nf, dtype=np.bool_)
-    f_desired = np.zeros(nf)
-    directions = np.empty((nf, 3))
+    n_engaged = 0
+    lost = 0
     for i in range(nf):
         for j in range(3):
             directions[i, j] = -n_world[i, j]
-    n_engaged = 0
-    lost = 0
-    k = 0
-    m = 0
-    for i in range(nf):
+        engaged[i] = False
+        f_desired[i] = 0.0
         if roles[i] == 0:
             continue
         held_rows[k] = i
@@ -327,7 +327,7 @@ def contact_sets(roles, was_valid, valid, p_world, n_world, centres, active_forc
                 m += 1
             elif roles[i] == 2:
                 f_desired[i] = active_force
-    return held_rows, points, engaged, passive, f_desired, directions, n_engaged, lost
+    return k, m, n_engaged, lost
 
 
 @njit(**_JIT)
@@ -371,28 +371,26 @@ def _matmul4(X, Y):
 
 
 @njit(**_JIT)
-def pose_error(T_target, T_object):
-    """``O' O^-1`` (4, 4): the rigid motion from the object's pose to the target's, and the
-    cosine of its rotation angle."""
-    M = _matmul4(T_target, _rigid_inverse(T_object))
-    return M, (M[0, 0] + M[1, 1] + M[2, 2] - 1.0) * 0.5
+def pose_error(T_target, T_object, M):
+    """``M = O' O^-1`` (4, 4): the rigid motion from the object's pose to the target's; returns
+    the cosine of its rotation angle."""
+    M[:, :] = _matmul4(T_target, _rigid_inverse(T_object))
+    return (M[0, 0] + M[1, 1] + M[2, 2] - 1.0) * 0.5
 
 
 @njit(**_JIT)
-def contact_motion(
+def _contact_motion(
     M, T_object, T_target, T_target_prev, T_object_prev, has_target_prev, has_object_prev,
-    kp_dt, kd, max_translation, feedforward,
+    kp_dt, kd, max_translation,
 ):
-    """The affine map of the contact points of eq. (1) and the target's feedforward.
+    """The affine map of the contact points of eq. (1) and the target's motion.
 
     M: ``O' O^-1`` (4, 4) with its rotation already clipped (see :func:`pose_error`); its
-    translation is clipped here so that the object's centre moves at most ``max_translation``
-    [m]. Returns ``(A, F, use_ff)``: ``A = kp dt (M - I) - kd (V - F)`` with ``V`` the object's
-    measured motion and ``F`` the target's motion over the last cycle (the damping term only
-    when both are known and ``kd > 0``), ``F`` (identity if unknown) and whether the
-    feedforward ``(F - I) p`` applies.
+    translation is clipped here (in place) so that the object's centre moves at most
+    ``max_translation`` [m]. Returns ``(A, F)``: ``A = kp dt (M - I) - kd (V - F)`` with ``V``
+    the object's measured motion and ``F`` the target's motion over the last cycle (the damping
+    term only when both are known and ``kd > 0``), and ``F`` (identity if unknown).
     """
-    M = M.copy()
     cx, cy, cz = T_object[0, 3], T_object[1, 3], T_object[2, 3]
     s0 = _gemv3(M[0, 0], M[0, 1], M[0, 2], cx, cy, cz) + M[0, 3] - cx
     s1 = _gemv3(M[1, 0], M[1, 1], M[1, 2], cx, cy, cz) + M[1, 3] - cy
@@ -415,7 +413,25 @@ def contact_motion(
             for i in range(4):
                 for j in range(4):
                     A[i, j] -= kd * (V[i, j] - F[i, j])
-    return A, F, has_target_prev and feedforward
+    return A, F
+
+
+#: indices of :func:`control_law`'s ``gains`` (built once from ``ControlParams`` and dt)
+CONTROL_GAINS = (
+    "step_f",  # largest change of a force set-point per cycle [N]
+    "contact_compliance",  # [m/N]
+    "servo_stiffness",  # [N m/rad]
+    "kp_force",  # [-]
+    "ki_dt",  # ki_force * dt [-]
+    "dt",  # [s]
+    "approach_step",  # approach_speed * dt [m]
+    "max_step",  # max_contact_step [m]
+    "kp_dt",  # kp_position * dt [-]
+    "kd",  # kd_position [-]
+    "max_translation",  # max_pose_error[0] [m]
+    "cos_max_rotation",  # cos(max_pose_error[1]) [-]
+    "feedforward",  # 1.0 or 0.0
+)
 
 
 # -- the control law --------------------------------------------------------------------------
@@ -439,46 +455,67 @@ def control_law(
     p_world,
     tangent_velocity,
     n_last,
-    A,
-    F,
-    use_ff,
-    step_f,
-    contact_compliance,
-    servo_stiffness,
-    kp_force,
-    ki_dt,
-    dt,
-    approach_step,
-    max_step,
+    T_target,
+    T_object,
+    T_target_prev,
+    T_object_prev,
+    has_target_prev,
+    has_object_prev,
+    M,
+    given_M,
+    gains,
+    f_desired,
+    setpoint,
+    err,
+    dp,
 ):
-    """Force set-points' slew limit, force PI, position law and the step clip, per finger.
+    """Force set-points' slew limit, force PI, position law (eq. 1) and the step clip.
 
     The roles (nf,) (0 free, 1 passive, 2 active: explores), the contacts' validity, the
     engaged masks of this and the last cycle (a holding finger without contact seeks it); the
     held fingers (k,) and their contact Jacobians (k, 3, w); the force directions and the
-    contact normals (object to finger) (nf, 3); the planned and the last force set-points (nf,) [N];
-    the filtered normal forces [N]; the last force errors and normal set-points (nf,); contact
-    points (nf, 3) [m], the active finger's tangent velocity (nf, 3) [m/s], the last normals
-    (nf, 3); ``A`` and ``F`` (4, 4) from :func:`contact_motion`; the gains and limits.
-    Returns ``(dp, f_desired, setpoint, err)``: the effective contact displacements (nf, 3) [m],
-    the force set-points after the slew limit [N], the normal set-points and the force errors
-    (the last ones and zeros if no finger is engaged).
+    contact normals (object to finger) (nf, 3); the planned and the last force set-points (nf,)
+    [N]; the filtered normal forces [N]; the last force errors and normal set-points (nf,);
+    contact points (nf, 3) [m], the active finger's tangent velocity (nf, 3) [m/s], the last
+    normals (nf, 3); the target's and the object's poses (4, 4), now and a cycle ago (if
+    known); ``M`` (4, 4): eq. (1)'s pose error ``O' O^-1``, computed here unless ``given_M``;
+    the ``gains`` of :data:`CONTROL_GAINS`.
+
+    Returns 1 without writing anything if the pose error's rotation exceeds its limit: the
+    caller clips ``M``'s rotation (its angle, along its axis) and calls again with ``given_M``.
+    Otherwise writes the force set-points after the slew limit ``f_desired`` [N], the normal
+    set-points ``setpoint`` and the force errors ``err`` (nf,) (the last set-points and zero
+    errors if no finger is engaged) and the effective contact displacements ``dp`` (nf, 3)
+    [m]; returns 0.
     """
+    step_f, contact_compliance, servo_stiffness = gains[0], gains[1], gains[2]
+    kp_force, ki_dt, dt, approach_step, max_step = gains[3], gains[4], gains[5], gains[6], gains[7]
+    kp_dt, kd, max_translation, cos_max_rotation = gains[8], gains[9], gains[10], gains[11]
+    any_engaged = False
+    for i in range(engaged.shape[0]):
+        if engaged[i]:
+            any_engaged = True
+    if any_engaged:
+        if not given_M:
+            if pose_error(T_target, T_object, M) < cos_max_rotation:
+                return 1
+        A, F = _contact_motion(
+            M, T_object, T_target, T_target_prev, T_object_prev, has_target_prev,
+            has_object_prev, kp_dt, kd, max_translation,
+        )
+    else:
+        A = F = np.eye(4)  # not read: no finger is engaged
+    use_ff = has_target_prev and gains[12] != 0.0
     nf = engaged.shape[0]
     # slew-rate limit: force set-points change smoothly across role changes; a contact just
     # made starts from what it measures
-    f_desired = np.empty(nf)
     for i in range(nf):
         f_prev = force[i] if (engaged[i] and not engaged_prev[i]) else f_desired_prev[i]
         f_desired[i] = _np_min(_np_max(f_planned[i], f_prev - step_f), f_prev + step_f)
-    dp = np.zeros((nf, 3))
-    setpoint = setpoint_prev.copy()
-    err = np.zeros(nf)
+    dp[:, :] = 0.0
+    setpoint[:] = setpoint_prev
+    err[:] = 0.0
     u = np.zeros((nf, 3))  # the force direction of each engaged finger, else 0
-    any_engaged = False
-    for i in range(nf):
-        if engaged[i]:
-            any_engaged = True
     if any_engaged:
         # force PI (velocity form) along the planned direction; the error is taken on the
         # normal reading, which sees the planned force's normal component
@@ -548,7 +585,7 @@ def control_law(
         scale = max_step / step
         scale = 1.0 if scale > 1.0 else scale
         dp[i, 0], dp[i, 1], dp[i, 2] = x0 * scale, x1 * scale, x2 * scale
-    return dp, f_desired, setpoint, err
+    return 0
 
 
 # -- inverse kinematics -----------------------------------------------------------------------
@@ -592,22 +629,21 @@ def _gemv(X, v, n):
 
 
 @njit(**_JIT)
-def inverse_kinematics(
-    held_rows, dp, J_held, v_index, q_cmd, q_rest, lower, upper,
-    damping_sq, posture_step, max_joint_step,
-):
+def inverse_kinematics(held_rows, dp, J_held, v_index, q_cmd, q_rest, lower, upper, gains, q_new):
     """Joint targets after the steps that realise the contact displacements ``dp`` (nf, 3) [m].
 
     Per held finger k (row ``held_rows[k]``, Jacobian ``J_held[k]`` (3, w) over the joints
     ``v_index[row]``, padded with nv): damped least squares
     ``dq = J^T (J J^T + damping_sq I)^-1 dp``, the posture pull ``posture_step (q_rest - q)``
-    in the null space of J, each step clipped to ``max_joint_step`` [rad]. Every finger's step
-    is taken from the same ``q_cmd`` (nq,) (a joint of two fingers gets the last one's), the
-    result clamped to [lower, upper]. Returns the new joint targets (nq,) [rad].
+    in the null space of J, each step clipped to ``max_joint_step`` [rad]; ``gains`` =
+    (damping_sq [m^2], posture_step [-], max_joint_step [rad]). Every finger's step is taken
+    from the same ``q_cmd`` (nq,) (a joint of two fingers gets the last one's), the result
+    clamped to [lower, upper] and written to ``q_new`` (nq,) [rad] (not ``q_cmd``).
     """
+    damping_sq, posture_step, max_joint_step = gains[0], gains[1], gains[2]
     nv = q_cmd.shape[0]
     w = J_held.shape[2]
-    q_new = q_cmd.copy()
+    q_new[:] = q_cmd
     G = np.empty((3, 3))
     pinv = np.empty((w, 3))
     N = np.empty((w, w))
@@ -643,4 +679,3 @@ def inverse_kinematics(
                 q_new[v] = q_cmd[v] + dq[j]
     for v in range(nv):
         q_new[v] = _np_min(_np_max(q_new[v], lower[v]), upper[v])
-    return q_new
