@@ -214,6 +214,7 @@ def _observation_ok(obs: Observation, nq: int, nf: int) -> bool:
 
 
 _EYE4 = np.eye(4)
+_NO_DIRECTIONS = np.zeros((0, 3))  # what the kernels read of the plan when no direction is used
 _EYE3 = np.eye(3)
 _ZERO1 = np.zeros(1)
 
@@ -409,6 +410,7 @@ class LocalManipulationController:
         w["engaged"], w["engaged_prev"] = engaged_prev, engaged  # this cycle's, last cycle's
         engaged, engaged_prev = engaged_prev, engaged
         f_planned, directions = w["f_planned"], w["directions"]
+        passive_points = np.empty((self.nf, 3))  # new: the planner may keep its input
         k, m, n_engaged, lost = kernels.contact_sets(
             self.roles,
             est.was_valid,
@@ -420,6 +422,7 @@ class LocalManipulationController:
             w["held_rows"],
             w["points"],
             w["passive"],
+            passive_points,
             engaged,
             f_planned,
             directions,
@@ -438,14 +441,34 @@ class LocalManipulationController:
         status = "none"
         if m >= 2:
             passive = w["passive"][:m]
-            plan = self.planner.plan(kernels.rows_of(est.p_world, passive), self.f_ext, check=False)
+            plan = self.planner.plan(passive_points[:m], self.f_ext, check=False)
             status = plan.status
             self.stats["plan_status"][status] = self.stats["plan_status"].get(status, 0) + 1
-            f_planned[passive] = plan.magnitudes
-            if p.force_direction == "centroid":
-                directions[passive] = plan.directions
+            centroid = p.force_direction == "centroid"
+            kernels.apply_plan(
+                passive,
+                plan.magnitudes,
+                plan.directions if centroid else _NO_DIRECTIONS,
+                centroid,
+                f_planned,
+                directions,
+            )
             if self.handoff is not None and engaged[self.handoff[0]]:
-                self._blend_handoff(passive, est, f_planned, directions)
+                i, weight = self.handoff
+                hold = self._handoff_planner.plan(
+                    kernels.handoff_points(est.p_world, passive, i), self.f_ext, check=False
+                )
+                kernels.blend_handoff(
+                    passive,
+                    i,
+                    weight,
+                    hold.magnitudes,
+                    hold.directions if centroid else _NO_DIRECTIONS,
+                    self.active_force,
+                    centroid,
+                    f_planned,
+                    directions,
+                )
         t3 = clock()
 
         # -- control law: force set-points' slew limit, force PI, position law (eq. 1) -------

@@ -286,6 +286,7 @@ def contact_sets(
     held_rows,
     points,
     passive,
+    passive_points,
     engaged,
     f_desired,
     directions,
@@ -296,7 +297,8 @@ def contact_sets(
     cycle's estimate; contact points, normals and pad centres (nf, 3); the active finger's force
     [N]. Writes, in the leading rows of the buffers of nf rows: ``held_rows`` (the k fingers
     that hold or seek) and ``points`` (their Jacobian points: the contact if valid, else the pad
-    centre), ``passive`` (the m passive engaged fingers, in order); and the whole of
+    centre), ``passive`` (the m passive engaged fingers, in order) and ``passive_points``
+    (their contact points, the planner's input: pass a new array); and the whole of
     ``engaged`` (nf,) bool, ``f_desired`` (nf,) (the force set-points before the plan: the
     active finger's force where it is engaged, else 0) and ``directions`` (nf, 3) (into the
     object, NaN where no contact). Returns ``(k, m, engaged count, held contacts lost now)``.
@@ -324,6 +326,8 @@ def contact_sets(
             n_engaged += 1
             if roles[i] == 1:
                 passive[m] = i
+                for j in range(3):
+                    passive_points[m, j] = p_world[i, j]
                 m += 1
             elif roles[i] == 2:
                 f_desired[i] = active_force
@@ -331,13 +335,55 @@ def contact_sets(
 
 
 @njit(**_JIT)
-def rows_of(x, rows):
-    """``x[rows]`` of a (n, 3) array (one call instead of numpy's fancy-indexing machinery)."""
-    out = np.empty((rows.shape[0], 3))
-    for k in range(rows.shape[0]):
-        i = rows[k]
-        out[k, 0], out[k, 1], out[k, 2] = x[i, 0], x[i, 1], x[i, 2]
+def apply_plan(passive, magnitudes, plan_directions, use_directions, f_desired, directions):
+    """The plan into the per-finger set-points: ``f_desired[passive] = magnitudes`` and, if
+    ``use_directions`` (the centroid law), ``directions[passive] = plan_directions`` (m, 3)."""
+    for k in range(passive.shape[0]):
+        i = passive[k]
+        f_desired[i] = magnitudes[k]
+        if use_directions:
+            for j in range(3):
+                directions[i, j] = plan_directions[k, j]
+
+
+@njit(**_JIT)
+def handoff_points(p_world, passive, i):
+    """The contact points (m + 1, 3) of the passive fingers and of finger ``i``, in order (the
+    plan that still holds with the finger being released)."""
+    m = passive.shape[0]
+    out = np.empty((m + 1, 3))
+    for k in range(m + 1):
+        row = passive[k] if k < m else i
+        for j in range(3):
+            out[k, j] = p_world[row, j]
     return out
+
+
+@njit(**_JIT)
+def blend_handoff(
+    passive, i, w, magnitudes, plan_directions, active_force, use_directions, f_desired,
+    directions,
+):
+    """Blend the plan that holds with finger ``i`` (``magnitudes`` (m + 1,), ``plan_directions``
+    (m + 1, 3), rows: the passive fingers then ``i``) with the set-points without it (in
+    ``f_desired``, ``directions``, changed in place): weight ``w`` 0 holds, 1 releases."""
+    m = passive.shape[0]
+    for k in range(m):
+        row = passive[k]
+        f_desired[row] = (1.0 - w) * magnitudes[k] + w * f_desired[row]
+    f_desired[i] = (1.0 - w) * magnitudes[m] + w * active_force
+    if use_directions:
+        for k in range(m + 1):
+            row = passive[k] if k < m else i
+            d0 = (1.0 - w) * plan_directions[k, 0] + w * directions[row, 0]
+            d1 = (1.0 - w) * plan_directions[k, 1] + w * directions[row, 1]
+            d2 = (1.0 - w) * plan_directions[k, 2] + w * directions[row, 2]
+            norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)  # np.add.reduce's order
+            directions[row, 0], directions[row, 1], directions[row, 2] = (
+                d0 / norm,
+                d1 / norm,
+                d2 / norm,
+            )
 
 
 # -- pose motions of eq. (1) ------------------------------------------------------------------

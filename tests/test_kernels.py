@@ -19,6 +19,7 @@ from test_estimation import _readings
 
 from handctl import kernels, validation
 from handctl.control import (
+    ControlParams,
     LocalManipulationController,
     _finite_observation,
     _observation_ok,
@@ -127,22 +128,27 @@ def test_compiled_inverse_kinematics_equals_the_float_one(request, name):
         assert not np.array_equal(fast, q_kept)
 
 
-def _twins(mounted):  # noqa: F811
-    plant, fast = geometric_loop(mounted)
-    ref = LocalManipulationController(
-        fast.hand, fast.dt, fast.params, q_rest=fast.q_rest, compiled=False
-    )
-    ref.reset(fast.q_cmd)
-    ref.estimator.n_last[:] = fast.estimator.n_last
-    ref.set_roles(passive=GRASP)
-    return plant, fast, ref
+def _twins(mounted, params):  # noqa: F811
+    plant, first = geometric_loop(mounted)
+    twins = [
+        LocalManipulationController(
+            first.hand, first.dt, params, q_rest=first.q_rest, compiled=compiled
+        )
+        for compiled in (True, False)
+    ]
+    for ctrl in twins:
+        ctrl.reset(first.q_cmd)
+        ctrl.estimator.n_last[:] = first.estimator.n_last
+        ctrl.set_roles(passive=GRASP)
+    return plant, *twins
 
 
-def test_compiled_controller_equals_the_float_one_in_the_loop(mounted):  # noqa: F811
+@pytest.mark.parametrize("direction", ["centroid", "normal"])
+def test_compiled_controller_equals_the_float_one_in_the_loop(mounted, direction):  # noqa: F811
     """The compiled step and step_python fed the same observations, through role changes, an
     exploring finger, a handoff, a large target rotation (the clip of eq. 1's error), a bad
     observation and a lost contact: the same commands and controller state to 1e-12."""
-    plant, fast, ref = _twins(mounted)
+    plant, fast, ref = _twins(mounted, ControlParams(force_direction=direction))
     T0 = plant.observe().T_world_object.copy()
     turned = T0.copy()
     turned[:3, :3] = pin.exp3(np.array([0.0, 0.0, 0.4])) @ T0[:3, :3]  # beyond max_pose_error
