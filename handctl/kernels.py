@@ -13,7 +13,8 @@ written here, which is the order of the implementations they replace (those stay
 the same bits. Where those took a numpy matrix product (OpenBLAS), the sums here are written in
 the order OpenBLAS's small kernels take them, with the fused multiply-adds they use
 (:func:`_fma`); where they took ``np.einsum``, in its order (two accumulators, even and odd
-terms); numpy's 3x3 inverse is LAPACK ``gesv`` on the identity here too (:func:`_inverse3`). Those orders were measured on this stack (x86-64 with FMA, scipy-openblas
+terms); numpy's 3x3 inverse (LAPACK ``gesv`` on the identity) is written out as OpenBLAS's
+``getf2`` and ``getrs`` take it (:func:`_inverse3`). Those orders were measured on this stack (x86-64 with FMA, scipy-openblas
 0.3.x): on another BLAS the reference itself rounds differently, and the two agree to round-off
 (the tests' tolerance is 1e-12).
 
@@ -32,15 +33,6 @@ import numpy as np
 from numba import njit
 from numba.core import types
 from numba.extending import intrinsic
-from numba.np import linalg as _nb_linalg
-
-# LAPACK's dgesv through numba's own binding (scipy's LAPACK, the same routine numpy's inverse
-# calls), without the checks of np.linalg.solve: a singular or non-finite matrix gives NaN as in
-# numpy's inverse instead of raising, and the kernel compiles in a fraction of the time.
-_nb_linalg.ensure_lapack()
-_xgesv = _nb_linalg._LAPACK().numba_xgesv(types.float64)
-_F_INT = _nb_linalg.F_INT_nptype
-_KIND_DOUBLE = ord("d")
 
 # cache: compile once per machine (numba stores the code next to this file, or in the user's
 # cache directory when site-packages is read-only); error_model "numpy": a division by zero
@@ -638,21 +630,69 @@ def control_law(
 
 
 @njit(**_JIT)
+def _swap_rows(a, i, j, columns):
+    for c in range(columns):
+        a[i, c], a[j, c] = a[j, c], a[i, c]
+
+
+@njit(**_JIT)
 def _inverse3(G):
-    """The inverse of a 3x3 matrix as numpy's ``inv`` computes it: LAPACK ``gesv`` on the
-    identity (column-major copies in and out); NaN if the matrix is singular."""
-    a = np.empty(9)
-    b = np.zeros(9)
-    for r in range(3):
-        for c in range(3):
-            a[c * 3 + r] = G[r, c]
-    b[0] = b[4] = b[8] = 1.0
-    ipiv = np.empty(3, dtype=_F_INT)
-    info = _xgesv(_KIND_DOUBLE, 3, 3, a.ctypes, 3, ipiv.ctypes, b.ctypes, 3)
+    """The inverse of a 3x3 matrix as numpy's ``inv`` computes it (LAPACK ``gesv`` on the
+    identity, OpenBLAS's): LU with partial pivoting, column by column (OpenBLAS's ``getf2``:
+    pivots applied to a column when it is reached, rows below the pivot scaled by its
+    reciprocal), then the two triangular solves of ``getrs`` on the permuted identity (the
+    forward one in a block of rows 0-1 and a product update of row 2, the backward one from row
+    2 up, with the diagonal's reciprocals). NaN if a pivot is zero (singular), as numpy.
+    """
+    a = G.copy()
+    # column 0: pivot, swap, scale
+    p0 = 0
+    for r in range(1, 3):
+        if abs(a[r, 0]) > abs(a[p0, 0]):
+            p0 = r
+    if p0 != 0:
+        _swap_rows(a, 0, p0, 1)
+    if a[0, 0] == 0.0:
+        return np.full((3, 3), np.nan)
+    rcp = 1.0 / a[0, 0]
+    a[1, 0] *= rcp
+    a[2, 0] *= rcp
+    # column 1: the earlier pivot, the update by column 0, pivot, swap (columns 0-1), scale
+    if p0 != 0:
+        a[0, 1], a[p0, 1] = a[p0, 1], a[0, 1]
+    a[1, 1] = a[1, 1] - a[1, 0] * a[0, 1]
+    a[2, 1] = a[2, 1] - a[2, 0] * a[0, 1]
+    p1 = 2 if abs(a[2, 1]) > abs(a[1, 1]) else 1
+    if p1 != 1:
+        _swap_rows(a, 1, 2, 2)
+    if a[1, 1] == 0.0:
+        return np.full((3, 3), np.nan)
+    a[2, 1] *= 1.0 / a[1, 1]
+    # column 2: the earlier pivots, forward substitution, the update by columns 0-1
+    if p0 != 0:
+        a[0, 2], a[p0, 2] = a[p0, 2], a[0, 2]
+    if p1 != 1:
+        a[1, 2], a[2, 2] = a[2, 2], a[1, 2]
+    a[1, 2] = a[1, 2] - a[1, 0] * a[0, 2]
+    a[2, 2] = a[2, 2] - _fma(a[2, 1], a[1, 2], a[2, 0] * a[0, 2])
+    if a[2, 2] == 0.0:
+        return np.full((3, 3), np.nan)
+    # solve L U X = P I, one column of the permuted identity at a time
+    B = np.eye(3)
+    if p0 != 0:
+        _swap_rows(B, 0, p0, 3)
+    if p1 != 1:
+        _swap_rows(B, 1, 2, 3)
+    d0, d1, d2 = 1.0 / a[0, 0], 1.0 / a[1, 1], 1.0 / a[2, 2]
     out = np.empty((3, 3))
-    for r in range(3):
-        for c in range(3):
-            out[r, c] = b[c * 3 + r] if info == 0 else np.nan
+    for c in range(3):
+        x0 = B[0, c]  # forward, unit lower
+        x1 = _fma(-x0, a[1, 0], B[1, c])
+        x2 = B[2, c] - _fma(a[2, 1], x1, a[2, 0] * x0)
+        y2 = x2 * d2  # backward, upper
+        y1 = (x1 - a[1, 2] * y2) * d1
+        y0 = _fma(-y1, a[0, 1], x0 - a[0, 2] * y2) * d0
+        out[0, c], out[1, c], out[2, c] = y0, y1, y2
     return out
 
 

@@ -190,3 +190,18 @@ def test_compiled_controller_equals_the_float_one_in_the_loop(mounted, direction
     assert fast.stats == ref.stats
     assert fast.stats["rejected_observations"] == 1 and fast.stats["lost_contacts"] >= 1
     assert checked == 360
+
+
+def test_3x3_inverse_equals_numpys():
+    """The IK's damped Gram matrices (and general ones) inverted as numpy's ``inv`` does."""
+    from handctl.hand import batched_inv
+
+    rng = np.random.default_rng(8)
+    for _ in range(2000):
+        J = rng.normal(size=(3, 5)) * 10.0 ** rng.uniform(-3, 0)
+        G = J @ J.T + 0.005**2 * np.eye(3) if rng.random() < 0.7 else rng.normal(size=(3, 3))
+        np.testing.assert_allclose(
+            kernels._inverse3(G), batched_inv(G[None])[0], rtol=1e-12, atol=0
+        )
+    singular = np.ones((3, 3))
+    assert np.isnan(kernels._inverse3(singular)).all()
