@@ -25,19 +25,24 @@ Rows (median / p95 per call, in microseconds):
 - ``shadow/closed-loop/cycle``: one whole closed-loop cycle (wall time per control period);
   ``.../plant`` (observe + truth + apply + step), ``.../controller`` (``step`` in place),
   ``.../schedule+logging`` (the rest).
+- ``shadow/closed-loop/controller/float-reference``: the controller in the loop in as many
+  episodes run with the float reference, interleaved with the compiled ones (ratio
+  ``closed-loop realtime factor, float reference``; its commands are checked equal);
 - ``shadow/cycle/4-contacts/float-reference``: the same replay on the float implementation the
   compiled kernels replaced (``LocalManipulationController(compiled=False)``), interleaved with
   the compiled replays (its commands are checked equal too);
 - ``kernels/first-step/cold-cache``: the first ``controller.step`` of a fresh process whose numba
   cache is empty (the kernels compile), in a subprocess with its own ``NUMBA_CACHE_DIR``;
   ``kernels/first-step/warm-cache``: the same in a later process (the kernels load from the
-  cache), both after a first step of the float reference (Pinocchio's, the planner's and
-  Python's first-time costs are paid there); ``kernels/import``: importing the controller
-  (numba included) in that process. Each n = 1 (one process); ``kernels/steady-step``: the
-  steps after it on the same synthetic observation (median of 200).
+  cache) (``.../cpu``: the process's CPU time over the same step, steadier than the wall time
+  on a shared machine), both after a first step of the float reference (Pinocchio's, the
+  planner's and Python's first-time costs are paid there); ``kernels/import``: importing the
+  controller (numba included) in that process. Each n = 1 (one process);
+  ``kernels/steady-step``: the steps after it on the same synthetic observation (median of
+  200).
 Ratios: ``closed-loop realtime factor`` (median over episodes), ``plant share of closed loop``,
 ``controller share of closed loop``, ``plant-only realtime factor``, ``cycle 4-contacts / target``,
-``float reference / compiled (4-contacts)``.
+``float reference / compiled (4-contacts)``, ``closed-loop realtime factor, float reference``.
 Targets: median cycle <= 60 us, closed loop >= 15x real time (issue 12).
 
 Run: ``handctl bench cycle [--json FILE] [--episodes N] [--replays N] [--seed S]
@@ -98,9 +103,11 @@ class _NoPlant:
         pass
 
 
-def _closed_loop(seed: int, params: Fig5Params) -> dict:
-    """One Fig. 5 episode, instrumented; returns its per-cycle figures and what replay needs."""
+def _closed_loop(seed: int, params: Fig5Params, compiled: bool = True) -> dict:
+    """One Fig. 5 episode, instrumented; returns its per-cycle figures and what replay needs
+    (``compiled=False``: the controller runs the float reference)."""
     hand, _, plant, ctrl = build(Setup(), seed)
+    ctrl.compiled = ctrl.estimator.compiled = compiled
     pristine = copy.deepcopy(ctrl, memo={id(hand): hand})  # the controller before the episode
     plant_ns: list[int] = []
     ctrl_ns: list[int] = []
@@ -214,16 +221,25 @@ def _first_step_probe(import_s: float) -> None:
     clock = time.perf_counter
     controller(False).step(observation(0.0))
     ctrl = controller(True)
-    t0 = clock()
+    t0, cpu0 = clock(), time.process_time()
     ctrl.set_target(T)
     ctrl.step(observation(0.0))
-    first = clock() - t0
+    first, first_cpu = clock() - t0, time.process_time() - cpu0
     steady = []
     for k in range(1, 201):
         t1 = clock()
         ctrl.step(observation(k * 0.005))
         steady.append(clock() - t1)
-    print(json.dumps({"import_s": import_s, "first_step_s": first, "steady_step_s": steady}))
+    print(
+        json.dumps(
+            {
+                "import_s": import_s,
+                "first_step_s": first,
+                "first_step_cpu_s": first_cpu,
+                "steady_step_s": steady,
+            }
+        )
+    )
 
 
 def _probe_in_subprocess(cache_dir: str) -> dict:
@@ -250,7 +266,9 @@ def _compile_rows() -> list[Timing]:
 
     return [
         one("kernels/first-step/cold-cache", cold["first_step_s"]),
+        one("kernels/first-step/cold-cache/cpu", cold["first_step_cpu_s"]),
         one("kernels/first-step/warm-cache", warm["first_step_s"]),
+        one("kernels/first-step/warm-cache/cpu", warm["first_step_cpu_s"]),
         one("kernels/import", warm["import_s"]),
         _timing("kernels/steady-step", np.asarray(warm["steady_step_s"]) * 1e9),
     ]
@@ -270,7 +288,10 @@ def run(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     params = Fig5Params()
 
-    runs = [_closed_loop(args.seed, params) for _ in range(max(1, args.episodes))]
+    runs, reference_runs = [], []
+    for _ in range(max(1, args.episodes)):  # interleaved: compiled, float reference, ...
+        runs.append(_closed_loop(args.seed, params))
+        reference_runs.append(_closed_loop(args.seed, params, compiled=False))
     first = runs[0]
     replays, references = [], []
     for _ in range(max(1, args.replays)):  # interleaved: compiled, float reference, ...
@@ -306,7 +327,12 @@ def run(argv: list[str] | None = None) -> dict:
         _timing("shadow/closed-loop/plant", plant),
         _timing("shadow/closed-loop/controller", ctrl),
         _timing("shadow/closed-loop/schedule+logging", rest),
+        _timing(
+            "shadow/closed-loop/controller/float-reference",
+            np.concatenate([r["ctrl_cycle_ns"] for r in reference_runs]),
+        ),
     ]
+    reference_rtf = np.array([r["sim_time_s"] / r["wall_time_s"] for r in reference_runs])
     sim = np.array([r["sim_time_s"] for r in runs])
     wall = np.array([r["wall_time_s"] for r in runs])
     plant_s = np.array([r["plant_cycle_ns"].sum() * 1e-9 for r in runs])
@@ -320,6 +346,7 @@ def run(argv: list[str] | None = None) -> dict:
         "controller share of closed loop": float(np.median(ctrl_s / wall)),
         "cycle 4-contacts / target": median_cycle / TARGET_CYCLE_US,
         "float reference / compiled (4-contacts)": reference_row.median_us / median_cycle,
+        "closed-loop realtime factor, float reference": float(np.median(reference_rtf)),
     }
     closed_loop = {
         "control_dt_s": float(first["pristine"].dt),
@@ -331,6 +358,11 @@ def run(argv: list[str] | None = None) -> dict:
         "controller_time_s": ctrl_s.tolist(),
         "dropped": [r["dropped"] for r in runs],
         "replay_identical": all(r["identical"] for r in replays + references),
+        # the float reference's episodes give the same commands, bit for bit
+        "reference_episodes_identical": all(
+            np.array_equal(r["commands"], first["commands"]) for r in reference_runs
+        ),
+        "reference_realtime_factor": reference_rtf.tolist(),
     }
     if not args.no_compile_probe:
         results += _compile_rows()

@@ -14,9 +14,9 @@ the same bits. Where those took a numpy matrix product (OpenBLAS), the sums here
 the order OpenBLAS's small kernels take them, with the fused multiply-adds they use
 (:func:`_fma`); where they took ``np.einsum``, in its order (two accumulators, even and odd
 terms); numpy's 3x3 inverse (LAPACK ``gesv`` on the identity) is written out as OpenBLAS's
-``getf2`` and ``getrs`` take it (:func:`_inverse3`). Those orders were measured on this stack (x86-64 with FMA, scipy-openblas
-0.3.x): on another BLAS the reference itself rounds differently, and the two agree to round-off
-(the tests' tolerance is 1e-12).
+``getf2`` and ``getrs`` take it (:func:`_inverse3`). Those orders were measured on this stack
+(x86-64 with FMA, scipy-openblas 0.3.31): on another BLAS the reference itself rounds
+differently, and the two agree to round-off (the tests' tolerance is 1e-12).
 
 Clips follow ``np.minimum``/``np.maximum``: a NaN passes through (:func:`_np_max`,
 :func:`_np_min`), so a fault upstream stays visible instead of being clipped into a number.
@@ -353,7 +353,14 @@ def handoff_points(p_world, passive, i):
 
 @njit(**_JIT)
 def blend_handoff(
-    passive, i, w, magnitudes, plan_directions, active_force, use_directions, f_desired,
+    passive,
+    i,
+    w,
+    magnitudes,
+    plan_directions,
+    active_force,
+    use_directions,
+    f_desired,
     directions,
 ):
     """Blend the plan that holds with finger ``i`` (``magnitudes`` (m + 1,), ``plan_directions``
@@ -418,8 +425,16 @@ def pose_error(T_target, T_object, M):
 
 @njit(**_JIT)
 def _contact_motion(
-    M, T_object, T_target, T_target_prev, T_object_prev, has_target_prev, has_object_prev,
-    kp_dt, kd, max_translation,
+    M,
+    T_object,
+    T_target,
+    T_target_prev,
+    T_object_prev,
+    has_target_prev,
+    has_object_prev,
+    kp_dt,
+    kd,
+    max_translation,
 ):
     """The affine map of the contact points of eq. (1) and the target's motion.
 
@@ -538,8 +553,16 @@ def control_law(
             if pose_error(T_target, T_object, M) < cos_max_rotation:
                 return 1
         A, F = _contact_motion(
-            M, T_object, T_target, T_target_prev, T_object_prev, has_target_prev,
-            has_object_prev, kp_dt, kd, max_translation,
+            M,
+            T_object,
+            T_target,
+            T_target_prev,
+            T_object_prev,
+            has_target_prev,
+            has_object_prev,
+            kp_dt,
+            kd,
+            max_translation,
         )
     else:
         A = F = np.eye(4)  # not read: no finger is engaged

@@ -119,8 +119,16 @@ def test_compiled_inverse_kinematics_equals_the_float_one(request, name):
         fast = np.full(hand.nq, np.nan)
         gains = np.array([p.ik_damping**2, p.posture_gain * ref.dt, p.max_joint_step])
         kernels.inverse_kinematics(
-            rows, dp, J, hand.finger_v_index, q_before, ref.q_rest, hand.lower, hand.upper,
-            gains, fast,
+            rows,
+            dp,
+            J,
+            hand.finger_v_index,
+            q_before,
+            ref.q_rest,
+            hand.lower,
+            hand.upper,
+            gains,
+            fast,
         )
         ref._ik(rows, dp[rows], J)
         np.testing.assert_allclose(fast, ref.q_cmd, rtol=0, atol=TOL, err_msg=f"trial {trial}")
