@@ -405,11 +405,11 @@ class LocalManipulationController:
             obs.n_world_contact,
             obs.f_normal,
         )
-        w = self._work
-        engaged, engaged_prev = w["engaged"], w["engaged_prev"]
-        w["engaged"], w["engaged_prev"] = engaged_prev, engaged  # this cycle's, last cycle's
-        engaged, engaged_prev = engaged_prev, engaged
-        f_planned, directions = w["f_planned"], w["directions"]
+        buf = self._work
+        # two masks in turn: last cycle's engaged fingers, and this cycle's (written now)
+        engaged_prev, engaged = buf["engaged"], buf["engaged_prev"]
+        buf["engaged"], buf["engaged_prev"] = engaged, engaged_prev
+        f_planned, directions = buf["f_planned"], buf["directions"]
         passive_points = np.empty((self.nf, 3))  # new: the planner may keep its input
         k, m, n_engaged, lost = kernels.contact_sets(
             self.roles,
@@ -419,9 +419,9 @@ class LocalManipulationController:
             est.n_world,
             centres,
             self.active_force,
-            w["held_rows"],
-            w["points"],
-            w["passive"],
+            buf["held_rows"],
+            buf["points"],
+            buf["passive"],
             passive_points,
             engaged,
             f_planned,
@@ -433,14 +433,14 @@ class LocalManipulationController:
         if self.T_target is None:
             self.T_target = T_obj.copy()
         # contact Jacobians of every finger that holds or seeks: at the contact, else the pad
-        held_rows = w["held_rows"][:k]
-        J_held = cfg.contact_jacobians(w["points"][:k], held_rows)  # (k, 3, w)
+        held_rows = buf["held_rows"][:k]
+        J_held = cfg.contact_jacobians(buf["points"][:k], held_rows)  # (k, 3, w)
         t2 = clock()
 
         # -- force plan over the passive contacts (the active finger gets zero) --------------
         status = "none"
         if m >= 2:
-            passive = w["passive"][:m]
+            passive = buf["passive"][:m]
             plan = self.planner.plan(passive_points[:m], self.f_ext, check=False)
             status = plan.status
             self.stats["plan_status"][status] = self.stats["plan_status"].get(status, 0) + 1
@@ -474,7 +474,7 @@ class LocalManipulationController:
         # -- control law: force set-points' slew limit, force PI, position law (eq. 1) -------
         nf = self.nf
         f_desired, setpoint, err = np.empty(nf), np.empty(nf), np.empty(nf)
-        dp = w["dp"]
+        dp = buf["dp"]
         T_target, T_prev, T_obj_prev = self.T_target, self.T_target_prev, self._T_obj_prev
         args = [
             self.roles,
@@ -499,7 +499,7 @@ class LocalManipulationController:
             _EYE4 if T_obj_prev is None else T_obj_prev,
             T_prev is not None,
             T_obj_prev is not None,
-            w["M"],
+            buf["M"],
             False,
             self._control_gains(),
             f_desired,
@@ -508,7 +508,7 @@ class LocalManipulationController:
             dp,
         ]
         if kernels.control_law(*args):  # rare: a large rotation error, clip its angle
-            M = w["M"]
+            M = buf["M"]
             rotation = pin.log3(M[:3, :3])
             M[:3, :3] = pin.exp3(rotation * (p.max_pose_error[1] / np.linalg.norm(rotation)))
             args[23] = True
