@@ -499,19 +499,19 @@ class LocalManipulationController:
             _EYE4 if T_obj_prev is None else T_obj_prev,
             T_prev is not None,
             T_obj_prev is not None,
-            buf["M"],
-            False,
             self._control_gains(),
             f_desired,
             setpoint,
             err,
             dp,
+            buf["M"],
+            False,  # given_M: the kernel computes eq. (1)'s pose error
         ]
         if kernels.control_law(*args):  # rare: a large rotation error, clip its angle
             M = buf["M"]
             rotation = pin.log3(M[:3, :3])
             M[:3, :3] = pin.exp3(rotation * (p.max_pose_error[1] / np.linalg.norm(rotation)))
-            args[23] = True
+            args[-1] = True  # given_M
             kernels.control_law(*args)
         self.f_desired, self.f_normal_setpoint, self.force_error_prev = f_desired, setpoint, err
         self.T_target_prev = T_target.copy()

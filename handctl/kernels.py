@@ -514,13 +514,13 @@ def control_law(
     T_object_prev,
     has_target_prev,
     has_object_prev,
-    M,
-    given_M,
     gains,
     f_desired,
     setpoint,
     err,
     dp,
+    M,
+    given_M,
 ):
     """Force set-points' slew limit, force PI, position law (eq. 1) and the step clip.
 
@@ -531,15 +531,15 @@ def control_law(
     [N]; the filtered normal forces [N]; the last force errors and normal set-points (nf,);
     contact points (nf, 3) [m], the active finger's tangent velocity (nf, 3) [m/s], the last
     normals (nf, 3); the target's and the object's poses (4, 4), now and a cycle ago (if
-    known); ``M`` (4, 4): eq. (1)'s pose error ``O' O^-1``, computed here unless ``given_M``;
-    the ``gains`` of :data:`CONTROL_GAINS`.
+    known); the ``gains`` of :data:`CONTROL_GAINS`; the outputs (below); ``M`` (4, 4): eq. (1)'s
+    pose error ``O' O^-1``, computed here unless ``given_M``.
 
-    Returns 1 without writing anything if the pose error's rotation exceeds its limit: the
-    caller clips ``M``'s rotation (its angle, along its axis) and calls again with ``given_M``.
-    Otherwise writes the force set-points after the slew limit ``f_desired`` [N], the normal
-    set-points ``setpoint`` and the force errors ``err`` (nf,) (the last set-points and zero
-    errors if no finger is engaged) and the effective contact displacements ``dp`` (nf, 3)
-    [m]; returns 0.
+    Returns 1 if the pose error's rotation exceeds its limit, with ``M`` written and no output:
+    the caller clips ``M``'s rotation (its angle, along its axis) and calls again with
+    ``given_M``. Otherwise writes the force set-points after the slew limit ``f_desired`` [N],
+    the normal set-points ``setpoint`` and the force errors ``err`` (nf,) (the last set-points
+    and zero errors if no finger is engaged) and the effective contact displacements ``dp``
+    (nf, 3) [m]; returns 0.
     """
     step_f, contact_compliance, servo_stiffness = gains[0], gains[1], gains[2]
     kp_force, ki_dt, dt, approach_step, max_step = gains[3], gains[4], gains[5], gains[6], gains[7]
