@@ -180,7 +180,8 @@ def _replay(run: dict, params: Fig5Params, compiled: bool = True) -> dict:
 
 def _first_step_probe(import_s: float) -> None:
     """In a fresh process: time the first and later steps of a controller on a synthetic
-    observation (four contacts on the pads, three passive, one active); print JSON.
+    observation (four contacts on the pads, three passive, one active being handed off); print
+    JSON.
 
     The float reference's controller steps first, so that what is first-time for Pinocchio,
     the planner and Python is paid there; the compiled controller's first step then adds the
@@ -216,6 +217,7 @@ def _first_step_probe(import_s: float) -> None:
         ctrl = LocalManipulationController(hand, 0.005, compiled=compiled)
         ctrl.reset(hand.neutral())
         ctrl.set_roles(passive=("th", "ff", "mf"), active="rf")
+        ctrl.set_handoff("rf", 0.5)  # every kernel runs: the handoff's too
         return ctrl
 
     clock = time.perf_counter
