@@ -30,7 +30,7 @@ import copy
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import IntEnum
 
 import numpy as np
@@ -192,25 +192,55 @@ def _finite_observation(obs: Observation, nq: int, nf: int) -> bool:
         return False
 
 
-def _observation_ok(obs: Observation, nq: int, nf: int) -> bool:
-    """:func:`_finite_observation` with the readings checked by a compiled kernel."""
+_FLOAT = np.dtype(float)
+_BOOL = np.dtype(bool)
+_OBSERVATION_ARRAYS = (
+    "q",
+    "dq",
+    "p_world_contact",
+    "n_world_contact",
+    "f_normal",
+    "T_world_object",
+)
+
+
+def _observation_ok(obs: Observation, nq: int, nf: int) -> int:
+    """:func:`_finite_observation` with the readings checked by a compiled kernel: 0 refused,
+    1 good, 2 good but with arrays of other dtypes than float64 (and bool contact flags), which
+    the float check judged (a kernel would have to compile for them, or could not take them:
+    strings, objects) and which the cycle converts."""
     try:
         q, c, T = obs.q, obs.in_contact, obs.T_world_object
+        dq, p, n, f = obs.dq, obs.p_world_contact, obs.n_world_contact, obs.f_normal
         if (
             q.shape != (nq,)
-            or obs.dq.shape != (nq,)
+            or dq.shape != (nq,)
             or c.shape != (nf,)
-            or obs.p_world_contact.shape != (nf, 3)
-            or obs.n_world_contact.shape != (nf, 3)
-            or obs.f_normal.shape != (nf,)
+            or p.shape != (nf, 3)
+            or n.shape != (nf, 3)
+            or f.shape != (nf,)
             or T.shape != (4, 4)
         ):
-            return False
-        return kernels.observation_ok(
-            float(obs.t), q, obs.dq, obs.f_normal, c, obs.p_world_contact, obs.n_world_contact, T
-        )
+            return 0
+        if not (
+            q.dtype == _FLOAT
+            and dq.dtype == _FLOAT
+            and p.dtype == _FLOAT
+            and n.dtype == _FLOAT
+            and f.dtype == _FLOAT
+            and T.dtype == _FLOAT
+            and c.dtype == _BOOL
+        ):
+            return 2 if _finite_observation(obs, nq, nf) else 0
+        return int(kernels.observation_ok(float(obs.t), q, dq, f, c, p, n, T))
     except (TypeError, ValueError, AttributeError):
-        return False
+        return 0
+
+
+def _as_float_observation(obs: Observation) -> Observation:
+    """``obs`` with its readings as float64 arrays and bool contact flags."""
+    arrays = {name: np.asarray(getattr(obs, name), dtype=float) for name in _OBSERVATION_ARRAYS}
+    return replace(obs, in_contact=np.asarray(obs.in_contact, dtype=bool), **arrays)
 
 
 _EYE4 = np.eye(4)
@@ -384,10 +414,13 @@ class LocalManipulationController:
             return self.step_python(obs)
         clock = time.perf_counter_ns
         t0 = clock()
-        if not _observation_ok(obs, self.hand.nq, self.nf):
+        verdict = _observation_ok(obs, self.hand.nq, self.nf)
+        if not verdict:
             self.stats["rejected_observations"] += 1
             log.warning("observation at t=%r rejected (non-finite, wrong shape or type)", obs.t)
             return Command(self.q_cmd.copy())
+        if verdict == 2:  # rare: readings of other dtypes, as the kernels take them
+            obs = _as_float_observation(obs)
         p = self.params
         cfg = self.cfg
         cfg.update(obs.q)

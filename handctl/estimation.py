@@ -183,7 +183,7 @@ class ContactEstimator:
         f_meas: np.ndarray,
     ) -> None:
         """:meth:`update` in plain Python floats: the implementation the compiled kernel
-        replaced, kept as its reference (the tests require the same bits)."""
+        replaced, kept as its reference (the tests compare the two)."""
         # Plain Python floats per finger: a hand has a handful of fingers, and each numpy call
         # on a (nf, 3) array costs about as much as a finger's whole arithmetic. The operations
         # and their order are those of the vectorised form (numpy's einsum adds a contiguous

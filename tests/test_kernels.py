@@ -93,9 +93,41 @@ def test_observation_check_equals_the_float_one(mounted):  # noqa: F811
     cases.append(dataclasses.replace(obs, in_contact=np.ones(nf, dtype=bool)))
     cases.append(dataclasses.replace(obs, q=obs.q[:-1]))
     cases.append(dataclasses.replace(obs, t="0.1 s"))
-    verdicts = [_observation_ok(o, nq, nf) for o in cases]
+    # other dtypes: judged by the float check (no kernel compiles for them, none raises)
+    for dtype in (np.float32, np.int64, np.complex128, str, object):
+        cases.append(dataclasses.replace(obs, q=obs.q.astype(dtype)))
+    cases.append(dataclasses.replace(obs, in_contact=obs.in_contact.astype(np.int8)))
+    cases.append(dataclasses.replace(obs, p_world_contact=obs.p_world_contact.astype(object)))
+    verdicts = [bool(_observation_ok(o, nq, nf)) for o in cases]
     assert verdicts == [_finite_observation(o, nq, nf) for o in cases]
     assert verdicts[0] and not all(verdicts)
+
+
+def test_observations_of_other_dtypes_give_the_float_ones_commands(mounted):  # noqa: F811
+    """float32, integer readings or int8 contact flags are taken as the float implementation
+    takes them (converted); strings are refused and counted, as there. A pose of dtype object is
+    accepted by both checks; the float implementation then fails in Pinocchio (a
+    Boost.Python.ArgumentError), the compiled one converts it."""
+    plant, fast, ref = _twins(mounted, ControlParams())
+    for _ in range(30):
+        obs = plant.observe()
+        cmd = fast.step(obs)
+        ref.step(obs)
+        plant.apply(cmd)
+        plant.step()
+    obs = plant.observe()
+    odd = [
+        dataclasses.replace(obs, q=obs.q.astype(np.float32)),
+        dataclasses.replace(obs, in_contact=obs.in_contact.astype(np.int8)),
+        dataclasses.replace(obs, f_normal=np.round(obs.f_normal).astype(int)),
+        dataclasses.replace(obs, q=obs.q.astype(str)),
+    ]
+    for o in odd:
+        a, b = fast.step(o), ref.step(o)
+        np.testing.assert_allclose(a.q_target, b.q_target, rtol=0, atol=TOL)
+    assert fast.stats == ref.stats and fast.stats["rejected_observations"] == 1
+    pose = dataclasses.replace(obs, T_world_object=obs.T_world_object.astype(object))
+    assert np.isfinite(fast.step(pose).q_target).all()
 
 
 @pytest.mark.parametrize("name", ["shadow", "allegro"])
