@@ -222,14 +222,16 @@ def _observation_ok(obs: Observation, nq: int, nf: int) -> int:
             or T.shape != (4, 4)
         ):
             return 0
+        # identity: numpy keeps one instance of each builtin dtype (any other, e.g. a swapped
+        # byte order, takes the float check's way, which is right for every dtype)
         if not (
-            q.dtype == _FLOAT
-            and dq.dtype == _FLOAT
-            and p.dtype == _FLOAT
-            and n.dtype == _FLOAT
-            and f.dtype == _FLOAT
-            and T.dtype == _FLOAT
-            and c.dtype == _BOOL
+            q.dtype is _FLOAT
+            and dq.dtype is _FLOAT
+            and p.dtype is _FLOAT
+            and n.dtype is _FLOAT
+            and f.dtype is _FLOAT
+            and T.dtype is _FLOAT
+            and c.dtype is _BOOL
         ):
             return 2 if _finite_observation(obs, nq, nf) else 0
         return int(kernels.observation_ok(float(obs.t), q, dq, f, c, p, n, T))
