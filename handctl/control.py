@@ -30,12 +30,13 @@ import copy
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import IntEnum
 
 import numpy as np
 import pinocchio as pin
 
+from handctl import kernels
 from handctl import validation as check
 from handctl.errors import ControlError, ParameterError
 from handctl.estimation import (
@@ -212,7 +213,61 @@ def _finite_observation(obs: Observation, nq: int, nf: int) -> bool:
         return False
 
 
+_FLOAT = np.dtype(float)
+_BOOL = np.dtype(bool)
+_OBSERVATION_ARRAYS = (
+    "q",
+    "dq",
+    "p_world_contact",
+    "n_world_contact",
+    "f_normal",
+    "T_world_object",
+)
+
+
+def _observation_ok(obs: Observation, nq: int, nf: int) -> int:
+    """:func:`_finite_observation` with the readings checked by a compiled kernel: 0 refused,
+    1 good, 2 good but with arrays of other dtypes than float64 (and bool contact flags), which
+    the float check judged (a kernel would have to compile for them, or could not take them:
+    strings, objects) and which the cycle converts."""
+    try:
+        q, c, T = obs.q, obs.in_contact, obs.T_world_object
+        dq, p, n, f = obs.dq, obs.p_world_contact, obs.n_world_contact, obs.f_normal
+        if (
+            q.shape != (nq,)
+            or dq.shape != (nq,)
+            or c.shape != (nf,)
+            or p.shape != (nf, 3)
+            or n.shape != (nf, 3)
+            or f.shape != (nf,)
+            or T.shape != (4, 4)
+        ):
+            return 0
+        # identity: numpy keeps one instance of each builtin dtype (any other, e.g. a swapped
+        # byte order, takes the float check's way, which is right for every dtype)
+        if not (
+            q.dtype is _FLOAT
+            and dq.dtype is _FLOAT
+            and p.dtype is _FLOAT
+            and n.dtype is _FLOAT
+            and f.dtype is _FLOAT
+            and T.dtype is _FLOAT
+            and c.dtype is _BOOL
+        ):
+            return 2 if _finite_observation(obs, nq, nf) else 0
+        return int(kernels.observation_ok(float(obs.t), q, dq, f, c, p, n, T))
+    except (TypeError, ValueError, AttributeError):
+        return 0
+
+
+def _as_float_observation(obs: Observation) -> Observation:
+    """``obs`` with its readings as float64 arrays and bool contact flags."""
+    arrays = {name: np.asarray(getattr(obs, name), dtype=float) for name in _OBSERVATION_ARRAYS}
+    return replace(obs, in_contact=np.asarray(obs.in_contact, dtype=bool), **arrays)
+
+
 _EYE4 = np.eye(4)
+_NO_DIRECTIONS = np.zeros((0, 3))  # what the kernels read of the plan when no direction is used
 _EYE3 = np.eye(3)
 _ZERO1 = np.zeros(1)
 
@@ -226,6 +281,20 @@ def _rigid_inverse(T: np.ndarray) -> np.ndarray:
     return out
 
 
+def kernels_cover(params: ControlParams) -> bool:
+    """Whether the compiled kernels implement the control law of ``params``: the law without
+    the feedforward lead, the active finger's feedforward, set-point re-targets, the limit-aware
+    IK and the pose Kalman filter (those run in :meth:`LocalManipulationController.step_python`).
+    """
+    return (
+        params.feedforward_lead == 0.0
+        and not params.feedforward_active
+        and not params.feedforward_retarget
+        and not params.ik_joint_limits
+        and params.estimator.pose_filter == "lowpass"
+    )
+
+
 class LocalManipulationController:
     """The composite position/force controller with inverse hand kinematics.
 
@@ -236,6 +305,10 @@ class LocalManipulationController:
         planner of :mod:`handctl.forces` (closed form while no bound is active, its persistent
         OSQP workspace otherwise).
     q_rest: rest posture (nq,) [rad] the null space pulls towards (the grasp configuration).
+    compiled: run the cycle's per-finger passes as the compiled kernels of
+        :mod:`handctl.kernels` (the default) where they implement the parameters' control law
+        (:func:`kernels_cover`); otherwise, or with False, the float implementation
+        (:meth:`step_python`, the kernels' reference: the same commands to round-off).
     """
 
     def __init__(
@@ -245,7 +318,11 @@ class LocalManipulationController:
         params: ControlParams | None = None,
         planner=None,
         q_rest: np.ndarray | None = None,
+        compiled: bool = True,
     ):
+        self.compiled = check.flag("LocalManipulationController", "compiled", compiled)
+        # the kernels implement the law without the Fig. 5 accuracy options (merged after them)
+        self.compiled = self.compiled and kernels_cover(params or ControlParams())
         if (
             isinstance(dt, bool)
             or not isinstance(dt, int | float)
@@ -274,7 +351,9 @@ class LocalManipulationController:
         self.nf = nf
         self.roles = np.zeros(nf, dtype=int)
         self.q_rest = hand.neutral() if q_rest is None else hand.check_q(q_rest, "q_rest").copy()
-        self.estimator = ContactEstimator(hand.tip_radii, self.dt, self.params.estimator)
+        self.estimator = ContactEstimator(
+            hand.tip_radii, self.dt, self.params.estimator, compiled=self.compiled
+        )
         self.pose_filter = make_pose_filter(self.dt, self.params.estimator)
         self.held_motion = HeldContactMotion()
         self.f_ext = self.params.mass_estimate * np.asarray(self.params.gravity_world, float)
@@ -295,6 +374,21 @@ class LocalManipulationController:
         self._v_index = hand.finger_v_index
         self._nv = hand.nv
         self._eye_w = np.eye(hand.finger_v_index.shape[1])
+        # the kernels' buffers (the controller's own: nobody else holds them) and constants
+        self._work = {
+            "held_rows": np.zeros(nf, dtype=np.int64),
+            "points": np.zeros((nf, 3)),
+            "passive": np.zeros(nf, dtype=np.int64),
+            "engaged": np.zeros(nf, dtype=bool),
+            "engaged_prev": np.zeros(nf, dtype=bool),
+            "f_planned": np.zeros(nf),
+            "directions": np.zeros((nf, 3)),
+            "dp": np.zeros((nf, 3)),
+            "M": np.eye(4),
+        }
+        self._lower, self._upper = hand.lower, hand.upper
+        self._gains_of = None
+        self._control_gains()
         self.profile = False
         self.timing_ns: dict[str, list[int]] = {name: [] for name in PHASES}
 
@@ -365,6 +459,203 @@ class LocalManipulationController:
 
     def step(self, obs: Observation) -> Command:
         """One control cycle: an observation in, joint targets out."""
+        if self.q_cmd is None:
+            raise ControlError("call reset(q_cmd) before step()")
+        if not self.compiled:
+            return self.step_python(obs)
+        clock = time.perf_counter_ns
+        t0 = clock()
+        verdict = _observation_ok(obs, self.hand.nq, self.nf)
+        if not verdict:
+            self.stats["rejected_observations"] += 1
+            log.warning("observation at t=%r rejected (non-finite, wrong shape or type)", obs.t)
+            return Command(self.q_cmd.copy())
+        if verdict == 2:  # rare: readings of other dtypes, as the kernels take them
+            obs = _as_float_observation(obs)
+        p = self.params
+        cfg = self.cfg
+        cfg.update(obs.q)
+        H = cfg.tip_transforms()
+        centres = H[:, :3, 3]
+        t1 = clock()
+
+        # -- contact and pose estimates; who holds, who is planned ---------------------------
+        est = self.estimator
+        est.fold(
+            H[:, :3, :3],
+            centres,
+            obs.in_contact,
+            obs.p_world_contact,
+            obs.n_world_contact,
+            obs.f_normal,
+        )
+        buf = self._work
+        # two masks in turn: last cycle's engaged fingers, and this cycle's (written now)
+        engaged_prev, engaged = buf["engaged"], buf["engaged_prev"]
+        buf["engaged"], buf["engaged_prev"] = engaged, engaged_prev
+        f_planned, directions = buf["f_planned"], buf["directions"]
+        passive_points = np.empty((self.nf, 3))  # new: the planner may keep its input
+        k, m, n_engaged, lost = kernels.contact_sets(
+            self.roles,
+            est.was_valid,
+            est.valid,
+            est.p_world,
+            est.n_world,
+            centres,
+            self.active_force,
+            buf["held_rows"],
+            buf["points"],
+            buf["passive"],
+            passive_points,
+            engaged,
+            f_planned,
+            directions,
+        )
+        self.stats["lost_contacts"] += lost
+        self._T_obj_prev = None if self.pose_filter.T is None else self.pose_filter.T.copy()
+        T_obj = self.pose_filter.update(obs.T_world_object)
+        if self.T_target is None:
+            self.T_target = T_obj.copy()
+        # contact Jacobians of every finger that holds or seeks: at the contact, else the pad
+        held_rows = buf["held_rows"][:k]
+        J_held = cfg.contact_jacobians(buf["points"][:k], held_rows)  # (k, 3, w)
+        t2 = clock()
+
+        # -- force plan over the passive contacts (the active finger gets zero) --------------
+        status = "none"
+        if m >= 2:
+            passive = buf["passive"][:m]
+            plan = self.planner.plan(passive_points[:m], self.f_ext, check=False)
+            status = plan.status
+            self.stats["plan_status"][status] = self.stats["plan_status"].get(status, 0) + 1
+            centroid = p.force_direction == "centroid"
+            kernels.apply_plan(
+                passive,
+                plan.magnitudes,
+                plan.directions if centroid else _NO_DIRECTIONS,
+                centroid,
+                f_planned,
+                directions,
+            )
+            if self.handoff is not None and engaged[self.handoff[0]]:
+                i, weight = self.handoff
+                hold = self._handoff_planner.plan(
+                    kernels.handoff_points(est.p_world, passive, i), self.f_ext, check=False
+                )
+                kernels.blend_handoff(
+                    passive,
+                    i,
+                    weight,
+                    hold.magnitudes,
+                    hold.directions if centroid else _NO_DIRECTIONS,
+                    self.active_force,
+                    centroid,
+                    f_planned,
+                    directions,
+                )
+        t3 = clock()
+
+        # -- control law: force set-points' slew limit, force PI, position law (eq. 1) -------
+        nf = self.nf
+        f_desired, setpoint, err = np.empty(nf), np.empty(nf), np.empty(nf)
+        dp = buf["dp"]
+        T_target, T_prev, T_obj_prev = self.T_target, self.T_target_prev, self._T_obj_prev
+        args = [
+            self.roles,
+            est.valid,
+            engaged,
+            engaged_prev,
+            held_rows,
+            J_held,
+            directions,
+            est.n_world,
+            f_planned,
+            self.f_desired,
+            est.force,
+            self.force_error_prev,
+            self.f_normal_setpoint,
+            est.p_world,
+            self.tangent_velocity,
+            est.n_last,
+            T_target,
+            T_obj,
+            _EYE4 if T_prev is None else T_prev,
+            _EYE4 if T_obj_prev is None else T_obj_prev,
+            T_prev is not None,
+            T_obj_prev is not None,
+            self._control_gains(),
+            f_desired,
+            setpoint,
+            err,
+            dp,
+            buf["M"],
+            False,  # given_M: the kernel computes eq. (1)'s pose error
+        ]
+        if kernels.control_law(*args):  # rare: a large rotation error, clip its angle
+            M = buf["M"]
+            rotation = pin.log3(M[:3, :3])
+            M[:3, :3] = pin.exp3(rotation * (p.max_pose_error[1] / np.linalg.norm(rotation)))
+            args[-1] = True  # given_M
+            kernels.control_law(*args)
+        self.f_desired, self.f_normal_setpoint, self.force_error_prev = f_desired, setpoint, err
+        self.T_target_prev = T_target.copy()
+        t4 = clock()
+
+        # -- inverse kinematics --------------------------------------------------------------
+        if k:
+            q_new = np.empty(self.hand.nq)
+            kernels.inverse_kinematics(
+                held_rows,
+                dp,
+                J_held,
+                self._v_index,
+                self.q_cmd,
+                self.q_rest,
+                self._lower,
+                self._upper,
+                self._ik_gains,
+                q_new,
+            )
+            self.q_cmd = q_new
+        t5 = clock()
+        self.last_record = CycleRecord(obs.t, status)
+        if self.profile:
+            for name, dt_ns in zip(
+                PHASES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4), strict=True
+            ):
+                self.timing_ns[name].append(dt_ns)
+        return Command(self.q_cmd.copy())
+
+    def _control_gains(self) -> np.ndarray:
+        """The constants of :func:`handctl.kernels.control_law` (rebuilt if ``params`` is
+        replaced), and of the IK in ``_ik_gains``."""
+        p = self.params
+        if self._gains_of is not p:
+            dt = self.dt
+            values = {
+                "step_f": p.max_force_rate * dt,
+                "contact_compliance": p.contact_compliance,
+                "servo_stiffness": p.servo_stiffness,
+                "kp_force": p.kp_force,
+                "ki_dt": p.ki_force * dt,
+                "dt": dt,
+                "approach_step": p.approach_speed * dt,
+                "max_step": p.max_contact_step,
+                "kp_dt": p.kp_position * dt,
+                "kd": p.kd_position,
+                "max_translation": p.max_pose_error[0],
+                # np.cos, as the float implementation takes it
+                "cos_max_rotation": float(np.cos(p.max_pose_error[1])),
+                "feedforward": 1.0 if p.feedforward else 0.0,
+            }
+            self._gains = np.array([values[name] for name in kernels.CONTROL_GAINS])
+            self._ik_gains = np.array([p.ik_damping**2, p.posture_gain * dt, p.max_joint_step])
+            self._gains_of = p
+        return self._gains
+
+    def step_python(self, obs: Observation) -> Command:
+        """:meth:`step` in numpy and plain Python floats: the implementation the compiled kernels
+        replaced, kept as their reference (the tests compare the two)."""
         if self.q_cmd is None:
             raise ControlError("call reset(q_cmd) before step()")
         clock = time.perf_counter_ns

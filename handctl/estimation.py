@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from handctl import kernels
 from handctl import validation as check
 from handctl.errors import ParameterError
 
@@ -114,18 +115,31 @@ class ContactEstimator:
 
     radii: pad sphere radius per finger (nf,) [m].
     dt: control period [s].
+    compiled: run :meth:`update` as the compiled kernel (:func:`handctl.kernels.update_contacts`);
+        False runs :meth:`update_python`, the float implementation it replaced (the reference).
 
     State per finger: ``valid`` (a contact is believed to exist), ``u_tip`` (unit direction from
     the pad centre to the contact, in the tip frame), ``force`` (filtered normal force [N]) and
-    ``missing`` (how long the sensor has not reported it [s]).
+    ``missing`` (how long the sensor has not reported it [s]); the estimates ``p_world``,
+    ``n_world`` (NaN where no contact), ``n_last`` (the last believed normal) and ``was_valid``
+    (``valid`` before the last update). Each update makes new arrays (callers may keep the last
+    ones).
     """
 
-    def __init__(self, radii: np.ndarray, dt: float, params: EstimatorParams | None = None):
+    def __init__(
+        self,
+        radii: np.ndarray,
+        dt: float,
+        params: EstimatorParams | None = None,
+        compiled: bool = True,
+    ):
         self.params = params or EstimatorParams()
+        self.compiled = check.flag("ContactEstimator", "compiled", compiled)
         self.radii = np.asarray(radii, dtype=float)
         self.dt = float(dt)
         nf = len(self.radii)
         self.valid = np.zeros(nf, dtype=bool)
+        self.was_valid = np.zeros(nf, dtype=bool)  # ``valid`` before the last update
         self.u_tip = np.zeros((nf, 3))
         self.force = np.zeros(nf)
         self.missing = np.zeros(nf)
@@ -139,6 +153,10 @@ class ContactEstimator:
         self._radii_list = self.radii.tolist()
         self._a_contact = _gain(self.dt, self.params.contact_tau)
         self._a_force = _gain(self.dt, self.params.force_tau)
+        self._nf = nf
+        self._gains = np.array(
+            [self._w_normal, self._a_contact, self._a_force, self.dt, self.params.dropout_grace]
+        )
         self.lost_events = 0
 
     def reset(self) -> None:
@@ -163,6 +181,64 @@ class ContactEstimator:
         centres: pad sphere centres (nf, 3) [m].
         in_contact, p_meas (nf, 3), n_meas (nf, 3), f_meas (nf,): the tactile readings.
         """
+        if not self.compiled:
+            self.update_python(rotations, centres, in_contact, p_meas, n_meas, f_meas)
+            return
+        self.fold(
+            np.asarray(rotations, dtype=float),
+            np.asarray(centres, dtype=float),
+            np.asarray(in_contact, dtype=bool),
+            np.asarray(p_meas, dtype=float),
+            np.asarray(n_meas, dtype=float),
+            np.asarray(f_meas, dtype=float),
+        )
+
+    def fold(self, rotations, centres, in_contact, p_meas, n_meas, f_meas) -> None:
+        """:meth:`update` on arrays already of the right dtypes (the controller's hot path):
+        float64 (nf, 3, 3), (nf, 3), bool (nf,), (nf, 3), (nf, 3), (nf,). New state arrays every
+        cycle (callers may hold the previous ones, e.g. the last valid mask)."""
+        nf = self._nf
+        empty = np.empty
+        valid, u_tip, force, missing = empty(nf, bool), empty((nf, 3)), empty(nf), empty(nf)
+        p_world, n_world, n_last = empty((nf, 3)), empty((nf, 3)), empty((nf, 3))
+        self.lost_events += kernels.update_contacts(
+            rotations,
+            centres,
+            in_contact,
+            p_meas,
+            n_meas,
+            f_meas,
+            self.valid,
+            self.u_tip,
+            self.force,
+            self.missing,
+            self.n_last,
+            self._w_position,
+            self.radii,
+            self._gains,
+            valid,
+            u_tip,
+            force,
+            missing,
+            p_world,
+            n_world,
+            n_last,
+        )
+        self.was_valid = self.valid
+        self.valid, self.u_tip, self.force, self.missing = valid, u_tip, force, missing
+        self.p_world, self.n_world, self.n_last = p_world, n_world, n_last
+
+    def update_python(
+        self,
+        rotations: np.ndarray,
+        centres: np.ndarray,
+        in_contact: np.ndarray,
+        p_meas: np.ndarray,
+        n_meas: np.ndarray,
+        f_meas: np.ndarray,
+    ) -> None:
+        """:meth:`update` in plain Python floats: the implementation the compiled kernel
+        replaced, kept as its reference (the tests compare the two)."""
         # Plain Python floats per finger: a hand has a handful of fingers, and each numpy call
         # on a (nf, 3) array costs about as much as a finger's whole arithmetic. The operations
         # and their order are those of the vectorised form (numpy's einsum adds a contiguous
@@ -170,6 +246,7 @@ class ContactEstimator:
         #   d = R^T (p - c), u = -w_n R^T n + w_p d / |d|, u /= |u| (no direction: no reading),
         #   u_tip <- u (fresh) or normalise(u_tip + a (u - u_tip)), force <- low-pass (fresh: f),
         #   p_world = c + r R u_tip, n_world = -R u_tip.
+        self.was_valid = self.valid
         rot = np.asarray(rotations, dtype=float).tolist()
         cen = np.asarray(centres, dtype=float).tolist()
         c_in = np.asarray(in_contact, dtype=bool).tolist()
