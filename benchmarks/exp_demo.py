@@ -183,15 +183,22 @@ class _Hooks:
 
 
 def true_rotation(log, gait) -> np.ndarray:
-    """True rotation [rad] about the gait's axis since the gait started (NaN before)."""
+    """True rotation [rad] about the gait's axis since the gait started (NaN before), unwrapped:
+    the axis components of the cycle-to-cycle rotations, summed (a relative rotation's log wraps
+    at 180 deg)."""
     T = log["T_true"]
     out = np.full(len(T), np.nan)
     if gait.T_ref is None:
         return out
+    started = np.flatnonzero([str(p).startswith("S_") for p in log["phase"]])
+    if not len(started):
+        return out
+    k0 = int(started[0])
+    axis = gait.axis_world
     R0 = gait.T_ref[:3, :3]
-    a = R0.T @ gait.axis_world
-    for k, Tk in enumerate(T):
-        out[k] = pin.log3(R0.T @ Tk[:3, :3]) @ a
+    out[k0] = pin.log3(R0.T @ T[k0][:3, :3]) @ (R0.T @ axis)
+    for k in range(k0 + 1, len(T)):
+        out[k] = out[k - 1] + pin.log3(T[k][:3, :3] @ T[k - 1][:3, :3].T) @ axis
     return out
 
 

@@ -210,3 +210,20 @@ def test_a_holding_contact_lost_for_a_moment_pauses_the_move(mounted):
     assert steps.index("explore") > lost[0] and "regrasp" in steps
     assert gait.contact_pauses == 1 and gait.failure is None
     assert gait.angle >= params.step_angle - 1e-12
+
+
+def test_true_rotation_is_unwrapped_past_half_a_turn():
+    from types import SimpleNamespace
+
+    from benchmarks.exp_demo import true_rotation
+    from handctl.scenarios import rotation_about
+
+    axis = np.array([0.0, 0.0, 1.0])
+    T0 = np.eye(4)
+    angles = np.linspace(0.0, 2.2 * np.pi, 400)
+    log = {
+        "T_true": np.array([rotation_about(T0, axis, a) for a in angles]),
+        "phase": np.array(["S_none"] * len(angles)),
+    }
+    gait = SimpleNamespace(T_ref=T0, axis_world=axis)
+    np.testing.assert_allclose(true_rotation(log, gait), angles, atol=1e-9)
