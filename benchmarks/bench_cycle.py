@@ -51,7 +51,6 @@ Run: ``handctl bench cycle [--json FILE] [--episodes N] [--replays N] [--seed S]
 
 from __future__ import annotations
 
-import argparse
 import copy
 import gc
 import json
@@ -65,6 +64,7 @@ import numpy as np
 
 from benchmarks.common import Timing, print_table, report, write_json
 from benchmarks.harness import Setup, build
+from handctl.cliargs import integer, path, seed, standalone
 from handctl.control import PHASES
 from handctl.episode import Episode
 from handctl.scenarios import Fig5Params, Fig5Schedule
@@ -276,18 +276,29 @@ def _compile_rows() -> list[Timing]:
     ]
 
 
-def run(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(prog="handctl bench cycle", description=__doc__)
-    parser.add_argument("--json", metavar="FILE")
-    parser.add_argument("--episodes", type=int, default=3, help="closed-loop episodes")
-    parser.add_argument("--replays", type=int, default=5, help="replays of the first episode")
-    parser.add_argument("--seed", type=int, default=0)
+def add_arguments(parser) -> None:
+    """The options of ``handctl bench cycle``."""
+    parser.add_argument("--json", type=path, metavar="FILE", help="write the report to FILE")
+    parser.add_argument(
+        "--episodes", type=integer(1, 100), default=3, help="closed-loop Fig. 5 episodes"
+    )
+    parser.add_argument(
+        "--replays", type=integer(1, 100), default=5, help="replays of the first episode's log"
+    )
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise")
     parser.add_argument(
         "--no-compile-probe",
         action="store_true",
         help="skip the two subprocesses that time the kernels' compilation and cache load",
     )
-    args = parser.parse_args(argv)
+
+
+def run(argv: list[str] | None = None):
+    """``handctl bench cycle`` with the options ``argv``."""
+    return main(standalone("handctl bench cycle", __doc__, add_arguments).parse_args(argv))
+
+
+def main(args):
     params = Fig5Params()
 
     runs, reference_runs = [], []

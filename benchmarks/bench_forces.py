@@ -36,7 +36,6 @@ smallest cone margin ``mu - |f_t| / f_n`` at mu = 0.5.
 
 from __future__ import annotations
 
-import argparse
 import gc
 import sys
 import time
@@ -47,6 +46,7 @@ import qpsolvers
 
 from benchmarks.common import Timing, print_table, report, write_json
 from handctl import forces as F
+from handctl.cliargs import integer, path, seed, standalone
 
 RADIUS = 0.025  # [m] the paper's sphere of 5 cm diameter
 MASS = 0.05  # [kg]
@@ -399,23 +399,28 @@ def print_comparison(rows: list[dict]) -> None:
 # --------------------------------------------------------------------------------------------
 
 
-def run(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(
-        prog="handctl bench forces", description=__doc__.split("\n")[0]
-    )
-    parser.add_argument("--json", metavar="FILE", help="write the report to FILE")
+def add_arguments(parser) -> None:
+    """The options of ``handctl bench forces``."""
+    parser.add_argument("--json", type=path, metavar="FILE", help="write the report to FILE")
     parser.add_argument(
-        "--replays", type=int, default=5, help="timed replays of the sequence (default 5)"
+        "--replays", type=integer(1, 10000), default=5, help="timed replays of the sequence"
     )
     parser.add_argument(
         "--compare",
-        type=int,
+        type=integer(0, 100000),
         default=200,
         metavar="N",
-        help="grasps in the planner comparison (0: skip; default 200)",
+        help="grasps in the planner comparison (0: skip it)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the Fig. 5 episode")
-    args = parser.parse_args(argv)
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the Fig. 5 episode")
+
+
+def run(argv: list[str] | None = None) -> dict:
+    """``handctl bench forces`` with the options ``argv``."""
+    return main(standalone("handctl bench forces", __doc__, add_arguments).parse_args(argv))
+
+
+def main(args) -> dict:
     t0 = time.perf_counter()
     sequence = record_closed_loop(args.seed)
     record_s = time.perf_counter() - t0

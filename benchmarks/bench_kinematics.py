@@ -10,11 +10,10 @@ Run: ``handctl bench kinematics [--json FILE] [--n N]``.
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 
 from benchmarks.common import print_table, report, time_call, write_json
+from handctl.cliargs import integer, path, standalone
 from handctl.hand import load_hand
 
 CONTACT_FINGERS = ("th", "ff", "mf", "rf")
@@ -53,11 +52,18 @@ def _rows(hand_name: str, n: int, rng: np.random.Generator) -> list:
     ]
 
 
-def run(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(prog="handctl bench kinematics", description=__doc__)
-    parser.add_argument("--json", metavar="FILE")
-    parser.add_argument("--n", type=int, default=20000, help="timed calls per row")
-    args = parser.parse_args(argv)
+def add_arguments(parser) -> None:
+    """The options of ``handctl bench kinematics``."""
+    parser.add_argument("--json", type=path, metavar="FILE", help="write the report to FILE")
+    parser.add_argument("--n", type=integer(1, 10**7), default=20000, help="timed calls per row")
+
+
+def run(argv: list[str] | None = None):
+    """``handctl bench kinematics`` with the options ``argv``."""
+    return main(standalone("handctl bench kinematics", __doc__, add_arguments).parse_args(argv))
+
+
+def main(args):
     rng = np.random.default_rng(0)
     results = _rows("shadow", args.n, rng) + _rows("allegro", args.n, rng)
     by_name = {r.name: r for r in results}

@@ -19,9 +19,8 @@ Run: ``handctl bench sim [--json FILE] [--n N] [--hand shadow|allegro] [--releas
 
 from __future__ import annotations
 
-import argparse
-
 from benchmarks.common import print_table, report, time_call, write_json
+from handctl.cliargs import integer, path, standalone
 from handctl.plant import Command
 from sim import GeometricPlant, MujocoPlant, find_grasp, mounted_hand
 
@@ -39,15 +38,32 @@ def _setup(plant, grasp, frozen: bool) -> None:
             plant.step()
 
 
-def run(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(prog="handctl bench sim", description=__doc__)
-    parser.add_argument("--json", metavar="FILE")
-    parser.add_argument("--n", type=int, default=2000, help="timed calls per row")
-    parser.add_argument("--hand", default="shadow", choices=("shadow", "allegro"))
+def add_arguments(parser) -> None:
+    """The options of ``handctl bench sim``."""
+    parser.add_argument("--json", type=path, metavar="FILE", help="write the report to FILE")
+    parser.add_argument("--n", type=integer(1, 10**7), default=2000, help="timed calls per row")
+    parser.add_argument(
+        "--hand", default="shadow", choices=("shadow", "allegro"), help="the simulated hand"
+    )
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--frozen", dest="frozen", action="store_true", default=True)
-    group.add_argument("--released", dest="frozen", action="store_false")
-    args = parser.parse_args(argv)
+    group.add_argument(
+        "--frozen",
+        dest="frozen",
+        action="store_true",
+        default=True,
+        help="the object frozen in place (default)",
+    )
+    group.add_argument(
+        "--released", dest="frozen", action="store_false", help="the object free under gravity"
+    )
+
+
+def run(argv: list[str] | None = None):
+    """``handctl bench sim`` with the options ``argv``."""
+    return main(standalone("handctl bench sim", __doc__, add_arguments).parse_args(argv))
+
+
+def main(args):
 
     hand = mounted_hand(args.hand)
     plant = MujocoPlant(hand)

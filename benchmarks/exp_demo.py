@@ -7,10 +7,8 @@ regrasps. Headless on MuJoCo, with a progress bar; writes a run folder with ``su
 ``fig7a_contacts.png`` (contact points in the object frame, with the fitted shape),
 ``fig7b_quality.png`` (quality criteria per state), ``fig7c_rotation.png`` and ``log.npz``.
 
-Options: ``--degrees`` (goal rotation), ``--object sphere|ellipsoid|cylinder``, ``--diameter``,
-``--seed``, ``--noise paper|none|K``, ``--out``, ``--order`` (e.g. ``rf,mf,ff,th``), ``--mount``,
-``--viewer`` (MuJoCo's viewer, needs a display), ``--video FILE.gif`` (offscreen rendering:
-``MUJOCO_GL=egl``, Mesa's software EGL, or ``MUJOCO_GL=osmesa``).
+``handctl demo --help`` lists the options. ``--video FILE.gif`` renders offscreen
+(``MUJOCO_GL=egl``, Mesa's software EGL, or ``MUJOCO_GL=osmesa``); ``--viewer`` needs a display.
 """
 
 from __future__ import annotations
@@ -23,6 +21,7 @@ import numpy as np
 import pinocchio as pin
 
 from benchmarks.harness import MOUNTS, OBJECTS, Setup, build
+from handctl.cliargs import finger_list, gif_path, noise, number, path, seed, standalone
 from handctl.control import ControlParams
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.errors import ExperimentError
@@ -409,36 +408,86 @@ def plot_margins(gait, summary, path) -> None:
     plt.close(fig)
 
 
-def parser(prog: str, doc: str) -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog=prog, description=doc)
-    ap.add_argument("--degrees", type=float, default=45.0, help="goal rotation [deg]")
-    ap.add_argument("--object", default="sphere", choices=OBJECTS)
-    ap.add_argument("--diameter", type=float, default=0.05, help="[m]")
-    ap.add_argument("--length", type=float, default=0.06, help="ellipsoid/cylinder length [m]")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--noise", default="paper", help="paper, none or a factor")
-    ap.add_argument("--order", default=",".join(GaitParams().order))
-    ap.add_argument("--mount", default=DEMO_MOUNT, choices=MOUNTS)
-    ap.add_argument("--axis", default="x", choices=("x", "y", "z"), help="rotation axis (hand)")
-    ap.add_argument("--step", type=float, default=np.rad2deg(GaitParams().step_angle), help="[deg]")
-    ap.add_argument("--out", default="runs/demo")
-    ap.add_argument("--viewer", action="store_true")
-    ap.add_argument("--video", metavar="FILE.gif")
-    return ap
+def add_arguments(
+    ap: argparse.ArgumentParser, order=None, mount=DEMO_MOUNT, out="runs/demo", degrees=True
+):
+    """The options of ``handctl demo`` (and, with other defaults, ``experiment fig7``)."""
+    grasp = GaitParams().grasp_fingers
+    if degrees:
+        ap.add_argument(
+            "--degrees", type=number(0, 360, "deg", True), default=45.0, help="goal rotation [deg]"
+        )
+    ap.add_argument(
+        "--object", default="sphere", choices=OBJECTS, help="the object (unknown to the controller)"
+    )
+    ap.add_argument(
+        "--diameter",
+        type=number(0.03, 0.08, "m"),
+        default=0.05,
+        help="sphere diameter, ellipsoid's short axes, cylinder's diameter [m]",
+    )
+    ap.add_argument(
+        "--length",
+        type=number(0.03, 0.12, "m"),
+        default=0.06,
+        help="ellipsoid's long axis / cylinder's length [m]",
+    )
+    ap.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise and the gait")
+    ap.add_argument(
+        "--noise",
+        type=noise,
+        default="paper",
+        help="sensor noise: paper, none or a factor on the paper's",
+    )
+    ap.add_argument(
+        "--order",
+        type=finger_list(grasp),
+        default=",".join(order or GaitParams().order),
+        help=f"exploring fingers in turn, comma-separated, of {','.join(grasp)}",
+    )
+    ap.add_argument("--mount", default=mount, choices=MOUNTS, help="how the hand is mounted")
+    ap.add_argument(
+        "--axis", default="x", choices=("x", "y", "z"), help="rotation axis in the hand frame"
+    )
+    ap.add_argument(
+        "--step",
+        type=number(0, 15, "deg", True),
+        default=round(float(np.rad2deg(GaitParams().step_angle)), 9),
+        help="object rotation per gait state [deg]",
+    )
+    ap.add_argument("--out", type=path, default=out, help="run folder to write")
+    ap.add_argument("--viewer", action="store_true", help="MuJoCo's viewer (needs a display)")
+    ap.add_argument(
+        "--video",
+        type=gif_path,
+        metavar="FILE.gif",
+        help="render offscreen to FILE.gif in the run folder (MUJOCO_GL=egl or osmesa)",
+    )
 
 
-def run(argv: list[str] | None = None) -> dict:
-    args = parser("handctl demo", __doc__).parse_args(argv)
-    setup = demo_setup(
+def setup_of(args: argparse.Namespace, make_setup=demo_setup) -> tuple[Setup, GaitParams]:
+    """The experiment's Setup (``make_setup``: the demo's by default) and GaitParams from the
+    parsed options."""
+    setup = make_setup(
         shape=args.object,
         diameter=args.diameter,
         length=args.length,
         noise=args.noise,
         mount=args.mount,
     )
-    gp = GaitParams(
-        order=tuple(args.order.split(",")), step_angle=np.deg2rad(args.step), axis=args.axis
+    gait = GaitParams(
+        order=tuple(args.order), step_angle=float(np.deg2rad(args.step)), axis=args.axis
     )
+    return setup, gait
+
+
+def run(argv: list[str] | None = None) -> dict:
+    """``handctl demo`` with the options ``argv``."""
+    return main(standalone("handctl demo", __doc__, add_arguments).parse_args(argv))
+
+
+def main(args: argparse.Namespace) -> dict:
+    setup, gp = setup_of(args)
     s = run_demo(args.seed, args.degrees, setup, gp, args.out, True, args.video, args.viewer)
     fit = s["shape_fit"]
     print(

@@ -9,7 +9,6 @@ rotation and the hold): ``position_error_max_m``, ``orientation_error_max_rad``.
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
@@ -17,6 +16,7 @@ import pinocchio as pin
 
 from benchmarks.harness import Setup, build
 from benchmarks.plots import plot_fig5
+from handctl.cliargs import integer, noise, number, path, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.scenarios import Fig5Params, Fig5Schedule, pose_errors
 
@@ -103,15 +103,36 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
     }
 
 
-def run(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(prog="handctl experiment fig5", description=__doc__)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="runs/fig5")
-    parser.add_argument("--degrees", type=float, default=5.0, help="rotation [deg]")
-    parser.add_argument("--axis", default="x", help="rotation axis in the hand frame: x, y, z")
-    parser.add_argument("--noise", default="paper", help="paper, none or a factor")
-    parser.add_argument("--seeds", type=int, default=1, help="run seeds seed..seed+N-1")
-    args = parser.parse_args(argv)
+def add_arguments(parser) -> None:
+    """The options of ``handctl experiment fig5``."""
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise")
+    parser.add_argument("--out", type=path, default="runs/fig5", help="run folder to write")
+    parser.add_argument(
+        "--degrees", type=number(0, 30, "deg", True), default=5.0, help="rotation [deg]"
+    )
+    parser.add_argument(
+        "--axis", default="x", choices=("x", "y", "z"), help="rotation axis in the hand frame"
+    )
+    parser.add_argument(
+        "--noise",
+        type=noise,
+        default="paper",
+        help="sensor noise: paper, none or a factor on the paper's",
+    )
+    parser.add_argument(
+        "--seeds",
+        type=integer(1, 1000),
+        default=1,
+        help="run seeds SEED..SEED+N-1 (run folders OUT/seedK)",
+    )
+
+
+def run(argv: list[str] | None = None):
+    """``handctl experiment fig5`` with the options ``argv``."""
+    return main(standalone("handctl experiment fig5", __doc__, add_arguments).parse_args(argv))
+
+
+def main(args):
     params = Fig5Params(angle=np.deg2rad(args.degrees), axis=args.axis)
     rows = []
     for k in range(args.seeds):

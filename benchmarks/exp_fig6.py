@@ -12,13 +12,13 @@ start and end values.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import time
 
 import numpy as np
 
 from benchmarks.harness import Setup, build
+from handctl.cliargs import path, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.exploration import (
     ExplorationParams,
@@ -84,12 +84,24 @@ def _rel(x):
     return x / first
 
 
-def run(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(prog="handctl experiment fig6", description=__doc__)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="runs/fig6")
-    parser.add_argument("--estimator", default="algorithm1", choices=sorted(GAINS))
-    args = parser.parse_args(argv)
+def add_arguments(parser) -> None:
+    """The options of ``handctl experiment fig6``."""
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise")
+    parser.add_argument("--out", type=path, default="runs/fig6", help="run folder to write")
+    parser.add_argument(
+        "--estimator",
+        default="algorithm1",
+        choices=sorted(GAINS),
+        help="gradient estimator: Algorithm 1 as printed, or windowed least squares",
+    )
+
+
+def run(argv: list[str] | None = None):
+    """``handctl experiment fig6`` with the options ``argv``."""
+    return main(standalone("handctl experiment fig6", __doc__, add_arguments).parse_args(argv))
+
+
+def main(args):
     wall0 = time.perf_counter()
     runs = {
         "manipulability": ManipulabilityObjective(),

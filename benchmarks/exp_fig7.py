@@ -13,26 +13,28 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.exp_demo import demo_setup, parser, run_demo
-from handctl.gait import GaitParams
+from benchmarks.exp_demo import add_arguments as add_demo_arguments
+from benchmarks.exp_demo import run_demo, setup_of
+from handctl.cliargs import standalone
 
 PAPER_ORDER = ("rf", "mf", "ff", "th")
 
 
+def add_arguments(ap) -> None:
+    """The demo's options, with the paper's order and runs/fig7 by default."""
+    # one visit of each state ends the run: no --degrees
+    add_demo_arguments(ap, order=PAPER_ORDER, out="runs/fig7", degrees=False)
+
+
 def run(argv: list[str] | None = None) -> dict:
-    ap = parser("handctl experiment fig7", __doc__)
-    ap.set_defaults(order=",".join(PAPER_ORDER), out="runs/fig7")
-    args = ap.parse_args(argv)
-    order = tuple(args.order.split(","))
-    gp = GaitParams(order=order, step_angle=np.deg2rad(args.step), axis=args.axis)
+    """``handctl experiment fig7`` with the options ``argv``."""
+    return main(standalone("handctl experiment fig7", __doc__, add_arguments).parse_args(argv))
+
+
+def main(args) -> dict:
+    setup, gp = setup_of(args)
+    order = gp.order
     degrees = 360.0  # the cycle ends the run, not a rotation goal
-    setup = demo_setup(
-        shape=args.object,
-        diameter=args.diameter,
-        length=args.length,
-        noise=args.noise,
-        mount=args.mount,
-    )
     s = run_demo(
         args.seed, degrees, setup, gp, args.out, True, args.video, args.viewer, turns=len(order)
     )

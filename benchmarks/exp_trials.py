@@ -15,12 +15,12 @@ and its sensor noise, the same for both estimators. Per estimator, ``summary.jso
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
 
 from benchmarks.exp_fig6 import GAINS, explore_run
+from handctl.cliargs import integer, path, seed, standalone
 from handctl.episode import run_folder, write_summary
 from handctl.exploration import ExplorationParams, ManipulabilityObjective
 
@@ -79,14 +79,30 @@ def aggregate(rows: list[dict]) -> dict:
     }
 
 
-def run(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(prog="handctl experiment trials", description=__doc__)
-    parser.add_argument("--n", type=int, default=50)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="runs/trials")
-    parser.add_argument("--jobs", type=int, default=2, help="parallel processes")
-    parser.add_argument("--max-cycles", type=int, default=None, help="N_max of Algorithm 1")
-    args = parser.parse_args(argv)
+def add_arguments(parser) -> None:
+    """The options of ``handctl experiment trials``."""
+    parser.add_argument(
+        "--n", type=integer(1, 10000), default=50, help="random starts per estimator"
+    )
+    parser.add_argument("--seed", type=seed, default=0, help="first seed (one per start)")
+    parser.add_argument("--out", type=path, default="runs/trials", help="run folder to write")
+    parser.add_argument(
+        "--jobs", type=integer(1, 256), default=2, help="parallel processes (1: in this one)"
+    )
+    parser.add_argument(
+        "--max-cycles",
+        type=integer(1, 100000),
+        default=None,
+        help="N_max of Algorithm 1 [control cycles of 5 ms] (default: ExplorationParams')",
+    )
+
+
+def run(argv: list[str] | None = None):
+    """``handctl experiment trials`` with the options ``argv``."""
+    return main(standalone("handctl experiment trials", __doc__, add_arguments).parse_args(argv))
+
+
+def main(args):
     wall0 = time.perf_counter()
     jobs = [(args.seed + k, e, args.max_cycles) for e in ESTIMATORS for k in range(args.n)]
     if args.jobs > 1:

@@ -1,57 +1,87 @@
-"""The ``handctl`` command: ``bench``, ``experiment``, ``demo``, ``sweep``."""
+"""The ``handctl`` command: ``demo``, ``experiment NAME``, ``bench NAME``, ``sweep``.
+
+Every option is checked where it is parsed: a bad value ends the command with one line
+``handctl: error: ...`` saying what is valid, and exit status 2. Quiet by default: results on
+stdout, progress bars on stderr; ``-v`` logs what handctl does, ``-vv`` also the solvers' lines.
+"""
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 
+from handctl.cliargs import Parser, add_verbose, integer, path, seed
 from handctl.errors import HandctlError
 
-
-def _bench(args: argparse.Namespace, rest: list[str]) -> int:
-    from benchmarks import BENCHMARKS
-
-    if args.name not in BENCHMARKS:
-        raise HandctlError(f"unknown benchmark {args.name!r}; valid: {', '.join(BENCHMARKS)}")
-    module = importlib.import_module(f"benchmarks.bench_{args.name}")
-    argv = list(rest)
-    if args.json:
-        argv += ["--json", args.json]
-    module.run(argv)
-    return 0
+PACKAGE = "benchmarks"  # the experiments and benchmarks (issue 13: to live inside handctl)
 
 
-def _experiment(args: argparse.Namespace, rest: list[str]) -> int:
-    from benchmarks import EXPERIMENTS
-
-    if args.name not in EXPERIMENTS:
-        raise HandctlError(f"unknown experiment {args.name!r}; valid: {', '.join(EXPERIMENTS)}")
-    importlib.import_module(f"benchmarks.exp_{args.name}").run(list(rest))
-    return 0
+def _registry():
+    return importlib.import_module(PACKAGE)
 
 
-def _demo(args: argparse.Namespace, rest: list[str]) -> int:
-    importlib.import_module("benchmarks.exp_demo").run(list(rest))
+def _module(kind: str, name: str):
+    return importlib.import_module(f"{PACKAGE}.{kind}_{name}")
+
+
+def _run_module(kind: str, name: str):
+    def run(args: argparse.Namespace) -> int:
+        _module(kind, name).main(args)
+        return 0
+
+    return run
+
+
+def _add_named(sub, command: str, kind: str, table: dict, selected: str | None, full: bool, help_):
+    """``handctl experiment|bench NAME``: one subparser a name, its options only when needed
+    (importing an experiment costs ~0.5 s; ``handctl bench --help`` lists the names only)."""
+    p = sub.add_parser(
+        command,
+        help=help_,
+        description=f"{help_[0].upper()}{help_[1:]}. 'handctl {command} NAME --help' lists the "
+        "options of NAME.",
+    )
+    add_verbose(p)
+    names = p.add_subparsers(dest="name", metavar="NAME", required=True, parser_class=Parser)
+    for name, line in table.items():
+        np_ = names.add_parser(name, help=line, description=line)
+        add_verbose(np_)
+        if full or name == selected:
+            module = _module(kind, name)
+            np_.description = module.__doc__
+            module.add_arguments(np_)
+        np_.set_defaults(func=_run_module(kind, name))
+
+
+def _demo(args: argparse.Namespace) -> int:
+    _module("exp", "demo").main(args)
     return 0
 
 
 # -- sweep (handctl/sweep.py) ---------------------------------------------------------------
 
 
-def _sweep(args: argparse.Namespace, rest: list[str]) -> int:
+def _trial(text: str) -> str:
     from handctl import sweep
 
-    if rest:
-        raise HandctlError(f"handctl sweep: unknown arguments {' '.join(rest)}")
+    try:
+        sweep.resolve_trial(text)
+    except HandctlError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from handctl import sweep
+
     if args.list_grids:
         for name, conditions in sweep.GRIDS.items():
             print(f"{name}: {', '.join(conditions)}")
         return 0
     if args.out is None:
         raise HandctlError("handctl sweep needs --out DIR")
-    if args.seeds < 1 or args.first_seed < 0:
-        raise HandctlError("--seeds must be >= 1 and --first-seed >= 0")
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     summary = sweep.run_sweep(
         args.trial,
@@ -67,22 +97,42 @@ def _sweep(args: argparse.Namespace, rest: list[str]) -> int:
 
 
 def _add_sweep_parser(sub) -> None:
-    from handctl.sweep import BACKENDS, DEFAULT_TRIAL
+    from handctl.sweep import BACKENDS, DEFAULT_TRIAL, GRIDS
 
     p = sub.add_parser(
         "sweep",
         help="run a trial over a grid of conditions x seeds in parallel (resumable)",
         description="Run a trial over a grid of conditions x seeds; each finished trial is "
         "appended to DIR/results.jsonl at once, a rerun skips what is there. Writes "
-        "DIR/summary.md, summary.json and success_rate.png.",
+        "DIR/summary.md, summary.json and success_rate.png.\n\n"
+        "On an existing Ray cluster: RAY_ADDRESS=auto (or ray://HOST:10001) handctl sweep "
+        "--backend ray --jobs -1 ...",
     )
-    p.add_argument("--out", metavar="DIR", help="output folder (results.jsonl, summaries)")
-    p.add_argument("--grid", default="campaign", help="condition grid (see --list-grids)")
-    p.add_argument("--seeds", type=int, default=20, help="seeds per condition (default 20)")
-    p.add_argument("--first-seed", type=int, default=0, help="first seed (default 0)")
-    p.add_argument("--jobs", type=int, default=2, help="parallel trials (-1: one per CPU)")
-    p.add_argument("--backend", choices=BACKENDS, default="joblib")
-    p.add_argument("--trial", default=DEFAULT_TRIAL, help="module:function (condition, seed)")
+    add_verbose(p)
+    p.add_argument(
+        "--out", type=path, metavar="DIR", help="output folder (results.jsonl, summaries)"
+    )
+    p.add_argument("--grid", default="campaign", choices=tuple(GRIDS), help="condition grid")
+    p.add_argument("--seeds", type=integer(1, 100000), default=20, help="seeds per condition")
+    p.add_argument("--first-seed", type=seed, default=0, help="first seed")
+    p.add_argument(
+        "--jobs",
+        type=integer(1, 1024, also=(-1,)),
+        default=2,
+        help="trials in parallel (-1: one per CPU, or all in flight on Ray)",
+    )
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="joblib",
+        help="joblib: local processes; ray: ray.init() joins $RAY_ADDRESS or starts a local Ray",
+    )
+    p.add_argument(
+        "--trial",
+        type=_trial,
+        default=DEFAULT_TRIAL,
+        help="package.module:function(condition, seed)",
+    )
     p.add_argument("--retry-errors", action="store_true", help="rerun trials that raised")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--list-grids", action="store_true", help="list the grids and exit")
@@ -92,34 +142,80 @@ def _add_sweep_parser(sub) -> None:
 # -- end of sweep ------------------------------------------------------------------------------
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="handctl", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    bench = sub.add_parser("bench", help="run a benchmark (kinematics, forces, sim, cycle)")
-    bench.add_argument("name")
-    bench.add_argument("--json", metavar="FILE", help="write the report to FILE")
-    bench.set_defaults(func=_bench)
-    experiment = sub.add_parser(
-        "experiment", help="reproduce a figure of the paper (fig5, fig6, trials, fig7)"
+def _selected(argv: list[str], command: str) -> str | None:
+    """The NAME of ``handctl [-v] COMMAND NAME ...`` in argv, if COMMAND is the command."""
+    words = [w for w in argv if not w.startswith("-")]
+    return words[1] if len(words) >= 2 and words[0] == command else None
+
+
+def build_parser(argv: list[str] | None = None, full: bool = False) -> Parser:
+    """The parser of ``handctl``; ``full``: with the options of every experiment and benchmark
+    (else only those of the one ``argv`` names)."""
+    argv = [] if argv is None else list(argv)
+    registry = _registry()
+    parser = Parser(prog="handctl", description=__doc__)
+    add_verbose(parser, default=0)
+    sub = parser.add_subparsers(
+        dest="command", metavar="COMMAND", required=True, parser_class=Parser
     )
-    experiment.add_argument("name")
-    experiment.set_defaults(func=_experiment)
-    demo = sub.add_parser(
-        "demo", help="the whole finger gait: continuous rotation with every finger exploring"
-    )
+    words = [w for w in argv if not w.startswith("-")]
+    demo_help = "the whole finger gait: continuous rotation with every finger exploring"
+    demo = sub.add_parser("demo", help=demo_help, description=demo_help)
+    add_verbose(demo)
+    if full or words[:1] == ["demo"]:
+        module = _module("exp", "demo")
+        demo.description = module.__doc__
+        module.add_arguments(demo)
     demo.set_defaults(func=_demo)
+    _add_named(
+        sub,
+        "experiment",
+        "exp",
+        registry.EXPERIMENTS,
+        _selected(argv, "experiment"),
+        full,
+        "reproduce a figure or study of the paper",
+    )
+    _add_named(
+        sub,
+        "bench",
+        "bench",
+        registry.BENCHMARKS,
+        _selected(argv, "bench"),
+        full,
+        "time a part of the stack (JSON report with --json FILE)",
+    )
     _add_sweep_parser(sub)  # handctl/sweep.py
     return parser
 
 
+def configure_logging(verbose: int) -> None:
+    """handctl's log on stderr: warnings only (0), info (1) or debug (2+)."""
+    level = logging.WARNING if verbose <= 0 else logging.INFO if verbose == 1 else logging.DEBUG
+    logger = logging.getLogger("handctl")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("handctl: %(levelname)s: %(message)s"))
+    logger.handlers[:] = [handler]
+    logger.setLevel(level)
+    logger.propagate = False
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args, rest = parser.parse_known_args(argv)
+    """Run ``handctl`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        return args.func(args, rest)
+        args = build_parser(argv).parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a bad value (2, the message is printed)
+        return int(exc.code or 0)
+    configure_logging(getattr(args, "verbose", 0))
+    try:
+        return int(args.func(args))
     except HandctlError as exc:
         print(f"handctl: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("handctl: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from handctl.errors import HandModelError
+from handctl.resources import urdf_dir, urdf_path  # noqa: F401 - urdf_dir kept importable here
 
 FloatArray = np.ndarray
 
@@ -100,16 +101,8 @@ SHADOW_PAD_NORMAL = {
 }
 
 
-def urdf_dir() -> Path:
-    """The folder of the URDFs we author (``$HANDCTL_URDF_DIR`` overrides it)."""
-    env = os.environ.get("HANDCTL_URDF_DIR")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parent.parent / "urdf"
-
-
 def shadow_description(free_wrist: bool = False, coupled: bool = False) -> HandDescription:
-    """The right Shadow Dexterous Hand of ``urdf/shadow_hand.urdf``.
+    """The right Shadow Dexterous Hand of ``urdf/shadow_hand.urdf`` (shipped as package data).
 
     free_wrist: keep ``rh_WRJ2`` and ``rh_WRJ1`` in the model (default: locked at 0, leaving the
         paper's 22 finger joints).
@@ -123,7 +116,7 @@ def shadow_description(free_wrist: bool = False, coupled: bool = False) -> HandD
     couplings = ()
     if coupled:
         couplings = tuple(JointCoupling(f"rh_{f}J2", f"rh_{f}J1") for f in ("FF", "MF", "RF", "LF"))
-    return HandDescription("shadow", urdf_dir() / "shadow_hand.urdf", fingers, locked, couplings)
+    return HandDescription("shadow", urdf_path("shadow_hand.urdf"), fingers, locked, couplings)
 
 
 def example_robot_data_file(relative: str) -> Path:

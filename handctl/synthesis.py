@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +28,7 @@ from scipy.optimize import minimize
 
 from handctl.errors import InputError
 from handctl.hand import HandModel
+from handctl.resources import cache_dir
 
 
 @dataclass(frozen=True)
@@ -109,13 +109,12 @@ class SphereGrasp:
 
 
 def _cache_path(hand: HandModel, key: str) -> Path:
-    root = Path(os.environ.get("HANDCTL_CACHE", Path.home() / ".cache" / "handctl"))
     digest = hashlib.sha256()
     digest.update(Path(hand.description.urdf_path).read_bytes())
     digest.update(repr(hand.description).encode())
     digest.update(hand.T_world_base.homogeneous.tobytes())
     digest.update(key.encode())
-    return root / "grasps" / f"{hand.name}-{digest.hexdigest()[:20]}.npz"
+    return cache_dir("grasps", f"{hand.name}-{digest.hexdigest()[:20]}.npz")
 
 
 def synthesize_sphere_grasp(
@@ -131,7 +130,8 @@ def synthesize_sphere_grasp(
 
     q_rest: posture (nq,) of the joints that do not grasp (default: the neutral posture).
     cache: reuse a solution computed before for the same URDF, hand, mount and arguments
-        (kept in ``$HANDCTL_CACHE`` or ``~/.cache/handctl``); the search takes seconds.
+        (kept in the user cache folder of :func:`handctl.resources.cache_dir`); the search
+        takes seconds.
     """
     params = GraspSynthesisParams() if params is None else params
     if not isinstance(params, GraspSynthesisParams):

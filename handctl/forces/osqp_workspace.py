@@ -3,12 +3,36 @@ and solved warm every cycle."""
 
 from __future__ import annotations
 
+import logging
+import sys
+
 import numpy as np
 import osqp
 import scipy.sparse as sp
 
 from handctl.errors import ForcePlanError
 from handctl.forces.params import OSQPSettings
+
+_log = logging.getLogger("handctl.forces")
+
+
+class _SolverOutput:
+    """Stands in for ``sys.stdout`` while OSQP runs: OSQP 1.x prints some lines ("Polishing not
+    needed - no active set detected at optimal point") through Python's ``sys.stdout`` even with
+    ``verbose=False``; here they go to the debug log (``handctl -vv`` shows them). Swapping
+    ``sys.stdout`` costs two attribute stores per solve (~85 ns)."""
+
+    def write(self, text: str) -> int:
+        line = text.strip()
+        if line:
+            _log.debug("OSQP: %s", line)
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+
+_SOLVER_OUTPUT = _SolverOutput()
 
 _INF = 1e30  # OSQP_INFTY: bounds beyond it are infinite
 
@@ -95,6 +119,7 @@ class _OSQPWorkspace:
         if ext is None:
             self.push(l=l, u=u, Ax=Ax)
             return self.solve()
+        stdout, sys.stdout = sys.stdout, _SOLVER_OUTPUT  # OSQP's chatter to the debug log
         try:
             ext.update_data_vec(q=None, l=l, u=u)
             ext.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
@@ -104,6 +129,8 @@ class _OSQPWorkspace:
             x = ext.solution.x
         except Exception as exc:  # noqa: BLE001
             raise ForcePlanError(f"OSQP update or solve failed: {exc!r}") from exc
+        finally:
+            sys.stdout = stdout
         if status == _OSQP_SOLVED and polish == 1 and not prim_res > self._refine_above:
             return x, status, info.iter  # the common case: polished, exact
         return self._finish(x, status, info.iter, prim_res, polish)
@@ -127,6 +154,7 @@ class _OSQPWorkspace:
         return x, status, iters
 
     def _solve(self):
+        stdout, sys.stdout = sys.stdout, _SOLVER_OUTPUT  # OSQP's chatter to the debug log
         try:
             ext = self._ext
             if ext is not None:
@@ -138,6 +166,8 @@ class _OSQPWorkspace:
             return res.x, info.status_val, info.iter, info.prim_res, info.status_polish
         except Exception as exc:  # noqa: BLE001
             raise ForcePlanError(f"OSQP solve failed: {exc!r}") from exc
+        finally:
+            sys.stdout = stdout
 
     def _refine(self):
         """Re-solve warm, polishing with ``refine_polish_iter`` refinement iterations: first at

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import sys
 import warnings
 
 import numpy as np
 
 from handctl.errors import ForcePlanError
+from handctl.forces.osqp_workspace import _SOLVER_OUTPUT
 from handctl.forces.plan import PERSISTENT, QPProblem
 from handctl.forces.validation import ForcePlanInputError
 
@@ -54,12 +56,15 @@ def solve(problem: QPProblem, solver: str = "osqp", **solver_kwargs):
             f"{', '.join(qpsolvers.available_solvers)}"
         )
     kwargs = {**_default_solver_kwargs(solver), **solver_kwargs}
+    stdout, sys.stdout = sys.stdout, _SOLVER_OUTPUT  # OSQP's chatter to the debug log
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             return qpsolvers.solve_problem(problem.to_qpsolvers(), solver=solver, **kwargs)
     except Exception as exc:  # noqa: BLE001 - any backend error is re-raised as ours
         raise ForcePlanError(f"qpsolvers solver {solver!r} failed: {exc}") from exc
+    finally:
+        sys.stdout = stdout
 
 
 def _iterations(sol) -> int | None:

@@ -1,0 +1,170 @@
+"""The pieces the ``handctl`` command's parsers are made of: a parser whose errors read
+``handctl: error: ...`` (exit status 2, no traceback), and value types that check a value where it
+is parsed and say what is valid.
+
+Every option of every command is declared with one of these types (or ``choices``), so a value
+that passes the parser is one the experiment accepts; ``tests/test_cli.py`` checks that on every
+option, with hypothesis.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+#: largest seed the commands accept (numpy, MuJoCo and the sweep records all take it)
+MAX_SEED = 2**31 - 1
+
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line ``handctl: error: <command>: <what>``, exit 2.
+
+    Help shows each option's default (``(default: ...)``); units are in the help text, in brackets.
+    """
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str):  # noqa: D102 - argparse's hook
+        self.print_usage(sys.stderr)
+        command = self.prog.removeprefix("handctl").strip()
+        where = f"{command}: " if command else ""
+        self.exit(2, f"handctl: error: {where}{message}\n")
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Keeps the description's line breaks; adds ``(default: X)`` to options that have one."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if (
+            "%(default)" not in text
+            and action.default is not None
+            and action.default is not False
+            and action.default is not argparse.SUPPRESS
+            and action.option_strings
+            and action.nargs != 0
+        ):
+            text += " (default: %(default)s)"
+        return text
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
+
+
+def number(
+    low: float | None = None,
+    high: float | None = None,
+    unit: str = "",
+    low_open: bool = False,
+):
+    """A type: a finite float in ``[low, high]`` (``(low, high]`` if ``low_open``); ``unit`` is
+    shown in the message, e.g. ``"deg"``."""
+    lo_br = "(" if low_open else "["
+    rng = f"{lo_br}{_fmt(low) if low is not None else '-inf'}, "
+    rng += f"{_fmt(high) if high is not None else 'inf'}]"
+    what = f"a finite number in {rng}" + (f" [{unit}]" if unit else "")
+
+    def convert(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+        bad = not math.isfinite(value)
+        bad = bad or (low is not None and (value < low or (low_open and value == low)))
+        bad = bad or (high is not None and value > high)
+        if bad:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+        return value
+
+    convert.__name__ = "number"
+    return convert
+
+
+def integer(low: int | None = None, high: int | None = None, also: tuple[int, ...] = ()):
+    """A type: an integer in ``[low, high]``, or one of ``also`` (e.g. ``-1`` for 'all CPUs')."""
+    rng = f"[{low if low is not None else '-inf'}, {high if high is not None else 'inf'}]"
+    what = f"an integer in {rng}" + (f" or {', '.join(map(str, also))}" if also else "")
+
+    def convert(text: str) -> int:
+        try:
+            value = int(text.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+        if value in also:
+            return value
+        if (low is not None and value < low) or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+        return value
+
+    convert.__name__ = "integer"
+    return convert
+
+
+#: a seed: an integer in [0, MAX_SEED]
+seed = integer(0, MAX_SEED)
+
+
+def noise(text: str) -> str | float:
+    """A type: ``paper``, ``none`` or a factor in [0, 10] on the paper's sensor noise."""
+    if text in ("paper", "none"):
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and 0.0 <= value <= 10.0):
+        raise argparse.ArgumentTypeError(
+            f"must be 'paper', 'none' or a factor in [0, 10] on the paper's noise, got {text!r}"
+        )
+    return value
+
+
+def finger_list(valid: tuple[str, ...]):
+    """A type: comma-separated finger names out of ``valid`` (at least one), as a tuple."""
+
+    def convert(text: str) -> tuple[str, ...]:
+        names = tuple(t.strip() for t in text.split(","))
+        if not text.strip() or any(n not in valid for n in names):
+            raise argparse.ArgumentTypeError(
+                f"must be comma-separated finger names out of {', '.join(valid)}, got {text!r}"
+            )
+        return names
+
+    convert.__name__ = "finger list"
+    return convert
+
+
+def path(text: str) -> str:
+    """A type: a non-empty path."""
+    if not text.strip() or "\0" in text:
+        raise argparse.ArgumentTypeError(f"must be a non-empty path, got {text!r}")
+    return text
+
+
+def gif_path(text: str) -> str:
+    """A type: a path ending in ``.gif``."""
+    if not text.lower().endswith(".gif") or "\0" in text or len(text) <= 4:
+        raise argparse.ArgumentTypeError(f"must be a file name ending in .gif, got {text!r}")
+    return text
+
+
+def standalone(prog: str, doc: str | None, add_arguments, **defaults) -> Parser:
+    """A parser of one command on its own (``python -m ...``, ``run(argv)``)."""
+    parser = Parser(prog=prog, description=doc)
+    add_arguments(parser, **defaults)
+    return parser
+
+
+def add_verbose(parser: argparse.ArgumentParser, default=argparse.SUPPRESS) -> None:
+    """``-v/--verbose``: once for handctl's informational log, twice for debug (solver lines)."""
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=default,
+        help="log what handctl does to stderr (-v: info, -vv: debug, incl. solver lines)",
+    )
