@@ -1,0 +1,232 @@
+"""The ``handctl`` command: help that lists every option with its default and unit, and every bad
+value ending in one ``handctl: error: ...`` line with exit status 2, never a traceback.
+
+The parsers are walked as built (``build_parser(full=True)``), so an option added later is
+covered without touching these tests. Nothing here runs an experiment: a value the parser accepts
+is checked by building what the experiment builds from it (Setup, GaitParams, Fig5Params).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import io
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from handctl import cli
+from handctl.cliargs import MAX_SEED
+
+PACKAGE = cli.PACKAGE
+
+
+def subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return dict(action.choices)
+    return {}
+
+
+def commands() -> dict[tuple[str, ...], argparse.ArgumentParser]:
+    """Every leaf command: ("demo",), ("experiment", "fig5"), ..., ("sweep",) -> its parser."""
+    out = {}
+    for name, p in subparsers(cli.build_parser(full=True)).items():
+        inner = subparsers(p)
+        if inner:
+            out.update({(name, n): q for n, q in inner.items()})
+        else:
+            out[(name,)] = p
+    return out
+
+
+COMMANDS = commands()
+
+
+def options(parser) -> list[argparse.Action]:
+    return [
+        a
+        for a in parser._actions
+        if a.option_strings and not isinstance(a, argparse._HelpAction) and a.dest != "verbose"
+    ]
+
+
+def valued_options():
+    """(command, option string, action) of every option that takes a value."""
+    return [
+        (cmd, a.option_strings[-1], a)
+        for cmd, p in COMMANDS.items()
+        for a in options(p)
+        if a.nargs != 0
+    ]
+
+
+VALUED = valued_options()
+
+
+def run_main(argv):
+    err, out = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        status = cli.main(argv)
+    return status, out.getvalue(), err.getvalue()
+
+
+def parse(argv):
+    """(namespace or None, exit status, stderr) of parsing argv, nothing run."""
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            return cli.build_parser(argv).parse_args(argv), 0, err.getvalue()
+        except SystemExit as exc:
+            return None, exc.code, err.getvalue()
+
+
+def test_the_commands_the_issue_names_exist():
+    assert {("demo",), ("sweep",)} <= set(COMMANDS)
+    experiments = importlib.import_module(PACKAGE).EXPERIMENTS
+    benchmarks = importlib.import_module(PACKAGE).BENCHMARKS
+    assert {("experiment", n) for n in experiments} <= set(COMMANDS)
+    assert {("bench", n) for n in benchmarks} <= set(COMMANDS)
+    assert set(experiments) == {"fig5", "fig6", "trials", "fig7"}
+    assert set(benchmarks) == {"kinematics", "forces", "sim", "cycle"}
+
+
+@pytest.mark.parametrize("command, kind", [("experiment", "exp"), ("bench", "bench")])
+def test_experiment_and_bench_help_list_what_exists_one_line_each(command, kind):
+    status, out, err = run_main([command, "--help"])
+    assert status == 0 and err == ""
+    registry = importlib.import_module(PACKAGE)
+    table = registry.EXPERIMENTS if kind == "exp" else registry.BENCHMARKS
+    flat = " ".join(out.split())
+    for name, line in table.items():
+        module = importlib.import_module(f"{PACKAGE}.{kind}_{name}")
+        # the registry's line is the module's first docstring line, and the help shows it
+        assert module.__doc__.splitlines()[0] == line
+        assert f"{name} {' '.join(line.split())}" in flat
+
+
+@pytest.mark.parametrize("cmd", sorted(COMMANDS), ids=" ".join)
+def test_help_lists_every_option_with_its_default_and_unit(cmd):
+    status, out, err = run_main([*cmd, "--help"])
+    assert status == 0 and err == ""
+    flat = " ".join(out.split())
+    for action in options(COMMANDS[cmd]):
+        for s in action.option_strings:
+            assert s in out
+        assert action.help, f"{cmd} {action.option_strings} has no help"
+        if action.nargs != 0 and action.default is not None:
+            assert f"(default: {action.default})" in flat, (cmd, action.option_strings)
+        if getattr(action.type, "__name__", "") == "number":
+            assert "[" in action.help, f"{cmd} {action.option_strings}: no unit in the help"
+
+
+def test_the_two_known_tracebacks_are_clean_errors_now():
+    for argv, option in (
+        (["demo", "--step", "0"], "--step"),
+        (["demo", "--degrees", "nan"], "--degrees"),
+    ):
+        status, out, err = run_main(argv)
+        assert status == 2
+        last = err.strip().splitlines()[-1]
+        assert last.startswith(f"handctl: error: demo: argument {option}: must be")
+        assert "Traceback" not in err
+
+
+BAD_SPECIAL = [
+    "",
+    " ",
+    "nan",
+    "inf",
+    "-inf",
+    "-1",
+    "0",
+    "1e309",
+    "1e9",
+    "abc",
+    "1,2",
+    "-0.5",
+    "\u00e9",
+    "0x10",
+    "9" * 40,
+]
+
+
+def check_accepted(cmd, args):
+    """What the command builds from accepted values builds without an error."""
+    if cmd in (("demo",), ("experiment", "fig7")):
+        mod = importlib.import_module(f"{PACKAGE}.exp_demo")
+        setup, gait = mod.setup_of(args)
+        importlib.import_module(f"{PACKAGE}.harness").object_spec(setup)
+        importlib.import_module(f"{PACKAGE}.harness").sensor_noise(setup.noise)
+        assert gait.step_angle > 0
+        if cmd == ("demo",):
+            assert np.isfinite(np.ceil(np.deg2rad(args.degrees) / gait.step_angle))
+    elif cmd == ("experiment", "fig5"):
+        from handctl.scenarios import Fig5Params
+
+        Fig5Params(angle=np.deg2rad(args.degrees), axis=args.axis)
+        importlib.import_module(f"{PACKAGE}.harness").sensor_noise(args.noise)
+    if hasattr(args, "seed"):
+        assert 0 <= args.seed <= MAX_SEED
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_every_option_either_parses_to_a_valid_value_or_is_a_clean_error(data):
+    cmd, option, action = data.draw(st.sampled_from(VALUED), label="option")
+    value = data.draw(
+        st.one_of(
+            st.sampled_from(BAD_SPECIAL),
+            st.text(max_size=12),
+            st.floats(allow_nan=True, allow_infinity=True).map(repr),
+            st.integers(-(10**12), 10**12).map(str),
+            st.sampled_from([str(c) for c in (action.choices or ())] or ["x"]),
+        ),
+        label="value",
+    )
+    argv = [*cmd, f"{option}={value}"]
+    args, status, err = parse(argv)
+    if args is None:
+        assert status == 2, (argv, status, err)
+        last = err.strip().splitlines()[-1]
+        assert last.startswith("handctl: error: "), (argv, err)
+        assert option in last, (argv, last)
+        assert "Traceback" not in err
+    else:
+        check_accepted(cmd, args)
+
+
+@pytest.mark.parametrize(
+    "cmd, option, action", VALUED, ids=[f"{' '.join(c)} {o}" for c, o, _ in VALUED]
+)
+def test_every_option_rejects_garbage_and_says_what_is_valid(cmd, option, action):
+    if action.type is None and action.choices is None:
+        pytest.skip("free text")
+    garbage = "no-such-value\u00e9"
+    args, status, err = parse([*cmd, f"{option}={garbage}"])
+    if args is not None and getattr(action.type, "__name__", "") in ("path", "_trial"):
+        pytest.skip("a path may be any text")
+    assert args is None and status == 2
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("handctl: error: ") and option in last
+    # says what is valid: a range, a list of choices, or the form
+    assert any(w in last for w in ("must be", "choose from", "valid", "look like")), last
+
+
+def test_every_default_is_accepted_by_its_own_parser():
+    for cmd in COMMANDS:
+        args, status, err = parse(list(cmd))
+        if cmd == ("sweep",):
+            assert args is not None
+            continue
+        assert args is not None, (cmd, err)
+        check_accepted(cmd, args)
+
+
+def test_main_turns_a_handctl_error_into_one_line_and_status_2():
+    status, out, err = run_main(["sweep", "--grid", "smoke"])  # no --out
+    assert status == 2
+    assert err.strip() == "handctl: error: handctl sweep needs --out DIR"
