@@ -1,8 +1,42 @@
 """handctl: in-hand manipulation of unknown objects with a multi-fingered hand.
 
-A controller library implementing grasp point optimisation by online exploration
-of an unknown object surface (see ``README.md`` and the paper in the repository's references).
+A controller library implementing grasp point optimisation by online exploration of an unknown
+object surface (see ``README.md`` and the paper in the repository's references). The public
+API, ``import handctl as hc``:
+
+hands
+    :func:`mounted_hand` (a shipped hand on the simulator's default palm-down mount),
+    :func:`load_hand` (a shipped hand, ``"shadow"`` or ``"allegro"``, anywhere),
+    :class:`HandModel`, :class:`HandConfiguration`; :func:`synthesize_sphere_grasp`,
+    :class:`SphereGrasp`, :class:`GraspSynthesisParams` (the initial grasp).
+controller
+    :class:`LocalManipulationController`, :class:`ControlParams`,
+    :class:`EstimatorParams`.
+force planners
+    :class:`CentroidForcePlanner` (the paper's), :class:`FrictionConePlanner`,
+    :class:`CentroidParams`, :class:`FrictionConeParams`, :class:`OSQPSettings`,
+    :class:`ForcePlan`.
+exploration
+    :class:`SurfaceExplorer` (Algorithm 1 or windowed least squares),
+    :class:`ExplorationParams`, the objectives :class:`ManipulabilityObjective`,
+    :class:`StabilityObjective`, :class:`HierarchicalObjective`,
+    :class:`SuperpositionObjective`.
+finger gait
+    :class:`FingerGait`, :class:`GaitParams`.
+plants
+    :class:`Plant` (the protocol), :class:`Observation`, :class:`Command`,
+    :func:`make_plant` (``"mujoco"`` or ``"geometric"``); :class:`Episode` (closed loop of a
+    controller, a plant and a schedule, with the per-cycle log).
+errors
+    :class:`HandctlError` and its subclasses.
+
+Names are imported on first use, so ``import handctl`` is cheap and the controller never
+imports MuJoCo unless a plant is asked for.
 """
+
+from __future__ import annotations
+
+import importlib
 
 from handctl.errors import (
     ControlError,
@@ -18,6 +52,48 @@ from handctl.errors import (
 
 __version__ = "0.1.0"
 
+#: the simulator package (the plants behind :class:`Plant`)
+_SIM = "sim"
+
+#: public name -> module it lives in
+_LAZY = {
+    # hands and the initial grasp
+    "HandModel": "handctl.hand",
+    "HandConfiguration": "handctl.hand",
+    "load_hand": "handctl.hand",
+    "mounted_hand": f"{_SIM}.scene",
+    "synthesize_sphere_grasp": "handctl.synthesis",
+    "SphereGrasp": "handctl.synthesis",
+    "GraspSynthesisParams": "handctl.synthesis",
+    # the controller
+    "LocalManipulationController": "handctl.control",
+    "ControlParams": "handctl.control",
+    "EstimatorParams": "handctl.estimation",
+    # force planners
+    "CentroidForcePlanner": "handctl.forces",
+    "FrictionConePlanner": "handctl.forces",
+    "CentroidParams": "handctl.forces",
+    "FrictionConeParams": "handctl.forces",
+    "OSQPSettings": "handctl.forces",
+    "ForcePlan": "handctl.forces",
+    # exploration
+    "SurfaceExplorer": "handctl.exploration",
+    "ExplorationParams": "handctl.exploration",
+    "ManipulabilityObjective": "handctl.exploration",
+    "StabilityObjective": "handctl.exploration",
+    "HierarchicalObjective": "handctl.exploration",
+    "SuperpositionObjective": "handctl.exploration",
+    # the finger gait
+    "FingerGait": "handctl.gait",
+    "GaitParams": "handctl.gait",
+    # plants and the closed loop
+    "Plant": "handctl.plant",
+    "Observation": "handctl.plant",
+    "Command": "handctl.plant",
+    "make_plant": _SIM,
+    "Episode": "handctl.episode",
+}
+
 __all__ = [
     "ControlError",
     "ExperimentError",
@@ -29,4 +105,18 @@ __all__ = [
     "ParameterError",
     "PlantError",
     "__version__",
+    *_LAZY,
 ]
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'handctl' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # the next access is a plain lookup
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

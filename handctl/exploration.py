@@ -172,6 +172,8 @@ class Objective:
 
 
 class ManipulabilityObjective(Objective):
+    """The exploring finger's manipulability at its contact (eq. 3 of the paper)."""
+
     name = "manipulability"
 
     def value(self, state):
@@ -179,6 +181,8 @@ class ManipulabilityObjective(Objective):
 
 
 class StabilityObjective(Objective):
+    """The stability (eq. 2) of the next passive grasp, the fingers that hold next."""
+
     name = "stability"
 
     def value(self, state):
