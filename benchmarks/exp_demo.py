@@ -21,7 +21,7 @@ import numpy as np
 import pinocchio as pin
 
 from benchmarks.harness import MOUNTS, OBJECTS, Setup, build
-from handctl.cliargs import finger_list, gif_path, noise, number, path, seed, standalone
+from handctl.cliargs import finger_list, gif_path, noise, number, run_dir, seed, standalone
 from handctl.control import ControlParams
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.errors import ExperimentError
@@ -455,7 +455,7 @@ def add_arguments(
         default=round(float(np.rad2deg(GaitParams().step_angle)), 9),
         help="object rotation per gait state [deg]",
     )
-    ap.add_argument("--out", type=path, default=out, help="run folder to write")
+    ap.add_argument("--out", type=run_dir, default=out, help="run folder to write")
     ap.add_argument("--viewer", action="store_true", help="MuJoCo's viewer (needs a display)")
     ap.add_argument(
         "--video",

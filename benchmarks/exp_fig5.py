@@ -16,7 +16,7 @@ import pinocchio as pin
 
 from benchmarks.harness import Setup, build
 from benchmarks.plots import plot_fig5
-from handctl.cliargs import integer, noise, number, path, seed, standalone
+from handctl.cliargs import integer, noise, number, run_dir, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.scenarios import Fig5Params, Fig5Schedule, pose_errors
 
@@ -106,7 +106,7 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
 def add_arguments(parser) -> None:
     """The options of ``handctl experiment fig5``."""
     parser.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise")
-    parser.add_argument("--out", type=path, default="runs/fig5", help="run folder to write")
+    parser.add_argument("--out", type=run_dir, default="runs/fig5", help="run folder to write")
     parser.add_argument(
         "--degrees", type=number(0, 30, "deg", True), default=5.0, help="rotation [deg]"
     )

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from benchmarks.harness import Setup, build
-from handctl.cliargs import path, seed, standalone
+from handctl.cliargs import run_dir, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.exploration import (
     ExplorationParams,
@@ -87,7 +87,7 @@ def _rel(x):
 def add_arguments(parser) -> None:
     """The options of ``handctl experiment fig6``."""
     parser.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise")
-    parser.add_argument("--out", type=path, default="runs/fig6", help="run folder to write")
+    parser.add_argument("--out", type=run_dir, default="runs/fig6", help="run folder to write")
     parser.add_argument(
         "--estimator",
         default="algorithm1",

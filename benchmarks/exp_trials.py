@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from benchmarks.exp_fig6 import GAINS, explore_run
-from handctl.cliargs import integer, path, seed, standalone
+from handctl.cliargs import integer, run_dir, seed, standalone
 from handctl.episode import run_folder, write_summary
 from handctl.exploration import ExplorationParams, ManipulabilityObjective
 
@@ -85,7 +85,7 @@ def add_arguments(parser) -> None:
         "--n", type=integer(1, 10000), default=50, help="random starts per estimator"
     )
     parser.add_argument("--seed", type=seed, default=0, help="first seed (one per start)")
-    parser.add_argument("--out", type=path, default="runs/trials", help="run folder to write")
+    parser.add_argument("--out", type=run_dir, default="runs/trials", help="run folder to write")
     parser.add_argument(
         "--jobs", type=integer(1, 256), default=2, help="parallel processes (1: in this one)"
     )

@@ -145,6 +145,19 @@ def path(text: str) -> str:
     return text
 
 
+def run_dir(text: str) -> str:
+    """A type: a folder a run may be written to (new, empty, or a run folder it replaces)."""
+    from handctl.episode import check_run_folder
+    from handctl.errors import HandctlError
+
+    path(text)
+    try:
+        check_run_folder(text)
+    except HandctlError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def gif_path(text: str) -> str:
     """A type: a path ending in ``.gif``."""
     if not text.lower().endswith(".gif") or "\0" in text or len(text) <= 4:

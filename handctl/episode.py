@@ -142,9 +142,10 @@ class Episode:
 def run_folder(out: str | Path) -> Iterator[Path]:
     """Yield a temporary folder next to ``out``; rename it to ``out`` when the block completes.
 
-    An existing ``out`` is replaced only by a completed run.
+    An existing ``out`` is replaced only by a completed run, and only if it is a run folder
+    (:func:`check_run_folder`).
     """
-    out = Path(out)
+    out = check_run_folder(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".partial")
     if tmp.exists():
@@ -154,6 +155,28 @@ def run_folder(out: str | Path) -> Iterator[Path]:
     if out.exists():
         shutil.rmtree(out)
     tmp.rename(out)
+
+
+def check_run_folder(out: str | Path) -> Path:
+    """``out`` as a Path if a run may be written there: a new folder, an empty one, or a run
+    folder written before (it holds ``summary.json``, or its subfolders do), which the new run
+    replaces; else an ExperimentError (a file, ``.``, ``/``, a folder of other things)."""
+    out = Path(out)
+    if not out.name or out.name in (".", ".."):
+        raise ExperimentError(f"a run folder needs a name of its own, got {str(out)!r}")
+    if out.exists():
+        if not out.is_dir():
+            raise ExperimentError(f"{str(out)!r} exists and is not a folder")
+        entries = list(out.iterdir())
+        ours = (out / "summary.json").is_file() or any(
+            (e / "summary.json").is_file() for e in entries if e.is_dir()
+        )
+        if entries and not ours:
+            raise ExperimentError(
+                f"{str(out)!r} is a folder of other things (no summary.json): a run replaces "
+                "its folder, choose a new one"
+            )
+    return out
 
 
 def write_summary(folder: Path, summary: dict) -> Path:

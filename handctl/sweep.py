@@ -32,6 +32,7 @@ import contextlib
 import copy
 import importlib
 import json
+import logging
 import math
 import os
 import socket
@@ -45,6 +46,8 @@ from pathlib import Path
 import numpy as np
 
 from handctl.errors import ExperimentError
+
+_log = logging.getLogger(__name__)
 
 __all__ = [
     "BACKENDS",
@@ -248,7 +251,9 @@ def _selftest_trial(condition: dict, seed: int) -> dict:
 
     condition: ``sleep`` [s] (default 0.2), ``scale`` (default 1), ``executions_file`` (a path
     this trial appends ``"<name> <seed>"`` to when it starts, to count executions; the name is
-    ``condition["name"]`` or "?"), ``fail_seeds`` (seeds that raise).
+    ``condition["name"]`` or "?"), ``fail_seeds`` (seeds that raise), ``qp`` (solve with OSQP
+    a small QP whose optimum is inside its bounds, where OSQP prints "Polishing not needed",
+    and record the objective: checks that nothing reaches the terminal from a worker).
     """
     log = condition.get("executions_file")
     if log:
@@ -258,7 +263,16 @@ def _selftest_trial(condition: dict, seed: int) -> dict:
     if seed in condition.get("fail_seeds", ()):
         raise RuntimeError(f"selftest trial fails on seed {seed} by request")
     value = (seed * seed) % 7 * float(condition.get("scale", 1.0))
-    return {"success": seed % 3 != 0, "value": value, "seed_seen": seed}
+    out = {"success": seed % 3 != 0, "value": value, "seed_seen": seed}
+    if condition.get("qp"):
+        from handctl import forces
+
+        c = np.array([1.0, -0.5]) * (1 + seed)
+        problem = forces.QPProblem(
+            np.eye(2), c, None, None, None, None, -1e3 * np.ones(2), 1e3 * np.ones(2), "selftest"
+        )
+        out["qp_x"] = forces.solve(problem, "osqp").x.round(9).tolist()  # -c
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -529,7 +543,16 @@ def _run_ray(trial, todo, n_jobs) -> Iterator[dict]:
             "backend 'ray' needs the ray package (pip install 'ray'); or use backend='joblib'"
         ) from exc
     if not ray.is_initialized():
-        ray.init(address=os.environ.get("RAY_ADDRESS"), ignore_reinit_error=True)
+        address = os.environ.get("RAY_ADDRESS")
+        quiet = {
+            # the workers' stdout/stderr stay in Ray's log files unless handctl logs info
+            "log_to_driver": _log.isEnabledFor(logging.INFO),
+            "logging_level": logging.WARNING,
+        }
+        if not address:
+            quiet["include_dashboard"] = False  # a local Ray: no dashboard server to start
+        _log.info("ray.init(address=%r)", address)
+        ray.init(address=address, ignore_reinit_error=True, **quiet)
     remote = ray.remote(num_cpus=1)(_execute)
     queue = list(todo)
     limit = len(queue) if n_jobs == -1 else n_jobs

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +30,8 @@ from scipy.optimize import minimize
 from handctl.errors import InputError
 from handctl.hand import HandModel
 from handctl.resources import cache_dir
+
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -148,10 +151,12 @@ def synthesize_sphere_grasp(
     q_key = None if q_rest is None else hand.check_q(q_rest, "q_rest").round(12).tolist()
     path = _cache_path(hand, repr((float(radius), tuple(fingers), q_key, params, seed)))
     if cache and path.is_file():
+        _log.info("initial grasp from the cache %s", path)
         with np.load(path) as data:
             return _grasp_from(hand, data["q"], data["c"], float(radius), tuple(fingers))
     grasp = _search(hand, float(radius), tuple(fingers), q_rest, params, seed)
     if cache:
+        _log.info("initial grasp searched, cached in %s", path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp.npz")
         np.savez(tmp, q=grasp.q, c=grasp.center_world)

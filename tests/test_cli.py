@@ -207,7 +207,7 @@ def test_every_option_rejects_garbage_and_says_what_is_valid(cmd, option, action
         pytest.skip("free text")
     garbage = "no-such-value\u00e9"
     args, status, err = parse([*cmd, f"{option}={garbage}"])
-    if args is not None and getattr(action.type, "__name__", "") in ("path", "_trial"):
+    if args is not None and getattr(action.type, "__name__", "") in ("path", "run_dir", "_trial"):
         pytest.skip("a path may be any text")
     assert args is None and status == 2
     last = err.strip().splitlines()[-1]
