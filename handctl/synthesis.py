@@ -17,6 +17,7 @@ feasible solution wins.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import logging
@@ -114,7 +115,11 @@ class SphereGrasp:
 def _cache_path(hand: HandModel, key: str) -> Path:
     digest = hashlib.sha256()
     digest.update(Path(hand.description.urdf_path).read_bytes())
-    digest.update(repr(hand.description).encode())
+    # the URDF by its content (above), not by where it is installed: one cache for every install
+    described = dataclasses.replace(
+        hand.description, urdf_path=Path(hand.description.urdf_path).name
+    )
+    digest.update(repr(described).encode())
     digest.update(hand.T_world_base.homogeneous.tobytes())
     digest.update(key.encode())
     return cache_dir("grasps", f"{hand.name}-{digest.hexdigest()[:20]}.npz")

@@ -1,0 +1,60 @@
+"""Run-time files come from the installed package, caches go to the user cache folder."""
+
+from __future__ import annotations
+
+import shutil
+from importlib import resources
+from pathlib import Path
+
+import pytest
+
+from handctl import resources as R
+from handctl.errors import HandModelError
+from handctl.hand import shadow_description, shadow_hand
+from handctl.synthesis import _cache_path
+
+
+def test_the_shadow_urdf_is_package_data_of_handctl_urdf(monkeypatch):
+    monkeypatch.delenv("HANDCTL_URDF_DIR", raising=False)
+    shipped = resources.files(R.URDF_PACKAGE) / "shadow_hand.urdf"
+    assert shipped.is_file()
+    path = shadow_description().urdf_path
+    assert Path(path).read_bytes() == shipped.read_bytes()
+    assert Path(path).name == "shadow_hand.urdf"
+
+
+def test_an_unknown_urdf_is_our_error_listing_what_ships(monkeypatch):
+    monkeypatch.delenv("HANDCTL_URDF_DIR", raising=False)
+    with pytest.raises(HandModelError, match="shadow_hand.urdf"):
+        R.urdf_path("no_such_hand.urdf")
+
+
+def test_handctl_urdf_dir_overrides_the_shipped_folder(tmp_path, monkeypatch):
+    monkeypatch.setenv("HANDCTL_URDF_DIR", str(tmp_path))
+    assert R.urdf_path("shadow_hand.urdf") == tmp_path / "shadow_hand.urdf"
+    assert R.urdf_dir() == tmp_path
+
+
+def test_the_cache_folder_follows_handctl_cache_then_xdg(tmp_path, monkeypatch):
+    monkeypatch.setenv("HANDCTL_CACHE", str(tmp_path / "mine"))
+    assert R.cache_dir("grasps") == tmp_path / "mine" / "grasps"
+    monkeypatch.delenv("HANDCTL_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert R.cache_dir() == tmp_path / "xdg" / "handctl"
+
+
+def test_the_grasp_cache_is_in_the_cache_folder_and_keyed_by_content_not_location(
+    tmp_path, monkeypatch
+):
+    monkeypatch.setenv("HANDCTL_CACHE", str(tmp_path / "cache"))
+    monkeypatch.delenv("HANDCTL_URDF_DIR", raising=False)
+    here = _cache_path(shadow_hand(), "key")
+    assert here.parent == tmp_path / "cache" / "grasps"
+    # the same URDF installed somewhere else: the same cache entry
+    shutil.copy(shadow_description().urdf_path, tmp_path / "shadow_hand.urdf")
+    monkeypatch.setenv("HANDCTL_URDF_DIR", str(tmp_path))
+    assert _cache_path(shadow_hand(), "key") == here
+    # a different URDF: another entry
+    text = (tmp_path / "shadow_hand.urdf").read_text()
+    (tmp_path / "shadow_hand.urdf").write_text(text.replace("</robot>", "<!-- x --></robot>"))
+    assert _cache_path(shadow_hand(), "key") != here
