@@ -52,6 +52,29 @@ from handctl.errors import (
 
 __version__ = "0.1.0"
 
+
+def _source_checkout_path() -> None:
+    """In the source checkout, the subpackages ``handctl.sim``, ``handctl.benchmarks`` and
+    ``handctl.urdf`` are the folders ``sim/``, ``benchmarks/`` and ``urdf/`` beside ``handctl/``
+    (pyproject.toml maps them so; an install puts them inside ``handctl/``). When this package is
+    imported from the checkout itself without the install's mapping (``python -m pytest`` or
+    ``PYTHONPATH=.`` with a non-editable install), the checkout's root joins ``__path__`` so
+    they are found there too."""
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    root = here.parent
+    if (
+        not (here / "sim").is_dir()
+        and (root / "pyproject.toml").is_file()
+        and (root / "sim" / "__init__.py").is_file()
+        and (root / "benchmarks" / "__init__.py").is_file()
+    ):
+        __path__.append(str(root))
+
+
+_source_checkout_path()
+
 #: the simulator package (the plants behind :class:`Plant`)
 _SIM = "sim"
 
