@@ -1,6 +1,6 @@
 """Control-cycle benchmark: one full controller cycle on realistic observations; the closed loop.
 
-Scene: the MuJoCo Fig. 5 experiment (``benchmarks.harness.build(Setup(), seed)`` with
+Scene: the MuJoCo Fig. 5 experiment (``handctl.benchmarks.harness.build(Setup(), seed)`` with
 :class:`handctl.scenarios.Fig5Schedule`): the Shadow Hand grasps the frozen 5 cm sphere with T,
 F, M and R, releases it, relaxes R to a light touch and rotates the sphere by 5 deg, paper noise on.
 
@@ -62,8 +62,8 @@ import time
 
 import numpy as np
 
-from benchmarks.common import Timing, print_table, report, write_json
-from benchmarks.harness import Setup, build
+from handctl.benchmarks.common import Timing, print_table, report, write_json
+from handctl.benchmarks.harness import Setup, build
 from handctl.cliargs import integer, path, seed, standalone
 from handctl.control import PHASES
 from handctl.episode import Episode

@@ -2,7 +2,7 @@
 
 Timing (all rows measured in this run, side by side): the centroid and the friction-cone planner
 on a sequence of planner inputs recorded from the MuJoCo Fig. 5 closed loop
-(``benchmarks.harness.build(Setup(), seed)``, :class:`handctl.scenarios.Fig5Schedule`, paper
+(``handctl.benchmarks.harness.build(Setup(), seed)``, :class:`handctl.scenarios.Fig5Schedule`, paper
 noise, ~900 plans: grasp, stabilise, relax with the handoff's second plan, rotate), replayed in
 order as the controller plans them (its main planner and its handoff planner, each with its own
 workspace), so that each warm start sees the previous cycle's problem. The cone planner gets the
@@ -31,7 +31,7 @@ force would slip out of the circular friction cone at mu = 0.3 / 0.5 / 1.0, and 
 smallest cone margin ``mu - |f_t| / f_n`` at mu = 0.5.
 
     handctl bench forces [--json FILE] [--replays N] [--compare N] [--seed S]
-    python -m benchmarks.bench_forces --json forces.json
+    python -m handctl.benchmarks.bench_forces --json forces.json
 """
 
 from __future__ import annotations
@@ -44,8 +44,8 @@ from collections import Counter
 import numpy as np
 import qpsolvers
 
-from benchmarks.common import Timing, print_table, report, write_json
 from handctl import forces as F
+from handctl.benchmarks.common import Timing, print_table, report, write_json
 from handctl.cliargs import integer, path, seed, standalone
 
 RADIUS = 0.025  # [m] the paper's sphere of 5 cm diameter
@@ -109,7 +109,7 @@ def record_closed_loop(seed: int) -> list[tuple]:
     ``"main"`` or ``"handoff"`` (the controller's second plan while a finger hands its load
     over), ``w_ext`` the weight estimate at the tracked object centre, about the passive
     centroid."""
-    from benchmarks.harness import Setup, build
+    from handctl.benchmarks.harness import Setup, build
     from handctl.episode import Episode
     from handctl.scenarios import Fig5Params, Fig5Schedule
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.common import print_table, report, time_call, write_json
+from handctl.benchmarks.common import print_table, report, time_call, write_json
 from handctl.cliargs import integer, path, standalone
 from handctl.hand import load_hand
 

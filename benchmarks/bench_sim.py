@@ -1,7 +1,7 @@
 """Simulation benchmark: the MuJoCo plant alone, hand and object in contact.
 
 Scene: the palm-down Shadow Hand (or ``--hand allegro``) holding the default 5 cm sphere with T,
-F, M and R (a :func:`sim.find_grasp` posture pressed 1 mm into the surface), paper noise on.
+F, M and R (a :func:`handctl.sim.find_grasp` posture pressed 1 mm into the surface), paper noise on.
 With ``--frozen`` (the default) the object is welded in place, so the contacts persist however
 long the timing runs; ``--released`` lets the fingers hold it (contacts may slowly change).
 
@@ -19,10 +19,10 @@ Run: ``handctl bench sim [--json FILE] [--n N] [--hand shadow|allegro] [--releas
 
 from __future__ import annotations
 
-from benchmarks.common import print_table, report, time_call, write_json
+from handctl.benchmarks.common import print_table, report, time_call, write_json
 from handctl.cliargs import integer, path, standalone
 from handctl.plant import Command
-from sim import GeometricPlant, MujocoPlant, find_grasp, mounted_hand
+from handctl.sim import GeometricPlant, MujocoPlant, find_grasp, mounted_hand
 
 TARGET_REALTIME_FACTOR = 20.0
 

@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from benchmarks.harness import MOUNTS, OBJECTS, Setup, build
+from handctl.benchmarks.harness import MOUNTS, OBJECTS, Setup, build
 from handctl.cliargs import finger_list, gif_path, noise, number, run_dir, seed, standalone
 from handctl.control import ControlParams
 from handctl.episode import Episode, run_folder, write_summary
@@ -291,7 +291,7 @@ def plot_demo(log, gait, summary, folder) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from benchmarks.plots import FINGER_LABELS
+    from handctl.benchmarks.plots import FINGER_LABELS
 
     hand = gait.hand
     cloud, fingers = gait.contact_cloud()
@@ -384,7 +384,7 @@ def plot_margins(gait, summary, path) -> None:
     """Each finger's joint margin at every regrasp over the run (a steady gait stays level)."""
     import matplotlib.pyplot as plt
 
-    from benchmarks.plots import FINGER_LABELS
+    from handctl.benchmarks.plots import FINGER_LABELS
 
     rows = gait.margins
     if not rows:

@@ -14,8 +14,8 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from benchmarks.harness import Setup, build
-from benchmarks.plots import plot_fig5
+from handctl.benchmarks.harness import Setup, build
+from handctl.benchmarks.plots import plot_fig5
 from handctl.cliargs import integer, noise, number, run_dir, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.scenarios import Fig5Params, Fig5Schedule, pose_errors

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from benchmarks.harness import Setup, build
+from handctl.benchmarks.harness import Setup, build
 from handctl.cliargs import run_dir, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.exploration import (

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.exp_demo import add_arguments as add_demo_arguments
-from benchmarks.exp_demo import run_demo, setup_of
+from handctl.benchmarks.exp_demo import add_arguments as add_demo_arguments
+from handctl.benchmarks.exp_demo import run_demo, setup_of
 from handctl.cliargs import standalone
 
 PAPER_ORDER = ("rf", "mf", "ff", "th")

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from benchmarks.exp_fig6 import GAINS, explore_run
+from handctl.benchmarks.exp_fig6 import GAINS, explore_run
 from handctl.cliargs import integer, run_dir, seed, standalone
 from handctl.episode import run_folder, write_summary
 from handctl.exploration import ExplorationParams, ManipulabilityObjective

@@ -34,7 +34,7 @@ class Setup:
         (the hand hangs, fingers pointing down: the object rests in the fingertips' cup with the
         thumb on top, so the thumb can let go).
     noise: ``"paper"``, ``"none"``, or a factor on the paper's noise.
-    faults: keyword arguments of ``sim.sensing.SensingFaults``.
+    faults: keyword arguments of ``handctl.sim.sensing.SensingFaults``.
     control: controller parameters.
     """
 
@@ -52,7 +52,7 @@ class Setup:
 
 
 def object_spec(setup: Setup):
-    from sim.objects import ObjectSpec
+    from handctl.sim.objects import ObjectSpec
 
     r = setup.diameter / 2
     if setup.shape == "sphere":
@@ -67,7 +67,7 @@ def object_spec(setup: Setup):
 
 
 def sensor_noise(noise: str | float):
-    from sim.sensing import SensorNoise
+    from handctl.sim.sensing import SensorNoise
 
     if noise == "paper":
         return SensorNoise()
@@ -107,9 +107,9 @@ def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray
 
 def build(setup: Setup, seed: int, control_dt: float = 0.005):
     """(hand, grasp, plant, controller) for an experiment, reset and ready to run."""
-    from sim.mujoco_plant import MujocoPlant
-    from sim.scene import mounted_hand
-    from sim.sensing import SensingFaults
+    from handctl.sim.mujoco_plant import MujocoPlant
+    from handctl.sim.scene import mounted_hand
+    from handctl.sim.sensing import SensingFaults
 
     hand = mounted_hand("shadow", T_world_base=hand_mount(setup.mount))
     grasp = initial_grasp(hand, setup)
@@ -139,7 +139,7 @@ MOUNTS = ("palm-down", "fingers-down", "palm-up")
 
 def hand_mount(name: str) -> np.ndarray:
     """``T_world_base`` (4, 4) of a named mount (see :class:`Setup`)."""
-    from sim.scene import default_mount
+    from handctl.sim.scene import default_mount
 
     T = default_mount("shadow")
     if name == "palm-down":

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.harness import Setup
+from handctl.benchmarks.harness import Setup
 
 #: a sensing fault window is given relative to this schedule time in the sweep's grids; the
 #: gait's rotation starts later, so its windows are shifted by GAIT_FAULT_SHIFT [s]
@@ -26,7 +26,7 @@ def setup_of(condition: dict, base: Setup | None = None) -> Setup:
     """The experiment Setup a condition describes, on ``base`` (the Fig. 5 Setup if None)."""
     import dataclasses
 
-    from sim.sensing import Dropout
+    from handctl.sim.sensing import Dropout
 
     c = dict(condition)
     faults = dict(c.get("faults") or {})
@@ -48,7 +48,7 @@ def setup_of(condition: dict, base: Setup | None = None) -> Setup:
 
 
 def fig5_trial(condition: dict, seed: int) -> dict:
-    from benchmarks.exp_fig5 import run_fig5
+    from handctl.benchmarks.exp_fig5 import run_fig5
     from handctl.scenarios import Fig5Params
 
     params = Fig5Params(
@@ -71,7 +71,7 @@ def fig5_trial(condition: dict, seed: int) -> dict:
 
 def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
     """The demo's finger gait; the condition may set ``degrees`` (goal) and ``axis``."""
-    from benchmarks.exp_demo import demo_setup, run_demo
+    from handctl.benchmarks.exp_demo import demo_setup, run_demo
     from handctl.gait import GaitParams
 
     condition = dict(condition)

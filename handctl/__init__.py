@@ -76,7 +76,7 @@ def _source_checkout_path() -> None:
 _source_checkout_path()
 
 #: the simulator package (the plants behind :class:`Plant`)
-_SIM = "sim"
+_SIM = "handctl.sim"
 
 #: public name -> module it lives in
 _LAZY = {

@@ -15,7 +15,7 @@ import sys
 from handctl.cliargs import Parser, add_verbose, integer, path, seed
 from handctl.errors import HandctlError
 
-PACKAGE = "benchmarks"  # the experiments and benchmarks (issue 13: to live inside handctl)
+PACKAGE = "handctl.benchmarks"  # the experiments and benchmarks (the folder benchmarks/)
 
 
 def _registry():

@@ -66,7 +66,7 @@ __all__ = [
 RESULTS_FILE = "results.jsonl"
 BACKENDS = ("joblib", "ray", "serial")
 #: the trial ``handctl sweep`` runs unless told otherwise
-DEFAULT_TRIAL = "benchmarks.trials:gait_trial"
+DEFAULT_TRIAL = "handctl.benchmarks.trials:gait_trial"
 
 TrialFn = Callable[[dict, int], dict]
 
@@ -75,12 +75,13 @@ TrialFn = Callable[[dict, int], dict]
 # condition grids of the robustness campaign (issue 8)
 
 #: The reference condition: the paper's sphere (5 cm, 50 g, friction 1) at the paper's noise.
-#: Vocabulary (the fields of ``benchmarks.harness.Setup``): ``shape`` ("sphere", "ellipsoid",
-#: "cylinder"); ``diameter`` [m] (sphere diameter, the short axes); ``length`` [m] (long axis,
-#: ignored for a sphere); ``mass`` [kg]; ``friction`` [-]; ``noise``: factor on the paper's
-#: sensor noise (0 = none); ``faults``: keyword arguments of ``sim.sensing.SensingFaults``, with
-#: each dropout a dict ``{"finger", "t_start", "t_end"}`` [s of plant time]; ``link_scale_error``:
-#: the plant's finger phalanx lengths are (1 + this) times the controller's URDF [-].
+#: Vocabulary (the fields of ``handctl.benchmarks.harness.Setup``): ``shape`` ("sphere",
+#: "ellipsoid", "cylinder"); ``diameter`` [m] (sphere diameter, the short axes); ``length`` [m]
+#: (long axis, ignored for a sphere); ``mass`` [kg]; ``friction`` [-]; ``noise``: factor on the
+#: paper's sensor noise (0 = none); ``faults``: keyword arguments of
+#: ``handctl.sim.sensing.SensingFaults``, with each dropout a dict ``{"finger", "t_start",
+#: "t_end"}`` [s of plant time]; ``link_scale_error``: the plant's finger phalanx lengths are
+#: (1 + this) times the controller's URDF [-].
 BASELINE: dict = {
     "shape": "sphere",
     "diameter": 0.05,
@@ -139,7 +140,7 @@ CONDITIONS: dict[str, dict] = {
     "links_+3%": _condition(link_scale_error=0.03),
     "links_+5%": _condition(link_scale_error=0.05),
     "links_-5%": _condition(link_scale_error=-0.05),
-    # the finger gait (benchmarks.trials:gait_trial): goal rotation [deg] and axis (hand frame)
+    # the finger gait (handctl.benchmarks.trials:gait_trial): goal rotation [deg] and axis (hand frame)
     "gait360_paper": _condition(degrees=360.0),
     "gait360_noise_x2": _condition(noise=2.0, degrees=360.0),
     "gait180_ellipsoid": _condition(shape="ellipsoid", diameter=0.05, length=0.06, degrees=180.0),

@@ -2,7 +2,7 @@
 
 Swap backends with one argument::
 
-    from sim import make_plant
+    from handctl.sim import make_plant
     plant = make_plant("mujoco", hand="shadow")      # or "geometric"
     plant.reset(q0, seed=1)
 

@@ -1,12 +1,12 @@
 """A geometric, quasi-static plant: fingertip spheres against an analytic object, no dynamics.
 
 For fast tests of control laws, and to show the backends swap with one argument
-(:func:`sim.make_plant`). What it models:
+(:func:`handctl.sim.make_plant`). What it models:
 
 - Joints reach their targets at once (``lag=0``) or with a first-order lag of time constant
   ``lag`` [s]. Kinematics are the HandModel's (Pinocchio), so they equal MuJoCo's.
 - Each finger is its pad sphere (centre and radius from the HandModel). A finger touches where
-  its sphere penetrates the object's analytic surface (:func:`sim.objects.surface_query`):
+  its sphere penetrates the object's analytic surface (:func:`handctl.sim.objects.surface_query`):
   contact point = the surface point closest to the pad centre, normal = the outward surface
   normal there, normal force = ``stiffness`` x penetration depth.
 - The object is frozen at its pose by default. Released, it translates (no rotation, no
@@ -16,7 +16,7 @@ For fast tests of control laws, and to show the backends swap with one argument
   falls at about ``g dt`` per period (overdamped, ~5 cm/s at 5 ms). With no friction model a
   sideways-held object is carried by the normal forces' vertical components only.
 - No contacts other than the pads (``GroundTruth.other_contacts`` is 0).
-Noise and faults are the same :class:`sim.sensing.Sensors` as the MuJoCo plant's.
+Noise and faults are the same :class:`handctl.sim.sensing.Sensors` as the MuJoCo plant's.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ class GeometricPlant:
     """Pad spheres against an analytic object, behind the :class:`handctl.plant.Plant` protocol.
 
     hand: the mounted HandModel. obj: the object (the 5 cm sphere by default).
-    noise, faults: as for :class:`sim.mujoco_plant.MujocoPlant`.
+    noise, faults: as for :class:`handctl.sim.mujoco_plant.MujocoPlant`.
     control_dt: control period [s].
     stiffness: contact stiffness [N/m] (normal force per penetration depth). 2000 N/m: the
         fingertip stiffness of the MuJoCo plant's servoed Shadow fingers (~2 N per mm of

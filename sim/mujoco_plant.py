@@ -4,8 +4,8 @@ One control period (:attr:`MujocoPlant.control_dt`, 5 ms by default) is ``contro
 physics steps. Joint position targets go to one position servo per hand joint. Sensing:
 contacts between each finger's distal geoms and the object, merged per finger (force-weighted
 mean position, force-weighted mean normal, total normal force), then noise and faults from
-:mod:`sim.sensing`. The object pose stands in for visual tracking. Everything the controller must
-not see is in :meth:`MujocoPlant.truth`.
+:mod:`handctl.sim.sensing`. The object pose stands in for visual tracking. Everything the
+controller must not see is in :meth:`MujocoPlant.truth`.
 
 MuJoCo conventions used here (see the MuJoCo docs, "Contact" and ``mj_contactForce``): a
 contact's ``frame[:3]`` is its normal, pointing from ``geom1`` to ``geom2``; ``mj_contactForce``
@@ -73,15 +73,15 @@ class MujocoPlant:
     """A hand and an object in MuJoCo, behind the :class:`handctl.plant.Plant` protocol.
 
     hand: the mounted HandModel (its ``T_world_base`` is the MuJoCo mount too; build it with
-        :func:`sim.scene.mounted_hand` for the default palm-down mount).
-    obj: the object (:class:`sim.objects.ObjectSpec`; the 5 cm sphere by default).
+        :func:`handctl.sim.scene.mounted_hand` for the default palm-down mount).
+    obj: the object (:class:`handctl.sim.objects.ObjectSpec`; the 5 cm sphere by default).
     noise: sensor noise (the paper's by default; ``SensorNoise.off()`` for none).
     faults: sensing faults (none by default).
     control_dt: control period [s]; a whole multiple of ``settings.timestep``.
-    settings: physics figures (:class:`sim.scene.MujocoSettings`).
+    settings: physics figures (:class:`handctl.sim.scene.MujocoSettings`).
     hand_spec: how to build the hand in MuJoCo (the shipped spec of ``hand.name`` by default).
     T_world_object: default object pose (4, 4) for :meth:`reset`; by default the hand spec's
-        grasp centre (:func:`sim.grasps.default_object_pose`).
+        grasp centre (:func:`handctl.sim.grasps.default_object_pose`).
     start_frozen: :meth:`reset` freezes the object (the paper's first phase: grasp a fixed
         object, then release it).
     on_warning: ``"raise"`` (a :class:`PlantError` after the step that raised a MuJoCo warning)

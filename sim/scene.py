@@ -46,7 +46,7 @@ class SimHandSpec:
     tip_geoms: finger -> pad sphere geom (missing: the first sphere geom of the tip body).
     cylinders_as_capsules: turn every cylinder geom into a capsule of the same radius and
         half-length (our Shadow URDF writes capsules as cylinders, see urdf/README.md).
-    grasp_fingers: the fingers of the default grasp (:func:`sim.grasps.find_grasp`).
+    grasp_fingers: the fingers of the default grasp (:func:`handctl.sim.grasps.find_grasp`).
     object_position_base: (3,) [m] centre of the default object in the root body's frame;
         None: the centroid of the grasp fingers' tips at the middle of the joint ranges.
     """
@@ -327,7 +327,8 @@ def _lock_joint(spec: mujoco.MjSpec, joint: mujoco.MjsJoint, value: float) -> No
 
 @dataclass
 class SceneIndex:
-    """Name -> id tables of a compiled scene (filled by :class:`sim.mujoco_plant.MujocoPlant`)."""
+    """Name -> id tables of a compiled scene (filled by
+    :class:`handctl.sim.mujoco_plant.MujocoPlant`)."""
 
     joint_names: tuple[str, ...]  # handctl names, in HandModel order
     mj_joint_names: tuple[str, ...]  # the same joints' names in MuJoCo

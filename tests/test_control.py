@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from benchmarks.harness import PREGRASP_GAP
+from handctl.benchmarks.harness import PREGRASP_GAP
 from handctl.control import ControlParams, LocalManipulationController
 from handctl.errors import ControlError, ParameterError
 from handctl.plant import Observation
@@ -22,15 +22,15 @@ GRASP = ("th", "ff", "mf", "rf")
 
 @pytest.fixture(scope="module")
 def mounted():
-    from sim.scene import mounted_hand
+    from handctl.sim.scene import mounted_hand
 
     hand = mounted_hand("shadow")
     return hand, synthesize_sphere_grasp(hand, 0.025)
 
 
 def geometric_loop(mounted, noise=None, faults=None, seed=0):
-    from sim.geometric import GeometricPlant
-    from sim.sensing import SensingFaults, SensorNoise
+    from handctl.sim.geometric import GeometricPlant
+    from handctl.sim.sensing import SensingFaults, SensorNoise
 
     hand, grasp = mounted
     plant = GeometricPlant(
@@ -100,7 +100,7 @@ def test_force_error_decreases_and_output_vanishes_at_the_goal(mounted):
 
 
 def test_lost_contact_reapproaches_along_last_normal(mounted):
-    from sim.sensing import Dropout, SensingFaults
+    from handctl.sim.sensing import Dropout, SensingFaults
 
     # the ring finger's sensor goes dark for 0.3 s (longer than the estimator's grace period)
     faults = SensingFaults(dropouts=(Dropout("rf", 1.0, 1.3),))
@@ -156,8 +156,8 @@ def test_roles_are_checked(mounted):
 
 def test_fig5_short_run_on_mujoco_meets_the_papers_figures():
     """Paper noise, gravity on, 50 g sphere: phase-3 errors below the paper's figures."""
-    from benchmarks.exp_fig5 import run_fig5
-    from benchmarks.harness import Setup
+    from handctl.benchmarks.exp_fig5 import run_fig5
+    from handctl.benchmarks.harness import Setup
 
     for seed in (0, 1):
         s = run_fig5(seed, Setup(noise="paper", mass=0.05))

@@ -20,7 +20,7 @@ DT = 0.005
 
 @pytest.fixture(scope="module")
 def mounted():
-    from sim.scene import mounted_hand
+    from handctl.sim.scene import mounted_hand
 
     hand = mounted_hand("shadow")
     return hand, synthesize_sphere_grasp(hand, 0.025)

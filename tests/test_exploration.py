@@ -167,7 +167,7 @@ def test_bad_parameters_are_rejected():
 
 def test_short_exploration_on_mujoco_climbs_the_manipulability():
     """The ring finger explores the real (simulated) sphere under the paper's noise."""
-    from benchmarks.exp_fig6 import explore_run
+    from handctl.benchmarks.exp_fig6 import explore_run
     from handctl.exploration import ManipulabilityObjective
 
     log, schedule, episode, explorer = explore_run(0, ManipulabilityObjective())

@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from benchmarks.exp_demo import GAIT_CONTROL
-from benchmarks.harness import PREGRASP_GAP
+from handctl.benchmarks.exp_demo import GAIT_CONTROL
+from handctl.benchmarks.harness import PREGRASP_GAP
 from handctl.control import LocalManipulationController
 from handctl.episode import Episode
 from handctl.errors import ParameterError
@@ -53,15 +53,15 @@ class ScriptedPlant:
 
 @pytest.fixture(scope="module")
 def mounted():
-    from sim.scene import mounted_hand
+    from handctl.sim.scene import mounted_hand
 
     hand = mounted_hand("shadow")
     return hand, synthesize_sphere_grasp(hand, 0.025)
 
 
 def scripted(mounted, faults=None):
-    from sim.geometric import GeometricPlant
-    from sim.sensing import SensingFaults, SensorNoise
+    from handctl.sim.geometric import GeometricPlant
+    from handctl.sim.sensing import SensingFaults, SensorNoise
 
     hand, grasp = mounted
     plant = GeometricPlant(
@@ -119,7 +119,7 @@ def test_roles_follow_the_state(mounted):
 
 
 def test_regrasp_that_finds_no_contact_fails_the_gait(mounted):
-    from sim.sensing import Dropout, SensingFaults
+    from handctl.sim.sensing import Dropout, SensingFaults
 
     # the ring finger (first in the order) reads nothing from its first regrasp on
     faults = SensingFaults(dropouts=(Dropout("rf", 0.7, 60.0),))
@@ -177,7 +177,7 @@ def test_a_gait_that_cannot_go_on_stops_holding(mounted):
 
 
 def test_one_gait_cycle_on_mujoco_the_thumb_explores_without_a_drop():
-    from benchmarks.exp_demo import run_demo
+    from handctl.benchmarks.exp_demo import run_demo
 
     gp = GaitParams()
     # R, M, F turn the sphere a step each, T explores while F, M, R hold it still, and the
@@ -191,7 +191,7 @@ def test_one_gait_cycle_on_mujoco_the_thumb_explores_without_a_drop():
 
 
 def test_a_holding_contact_lost_for_a_moment_pauses_the_move(mounted):
-    from sim.sensing import Dropout, SensingFaults
+    from handctl.sim.sensing import Dropout, SensingFaults
 
     # the fore finger holds in S_R; its reading drops out for 200 ms during R's move (longer
     # than the estimator bridges)

@@ -19,7 +19,7 @@ from handctl.synthesis import synthesize_sphere_grasp
 
 @pytest.fixture(scope="module")
 def grasp():
-    from sim.scene import mounted_hand
+    from handctl.sim.scene import mounted_hand
 
     hand = mounted_hand("shadow")
     return hand, synthesize_sphere_grasp(hand, 0.025)

@@ -48,8 +48,7 @@ from handctl.forces import (
 )
 from handctl.hand import FingerSpec, HandModel, shadow_description
 from handctl.plant import Command, Observation, check_command
-from handctl.synthesis import GraspSynthesisParams, synthesize_sphere_grasp
-from sim import (
+from handctl.sim import (
     Dropout,
     GeometricPlant,
     MujocoPlant,
@@ -59,6 +58,7 @@ from sim import (
     find_grasp,
     mounted_hand,
 )
+from handctl.synthesis import GraspSynthesisParams, synthesize_sphere_grasp
 
 #: HANDCTL_PROPERTY_SCALE=10 runs ten times the examples (a deeper search than the default)
 _SCALE = float(os.environ.get("HANDCTL_PROPERTY_SCALE", "1"))
@@ -1229,7 +1229,7 @@ def test_non_rigid_object_poses_are_refused_or_harmless(sim_hand, grasped, kind,
 def rigid_poses(draw):
     w = draw(hnp.arrays(np.float64, 3, elements=st.floats(-3, 3)))
     p = draw(hnp.arrays(np.float64, 3, elements=st.floats(-1, 1)))
-    from sim.sensing import rotation_exp
+    from handctl.sim.sensing import rotation_exp
 
     T = np.eye(4)
     T[:3, :3] = rotation_exp(w)

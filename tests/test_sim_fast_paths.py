@@ -82,7 +82,7 @@ def reference_dropped(plant, T):
 @pytest.fixture(scope="module")
 def fig5_states():
     """(plant, a list of per-cycle checks) over 0.8 s of the Fig. 5 scene."""
-    from benchmarks.harness import Setup, build
+    from handctl.benchmarks.harness import Setup, build
     from handctl.scenarios import Fig5Params, Fig5Schedule
 
     hand, _, plant, ctrl = build(Setup(), 0)
@@ -157,7 +157,7 @@ def reference_rotation_exp(w):
 
 
 def test_rotation_exp_matches_matrix_form():
-    from sim.sensing import rotation_exp
+    from handctl.sim.sensing import rotation_exp
 
     rng = np.random.default_rng(5)
     for scale in (1e-3, 0.1, 2.0, 5.0):
@@ -172,7 +172,7 @@ def test_rotation_exp_matches_matrix_form():
 def test_sensors_plain_path_matches_general(noise):
     """The per-finger fast path of Sensors.observe against the array path: same draws, same
     observation."""
-    from sim.sensing import ContactReading, SensorNoise, Sensors
+    from handctl.sim.sensing import ContactReading, SensorNoise, Sensors
 
     fingers = ("th", "ff", "mf", "rf", "lf")
     make = {

@@ -7,7 +7,7 @@ import pytest
 
 from handctl.errors import PlantError
 from handctl.plant import Command, Plant
-from sim import (
+from handctl.sim import (
     Dropout,
     GeometricPlant,
     MujocoPlant,
@@ -18,8 +18,8 @@ from sim import (
     make_plant,
     mounted_hand,
 )
-from sim.objects import surface_query
-from sim.sensing import ContactReading, Sensors
+from handctl.sim.objects import surface_query
+from handctl.sim.sensing import ContactReading, Sensors
 
 SHAPE_SPECS = [
     ObjectSpec(),

@@ -14,7 +14,7 @@ import pytest
 
 from handctl.errors import PlantError
 from handctl.plant import Command, Plant
-from sim import (
+from handctl.sim import (
     SHAPES,
     MujocoPlant,
     MujocoSettings,
@@ -25,8 +25,8 @@ from sim import (
     make_plant,
     mounted_hand,
 )
-from sim.objects import surface_query
-from sim.scene import _urdf_for_mujoco, sim_hand_spec
+from handctl.sim.objects import surface_query
+from handctl.sim.scene import _urdf_for_mujoco, sim_hand_spec
 
 BACKENDS = ["mujoco", "geometric"]
 OBJECTS = {
