@@ -64,7 +64,7 @@ import numpy as np
 
 from handctl.benchmarks.common import Timing, print_table, report, write_json
 from handctl.benchmarks.harness import Setup, build
-from handctl.cliargs import integer, path, seed, standalone
+from handctl.cliargs import file_path, integer, seed, standalone
 from handctl.control import PHASES
 from handctl.episode import Episode
 from handctl.scenarios import Fig5Params, Fig5Schedule
@@ -278,7 +278,7 @@ def _compile_rows() -> list[Timing]:
 
 def add_arguments(parser) -> None:
     """The options of ``handctl bench cycle``."""
-    parser.add_argument("--json", type=path, metavar="FILE", help="write the report to FILE")
+    parser.add_argument("--json", type=file_path, metavar="FILE", help="write the report to FILE")
     parser.add_argument(
         "--episodes", type=integer(1, 100), default=3, help="closed-loop Fig. 5 episodes"
     )

@@ -46,7 +46,7 @@ import qpsolvers
 
 from handctl import forces as F
 from handctl.benchmarks.common import Timing, print_table, report, write_json
-from handctl.cliargs import integer, path, seed, standalone
+from handctl.cliargs import file_path, integer, seed, standalone
 
 RADIUS = 0.025  # [m] the paper's sphere of 5 cm diameter
 MASS = 0.05  # [kg]
@@ -401,7 +401,7 @@ def print_comparison(rows: list[dict]) -> None:
 
 def add_arguments(parser) -> None:
     """The options of ``handctl bench forces``."""
-    parser.add_argument("--json", type=path, metavar="FILE", help="write the report to FILE")
+    parser.add_argument("--json", type=file_path, metavar="FILE", help="write the report to FILE")
     parser.add_argument(
         "--replays", type=integer(1, 10000), default=5, help="timed replays of the sequence"
     )

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from handctl.benchmarks.common import print_table, report, time_call, write_json
-from handctl.cliargs import integer, path, standalone
+from handctl.cliargs import file_path, integer, standalone
 from handctl.hand import load_hand
 
 CONTACT_FINGERS = ("th", "ff", "mf", "rf")
@@ -54,7 +54,7 @@ def _rows(hand_name: str, n: int, rng: np.random.Generator) -> list:
 
 def add_arguments(parser) -> None:
     """The options of ``handctl bench kinematics``."""
-    parser.add_argument("--json", type=path, metavar="FILE", help="write the report to FILE")
+    parser.add_argument("--json", type=file_path, metavar="FILE", help="write the report to FILE")
     parser.add_argument("--n", type=integer(1, 10**7), default=20000, help="timed calls per row")
 
 

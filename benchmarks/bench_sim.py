@@ -20,7 +20,7 @@ Run: ``handctl bench sim [--json FILE] [--n N] [--hand shadow|allegro] [--releas
 from __future__ import annotations
 
 from handctl.benchmarks.common import print_table, report, time_call, write_json
-from handctl.cliargs import integer, path, standalone
+from handctl.cliargs import file_path, integer, standalone
 from handctl.plant import Command
 from handctl.sim import GeometricPlant, MujocoPlant, find_grasp, mounted_hand
 
@@ -40,7 +40,7 @@ def _setup(plant, grasp, frozen: bool) -> None:
 
 def add_arguments(parser) -> None:
     """The options of ``handctl bench sim``."""
-    parser.add_argument("--json", type=path, metavar="FILE", help="write the report to FILE")
+    parser.add_argument("--json", type=file_path, metavar="FILE", help="write the report to FILE")
     parser.add_argument("--n", type=integer(1, 10**7), default=2000, help="timed calls per row")
     parser.add_argument(
         "--hand", default="shadow", choices=("shadow", "allegro"), help="the simulated hand"

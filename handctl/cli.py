@@ -12,7 +12,7 @@ import importlib
 import logging
 import sys
 
-from handctl.cliargs import Parser, add_verbose, integer, path, seed
+from handctl.cliargs import Parser, add_verbose, dir_path, integer, seed
 from handctl.errors import HandctlError
 
 PACKAGE = "handctl.benchmarks"  # the experiments and benchmarks (the folder benchmarks/)
@@ -110,7 +110,7 @@ def _add_sweep_parser(sub) -> None:
     )
     add_verbose(p)
     p.add_argument(
-        "--out", type=path, metavar="DIR", help="output folder (results.jsonl, summaries)"
+        "--out", type=dir_path, metavar="DIR", help="output folder (results.jsonl, summaries)"
     )
     p.add_argument("--grid", default="campaign", choices=tuple(GRIDS), help="condition grid")
     p.add_argument("--seeds", type=integer(1, 100000), default=20, help="seeds per condition")

@@ -145,12 +145,37 @@ def path(text: str) -> str:
     return text
 
 
+def file_path(text: str) -> str:
+    """A type: a file to write (not an existing folder, not below an existing file)."""
+    from pathlib import Path
+
+    path(text)
+    target = Path(text)
+    if target.is_dir() or text.endswith(("/", "\\")):
+        raise argparse.ArgumentTypeError(f"must be a file name, not a folder, got {text!r}")
+    for parent in target.parents:
+        if parent.exists() and not parent.is_dir():
+            raise argparse.ArgumentTypeError(f"{str(parent)!r} is a file, not a folder: {text!r}")
+    return text
+
+
+def dir_path(text: str) -> str:
+    """A type: a folder to write into (new or existing; not a file, not below a file)."""
+    from pathlib import Path
+
+    path(text)
+    for p in (Path(text), *Path(text).parents):
+        if p.exists() and not p.is_dir():
+            raise argparse.ArgumentTypeError(f"{str(p)!r} is a file, not a folder: {text!r}")
+    return text
+
+
 def run_dir(text: str) -> str:
     """A type: a folder a run may be written to (new, empty, or a run folder it replaces)."""
     from handctl.episode import check_run_folder
     from handctl.errors import HandctlError
 
-    path(text)
+    dir_path(text)
     try:
         check_run_folder(text)
     except HandctlError as exc:

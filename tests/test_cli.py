@@ -207,7 +207,13 @@ def test_every_option_rejects_garbage_and_says_what_is_valid(cmd, option, action
         pytest.skip("free text")
     garbage = "no-such-value\u00e9"
     args, status, err = parse([*cmd, f"{option}={garbage}"])
-    if args is not None and getattr(action.type, "__name__", "") in ("path", "run_dir", "_trial"):
+    if args is not None and getattr(action.type, "__name__", "") in (
+        "path",
+        "file_path",
+        "dir_path",
+        "run_dir",
+        "_trial",
+    ):
         pytest.skip("a path may be any text")
     assert args is None and status == 2
     last = err.strip().splitlines()[-1]
@@ -230,3 +236,31 @@ def test_main_turns_a_handctl_error_into_one_line_and_status_2():
     status, out, err = run_main(["sweep", "--grid", "smoke"])  # no --out
     assert status == 2
     assert err.strip() == "handctl: error: handctl sweep needs --out DIR"
+
+
+def test_paths_that_cannot_be_written_are_clean_errors(tmp_path):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    others = tmp_path / "others"
+    others.mkdir()
+    (others / "thesis.tex").write_text("x")
+    cases = [
+        (["demo", "--out", "."], "--out"),
+        (["demo", "--out", str(a_file)], "--out"),
+        (["demo", "--out", str(others)], "--out"),  # a run replaces its folder: not this one
+        (["experiment", "fig5", "--out", str(a_file / "run")], "--out"),
+        (["bench", "kinematics", "--json", str(tmp_path)], "--json"),
+        (["bench", "sim", "--json", str(a_file / "x.json")], "--json"),
+        (["sweep", "--out", str(a_file)], "--out"),
+    ]
+    for argv, option in cases:
+        args, status, err = parse(argv)
+        assert args is None and status == 2, argv
+        assert err.strip().splitlines()[-1].startswith("handctl: error: "), err
+        assert f"argument {option}" in err
+    assert (others / "thesis.tex").read_text() == "x"
+    # a run folder written before is replaced by the next run: allowed
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "summary.json").write_text("{}")
+    assert parse(["demo", "--out", str(run)])[0] is not None
