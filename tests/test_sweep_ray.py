@@ -9,6 +9,9 @@ handctl sends it to the debug log.
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 
 import pytest
 
@@ -32,8 +35,10 @@ def results(out) -> dict:
 
 @pytest.fixture(scope="module")
 def local_ray():
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="warning")
-    yield ray
+    context = ray.init(
+        num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="warning"
+    )
+    yield context.address_info["address"]
     ray.shutdown()
 
 
@@ -72,3 +77,48 @@ def test_ray_sweep_equals_the_joblib_sweep_and_is_quiet(local_ray, tmp_path, cap
     for captured in (joblib_out, ray_out):
         assert "Polishing" not in captured.out + captured.err
         assert captured.out == ""
+
+
+def test_the_command_joins_an_existing_ray_cluster_by_ray_address(local_ray, tmp_path):
+    """The README's recipe: RAY_ADDRESS=... handctl sweep --backend ray, here with the cluster
+    this module started (another process's Ray, as a cluster's would be)."""
+    argv = ["--grid", "selftest", "--seeds", "3", "--trial", TRIAL, "--no-progress"]
+    env = dict(os.environ, RAY_ADDRESS=local_ray)
+    ray_run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "handctl.cli",
+            "sweep",
+            "--backend",
+            "ray",
+            "--jobs",
+            "-1",
+            "--out",
+            str(tmp_path / "ray"),
+            *argv,
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert ray_run.returncode == 0, ray_run.stderr
+    assert ray_run.stderr == ""
+    serial = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "handctl.cli",
+            "sweep",
+            "--backend",
+            "serial",
+            "--out",
+            str(tmp_path / "serial"),
+            *argv,
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert serial.returncode == 0, serial.stderr
+    assert results(tmp_path / "ray") == results(tmp_path / "serial")
+    assert len(results(tmp_path / "ray")) == 2 * 3
