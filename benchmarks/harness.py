@@ -159,11 +159,13 @@ def hand_mount(name: str) -> np.ndarray:
 
 def _mismatched_hand(hand: HandModel, scale_error: float) -> HandModel:
     """A HandModel of a URDF whose finger link offsets are off by ``scale_error`` (fraction)."""
+    import hashlib
+    import os
     import re
-    import tempfile
     from pathlib import Path
 
     from handctl.hand import HandDescription
+    from handctl.resources import cache_dir
 
     text = Path(hand.description.urdf_path).read_text()
 
@@ -181,9 +183,14 @@ def _mismatched_hand(hand: HandModel, scale_error: float) -> HandModel:
     scaled, count = pattern.subn(scale, text)
     if count != 16:
         raise ExperimentError(f"model mismatch: expected 16 finger joint origins, found {count}")
-    folder = Path(tempfile.mkdtemp(prefix="handctl-mismatch-"))
-    path = folder / "shadow_hand.urdf"
-    path.write_text(scaled)
+    # in the user cache folder, one file per content (not a new temporary folder per trial)
+    digest = hashlib.sha256(scaled.encode()).hexdigest()[:20]
+    path = cache_dir("mismatched-urdf", digest, "shadow_hand.urdf")
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(scaled)
+        tmp.replace(path)
     d = hand.description
     desc = HandDescription(d.name, path, d.fingers, d.locked_joints, d.couplings)
     return HandModel(desc, hand.T_world_base.homogeneous)

@@ -58,3 +58,25 @@ def test_the_grasp_cache_is_in_the_cache_folder_and_keyed_by_content_not_locatio
     text = (tmp_path / "shadow_hand.urdf").read_text()
     (tmp_path / "shadow_hand.urdf").write_text(text.replace("</robot>", "<!-- x --></robot>"))
     assert _cache_path(shadow_hand(), "key") != here
+
+
+def test_the_mismatched_hand_urdf_goes_to_the_cache_folder_once(tmp_path, monkeypatch):
+    """The campaign's link-length mismatch writes its scaled URDF to the cache, keyed by
+    content, not to a new temporary folder per trial."""
+    import numpy as np
+
+    from handctl.benchmarks.harness import _mismatched_hand
+
+    monkeypatch.setenv("HANDCTL_CACHE", str(tmp_path))
+    monkeypatch.delenv("HANDCTL_URDF_DIR", raising=False)
+    hand = shadow_hand()
+    longer = _mismatched_hand(hand, 0.05)
+    again = _mismatched_hand(hand, 0.05)
+    assert Path(longer.description.urdf_path) == Path(again.description.urdf_path)
+    assert Path(longer.description.urdf_path).is_relative_to(tmp_path / "mismatched-urdf")
+    assert len(list((tmp_path / "mismatched-urdf").iterdir())) == 1
+    # the phalanges are 5 % longer: straight fingers reach farther from the hand's root
+    q = hand.neutral()
+    reach = np.linalg.norm(hand.configuration(q).tip_position("mf"))
+    reach_longer = np.linalg.norm(longer.configuration(q).tip_position("mf"))
+    assert reach < reach_longer < 1.05 * reach
