@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import shutil
 import time
 from collections.abc import Callable, Iterator
@@ -22,6 +23,8 @@ import numpy as np
 from handctl.control import LocalManipulationController
 from handctl.errors import ExperimentError
 from handctl.plant import Observation, Plant
+
+_log = logging.getLogger(__name__)
 
 #: Immutable scalars a column keeps as they are (``np.array`` of a list of them equals that of
 #: their 0-d copies: same values, same dtype).
@@ -153,8 +156,10 @@ def run_folder(out: str | Path) -> Iterator[Path]:
     tmp.mkdir()
     yield tmp
     if out.exists():
+        _log.info("replacing the run folder %s", out)
         shutil.rmtree(out)
     tmp.rename(out)
+    _log.info("wrote the run folder %s", out)
 
 
 def check_run_folder(out: str | Path) -> Path:

@@ -400,6 +400,15 @@ def run_sweep(
         _check_params_unchanged(records, conditions, path)
         todo = _pending(records, conditions, seeds, retry_errors)
         total = len(conditions) * len(seeds)
+        _log.info(
+            "sweep: %d of %d trials to run (%d recorded in %s), backend %s, jobs %d",
+            len(todo),
+            total,
+            total - len(todo),
+            path,
+            backend,
+            n_jobs,
+        )
         _write_json(out / "sweep.json", _manifest(trial, conditions, seeds, n_jobs, backend))
         writer = _ResultsWriter(path)
         bar = _progress_bar(total, total - len(todo), progress)

@@ -264,3 +264,22 @@ def test_paths_that_cannot_be_written_are_clean_errors(tmp_path):
     run.mkdir()
     (run / "summary.json").write_text("{}")
     assert parse(["demo", "--out", str(run)])[0] is not None
+
+
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        ([], "required: COMMAND"),
+        (["nope"], "invalid choice: 'nope'"),
+        (["experiment"], "required: NAME"),
+        (["experiment", "fig9"], "choose from 'fig5', 'fig6', 'trials', 'fig7'"),
+        (["bench", "gpu"], "choose from 'kinematics', 'forces', 'sim', 'cycle'"),
+        (["demo", "--nope", "1"], "unrecognized arguments: --nope 1"),
+        (["demo", "--seed"], "argument --seed: expected one argument"),
+    ],
+)
+def test_missing_or_unknown_commands_and_options_are_clean_errors(argv, says):
+    status, out, err = run_main(argv)
+    assert status == 2 and out == ""
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("handctl: error: ") and says in last, last
