@@ -173,10 +173,12 @@ def check_accepted(cmd, args):
         assert 0 <= args.seed <= MAX_SEED
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@pytest.mark.parametrize(
+    "cmd, option, action", VALUED, ids=[f"{' '.join(c)} {o}" for c, o, _ in VALUED]
+)
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
-def test_every_option_either_parses_to_a_valid_value_or_is_a_clean_error(data):
-    cmd, option, action = data.draw(st.sampled_from(VALUED), label="option")
+def test_every_option_either_parses_to_a_valid_value_or_is_a_clean_error(cmd, option, action, data):
     value = data.draw(
         st.one_of(
             st.sampled_from(BAD_SPECIAL),
