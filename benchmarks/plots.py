@@ -4,12 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
+import numpy as np
+import pinocchio as pin
 
 FINGER_LABELS = {
     "th": "thumb (T)",
@@ -20,6 +16,17 @@ FINGER_LABELS = {
 }
 
 
+def _pyplot():
+    """matplotlib.pyplot on the headless Agg backend, imported when a figure is drawn (not when
+    an experiment's module is imported: ``handctl experiment NAME --help`` stays quick)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def _phase_edges(ax, t, phase):
     changes = np.flatnonzero(phase[1:] != phase[:-1]) + 1
     for k in changes:
@@ -28,6 +35,7 @@ def _phase_edges(ax, t, phase):
 
 def plot_fig5(log, schedule, folder: Path) -> None:
     """Fig. 5a (force magnitudes per finger) and 5b (object x, y, z and rotation about x)."""
+    plt = _pyplot()
     t, phase = log["t"], log["phase"]
     hand = schedule.hand
     fingers = schedule.params.grasp_fingers

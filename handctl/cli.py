@@ -154,6 +154,9 @@ def build_parser(argv: list[str] | None = None, full: bool = False) -> Parser:
     argv = [] if argv is None else list(argv)
     registry = _registry()
     parser = Parser(prog="handctl", description=__doc__)
+    from handctl import __version__
+
+    parser.add_argument("--version", action="version", version=f"handctl {__version__}")
     add_verbose(parser, default=0)
     sub = parser.add_subparsers(
         dest="command", metavar="COMMAND", required=True, parser_class=Parser
