@@ -140,7 +140,7 @@ CONDITIONS: dict[str, dict] = {
     "links_+3%": _condition(link_scale_error=0.03),
     "links_+5%": _condition(link_scale_error=0.05),
     "links_-5%": _condition(link_scale_error=-0.05),
-    # the finger gait (handctl.benchmarks.trials:gait_trial): goal rotation [deg] and axis (hand frame)
+    # the finger gait (handctl.benchmarks.trials:gait_trial): goal rotation [deg], axis (hand)
     "gait360_paper": _condition(degrees=360.0),
     "gait360_noise_x2": _condition(noise=2.0, degrees=360.0),
     "gait180_ellipsoid": _condition(shape="ellipsoid", diameter=0.05, length=0.06, degrees=180.0),
