@@ -201,6 +201,8 @@ def configure_logging(verbose: int) -> None:
     logger.handlers[:] = [handler]
     logger.setLevel(level)
     logger.propagate = False
+    # matplotlib's one-off notice on a new machine ("building the font cache") is not a problem
+    logging.getLogger("matplotlib.font_manager").setLevel(level if verbose else logging.ERROR)
 
 
 def main(argv: list[str] | None = None) -> int:
