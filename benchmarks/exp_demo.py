@@ -415,7 +415,10 @@ def add_arguments(
     grasp = GaitParams().grasp_fingers
     if degrees:
         ap.add_argument(
-            "--degrees", type=number(0, 360, "deg", True), default=45.0, help="goal rotation [deg]"
+            "--degrees",
+            type=number(0, 3600, "deg", True),
+            default=45.0,
+            help="goal rotation [deg] (up to 10 turns)",
         )
     ap.add_argument(
         "--object", default="sphere", choices=OBJECTS, help="the object (unknown to the controller)"
