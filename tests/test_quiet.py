@@ -38,19 +38,24 @@ def test_osqp_lines_go_to_the_debug_log_not_to_stdout(capfd, caplog):
 
 
 def test_the_persistent_workspace_is_quiet_too(capfd, caplog):
+    """Both ways the planners call OSQP: solve() and the hot path update_solve()."""
     import scipy.sparse as sp
 
+    from handctl.forces.osqp_workspace import _OSQPWorkspace, _SolverOutput
+
     p = interior_qp()
-    ws = F._OSQPWorkspace(
-        sp.csc_matrix(np.triu(p.P)), p.q, sp.csc_matrix(np.eye(2)), p.lb, p.ub, F.OSQPSettings()
-    )
+    A = sp.csc_matrix(np.eye(2))
+    ws = _OSQPWorkspace(sp.csc_matrix(np.triu(p.P)), p.q, A, p.lb, p.ub, F.OSQPSettings())
     with caplog.at_level(logging.DEBUG, logger="handctl.forces"):
         x, _, _ = ws.solve()
+        x2, _, _ = ws.update_solve(2 * p.lb, 2 * p.ub, A.data)
     out, err = capfd.readouterr()
     np.testing.assert_allclose(x, [-1.0, 0.5], atol=1e-7)
+    np.testing.assert_allclose(x2, [-1.0, 0.5], atol=1e-7)
     assert out == "" and err == ""
-    assert any("Polishing not needed" in r.getMessage() for r in caplog.records)
-    assert sys.stdout is not None and not isinstance(sys.stdout, F._SolverOutput)
+    lines = [r for r in caplog.records if "Polishing not needed" in r.getMessage()]
+    assert len(lines) >= 2, "both calls had the interior optimum OSQP prints its line for"
+    assert sys.stdout is not None and not isinstance(sys.stdout, _SolverOutput)
 
 
 def handctl(*argv, cwd):
