@@ -80,3 +80,24 @@ def test_the_mismatched_hand_urdf_goes_to_the_cache_folder_once(tmp_path, monkey
     reach = np.linalg.norm(hand.configuration(q).tip_position("mf"))
     reach_longer = np.linalg.norm(longer.configuration(q).tip_position("mf"))
     assert reach < reach_longer < 1.05 * reach
+
+
+def test_pyproject_lists_every_subpackage_so_the_wheel_has_it():
+    """pyproject.toml lists the packages (the folders are mapped, so setuptools does not look
+    for them): a new subpackage of handctl/, sim/ or benchmarks/ must be listed, or the wheel
+    lacks it while the editable install still works."""
+    tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
+
+    root = Path(__file__).resolve().parent.parent
+    config = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    listed = set(config["packages"])
+    folders = {
+        "handctl": root / "handctl",
+        **{k: root / v for k, v in config["package-dir"].items()},
+    }
+    found = set()
+    for name, folder in folders.items():
+        for init in folder.rglob("__init__.py"):
+            rel = init.parent.relative_to(folder).parts
+            found.add(".".join((name, *rel)))
+    assert found == listed
