@@ -2,29 +2,28 @@
 
 A benchmark is a module ``bench_NAME`` and an experiment ``exp_NAME``; each has
 ``add_arguments(parser)`` (its options, each checked where it is parsed), ``main(args)`` and
-``run(argv)`` (parse and run, also ``python -m``). ``handctl bench NAME`` / ``handctl experiment
-NAME`` list them with the one line below, the first line of the module's docstring (a test keeps
-the two equal).
+``run(argv)`` (parse and run, also ``python -m``). ``handctl bench --help`` /
+``handctl experiment --help`` list them with the first line of each module's docstring, read
+without importing the module (:func:`summary`).
 """
 
-#: name -> one line, ``handctl bench NAME [--json FILE]``
-BENCHMARKS = {
-    "kinematics": "Kinematics benchmark: one ``update(q)`` plus the contact Jacobians and "
-    "manipulabilities.",
-    "forces": "Force planners: timing of the solver paths, and the centroid vs friction-cone "
-    "comparison.",
-    "sim": "Simulation benchmark: the MuJoCo plant alone, hand and object in contact.",
-    "cycle": "Control-cycle benchmark: one full controller cycle on realistic observations; the "
-    "closed loop.",
-}
+from __future__ import annotations
 
-#: name -> one line, ``handctl experiment NAME [options]``
-EXPERIMENTS = {
-    "fig5": "Paper Fig. 5: grasp, release, relax the ring finger, rotate the sphere with three "
-    "fingers.",
-    "fig6": "Paper Fig. 6: the ring finger explores the unknown surface (Algorithm 1).",
-    "trials": "The random-start study of section V-b: N random initial gradients, Algorithm 1 vs "
-    "the faster one.",
-    "fig7": "Paper Fig. 7: one cycle of the finger gait, every finger exploring in turn (R, M, F, "
-    "T).",
-}
+import ast
+import functools
+from importlib import resources
+
+#: ``handctl bench NAME [--json FILE]``: modules ``bench_NAME``
+BENCHMARKS = ("kinematics", "forces", "sim", "cycle")
+
+#: ``handctl experiment NAME [options]``: modules ``exp_NAME``
+EXPERIMENTS = ("fig5", "fig6", "trials", "fig7")
+
+
+@functools.cache
+def summary(module: str) -> str:
+    """The first line of the docstring of this package's ``module`` (e.g. ``"exp_fig5"``),
+    parsed from its source: importing an experiment costs ~1 s, parsing it ~1 ms."""
+    source = (resources.files(__name__) / f"{module}.py").read_text(encoding="utf-8")
+    doc = ast.get_docstring(ast.parse(source)) or ""
+    return doc.splitlines()[0] if doc else module

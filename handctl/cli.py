@@ -34,7 +34,7 @@ def _run_module(kind: str, name: str):
     return run
 
 
-def _add_named(sub, command: str, kind: str, table: dict, selected: str | None, full: bool, help_):
+def _add_named(sub, command: str, kind: str, names, selected: str | None, full: bool, help_):
     """``handctl experiment|bench NAME``: one subparser a name, its options only when needed
     (importing an experiment costs ~0.5 s; ``handctl bench --help`` lists the names only)."""
     p = sub.add_parser(
@@ -44,9 +44,10 @@ def _add_named(sub, command: str, kind: str, table: dict, selected: str | None, 
         "options of NAME.",
     )
     add_verbose(p)
-    names = p.add_subparsers(dest="name", metavar="NAME", required=True, parser_class=Parser)
+    table = {name: _registry().summary(f"{kind}_{name}") for name in names}
+    sub_names = p.add_subparsers(dest="name", metavar="NAME", required=True, parser_class=Parser)
     for name, line in table.items():
-        np_ = names.add_parser(name, help=line, description=line)
+        np_ = sub_names.add_parser(name, help=line, description=line)
         add_verbose(np_)
         if full or name == selected:
             module = _module(kind, name)

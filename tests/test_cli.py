@@ -99,12 +99,13 @@ def test_experiment_and_bench_help_list_what_exists_one_line_each(command, kind)
     status, out, err = run_main([command, "--help"])
     assert status == 0 and err == ""
     registry = importlib.import_module(PACKAGE)
-    table = registry.EXPERIMENTS if kind == "exp" else registry.BENCHMARKS
+    names = registry.EXPERIMENTS if kind == "exp" else registry.BENCHMARKS
     flat = " ".join(out.split())
-    for name, line in table.items():
+    for name in names:
         module = importlib.import_module(f"{PACKAGE}.{kind}_{name}")
-        # the registry's line is the module's first docstring line, and the help shows it
-        assert module.__doc__.splitlines()[0] == line
+        # the line shown is the module's first docstring line, read without importing it
+        line = module.__doc__.splitlines()[0]
+        assert registry.summary(f"{kind}_{name}") == line
         assert f"{name} {' '.join(line.split())}" in flat
 
 
