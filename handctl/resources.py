@@ -78,3 +78,25 @@ def cache_dir(*parts: str) -> Path:
         else:
             root = Path(platformdirs.user_cache_dir("handctl", appauthor=False))
     return root.joinpath(*parts)
+
+
+def numba_cache_to_user_folder():
+    """Point numba's on-disk cache at :func:`cache_dir` ``("numba")`` for the kernels decorated
+    from now on, instead of ``__pycache__`` next to their source (site-packages, for a wheel);
+    returns the function that puts numba's setting back (call it after the decorators).
+
+    numba picks a function's cache folder when ``@njit(cache=True)`` decorates it, so the setting
+    is needed only while a module's kernels are defined, and other numba users in the process
+    keep theirs. ``$NUMBA_CACHE_DIR``, if set, is left to decide.
+    """
+    import numba
+
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return lambda: None
+    previous = numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = str(cache_dir("numba"))
+
+    def restore() -> None:
+        numba.config.CACHE_DIR = previous
+
+    return restore

@@ -101,3 +101,25 @@ def test_pyproject_lists_every_subpackage_so_the_wheel_has_it():
             rel = init.parent.relative_to(folder).parts
             found.add(".".join((name, *rel)))
     assert found == listed
+
+
+def test_numba_caches_the_kernels_in_the_user_cache_folder(tmp_path):
+    """Not in ``__pycache__`` next to the source (site-packages for a wheel), and numba's own
+    setting is back as it was for other numba users."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["HANDCTL_CACHE"] = str(tmp_path)
+    code = (
+        "import numba\n"
+        "before = numba.config.CACHE_DIR\n"
+        "import numpy as np\n"
+        "from handctl.forces import kernels\n"
+        "kernels.max_abs(np.zeros(3))\n"  # compile (and cache) one small kernel
+        "assert numba.config.CACHE_DIR == before, numba.config.CACHE_DIR\n"
+    )
+    subprocess.run([sys.executable, "-c", code], env=env, check=True)
+    cached = list((tmp_path / "numba").rglob("kernels.max_abs-*.nbi"))
+    assert cached, "no numba index files in the cache folder"

@@ -11,7 +11,8 @@ The centroid kernel also solves the bounded QP exactly: a small active-set loop 
 KKT system), accepted only when the KKT conditions hold, otherwise left to OSQP.
 
 The first call of each kernel in a fresh interpreter compiles it or loads it from numba's cache
-(``__pycache__`` next to this file); :func:`warm_up` does that up front.
+(in the user cache folder, :func:`handctl.resources.cache_dir`, not next to this file);
+:func:`warm_up` does that up front.
 """
 
 from __future__ import annotations
@@ -20,6 +21,11 @@ import math
 
 import numpy as np
 from numba import njit
+
+from handctl.resources import numba_cache_to_user_folder
+
+# the kernels' numba cache in the user cache folder, not in site-packages (restored at the end)
+_restore_numba_cache = numba_cache_to_user_folder()
 
 # codes returned by centroid_plan
 CODE_FREE = 0  # no bound active: the closed form (exact)
@@ -483,6 +489,8 @@ def first_non_unit_row(a, tol):
             return i
     return -1
 
+
+_restore_numba_cache()  # every kernel above is decorated: numba's setting back as it was
 
 _warm = False
 
