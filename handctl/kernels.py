@@ -34,9 +34,13 @@ from numba import njit
 from numba.core import types
 from numba.extending import intrinsic
 
-# cache: compile once per machine (numba stores the code next to this file, or in the user's
-# cache directory when site-packages is read-only); error_model "numpy": a division by zero
+from handctl.resources import numba_cache_to_user_folder
+
+# cache: compile once per machine (numba stores the code in the user cache folder,
+# handctl.resources.cache_dir("numba"), not next to this file in site-packages; the setting is
+# put back at the end of this module); error_model "numpy": a division by zero
 # gives inf/NaN as in numpy (then caught by the callers' checks) instead of raising.
+_restore_numba_cache = numba_cache_to_user_folder()
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
@@ -788,3 +792,6 @@ def inverse_kinematics(held_rows, dp, J_held, v_index, q_cmd, q_rest, lower, upp
                 q_new[v] = q_cmd[v] + dq[j]
     for v in range(nv):
         q_new[v] = _np_min(_np_max(q_new[v], lower[v]), upper[v])
+
+
+_restore_numba_cache()  # every kernel above is decorated: numba's setting back as it was

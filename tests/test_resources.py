@@ -117,9 +117,13 @@ def test_numba_caches_the_kernels_in_the_user_cache_folder(tmp_path):
         "before = numba.config.CACHE_DIR\n"
         "import numpy as np\n"
         "from handctl.forces import kernels\n"
-        "kernels.max_abs(np.zeros(3))\n"  # compile (and cache) one small kernel
+        "kernels.max_abs(np.zeros(3))\n"  # compile (and cache) one small kernel of each module
+        "from handctl import kernels as cycle\n"
+        "cycle._np_min(1.0, 2.0)\n"
         "assert numba.config.CACHE_DIR == before, numba.config.CACHE_DIR\n"
     )
+    # the force planners' kernels (handctl.forces.kernels) and the cycle's (handctl.kernels)
     subprocess.run([sys.executable, "-c", code], env=env, check=True)
-    cached = list((tmp_path / "numba").rglob("kernels.max_abs-*.nbi"))
-    assert cached, "no numba index files in the cache folder"
+    for kernel in ("kernels.max_abs-", "kernels._np_min-"):
+        cached = list((tmp_path / "numba").rglob(f"{kernel}*.nbi"))
+        assert cached, f"no numba index of {kernel} in the cache folder"
