@@ -2,7 +2,7 @@
 
 Timing (all rows measured in this run, side by side): the centroid and the friction-cone planner
 on a sequence of planner inputs recorded from the MuJoCo Fig. 5 closed loop
-(``benchmarks.harness.build(Setup(), seed)``, :class:`handctl.scenarios.Fig5Schedule`, paper
+(``handctl.benchmarks.harness.build(Setup(), seed)``, :class:`handctl.scenarios.Fig5Schedule`, paper
 noise, ~900 plans: grasp, stabilise, relax with the handoff's second plan, rotate), replayed in
 order as the controller plans them (its main planner and its handoff planner, each with its own
 workspace), so that each warm start sees the previous cycle's problem. The cone planner gets the
@@ -31,12 +31,11 @@ force would slip out of the circular friction cone at mu = 0.3 / 0.5 / 1.0, and 
 smallest cone margin ``mu - |f_t| / f_n`` at mu = 0.5.
 
     handctl bench forces [--json FILE] [--replays N] [--compare N] [--seed S]
-    python -m benchmarks.bench_forces --json forces.json
+    python -m handctl.benchmarks.bench_forces --json forces.json
 """
 
 from __future__ import annotations
 
-import argparse
 import gc
 import sys
 import time
@@ -45,8 +44,9 @@ from collections import Counter
 import numpy as np
 import qpsolvers
 
-from benchmarks.common import Timing, print_table, report, write_json
 from handctl import forces as F
+from handctl.benchmarks.common import Timing, print_table, report, write_json
+from handctl.cliargs import file_path, integer, seed, standalone
 
 RADIUS = 0.025  # [m] the paper's sphere of 5 cm diameter
 MASS = 0.05  # [kg]
@@ -109,7 +109,7 @@ def record_closed_loop(seed: int) -> list[tuple]:
     ``"main"`` or ``"handoff"`` (the controller's second plan while a finger hands its load
     over), ``w_ext`` the weight estimate at the tracked object centre, about the passive
     centroid."""
-    from benchmarks.harness import Setup, build
+    from handctl.benchmarks.harness import Setup, build
     from handctl.episode import Episode
     from handctl.scenarios import Fig5Params, Fig5Schedule
 
@@ -399,23 +399,28 @@ def print_comparison(rows: list[dict]) -> None:
 # --------------------------------------------------------------------------------------------
 
 
-def run(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(
-        prog="handctl bench forces", description=__doc__.split("\n")[0]
-    )
-    parser.add_argument("--json", metavar="FILE", help="write the report to FILE")
+def add_arguments(parser) -> None:
+    """The options of ``handctl bench forces``."""
+    parser.add_argument("--json", type=file_path, metavar="FILE", help="write the report to FILE")
     parser.add_argument(
-        "--replays", type=int, default=5, help="timed replays of the sequence (default 5)"
+        "--replays", type=integer(1, 10000), default=5, help="timed replays of the sequence"
     )
     parser.add_argument(
         "--compare",
-        type=int,
+        type=integer(0, 100000),
         default=200,
         metavar="N",
-        help="grasps in the planner comparison (0: skip; default 200)",
+        help="grasps in the planner comparison (0: skip it)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the Fig. 5 episode")
-    args = parser.parse_args(argv)
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the Fig. 5 episode")
+
+
+def run(argv: list[str] | None = None) -> dict:
+    """``handctl bench forces`` with the options ``argv``."""
+    return main(standalone("handctl bench forces", __doc__, add_arguments).parse_args(argv))
+
+
+def main(args) -> dict:
     t0 = time.perf_counter()
     sequence = record_closed_loop(args.seed)
     record_s = time.perf_counter() - t0

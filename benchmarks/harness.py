@@ -34,7 +34,7 @@ class Setup:
         (the hand hangs, fingers pointing down: the object rests in the fingertips' cup with the
         thumb on top, so the thumb can let go).
     noise: ``"paper"``, ``"none"``, or a factor on the paper's noise.
-    faults: keyword arguments of ``sim.sensing.SensingFaults``.
+    faults: keyword arguments of ``handctl.sim.sensing.SensingFaults``.
     control: controller parameters.
     """
 
@@ -52,7 +52,7 @@ class Setup:
 
 
 def object_spec(setup: Setup):
-    from sim.objects import ObjectSpec
+    from handctl.sim.objects import ObjectSpec
 
     r = setup.diameter / 2
     if setup.shape == "sphere":
@@ -67,7 +67,7 @@ def object_spec(setup: Setup):
 
 
 def sensor_noise(noise: str | float):
-    from sim.sensing import SensorNoise
+    from handctl.sim.sensing import SensorNoise
 
     if noise == "paper":
         return SensorNoise()
@@ -107,9 +107,9 @@ def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray
 
 def build(setup: Setup, seed: int, control_dt: float = 0.005):
     """(hand, grasp, plant, controller) for an experiment, reset and ready to run."""
-    from sim.mujoco_plant import MujocoPlant
-    from sim.scene import mounted_hand
-    from sim.sensing import SensingFaults
+    from handctl.sim.mujoco_plant import MujocoPlant
+    from handctl.sim.scene import mounted_hand
+    from handctl.sim.sensing import SensingFaults
 
     hand = mounted_hand("shadow", T_world_base=hand_mount(setup.mount))
     grasp = initial_grasp(hand, setup)
@@ -139,7 +139,7 @@ MOUNTS = ("palm-down", "fingers-down", "palm-up")
 
 def hand_mount(name: str) -> np.ndarray:
     """``T_world_base`` (4, 4) of a named mount (see :class:`Setup`)."""
-    from sim.scene import default_mount
+    from handctl.sim.scene import default_mount
 
     T = default_mount("shadow")
     if name == "palm-down":
@@ -159,11 +159,13 @@ def hand_mount(name: str) -> np.ndarray:
 
 def _mismatched_hand(hand: HandModel, scale_error: float) -> HandModel:
     """A HandModel of a URDF whose finger link offsets are off by ``scale_error`` (fraction)."""
+    import hashlib
+    import os
     import re
-    import tempfile
     from pathlib import Path
 
     from handctl.hand import HandDescription
+    from handctl.resources import cache_dir
 
     text = Path(hand.description.urdf_path).read_text()
 
@@ -181,9 +183,14 @@ def _mismatched_hand(hand: HandModel, scale_error: float) -> HandModel:
     scaled, count = pattern.subn(scale, text)
     if count != 16:
         raise ExperimentError(f"model mismatch: expected 16 finger joint origins, found {count}")
-    folder = Path(tempfile.mkdtemp(prefix="handctl-mismatch-"))
-    path = folder / "shadow_hand.urdf"
-    path.write_text(scaled)
+    # in the user cache folder, one file per content (not a new temporary folder per trial)
+    digest = hashlib.sha256(scaled.encode()).hexdigest()[:20]
+    path = cache_dir("mismatched-urdf", digest, "shadow_hand.urdf")
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(scaled)
+        tmp.replace(path)
     d = hand.description
     desc = HandDescription(d.name, path, d.fingers, d.locked_joints, d.couplings)
     return HandModel(desc, hand.T_world_base.homogeneous)

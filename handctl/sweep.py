@@ -32,6 +32,7 @@ import contextlib
 import copy
 import importlib
 import json
+import logging
 import math
 import os
 import socket
@@ -45,6 +46,8 @@ from pathlib import Path
 import numpy as np
 
 from handctl.errors import ExperimentError
+
+_log = logging.getLogger(__name__)
 
 __all__ = [
     "BACKENDS",
@@ -63,7 +66,7 @@ __all__ = [
 RESULTS_FILE = "results.jsonl"
 BACKENDS = ("joblib", "ray", "serial")
 #: the trial ``handctl sweep`` runs unless told otherwise
-DEFAULT_TRIAL = "benchmarks.trials:gait_trial"
+DEFAULT_TRIAL = "handctl.benchmarks.trials:gait_trial"
 
 TrialFn = Callable[[dict, int], dict]
 
@@ -72,12 +75,13 @@ TrialFn = Callable[[dict, int], dict]
 # condition grids of the robustness campaign (issue 8)
 
 #: The reference condition: the paper's sphere (5 cm, 50 g, friction 1) at the paper's noise.
-#: Vocabulary (the fields of ``benchmarks.harness.Setup``): ``shape`` ("sphere", "ellipsoid",
-#: "cylinder"); ``diameter`` [m] (sphere diameter, the short axes); ``length`` [m] (long axis,
-#: ignored for a sphere); ``mass`` [kg]; ``friction`` [-]; ``noise``: factor on the paper's
-#: sensor noise (0 = none); ``faults``: keyword arguments of ``sim.sensing.SensingFaults``, with
-#: each dropout a dict ``{"finger", "t_start", "t_end"}`` [s of plant time]; ``link_scale_error``:
-#: the plant's finger phalanx lengths are (1 + this) times the controller's URDF [-].
+#: Vocabulary (the fields of ``handctl.benchmarks.harness.Setup``): ``shape`` ("sphere",
+#: "ellipsoid", "cylinder"); ``diameter`` [m] (sphere diameter, the short axes); ``length`` [m]
+#: (long axis, ignored for a sphere); ``mass`` [kg]; ``friction`` [-]; ``noise``: factor on the
+#: paper's sensor noise (0 = none); ``faults``: keyword arguments of
+#: ``handctl.sim.sensing.SensingFaults``, with each dropout a dict ``{"finger", "t_start",
+#: "t_end"}`` [s of plant time]; ``link_scale_error``: the plant's finger phalanx lengths are
+#: (1 + this) times the controller's URDF [-].
 BASELINE: dict = {
     "shape": "sphere",
     "diameter": 0.05,
@@ -136,7 +140,7 @@ CONDITIONS: dict[str, dict] = {
     "links_+3%": _condition(link_scale_error=0.03),
     "links_+5%": _condition(link_scale_error=0.05),
     "links_-5%": _condition(link_scale_error=-0.05),
-    # the finger gait (benchmarks.trials:gait_trial): goal rotation [deg] and axis (hand frame)
+    # the finger gait (handctl.benchmarks.trials:gait_trial): goal rotation [deg], axis (hand)
     "gait360_paper": _condition(degrees=360.0),
     "gait360_noise_x2": _condition(noise=2.0, degrees=360.0),
     "gait180_ellipsoid": _condition(shape="ellipsoid", diameter=0.05, length=0.06, degrees=180.0),
@@ -248,7 +252,9 @@ def _selftest_trial(condition: dict, seed: int) -> dict:
 
     condition: ``sleep`` [s] (default 0.2), ``scale`` (default 1), ``executions_file`` (a path
     this trial appends ``"<name> <seed>"`` to when it starts, to count executions; the name is
-    ``condition["name"]`` or "?"), ``fail_seeds`` (seeds that raise).
+    ``condition["name"]`` or "?"), ``fail_seeds`` (seeds that raise), ``qp`` (solve with OSQP
+    a small QP whose optimum is inside its bounds, where OSQP prints "Polishing not needed",
+    and record the objective: checks that nothing reaches the terminal from a worker).
     """
     log = condition.get("executions_file")
     if log:
@@ -258,7 +264,16 @@ def _selftest_trial(condition: dict, seed: int) -> dict:
     if seed in condition.get("fail_seeds", ()):
         raise RuntimeError(f"selftest trial fails on seed {seed} by request")
     value = (seed * seed) % 7 * float(condition.get("scale", 1.0))
-    return {"success": seed % 3 != 0, "value": value, "seed_seen": seed}
+    out = {"success": seed % 3 != 0, "value": value, "seed_seen": seed}
+    if condition.get("qp"):
+        from handctl import forces
+
+        c = np.array([1.0, -0.5]) * (1 + seed)
+        problem = forces.QPProblem(
+            np.eye(2), c, None, None, None, None, -1e3 * np.ones(2), 1e3 * np.ones(2), "selftest"
+        )
+        out["qp_x"] = forces.solve(problem, "osqp").x.round(9).tolist()  # -c
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -385,6 +400,15 @@ def run_sweep(
         _check_params_unchanged(records, conditions, path)
         todo = _pending(records, conditions, seeds, retry_errors)
         total = len(conditions) * len(seeds)
+        _log.info(
+            "sweep: %d of %d trials to run (%d recorded in %s), backend %s, jobs %d",
+            len(todo),
+            total,
+            total - len(todo),
+            path,
+            backend,
+            n_jobs,
+        )
         _write_json(out / "sweep.json", _manifest(trial, conditions, seeds, n_jobs, backend))
         writer = _ResultsWriter(path)
         bar = _progress_bar(total, total - len(todo), progress)
@@ -529,7 +553,16 @@ def _run_ray(trial, todo, n_jobs) -> Iterator[dict]:
             "backend 'ray' needs the ray package (pip install 'ray'); or use backend='joblib'"
         ) from exc
     if not ray.is_initialized():
-        ray.init(address=os.environ.get("RAY_ADDRESS"), ignore_reinit_error=True)
+        address = os.environ.get("RAY_ADDRESS")
+        quiet = {
+            # the workers' stdout/stderr stay in Ray's log files unless handctl logs info
+            "log_to_driver": _log.isEnabledFor(logging.INFO),
+            "logging_level": logging.WARNING,
+        }
+        if not address:
+            quiet["include_dashboard"] = False  # a local Ray: no dashboard server to start
+        _log.info("ray.init(address=%r)", address)
+        ray.init(address=address, ignore_reinit_error=True, **quiet)
     remote = ray.remote(num_cpus=1)(_execute)
     queue = list(todo)
     limit = len(queue) if n_jobs == -1 else n_jobs

@@ -17,9 +17,10 @@ feasible solution wins.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
-import os
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +30,9 @@ from scipy.optimize import minimize
 
 from handctl.errors import InputError
 from handctl.hand import HandModel
+from handctl.resources import cache_dir
+
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -109,13 +113,16 @@ class SphereGrasp:
 
 
 def _cache_path(hand: HandModel, key: str) -> Path:
-    root = Path(os.environ.get("HANDCTL_CACHE", Path.home() / ".cache" / "handctl"))
     digest = hashlib.sha256()
     digest.update(Path(hand.description.urdf_path).read_bytes())
-    digest.update(repr(hand.description).encode())
+    # the URDF by its content (above), not by where it is installed: one cache for every install
+    described = dataclasses.replace(
+        hand.description, urdf_path=Path(hand.description.urdf_path).name
+    )
+    digest.update(repr(described).encode())
     digest.update(hand.T_world_base.homogeneous.tobytes())
     digest.update(key.encode())
-    return root / "grasps" / f"{hand.name}-{digest.hexdigest()[:20]}.npz"
+    return cache_dir("grasps", f"{hand.name}-{digest.hexdigest()[:20]}.npz")
 
 
 def synthesize_sphere_grasp(
@@ -131,7 +138,8 @@ def synthesize_sphere_grasp(
 
     q_rest: posture (nq,) of the joints that do not grasp (default: the neutral posture).
     cache: reuse a solution computed before for the same URDF, hand, mount and arguments
-        (kept in ``$HANDCTL_CACHE`` or ``~/.cache/handctl``); the search takes seconds.
+        (kept in the user cache folder of :func:`handctl.resources.cache_dir`); the search
+        takes seconds.
     """
     params = GraspSynthesisParams() if params is None else params
     if not isinstance(params, GraspSynthesisParams):
@@ -148,10 +156,12 @@ def synthesize_sphere_grasp(
     q_key = None if q_rest is None else hand.check_q(q_rest, "q_rest").round(12).tolist()
     path = _cache_path(hand, repr((float(radius), tuple(fingers), q_key, params, seed)))
     if cache and path.is_file():
+        _log.info("initial grasp from the cache %s", path)
         with np.load(path) as data:
             return _grasp_from(hand, data["q"], data["c"], float(radius), tuple(fingers))
     grasp = _search(hand, float(radius), tuple(fingers), q_rest, params, seed)
     if cache:
+        _log.info("initial grasp searched, cached in %s", path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp.npz")
         np.savez(tmp, q=grasp.q, c=grasp.center_world)
