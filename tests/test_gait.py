@@ -215,7 +215,7 @@ def test_a_holding_contact_lost_for_a_moment_pauses_the_move(mounted):
 def test_true_rotation_is_unwrapped_past_half_a_turn():
     from types import SimpleNamespace
 
-    from benchmarks.exp_demo import true_rotation
+    from handctl.benchmarks.exp_demo import true_rotation
     from handctl.scenarios import rotation_about
 
     axis = np.array([0.0, 0.0, 1.0])
