@@ -366,6 +366,7 @@ class LocalManipulationController:
         self.T_target_prev: np.ndarray | None = None
         self._T_obj_prev: np.ndarray | None = None
         self._ff_twist_prev: np.ndarray | None = None  # the target's last twist (the lead)
+        self._touching_prev = np.zeros(nf, dtype=bool)  # reported and believed, last cycle
         self.active_force = self.params.f_active  # [N], a schedule may ramp it
         self.q_cmd: np.ndarray | None = None
         self.stats = {"rejected_observations": 0, "lost_contacts": 0, "plan_status": {}}
@@ -400,6 +401,7 @@ class LocalManipulationController:
         self.estimator.reset()
         self.pose_filter.reset()
         self.held_motion.reset()
+        self._touching_prev[:] = False
         self.force_error_prev[:] = 0.0
         self.tangent_velocity[:] = 0.0
         self.T_target = None if T_target is None else np.array(T_target, dtype=float)
@@ -673,7 +675,7 @@ class LocalManipulationController:
 
         est = self.estimator
         was_valid = est.valid
-        p_world_prev = est.p_world
+        p_world_prev, n_world_prev = est.p_world, est.n_world
         est.update(
             rotations,
             centres,
@@ -690,9 +692,13 @@ class LocalManipulationController:
         # as the feedforward commanded it (the target's)
         motion = None
         if p.estimator.pose_prediction == "fingers":
-            motion = self.held_motion.update(H, p_world_prev, was_valid & est.valid & (roles == PASSIVE))
+            # passive, and touching by the tactile sensor at both ends of the cycle (a bridged
+            # dropout's contact estimate is stale)
+            held_both = self._touching_prev & obs.in_contact & est.valid & (roles == PASSIVE)
+            motion = self.held_motion.update(H, p_world_prev, n_world_prev, held_both)
         if motion is None and self.T_target is not None and self.T_target_prev is not None:
             motion = self.T_target @ _rigid_inverse(self.T_target_prev)
+        self._touching_prev = obs.in_contact & est.valid
         T_obj = self.pose_filter.update(obs.T_world_object, motion)
         if self.T_target is None:
             self.T_target = T_obj.copy()

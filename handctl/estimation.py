@@ -511,31 +511,75 @@ class HeldContactMotion:
     """The object's motion over the last period as the fingertips that hold it measure it.
 
     Where a fingertip holds the object without slipping, the object's point at the contact
-    moves with the fingertip's material point there; the joint encoders place the fingertips
-    precisely. So the last period's contact points, carried with their fingertips' motion,
-    give three or more point pairs, and their rigid fit is the object's motion (world frame).
+    moves with the fingertip's material point there, in the contact's tangent plane; along the
+    normal the fingertip also presses in or backs off (force control), which is no motion of
+    the object. The joint encoders place the fingertips precisely. So the last period's contact
+    points, carried with their fingertips' motion, are compared in their tangent planes only:
+    three contacts give the six equations of the object's rigid motion (world frame), solved in
+    least squares in the linear form of the Cayley parameters, exact for a rigid motion:
+    ``d = w + g x s`` with ``d`` the carried point's displacement, ``s`` the sum of its positions
+    before and after about the contacts' centroid, ``R = (I - [g])^-1 (I + [g])``.
+
+    max_step: the motion over one period beyond which the fit is refused (a degenerate or
+        sliding hold), translation [m] and rotation [rad].
     """
 
-    def __init__(self):
+    def __init__(self, max_step: tuple[float, float] = (0.005, 0.05)):
+        self.max_step = max_step
         self._tips_prev: np.ndarray | None = None
 
     def reset(self) -> None:
         self._tips_prev = None
 
-    def update(self, tips: np.ndarray, p_world_prev: np.ndarray, held: np.ndarray):
-        """The motion (4, 4) over the last period, or None (fewer than 3 holding contacts).
+    def update(
+        self,
+        tips: np.ndarray,
+        p_world_prev: np.ndarray,
+        n_world_prev: np.ndarray,
+        held: np.ndarray,
+    ):
+        """The motion (4, 4) over the last period, or None (fewer than 3 holding contacts, or
+        no plausible rigid motion fits them).
 
         tips: fingertip transforms now (nf, 4, 4) (``T_world_tip``).
-        p_world_prev: the contact estimates of the last period (nf, 3) [m].
+        p_world_prev, n_world_prev: the contact estimates of the last period (nf, 3) [m], unit.
         held: (nf,) bool, the fingers that held the object over the whole period.
         """
         tips_prev, self._tips_prev = self._tips_prev, np.array(tips, dtype=float)
         rows = np.flatnonzero(held)
         if tips_prev is None or len(rows) < 3:
             return None
-        P = p_world_prev[rows]
+        P, n = p_world_prev[rows], n_world_prev[rows]
         A, B = tips_prev[rows], self._tips_prev[rows]
         # R_now R_prev^T (p - c_prev) + c_now, per finger
         carry = B[:, :3, :3] @ A[:, :3, :3].transpose(0, 2, 1)
         Q = (carry @ (P - A[:, :3, 3])[:, :, None])[..., 0] + B[:, :3, 3]
-        return rigid_fit(P, Q)
+        c = np.add.reduce(P, axis=0) / len(rows)
+        s = (P - c) + (Q - c)
+        d = Q - P
+        # rows of d = [I, -[s]x] (w, g), weighted by the tangent projector I - n n^T
+        k = len(rows)
+        E = np.zeros((k, 3, 6))
+        E[:, 0, 0] = E[:, 1, 1] = E[:, 2, 2] = 1.0
+        E[:, 0, 4], E[:, 0, 5] = s[:, 2], -s[:, 1]
+        E[:, 1, 3], E[:, 1, 5] = -s[:, 2], s[:, 0]
+        E[:, 2, 3], E[:, 2, 4] = s[:, 1], -s[:, 0]
+        T = _EYE3 - n[:, :, None] * n[:, None, :]
+        ET = E.transpose(0, 2, 1) @ T  # (k, 6, 3)
+        try:
+            x = np.linalg.solve(np.add.reduce(ET @ E, axis=0), np.add.reduce(ET @ d[:, :, None], 0))
+        except np.linalg.LinAlgError:
+            return None
+        w, g = x[:3, 0], x[3:, 0]
+        if not (np.all(np.isfinite(x)) and g @ g < (0.5 * self.max_step[1]) ** 2):
+            return None
+        G = np.array([[0.0, -g[2], g[1]], [g[2], 0.0, -g[0]], [-g[1], g[0], 0.0]])
+        inv = np.linalg.inv(_EYE3 - G)
+        R = inv @ (_EYE3 + G)
+        u = inv @ w  # where the centroid goes, relative to it
+        if u @ u > self.max_step[0] ** 2:
+            return None
+        M = np.eye(4)
+        M[:3, :3] = R
+        M[:3, 3] = c + u - R @ c
+        return M

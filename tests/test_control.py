@@ -13,6 +13,7 @@ import pytest
 from handctl.benchmarks.harness import PREGRASP_GAP
 from handctl.control import ControlParams, LocalManipulationController
 from handctl.errors import ControlError, ParameterError
+from handctl.estimation import EstimatorParams
 from handctl.plant import Observation
 from handctl.scenarios import retract
 from handctl.synthesis import synthesize_sphere_grasp
@@ -41,7 +42,10 @@ def geometric_loop(mounted, noise=None, faults=None, seed=0):
     )
     q_pre = retract(hand, grasp.q, grasp.fingers, grasp.n_world_contact, PREGRASP_GAP)
     plant.reset(q_pre, grasp.T_world_object(), seed=seed)
-    ctrl = LocalManipulationController(hand, plant.control_dt, ControlParams(), q_rest=grasp.q)
+    # the plant has no friction: the fingertips slide over the frozen object, so the pose
+    # filter predicts with the target's motion, not with the holding fingertips' (no slip)
+    params = ControlParams(estimator=EstimatorParams(pose_prediction="target"))
+    ctrl = LocalManipulationController(hand, plant.control_dt, params, q_rest=grasp.q)
     ctrl.reset(q_pre)
     for finger, n in zip(grasp.fingers, grasp.n_world_contact, strict=True):
         ctrl.set_approach(finger, n)

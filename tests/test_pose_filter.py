@@ -164,18 +164,42 @@ def test_rigid_fit_recovers_a_motion_and_is_least_squares():
         assert cost(X) >= cost(F)
 
 
+def _held_scene(rng):
+    tips = np.array([_pose(rng) for _ in range(5)])
+    contacts = tips[:, :3, 3] + rng.normal(scale=0.008, size=(5, 3))
+    normals = rng.normal(size=(5, 3))
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    return tips, contacts, normals
+
+
 def test_held_contacts_measure_the_objects_motion():
     """Fingertips that hold an object without slipping move with it: carried with their tips,
     the last contacts give the object's motion, whatever the tips' own orientation."""
     rng = np.random.default_rng(5)
-    tips = np.array([_pose(rng) for _ in range(5)])
-    contacts = tips[:, :3, 3] + rng.normal(scale=0.008, size=(5, 3))
+    tips, contacts, normals = _held_scene(rng)
     M = _motion(np.array([0.02, 0.0, -0.01]), np.array([0.3, -0.2, 0.1]), contacts.mean(0))
     moved = np.einsum("ij,kjl->kil", M, tips)  # each tip rigidly with the object
     held = np.array([True, True, True, False, True])
     motion = HeldContactMotion()
-    assert motion.update(tips, contacts, held) is None  # no last period yet
-    assert np.allclose(motion.update(moved, contacts, held), M, atol=1e-12)
-    assert motion.update(moved, contacts, np.array([True, True, False, False, False])) is None
+    assert motion.update(tips, contacts, normals, held) is None  # no last period yet
+    assert np.allclose(motion.update(moved, contacts, normals, held), M, atol=1e-14)
+    two = np.array([True, True, False, False, False])
+    assert motion.update(moved, contacts, normals, two) is None
     motion.reset()
-    assert motion.update(moved, contacts, held) is None
+    assert motion.update(moved, contacts, normals, held) is None
+
+
+def test_pressing_along_the_normals_is_no_motion_of_the_object():
+    """Force control moves each fingertip along its contact normal (pressing in, backing off):
+    the object stands still. And a fit beyond the plausible step is refused."""
+    rng = np.random.default_rng(6)
+    tips, contacts, normals = _held_scene(rng)
+    pressed = tips.copy()
+    pressed[:, :3, 3] -= normals * rng.uniform(-2e-4, 2e-4, size=(5, 1))
+    held = np.array([True, True, True, True, False])
+    motion = HeldContactMotion()
+    motion.update(tips, contacts, normals, held)
+    assert np.allclose(motion.update(pressed, contacts, normals, held), np.eye(4), atol=1e-14)
+    M = _motion(np.zeros(3), np.array([20.0, 0.0, 0.0]), contacts.mean(0))  # 0.1 rad a period
+    motion.update(tips, contacts, normals, held)
+    assert motion.update(np.einsum("ij,kjl->kil", M, tips), contacts, normals, held) is None
