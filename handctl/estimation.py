@@ -456,8 +456,9 @@ class PoseKalmanFilter:
     def update(self, T_meas: np.ndarray, motion: np.ndarray | None = None) -> np.ndarray:
         """Fold in a tracked pose ``T_meas`` (4, 4); ``motion`` (4, 4): the commanded rigid
         motion of the object over the last period, world frame (None: standing still)."""
+        T_meas = np.asarray(T_meas, dtype=float)
         if self.T is None:
-            self.T = np.array(T_meas, dtype=float)
+            self.T = T_meas.copy()
             return self.T
         T, dt = self.T, self.dt
         if motion is not None:

@@ -23,10 +23,19 @@ from handctl.control import (
     LocalManipulationController,
     _finite_observation,
     _observation_ok,
+    kernels_cover,
 )
-from handctl.estimation import ContactEstimator
+from handctl.estimation import ContactEstimator, EstimatorParams
 
 TOL = 1e-12
+#: the control law the kernels implement: without the Fig. 5 accuracy options (those run in
+#: step_python only, see kernels_cover)
+COVERED = dict(
+    feedforward_lead=0.0,
+    feedforward_active=False,
+    ik_joint_limits=False,
+    estimator=EstimatorParams(pose_filter="lowpass"),
+)
 STATE = ("valid", "u_tip", "force", "missing", "p_world", "n_world", "n_last")
 
 
@@ -108,7 +117,7 @@ def test_observations_of_other_dtypes_give_the_float_ones_commands(mounted):  # 
     takes them (converted); strings are refused and counted, as there. A pose of dtype object is
     accepted by both checks; the float implementation then fails in Pinocchio (a
     Boost.Python.ArgumentError), the compiled one converts it."""
-    plant, fast, ref = _twins(mounted, ControlParams())
+    plant, fast, ref = _twins(mounted, ControlParams(**COVERED))
     for _ in range(30):
         obs = plant.observe()
         cmd = fast.step(obs)
@@ -134,7 +143,9 @@ def test_observations_of_other_dtypes_give_the_float_ones_commands(mounted):  # 
 def test_compiled_inverse_kinematics_equals_the_float_one(request, name):
     hand = request.getfixturevalue(name)
     rng = np.random.default_rng(6)
-    ref = LocalManipulationController(hand, 0.005, compiled=False, q_rest=hand.random_q(rng))
+    ref = LocalManipulationController(
+        hand, 0.005, ControlParams(**COVERED), compiled=False, q_rest=hand.random_q(rng)
+    )
     nf = len(hand.finger_names)
     for trial in range(40):
         q = hand.random_q(rng)
@@ -169,6 +180,7 @@ def test_compiled_inverse_kinematics_equals_the_float_one(request, name):
 
 
 def _twins(mounted, params):  # noqa: F811
+    assert kernels_cover(params)  # else both twins would run the float implementation
     plant, first = geometric_loop(mounted)
     twins = [
         LocalManipulationController(
@@ -188,7 +200,7 @@ def test_compiled_controller_equals_the_float_one_in_the_loop(mounted, direction
     """The compiled step and step_python fed the same observations, through role changes, an
     exploring finger, a handoff, a large target rotation (the clip of eq. 1's error), a bad
     observation and a lost contact: the same commands and controller state to 1e-12."""
-    plant, fast, ref = _twins(mounted, ControlParams(force_direction=direction))
+    plant, fast, ref = _twins(mounted, ControlParams(force_direction=direction, **COVERED))
     T0 = plant.observe().T_world_object.copy()
     turned = T0.copy()
     turned[:3, :3] = pin.exp3(np.array([0.0, 0.0, 0.4])) @ T0[:3, :3]  # beyond max_pose_error
