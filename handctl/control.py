@@ -43,6 +43,7 @@ from handctl.estimation import (
     ContactEstimator,
     EstimatorParams,
     HeldContactMotion,
+    PoseFilter,
     make_pose_filter,
 )
 from handctl.hand import HandModel, batched_inv
@@ -281,20 +282,6 @@ def _rigid_inverse(T: np.ndarray) -> np.ndarray:
     return out
 
 
-def kernels_cover(params: ControlParams) -> bool:
-    """Whether the compiled kernels implement the control law of ``params``: the law without
-    the feedforward lead, the active finger's feedforward, set-point re-targets, the limit-aware
-    IK and the pose Kalman filter (those run in :meth:`LocalManipulationController.step_python`).
-    """
-    return (
-        params.feedforward_lead == 0.0
-        and not params.feedforward_active
-        and not params.feedforward_retarget
-        and not params.ik_joint_limits
-        and params.estimator.pose_filter == "lowpass"
-    )
-
-
 class LocalManipulationController:
     """The composite position/force controller with inverse hand kinematics.
 
@@ -306,9 +293,10 @@ class LocalManipulationController:
         OSQP workspace otherwise).
     q_rest: rest posture (nq,) [rad] the null space pulls towards (the grasp configuration).
     compiled: run the cycle's per-finger passes as the compiled kernels of
-        :mod:`handctl.kernels` (the default) where they implement the parameters' control law
-        (:func:`kernels_cover`); otherwise, or with False, the float implementation
-        (:meth:`step_python`, the kernels' reference: the same commands to round-off).
+        :mod:`handctl.kernels` (the default; the pose filter, the fingertips' motion prediction
+        and the feedforward's lead run as the same numpy code in both); False: the float
+        implementation (:meth:`step_python`, the kernels' reference: the same commands to
+        round-off).
     """
 
     def __init__(
@@ -321,8 +309,6 @@ class LocalManipulationController:
         compiled: bool = True,
     ):
         self.compiled = check.flag("LocalManipulationController", "compiled", compiled)
-        # the kernels implement the law without the Fig. 5 accuracy options (merged after them)
-        self.compiled = self.compiled and kernels_cover(params or ControlParams())
         if (
             isinstance(dt, bool)
             or not isinstance(dt, int | float)
@@ -355,6 +341,7 @@ class LocalManipulationController:
             hand.tip_radii, self.dt, self.params.estimator, compiled=self.compiled
         )
         self.pose_filter = make_pose_filter(self.dt, self.params.estimator)
+        self._pose_filter_predicts = not isinstance(self.pose_filter, PoseFilter)
         self.held_motion = HeldContactMotion()
         self.f_ext = self.params.mass_estimate * np.asarray(self.params.gravity_world, float)
         self.f_desired = np.zeros(nf)
@@ -483,6 +470,7 @@ class LocalManipulationController:
 
         # -- contact and pose estimates; who holds, who is planned ---------------------------
         est = self.estimator
+        p_world_prev, n_world_prev = est.p_world, est.n_world  # the fold makes new arrays
         est.fold(
             H[:, :3, :3],
             centres,
@@ -515,7 +503,8 @@ class LocalManipulationController:
         )
         self.stats["lost_contacts"] += lost
         self._T_obj_prev = None if self.pose_filter.T is None else self.pose_filter.T.copy()
-        T_obj = self.pose_filter.update(obs.T_world_object)
+        motion = self._object_motion(H, p_world_prev, n_world_prev, obs.in_contact, est.valid)
+        T_obj = self.pose_filter.update(obs.T_world_object, motion)
         if self.T_target is None:
             self.T_target = T_obj.copy()
         # contact Jacobians of every finger that holds or seeks: at the contact, else the pad
@@ -562,6 +551,11 @@ class LocalManipulationController:
         f_desired, setpoint, err = np.empty(nf), np.empty(nf), np.empty(nf)
         dp = buf["dp"]
         T_target, T_prev, T_obj_prev = self.T_target, self.T_target_prev, self._T_obj_prev
+        # the feedforward's lead (the twist's change of the last cycle: state, so only where
+        # the float implementation takes it, when a finger is engaged)
+        F_lead = None
+        if n_engaged and p.feedforward and p.feedforward_lead > 0 and T_prev is not None:
+            F_lead = self._lead(T_target @ _rigid_inverse(T_prev))
         args = [
             self.roles,
             est.valid,
@@ -585,6 +579,8 @@ class LocalManipulationController:
             _EYE4 if T_obj_prev is None else T_obj_prev,
             T_prev is not None,
             T_obj_prev is not None,
+            _EYE4 if F_lead is None else F_lead,
+            F_lead is not None,
             self._control_gains(),
             f_desired,
             setpoint,
@@ -649,9 +645,17 @@ class LocalManipulationController:
                 # np.cos, as the float implementation takes it
                 "cos_max_rotation": float(np.cos(p.max_pose_error[1])),
                 "feedforward": 1.0 if p.feedforward else 0.0,
+                "feedforward_active": 1.0 if p.feedforward_active else 0.0,
             }
             self._gains = np.array([values[name] for name in kernels.CONTROL_GAINS])
-            self._ik_gains = np.array([p.ik_damping**2, p.posture_gain * dt, p.max_joint_step])
+            self._ik_gains = np.array(
+                [
+                    p.ik_damping**2,
+                    p.posture_gain * dt,
+                    p.max_joint_step,
+                    1.0 if p.ik_joint_limits else 0.0,
+                ]
+            )
             self._gains_of = p
         return self._gains
 
@@ -690,15 +694,7 @@ class LocalManipulationController:
         self._T_obj_prev = None if self.pose_filter.T is None else self.pose_filter.T.copy()
         # the object's motion over the last cycle: as the holding fingertips measured it, else
         # as the feedforward commanded it (the target's)
-        motion = None
-        if p.estimator.pose_prediction == "fingers":
-            # passive, and touching by the tactile sensor at both ends of the cycle (a bridged
-            # dropout's contact estimate is stale)
-            held_both = self._touching_prev & obs.in_contact & est.valid & (roles == PASSIVE)
-            motion = self.held_motion.update(H, p_world_prev, n_world_prev, held_both)
-        if motion is None and self.T_target is not None and self.T_target_prev is not None:
-            motion = self.T_target @ _rigid_inverse(self.T_target_prev)
-        self._touching_prev = obs.in_contact & est.valid
+        motion = self._object_motion(H, p_world_prev, n_world_prev, obs.in_contact, est.valid)
         T_obj = self.pose_filter.update(obs.T_world_object, motion)
         if self.T_target is None:
             self.T_target = T_obj.copy()
@@ -892,6 +888,30 @@ class LocalManipulationController:
         xi_prev = xi if self._ff_twist_prev is None else self._ff_twist_prev
         self._ff_twist_prev = xi
         return pin.exp6(xi + (self.params.feedforward_lead / self.dt) * (xi - xi_prev)).homogeneous
+
+    def _object_motion(self, H, p_world_prev, n_world_prev, in_contact, valid):
+        """The object's motion (4, 4) over the last cycle the pose filter predicts with: as the
+        holding fingertips measured it (``pose_prediction="fingers"``), else as the feedforward
+        commanded it (the target's); None if neither is known or the filter takes no motion
+        (the low-pass).
+
+        H: the fingertip transforms now (nf, 4, 4); p_world_prev, n_world_prev: the contact
+        estimates of the last cycle (nf, 3); in_contact: this cycle's tactile flags, valid: the
+        contacts' validity after this cycle's estimate (nf,). The numpy code of both paths (the
+        compiled step calls it too; the fit itself is a kernel where ``held_motion`` is).
+        """
+        touching = in_contact & valid  # reported and believed
+        motion = None
+        if self._pose_filter_predicts:
+            if self.params.estimator.pose_prediction == "fingers":
+                # passive, and touching by the tactile sensor at both ends of the cycle (a
+                # bridged dropout's contact estimate is stale)
+                held_both = self._touching_prev & touching & (self.roles == PASSIVE)
+                motion = self.held_motion.update(H, p_world_prev, n_world_prev, held_both)
+            if motion is None and self.T_target is not None and self.T_target_prev is not None:
+                motion = self.T_target @ _rigid_inverse(self.T_target_prev)
+        self._touching_prev = touching
+        return motion
 
     def _pose_error(self, T_obj: np.ndarray) -> np.ndarray:
         """``O' O^-1`` clipped to ``max_pose_error``: the rigid motion eq. (1) asks for."""

@@ -488,6 +488,7 @@ CONTROL_GAINS = (
     "max_translation",  # max_pose_error[0] [m]
     "cos_max_rotation",  # cos(max_pose_error[1]) [-]
     "feedforward",  # 1.0 or 0.0
+    "feedforward_active",  # 1.0 or 0.0: the active finger's contact moves with the target too
 )
 
 
@@ -518,6 +519,8 @@ def control_law(
     T_object_prev,
     has_target_prev,
     has_object_prev,
+    F_lead,
+    given_F_lead,
     gains,
     f_desired,
     setpoint,
@@ -535,8 +538,11 @@ def control_law(
     [N]; the filtered normal forces [N]; the last force errors and normal set-points (nf,);
     contact points (nf, 3) [m], the active finger's tangent velocity (nf, 3) [m/s], the last
     normals (nf, 3); the target's and the object's poses (4, 4), now and a cycle ago (if
-    known); the ``gains`` of :data:`CONTROL_GAINS`; the outputs (below); ``M`` (4, 4): eq. (1)'s
-    pose error ``O' O^-1``, computed here unless ``given_M``.
+    known); ``F_lead`` (4, 4): the target's motion the feedforward moves the contacts with if
+    ``given_F_lead`` (the caller's lead of it, see ``ControlParams.feedforward_lead``), else the
+    target's motion of the last cycle computed here; the ``gains`` of :data:`CONTROL_GAINS`; the
+    outputs (below); ``M`` (4, 4): eq. (1)'s pose error ``O' O^-1``, computed here unless
+    ``given_M``.
 
     Returns 1 if the pose error's rotation exceeds its limit, with ``M`` written and no output:
     the caller clips ``M``'s rotation (its angle, along its axis) and calls again with
@@ -571,6 +577,9 @@ def control_law(
     else:
         A = F = np.eye(4)  # not read: no finger is engaged
     use_ff = has_target_prev and gains[12] != 0.0
+    ff_active = gains[13] != 0.0
+    if use_ff and given_F_lead:
+        F = F_lead
     nf = engaged.shape[0]
     # slew-rate limit: force set-points change smoothly across role changes; a contact just
     # made starts from what it measures
@@ -627,7 +636,7 @@ def control_law(
             s = (x0 * u0 + x2 * u2) + x1 * u1
             x0, x1, x2 = x0 - u0 * s, x1 - u1 * s, x2 - u2 * s
             if use_ff:
-                if roles[i] == 2:
+                if roles[i] == 2 and not ff_active:
                     x0, x1, x2 = x0 + 0.0, x1 + 0.0, x2 + 0.0
                 else:
                     p0, p1, p2 = p_world[i, 0], p_world[i, 1], p_world[i, 2]
@@ -742,22 +751,42 @@ def _gemv(X, v, n):
 
 
 @njit(**_JIT)
+def _damped_pinv(J, damping_sq, pinv):
+    """``pinv = J^T (J J^T + damping_sq I)^-1`` (w, 3) of a contact Jacobian ``J`` (3, w), as
+    numpy's batched products and ``inv`` compute it."""
+    w = J.shape[1]
+    G = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            s = J[a, 0] * J[b, 0]
+            for j in range(1, w):
+                s = _fma(J[a, j], J[b, j], s)
+            G[a, b] = s + (damping_sq if a == b else 0.0)
+    Ginv = _inverse3(G)
+    for j in range(w):
+        for b in range(3):
+            pinv[j, b] = _dot3(J[0, j], J[1, j], J[2, j], Ginv[0, b], Ginv[1, b], Ginv[2, b])
+
+
+@njit(**_JIT)
 def inverse_kinematics(held_rows, dp, J_held, v_index, q_cmd, q_rest, lower, upper, gains, q_new):
     """Joint targets after the steps that realise the contact displacements ``dp`` (nf, 3) [m].
 
     Per held finger k (row ``held_rows[k]``, Jacobian ``J_held[k]`` (3, w) over the joints
     ``v_index[row]``, padded with nv): damped least squares
-    ``dq = J^T (J J^T + damping_sq I)^-1 dp``, the posture pull ``posture_step (q_rest - q)``
-    in the null space of J, each step clipped to ``max_joint_step`` [rad]; ``gains`` =
-    (damping_sq [m^2], posture_step [-], max_joint_step [rad]). Every finger's step is taken
-    from the same ``q_cmd`` (nq,) (a joint of two fingers gets the last one's), the result
-    clamped to [lower, upper] and written to ``q_new`` (nq,) [rad] (not ``q_cmd``).
+    ``dq = J^T (J J^T + damping_sq I)^-1 dp``; with ``joint_limits``, a joint this step would
+    drive past its limit is left out (its column of J zeroed) and the finger solved again; the
+    posture pull ``posture_step (q_rest - q)`` in the null space of J, each step clipped to
+    ``max_joint_step`` [rad]; ``gains`` = (damping_sq [m^2], posture_step [-], max_joint_step
+    [rad], joint_limits (1.0 or 0.0)). Every finger's step is taken from the same ``q_cmd``
+    (nq,) (a joint of two fingers gets the last one's), the result clamped to [lower, upper]
+    and written to ``q_new`` (nq,) [rad] (not ``q_cmd``).
     """
     damping_sq, posture_step, max_joint_step = gains[0], gains[1], gains[2]
+    joint_limits = gains[3] != 0.0
     nv = q_cmd.shape[0]
     w = J_held.shape[2]
     q_new[:] = q_cmd
-    G = np.empty((3, 3))
     pinv = np.empty((w, 3))
     N = np.empty((w, w))
     post = np.empty(w)
@@ -765,16 +794,25 @@ def inverse_kinematics(held_rows, dp, J_held, v_index, q_cmd, q_rest, lower, upp
     for k in range(held_rows.shape[0]):
         i = held_rows[k]
         J = J_held[k]
-        for a in range(3):
-            for b in range(3):
-                s = J[a, 0] * J[b, 0]
-                for j in range(1, w):
-                    s = _fma(J[a, j], J[b, j], s)
-                G[a, b] = s + (damping_sq if a == b else 0.0)
-        Ginv = _inverse3(G)
-        for j in range(w):
-            for b in range(3):
-                pinv[j, b] = _dot3(J[0, j], J[1, j], J[2, j], Ginv[0, b], Ginv[1, b], Ginv[2, b])
+        _damped_pinv(J, damping_sq, pinv)
+        if joint_limits:
+            # the joints the plain step would drive past a limit (NaN: none)
+            blocked = np.zeros(w, dtype=np.bool_)
+            n_blocked = 0
+            for j in range(w):
+                v = v_index[i, j]
+                if v < nv:
+                    x = _gemv3(pinv[j, 0], pinv[j, 1], pinv[j, 2], dp[i, 0], dp[i, 1], dp[i, 2])
+                    q_try = q_cmd[v] + x
+                    if q_try < lower[v] or q_try > upper[v]:
+                        blocked[j] = True
+                        n_blocked += 1
+            if n_blocked:
+                J = J.copy()
+                for j in range(w):
+                    if blocked[j]:
+                        J[0, j] = J[1, j] = J[2, j] = 0.0
+                _damped_pinv(J, damping_sq, pinv)
         for j in range(w):
             for m in range(w):
                 pj = _dot3(pinv[j, 0], pinv[j, 1], pinv[j, 2], J[0, m], J[1, m], J[2, m])

@@ -23,19 +23,10 @@ from handctl.control import (
     LocalManipulationController,
     _finite_observation,
     _observation_ok,
-    kernels_cover,
 )
 from handctl.estimation import ContactEstimator, EstimatorParams
 
 TOL = 1e-12
-#: the control law the kernels implement: without the Fig. 5 accuracy options (those run in
-#: step_python only, see kernels_cover)
-COVERED = dict(
-    feedforward_lead=0.0,
-    feedforward_active=False,
-    ik_joint_limits=False,
-    estimator=EstimatorParams(pose_filter="lowpass"),
-)
 STATE = ("valid", "u_tip", "force", "missing", "p_world", "n_world", "n_last")
 
 
@@ -117,7 +108,7 @@ def test_observations_of_other_dtypes_give_the_float_ones_commands(mounted):  # 
     takes them (converted); strings are refused and counted, as there. A pose of dtype object is
     accepted by both checks; the float implementation then fails in Pinocchio (a
     Boost.Python.ArgumentError), the compiled one converts it."""
-    plant, fast, ref = _twins(mounted, ControlParams(**COVERED))
+    plant, fast, ref = _twins(mounted, ControlParams())
     for _ in range(30):
         obs = plant.observe()
         cmd = fast.step(obs)
@@ -139,14 +130,17 @@ def test_observations_of_other_dtypes_give_the_float_ones_commands(mounted):  # 
     assert np.isfinite(fast.step(pose).q_target).all()
 
 
+@pytest.mark.parametrize("limits", [True, False])
 @pytest.mark.parametrize("name", ["shadow", "allegro"])
-def test_compiled_inverse_kinematics_equals_the_float_one(request, name):
+def test_compiled_inverse_kinematics_equals_the_float_one(request, name, limits):
     hand = request.getfixturevalue(name)
     rng = np.random.default_rng(6)
+    params = ControlParams(ik_joint_limits=limits)
     ref = LocalManipulationController(
-        hand, 0.005, ControlParams(**COVERED), compiled=False, q_rest=hand.random_q(rng)
+        hand, 0.005, params, compiled=False, q_rest=hand.random_q(rng)
     )
     nf = len(hand.finger_names)
+    blocked = 0
     for trial in range(40):
         q = hand.random_q(rng)
         ref.q_cmd = hand.random_q(rng)
@@ -160,7 +154,17 @@ def test_compiled_inverse_kinematics_equals_the_float_one(request, name):
         q_kept = q_before.copy()
         p = ref.params
         fast = np.full(hand.nq, np.nan)
-        gains = np.array([p.ik_damping**2, p.posture_gain * ref.dt, p.max_joint_step])
+        gains = np.array(
+            [p.ik_damping**2, p.posture_gain * ref.dt, p.max_joint_step, float(limits)]
+        )
+        # how often a plain step would cross a limit (the limit-aware IK's case)
+        for k, row in enumerate(rows):
+            idx = hand.finger_v_index[row]
+            ok = idx < hand.nv
+            JT = J[k].T
+            step = JT @ np.linalg.solve(J[k] @ JT + p.ik_damping**2 * np.eye(3), dp[row])
+            q_try = q_before[idx[ok]] + step[ok]
+            blocked += bool(np.any((q_try < hand.lower[idx[ok]]) | (q_try > hand.upper[idx[ok]])))
         kernels.inverse_kinematics(
             rows,
             dp,
@@ -177,10 +181,10 @@ def test_compiled_inverse_kinematics_equals_the_float_one(request, name):
         np.testing.assert_allclose(fast, ref.q_cmd, rtol=0, atol=TOL, err_msg=f"trial {trial}")
         np.testing.assert_array_equal(q_before, q_kept)  # the kernel leaves its input alone
         assert not np.array_equal(fast, q_kept)
+    assert blocked > 0  # the trials drive joints past their limits
 
 
 def _twins(mounted, params):  # noqa: F811
-    assert kernels_cover(params)  # else both twins would run the float implementation
     plant, first = geometric_loop(mounted)
     twins = [
         LocalManipulationController(
@@ -195,12 +199,46 @@ def _twins(mounted, params):  # noqa: F811
     return plant, *twins
 
 
-@pytest.mark.parametrize("direction", ["centroid", "normal"])
-def test_compiled_controller_equals_the_float_one_in_the_loop(mounted, direction):  # noqa: F811
+#: the accuracy options off (the law before them) and each on alone; the defaults have all on
+ACCURACY_OFF = {
+    "kp_position": 16.0,
+    "feedforward_lead": 0.0,
+    "feedforward_active": False,
+    "feedforward_retarget": False,
+    "ik_joint_limits": False,
+    "estimator": EstimatorParams(pose_filter="lowpass"),
+}
+LAW_OPTIONS = {
+    "defaults": {},
+    "accuracy-off": ACCURACY_OFF,
+    "lead": {**ACCURACY_OFF, "feedforward_lead": 0.02},
+    "active-ff": {**ACCURACY_OFF, "feedforward_active": True},
+    "retarget": {**ACCURACY_OFF, "feedforward_retarget": True},
+    "ik-limits": {**ACCURACY_OFF, "ik_joint_limits": True},
+    "kalman-fingers": {**ACCURACY_OFF, "estimator": EstimatorParams()},
+    "kalman-target": {**ACCURACY_OFF, "estimator": EstimatorParams(pose_prediction="target")},
+    "no-feedforward": {"feedforward": False},
+    "no-damping": {"kd_position": 0.0},
+}
+
+
+@pytest.mark.parametrize(
+    "direction, options",
+    [("centroid", name) for name in LAW_OPTIONS] + [("normal", "defaults")],
+)
+def test_compiled_controller_equals_the_float_one_in_the_loop(
+    mounted,  # noqa: F811
+    direction,
+    options,
+):
     """The compiled step and step_python fed the same observations, through role changes, an
-    exploring finger, a handoff, a large target rotation (the clip of eq. 1's error), a bad
-    observation and a lost contact: the same commands and controller state to 1e-12."""
-    plant, fast, ref = _twins(mounted, ControlParams(force_direction=direction, **COVERED))
+    exploring finger, a handoff, a target that moves (feedforward and its lead), a large target
+    rotation (the clip of eq. 1's error), a re-target where the object is, a bad observation and
+    a lost contact, with the accuracy options on and off: the same commands and controller
+    state to 1e-12."""
+    params = ControlParams(force_direction=direction, **LAW_OPTIONS[options])
+    plant, fast, ref = _twins(mounted, params)
+    assert fast.compiled and not ref.compiled
     T0 = plant.observe().T_world_object.copy()
     turned = T0.copy()
     turned[:3, :3] = pin.exp3(np.array([0.0, 0.0, 0.4])) @ T0[:3, :3]  # beyond max_pose_error
@@ -209,8 +247,15 @@ def test_compiled_controller_equals_the_float_one_in_the_loop(mounted, direction
     for k in range(360):
         obs = plant.observe()
         for ctrl in (fast, ref):
+            if 20 <= k < 60:  # a turning target: the feedforward (and its lead) moves
+                step = pin.exp3(np.array([0.0, 0.0, 0.002 * (k - 19)]))
+                moving = T0.copy()
+                moving[:3, :3] = step @ T0[:3, :3]
+                ctrl.set_target(moving)
             if k == 60:
                 ctrl.set_target(turned)
+            if k == 100:  # hold where it is: a re-target to the controller's own estimate
+                ctrl.set_target(ctrl.T_object)
             if k == 120:
                 ctrl.set_target(T0)
                 ctrl.set_roles(passive=("th", "ff", "mf"), active="rf")
@@ -231,6 +276,7 @@ def test_compiled_controller_equals_the_float_one_in_the_loop(mounted, direction
             obs = dataclasses.replace(obs, in_contact=c)
         a, b = fast.step(obs), ref.step(obs)
         np.testing.assert_allclose(a.q_target, b.q_target, rtol=0, atol=TOL, err_msg=f"k={k}")
+        np.testing.assert_allclose(fast.T_object, ref.T_object, rtol=0, atol=TOL, err_msg=f"k={k}")
         for name in ("f_desired", "f_normal_setpoint", "force_error_prev"):
             np.testing.assert_allclose(
                 getattr(fast, name), getattr(ref, name), rtol=0, atol=TOL, err_msg=name
