@@ -260,6 +260,12 @@ def test_compiled_controller_equals_the_float_one_in_the_loop(
                 ctrl.set_target(T0)
                 ctrl.set_roles(passive=("th", "ff", "mf"), active="rf")
                 ctrl.set_tangent_velocity("rf", np.array([0.002, -0.001, 0.0005]))
+            if 140 <= k < 180:  # the target turns while rf explores (its feedforward)
+                moving = T0.copy()
+                moving[:3, :3] = pin.exp3(np.array([0.002 * (k - 139), 0.0, 0.0])) @ T0[:3, :3]
+                ctrl.set_target(moving)
+            if k == 180:
+                ctrl.set_target(T0)
             if 120 <= k < 200:
                 ctrl.set_handoff("rf", min(1.0, (k - 120) / 60))
             if k == 200:
