@@ -340,7 +340,7 @@ class LocalManipulationController:
         self.estimator = ContactEstimator(
             hand.tip_radii, self.dt, self.params.estimator, compiled=self.compiled
         )
-        self.pose_filter = make_pose_filter(self.dt, self.params.estimator)
+        self.pose_filter = make_pose_filter(self.dt, self.params.estimator, compiled=self.compiled)
         self._pose_filter_predicts = not isinstance(self.pose_filter, PoseFilter)
         self.held_motion = HeldContactMotion()
         self.f_ext = self.params.mass_estimate * np.asarray(self.params.gravity_world, float)

@@ -35,6 +35,7 @@ POSE_FILTERS = ("kalman", "lowpass")
 #: what the Kalman filter predicts the object's motion from (``EstimatorParams.pose_prediction``)
 POSE_PREDICTIONS = ("target", "fingers")
 _EYE3 = np.eye(3)
+_EYE4 = np.eye(4)
 
 
 @dataclass(frozen=True)
@@ -421,10 +422,12 @@ class PoseKalmanFilter:
     ``w_world`` (3,) [rad/s]: the estimated rates of departure from the commanded motion.
     """
 
-    def __init__(self, dt: float, params: EstimatorParams | None = None):
+    def __init__(self, dt: float, params: EstimatorParams | None = None, compiled: bool = True):
         p = params or EstimatorParams()
         self.dt = float(dt)
         self.params = p
+        self.compiled = check.flag("PoseKalmanFilter", "compiled", compiled)
+        self._e_p, self._X = np.empty(3), np.empty((3, 3))
         self._position = _OffsetCovariance(
             self.dt, p.pose_position_sigma, p.pose_position_walk, p.pose_position_accel
         )
@@ -455,7 +458,38 @@ class PoseKalmanFilter:
 
     def update(self, T_meas: np.ndarray, motion: np.ndarray | None = None) -> np.ndarray:
         """Fold in a tracked pose ``T_meas`` (4, 4); ``motion`` (4, 4): the commanded rigid
-        motion of the object over the last period, world frame (None: standing still)."""
+        motion of the object over the last period, world frame (None: standing still).
+
+        The arithmetic as compiled kernels (:func:`handctl.kernels.kalman_predict`,
+        :func:`~handctl.kernels.kalman_correct`) around Pinocchio's exp3/log3, unless
+        ``compiled`` is False: :meth:`update_python`, the reference (the same bits)."""
+        if not self.compiled or self.T is None:
+            return self.update_python(T_meas, motion)
+        T, dt, e_p, X = self.T, self.dt, self._e_p, self._X
+        T_meas = np.asarray(T_meas, dtype=float)
+        rates = self._rates
+        E_rate = pin.exp3(dt * self.w_world) if rates else _EYE3
+        kernels.kalman_predict(
+            T,
+            _EYE4 if motion is None else motion,
+            motion is not None,
+            rates,
+            dt,
+            self.v_world,
+            E_rate,
+            T_meas,
+            e_p,
+            X,
+        )
+        kp0, kp1 = self._position.gains()
+        kr0, kr1 = self._rotation.gains()
+        e_r = pin.log3(X)  # world frame
+        E_gain = pin.exp3(kr0 * e_r)
+        kernels.kalman_correct(T, e_p, e_r, kp0, kp1, kr1, E_gain, rates, self.v_world, self.w_world)
+        return T
+
+    def update_python(self, T_meas: np.ndarray, motion: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`update` in numpy: the implementation the kernels replaced (the reference)."""
         T_meas = np.asarray(T_meas, dtype=float)
         if self.T is None:
             self.T = T_meas.copy()
@@ -482,11 +516,12 @@ class PoseKalmanFilter:
         return T
 
 
-def make_pose_filter(dt: float, params: EstimatorParams | None = None):
-    """The pose filter ``params.pose_filter`` names, for control period ``dt`` [s]."""
+def make_pose_filter(dt: float, params: EstimatorParams | None = None, compiled: bool = True):
+    """The pose filter ``params.pose_filter`` names, for control period ``dt`` [s]
+    (``compiled``: the Kalman filter's kernels, or its float reference)."""
     p = params or EstimatorParams()
     if p.pose_filter == "kalman":
-        return PoseKalmanFilter(dt, p)
+        return PoseKalmanFilter(dt, p, compiled=compiled)
     return PoseFilter(dt, p.pose_tau)
 
 

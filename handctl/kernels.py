@@ -832,4 +832,55 @@ def inverse_kinematics(held_rows, dp, J_held, v_index, q_cmd, q_rest, lower, upp
         q_new[v] = _np_min(_np_max(q_new[v], lower[v]), upper[v])
 
 
+# -- the pose Kalman filter (handctl.estimation.PoseKalmanFilter) -------------------------------
+
+
+@njit(**_JIT)
+def _matmul3(X, Y):
+    """``X @ Y`` of (3, 3) arrays (or views), summed as OpenBLAS's gemm (a fused chain)."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            s = X[i, 0] * Y[0, j]
+            s = _fma(X[i, 1], Y[1, j], s)
+            out[i, j] = _fma(X[i, 2], Y[2, j], s)
+    return out
+
+
+@njit(**_JIT)
+def kalman_predict(T, motion, has_motion, rates, dt, v_world, E_rate, T_meas, e_p, X):
+    """The Kalman filter's prediction, in place on the estimate ``T`` (4, 4): moved by
+    ``motion`` (4, 4) if ``has_motion``; with ``rates``, by ``dt`` [s] times the departure rates
+    (``v_world`` (3,) [m/s]; ``E_rate`` = exp3(dt w_world), (3, 3)). Writes the position
+    innovation ``e_p`` (3,) [m] and ``X = R_meas R^T`` (3, 3), whose log3 is the orientation's."""
+    if has_motion:
+        T[:, :] = _matmul4(motion, T)
+    if rates:
+        for i in range(3):
+            T[i, 3] += dt * v_world[i]
+        T[:3, :3] = _matmul3(E_rate, T[:3, :3])
+    for i in range(3):
+        e_p[i] = T_meas[i, 3] - T[i, 3]
+    X[:, :] = _matmul3(T_meas[:3, :3], T[:3, :3].T)
+
+
+@njit(**_JIT)
+def kalman_correct(T, e_p, e_r, kp0, kp1, kr1, E_gain, rates, v_world, w_world):
+    """The Kalman filter's correction, in place: ``T``'s position by ``kp0 e_p``, its rotation
+    ``E_gain R`` (``E_gain`` = exp3(kr0 e_r)) and one Newton step of the polar projection; with
+    ``rates``, the departure rates by ``kp1 e_p`` and ``kr1 e_r`` (in place)."""
+    for i in range(3):
+        T[i, 3] += kp0 * e_p[i]
+    R = _matmul3(E_gain, T[:3, :3])
+    G = _matmul3(R.T, R)
+    for i in range(3):
+        for j in range(3):
+            G[i, j] = (1.5 if i == j else 0.0) - 0.5 * G[i, j]
+    T[:3, :3] = _matmul3(R, G)
+    if rates:
+        for i in range(3):
+            v_world[i] += kp1 * e_p[i]
+            w_world[i] += kr1 * e_r[i]
+
+
 _restore_numba_cache()  # every kernel above is decorated: numba's setting back as it was

@@ -24,7 +24,7 @@ from handctl.control import (
     _finite_observation,
     _observation_ok,
 )
-from handctl.estimation import ContactEstimator, EstimatorParams
+from handctl.estimation import ContactEstimator, EstimatorParams, PoseKalmanFilter
 
 TOL = 1e-12
 STATE = ("valid", "u_tip", "force", "missing", "p_world", "n_world", "n_last")
@@ -48,6 +48,36 @@ def test_compiled_contact_estimator_equals_the_float_one(seed):
             assert np.array_equal(np.isnan(a), np.isnan(b)), name
         assert fast.lost_events == ref.lost_events
     assert fast.lost_events > 0 and len(events) > 1  # the sequence lost and made contacts
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        EstimatorParams(),
+        EstimatorParams(pose_position_accel=0.01),
+        EstimatorParams(pose_rotation_accel=0.0),  # no rate state
+    ],
+)
+def test_compiled_pose_kalman_filter_equals_the_float_one(params):
+    """The filter's kernels around Pinocchio's exp3/log3 against its numpy update, on a noisy
+    moving pose with and without a predicted motion: the same estimate and rates to 1e-12."""
+    fast = PoseKalmanFilter(0.005, params)
+    ref = PoseKalmanFilter(0.005, params, compiled=False)
+    rng = np.random.default_rng(9)
+    T = np.eye(4)
+    for k in range(500):
+        T = T.copy()
+        T[:3, :3] = pin.exp3(rng.normal(size=3) * 0.01) @ T[:3, :3]
+        T[:3, 3] += rng.normal(size=3) * 1e-4
+        meas = T.copy()
+        meas[:3, 3] += rng.normal(size=3) * 5e-4
+        meas[:3, :3] = pin.exp3(rng.normal(size=3) * 5e-3) @ meas[:3, :3]
+        motion = None if k % 3 == 0 else pin.exp6(rng.normal(size=6) * 1e-3).homogeneous
+        a, b = fast.update(meas, motion), ref.update(meas, motion)
+        np.testing.assert_allclose(a, b, rtol=0, atol=TOL, err_msg=f"k={k}")
+        np.testing.assert_allclose(fast.v_world, ref.v_world, rtol=0, atol=TOL)
+        np.testing.assert_allclose(fast.w_world, ref.w_world, rtol=0, atol=TOL)
+    assert fast.position_variance == ref.position_variance
 
 
 def _rotations(rng, n):
@@ -239,6 +269,9 @@ def test_compiled_controller_equals_the_float_one_in_the_loop(
     params = ControlParams(force_direction=direction, **LAW_OPTIONS[options])
     plant, fast, ref = _twins(mounted, params)
     assert fast.compiled and not ref.compiled
+    assert getattr(fast.pose_filter, "compiled", True) and not getattr(
+        ref.pose_filter, "compiled", False
+    )
     T0 = plant.observe().T_world_object.copy()
     turned = T0.copy()
     turned[:3, :3] = pin.exp3(np.array([0.0, 0.0, 0.4])) @ T0[:3, :3]  # beyond max_pose_error
