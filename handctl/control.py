@@ -555,7 +555,9 @@ class LocalManipulationController:
         # the float implementation takes it, when a finger is engaged)
         F_lead = None
         if n_engaged and p.feedforward and p.feedforward_lead > 0 and T_prev is not None:
-            F_lead = self._lead(T_target @ _rigid_inverse(T_prev))
+            F = np.empty((4, 4))
+            kernels.target_motion(T_target, T_prev, F)
+            F_lead = self._lead(F)
         args = [
             self.roles,
             est.valid,

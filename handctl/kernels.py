@@ -420,6 +420,13 @@ def _matmul4(X, Y):
 
 
 @njit(**_JIT)
+def target_motion(T_target, T_target_prev, F):
+    """``F = O'(t) O'(t - dt)^-1`` (4, 4): the target's rigid motion over the last cycle (as
+    numpy's ``T_target @ _rigid_inverse(T_target_prev)``)."""
+    F[:, :] = _matmul4(T_target, _rigid_inverse(T_target_prev))
+
+
+@njit(**_JIT)
 def pose_error(T_target, T_object, M):
     """``M = O' O^-1`` (4, 4): the rigid motion from the object's pose to the target's; returns
     the cosine of its rotation angle."""
