@@ -342,7 +342,7 @@ class LocalManipulationController:
         )
         self.pose_filter = make_pose_filter(self.dt, self.params.estimator, compiled=self.compiled)
         self._pose_filter_predicts = not isinstance(self.pose_filter, PoseFilter)
-        self.held_motion = HeldContactMotion()
+        self.held_motion = HeldContactMotion(compiled=self.compiled)
         self.f_ext = self.params.mass_estimate * np.asarray(self.params.gravity_world, float)
         self.f_desired = np.zeros(nf)
         self.f_normal_setpoint = np.zeros(nf)  # what the normal sensor should read [N]

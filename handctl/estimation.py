@@ -560,14 +560,51 @@ class HeldContactMotion:
         sliding hold), translation [m] and rotation [rad].
     """
 
-    def __init__(self, max_step: tuple[float, float] = (0.005, 0.05)):
+    def __init__(self, max_step: tuple[float, float] = (0.005, 0.05), compiled: bool = True):
         self.max_step = max_step
+        self.compiled = check.flag("HeldContactMotion", "compiled", compiled)
         self._tips_prev: np.ndarray | None = None
 
     def reset(self) -> None:
         self._tips_prev = None
 
     def update(
+        self,
+        tips: np.ndarray,
+        p_world_prev: np.ndarray,
+        n_world_prev: np.ndarray,
+        held: np.ndarray,
+    ):
+        """:meth:`update_python` with the normal equations and the motion as compiled kernels
+        (:func:`handctl.kernels.held_contact_system`, :func:`~handctl.kernels.held_contact_finish`)
+        around numpy's solve: the same bits. ``compiled`` False: the reference itself."""
+        if not self.compiled:
+            return self.update_python(tips, p_world_prev, n_world_prev, held)
+        tips_prev, self._tips_prev = self._tips_prev, np.array(tips, dtype=float)
+        rows = np.flatnonzero(held)
+        if tips_prev is None or len(rows) < 3:
+            return None
+        N, y, c = np.empty((6, 6)), np.empty((6, 1)), np.empty(3)
+        kernels.held_contact_system(
+            tips_prev,
+            self._tips_prev,
+            np.asarray(p_world_prev, dtype=float),
+            np.asarray(n_world_prev, dtype=float),
+            rows,
+            N,
+            y,
+            c,
+        )
+        try:
+            x = np.linalg.solve(N, y)
+        except np.linalg.LinAlgError:
+            return None
+        M = np.empty((4, 4))
+        if not kernels.held_contact_finish(x, c, np.asarray(self.max_step, dtype=float), M):
+            return None
+        return M
+
+    def update_python(
         self,
         tips: np.ndarray,
         p_world_prev: np.ndarray,

@@ -24,7 +24,12 @@ from handctl.control import (
     _finite_observation,
     _observation_ok,
 )
-from handctl.estimation import ContactEstimator, EstimatorParams, PoseKalmanFilter
+from handctl.estimation import (
+    ContactEstimator,
+    EstimatorParams,
+    HeldContactMotion,
+    PoseKalmanFilter,
+)
 
 TOL = 1e-12
 STATE = ("valid", "u_tip", "force", "missing", "p_world", "n_world", "n_last")
@@ -78,6 +83,35 @@ def test_compiled_pose_kalman_filter_equals_the_float_one(params):
         np.testing.assert_allclose(fast.v_world, ref.v_world, rtol=0, atol=TOL)
         np.testing.assert_allclose(fast.w_world, ref.w_world, rtol=0, atol=TOL)
     assert fast.position_variance == ref.position_variance
+
+
+def test_compiled_held_contact_motion_equals_the_float_one():
+    """The fingertips' tangent-plane fit (normal equations and motion compiled, numpy's solve
+    between) against the numpy one: 3 to 5 holding fingers, motions from 1e-6 to 0.03, some
+    refused as implausible: the same verdicts and motions to 1e-12."""
+    rng = np.random.default_rng(10)
+    fitted = refused = 0
+    for k in range(600):
+        tips_prev = np.array([pin.exp6(rng.normal(size=6) * 0.3).homogeneous for _ in range(5)])
+        scale = 10.0 ** rng.uniform(-6, -1.5)
+        obj = pin.exp6(rng.normal(size=6) * scale).homogeneous
+        slip = [pin.exp6(rng.normal(size=6) * scale * 0.1).homogeneous for _ in range(5)]
+        tips = np.array([obj @ s @ T for s, T in zip(slip, tips_prev, strict=True)])
+        p = rng.normal(size=(5, 3)) * 0.03
+        n = rng.normal(size=(5, 3))
+        n /= np.linalg.norm(n, axis=1)[:, None]
+        held = rng.random(5) < 0.8
+        fast, ref = HeldContactMotion(), HeldContactMotion(compiled=False)
+        for motion in (fast, ref):
+            motion.update(tips_prev, p, n, held)
+        a, b = fast.update(tips, p, n, held), ref.update(tips, p, n, held)
+        assert (a is None) == (b is None), k
+        if a is not None:
+            np.testing.assert_allclose(a, b, rtol=0, atol=TOL, err_msg=f"k={k}")
+            fitted += 1
+        elif held.sum() >= 3:
+            refused += 1
+    assert fitted > 300 and refused > 0
 
 
 def _rotations(rng, n):
