@@ -485,7 +485,9 @@ class PoseKalmanFilter:
         kr0, kr1 = self._rotation.gains()
         e_r = pin.log3(X)  # world frame
         E_gain = pin.exp3(kr0 * e_r)
-        kernels.kalman_correct(T, e_p, e_r, kp0, kp1, kr1, E_gain, rates, self.v_world, self.w_world)
+        kernels.kalman_correct(
+            T, e_p, e_r, kp0, kp1, kr1, E_gain, rates, self.v_world, self.w_world
+        )
         return T
 
     def update_python(self, T_meas: np.ndarray, motion: np.ndarray | None = None) -> np.ndarray:

@@ -890,7 +890,6 @@ def kalman_correct(T, e_p, e_r, kp0, kp1, kr1, E_gain, rates, v_world, w_world):
             w_world[i] += kr1 * e_r[i]
 
 
-
 # -- the object's motion as the holding fingertips measure it (HeldContactMotion) -------------
 
 
