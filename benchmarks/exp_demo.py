@@ -1,11 +1,14 @@
 """``handctl demo``: the whole mission in one run, the finger gait rotating the object (Fig. 7).
 
-The Shadow Hand grasps the object while it is frozen, releases it, then cycles the finger gait:
-in each state S_X the three passive fingers rotate the object a step about the hand's x axis and
-finger X explores the unknown surface (Algorithm 1 with the hierarchical objective) before it
-regrasps. Headless on MuJoCo, with a progress bar; writes a run folder with ``summary.json``,
-``fig7a_contacts.png`` (contact points in the object frame, with the fitted shape),
-``fig7b_quality.png`` (quality criteria per state), ``fig7c_rotation.png`` and ``log.npz``.
+The Shadow Hand, hanging fingers down, grasps the object while it is frozen, releases it, then
+cycles the paper's finger gait R, M, F, T (:mod:`handctl.gait`): in each state S_X the three
+passive fingers rotate the object a step about the hand's x axis (in S_T they hold it still)
+while finger X explores the unknown surface for a regrasp point that anticipates the coming
+steps; a guard enters a state only when its holding group is predicted to hold. Headless on
+MuJoCo, with a progress bar; writes a run folder with ``summary.json`` (explorations, joint
+margins per regrasp, the gait's decisions and events), ``fig7a_contacts.png`` (contact points in
+the object frame, with the fitted shape), ``fig7b_quality.png`` (quality criteria per state),
+``fig7c_rotation.png``, ``fig7d_margins.png`` (joint margins per regrasp) and ``log.npz``.
 
 ``handctl demo --help`` lists the options. ``--video FILE.gif`` renders offscreen
 (``MUJOCO_GL=egl``, Mesa's software EGL, or ``MUJOCO_GL=osmesa``); ``--viewer`` needs a display.
