@@ -294,7 +294,8 @@ class FingerGait:
         self.turns = 0
         self._m_ref: dict[str, float] = {}  # effective manipulability at the gait's start
         self.home: np.ndarray | None = None  # contact points at the gait's start (world)
-        self._next_active: str | None = None
+        self._next_active: str | None = None  # the finger after the one exploring
+        self._t_explore = 0.0  # when the exploration started [s]
         self._t_prev = 0.0
         self._load = None
         self._few_since: float | None = None
