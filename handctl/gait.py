@@ -711,11 +711,11 @@ class FingerGait:
         off its target while all four hold), the target restarts from where the object is: the
         gait goes on from there instead of forcing the fingers after a pose they lost."""
         p = self.params
-        if p.reanchor_angle <= 0 or ctrl.T_object is None or ctrl.T_target is None:
+        off = self._pose_off(ctrl) if p.reanchor_angle > 0 else None
+        if off is None:
             return
-        T, Tt = ctrl.T_object, ctrl.T_target
-        d = float(np.linalg.norm(T[:3, 3] - Tt[:3, 3]))
-        a = float(np.linalg.norm(pin.log3(Tt[:3, :3].T @ T[:3, :3])))
+        d, a = off
+        T = ctrl.T_object
         if a > p.reanchor_angle or d > p.reanchor_distance:
             # T_ref such that the target at the current commanded angle is the object's pose
             self.T_ref = rotation_about(T, self.axis_world, -self.angle)
@@ -737,10 +737,8 @@ class FingerGait:
             self._few_since = t
         if self._few_since is not None and t - self._few_since >= p.drop_wait:
             why = f"only {len(holding)} passive contacts left for {p.drop_wait} s"
-        elif ctrl.T_object is not None and ctrl.T_target is not None:
-            T, Tt = ctrl.T_object, ctrl.T_target
-            d = float(np.linalg.norm(T[:3, 3] - Tt[:3, 3]))
-            a = float(np.linalg.norm(pin.log3(Tt[:3, :3].T @ T[:3, :3])))
+        elif (off := self._pose_off(ctrl)) is not None:
+            d, a = off
             if d > p.drop_distance or a > p.drop_angle:
                 why = f"tracked pose {d * 1000:.1f} mm / {a:.2f} rad off its target"
         if why is not None:

@@ -83,11 +83,10 @@ class HoldPredictor:
     """Predicts a finger's joints while its contact travels to given points.
 
     The contact's material point is fixed on the distal link at the measured q; each predicted
-    point is reached by ``iterations`` damped least-squares steps over the finger's own joints
-    from the measured q (joints clamped to their limits, as the hand's servos are), so a point
-    out of reach shows as a residual. The joints are not clamped: a hold that would run a
-    joint past its limit shows as a negative margin (the servo would stop there, the contact
-    would be lost or dragged), which tells how far past.
+    point is reached by ``iterations`` damped least-squares steps over the finger's own joints,
+    so a point out of reach shows as a residual. The joints are not clamped: a hold that would
+    run a joint past its limit shows as a negative margin (the servo would stop there, the
+    contact would be lost or dragged), which tells how far past.
 
     hand: the hand model. iterations: IK steps per point (each one kinematics update) [-].
     damping: of the least squares [m].
@@ -205,17 +204,19 @@ class FrictionNeed:
             (self.f_min, self.f_max) if j == 0 else (None, None) for _ in range(m) for j in range(3)
         ]
 
+        # the cone faces, one row each: (c, s) . b_i - mu a_i <= 0; only mu changes per call
+        k = self.n_faces
+        A_ub = np.zeros((m * k, 3 * m))
+        for i in range(m):
+            A_ub[i * k : (i + 1) * k, 3 * i + 1 : 3 * i + 3] = self._faces
+        normal = (np.arange(m * k), 3 * np.repeat(np.arange(m), k))
+
         def feasible(mu: float) -> bool:
-            rows = []
-            for i in range(m):
-                for c, s_ in self._faces:
-                    row = np.zeros(3 * m)
-                    row[3 * i : 3 * i + 3] = (-mu, c, s_)
-                    rows.append(row)
+            A_ub[normal] = -mu
             res = linprog(
                 np.zeros(3 * m),
-                A_ub=np.array(rows),
-                b_ub=np.zeros(len(rows)),
+                A_ub=A_ub,
+                b_ub=np.zeros(m * k),
                 A_eq=A_eq,
                 b_eq=b_eq,
                 bounds=bounds,
