@@ -49,6 +49,7 @@ class Setup:
     link_scale_error: float = 0.0
     mount: str = "palm-down"
     grasp_margin: float = 0.05
+    hand: str = "shadow"
 
 
 def object_spec(setup: Setup):
@@ -111,7 +112,7 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
     from handctl.sim.scene import mounted_hand
     from handctl.sim.sensing import SensingFaults
 
-    hand = mounted_hand("shadow", T_world_base=hand_mount(setup.mount))
+    hand = mounted_hand(setup.hand, T_world_base=hand_mount(setup.mount, setup.hand))
     grasp = initial_grasp(hand, setup)
     T_object = object_pose(hand, grasp, setup)
     plant_hand = hand
@@ -137,11 +138,11 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
 MOUNTS = ("palm-down", "fingers-down", "palm-up")
 
 
-def hand_mount(name: str) -> np.ndarray:
-    """``T_world_base`` (4, 4) of a named mount (see :class:`Setup`)."""
+def hand_mount(name: str, hand: str = "shadow") -> np.ndarray:
+    """``T_world_base`` (4, 4) of a named mount (see :class:`Setup`) of a shipped hand."""
     from handctl.sim.scene import default_mount
 
-    T = default_mount("shadow")
+    T = default_mount(hand)
     if name == "palm-down":
         return T
     turns = {

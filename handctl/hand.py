@@ -73,6 +73,11 @@ class HandDescription:
     fingers: the fingers, in the order handctl reports them.
     locked_joints: joints removed from the model, held at the given value [rad].
     couplings: joint couplings (empty: all joints independent).
+    palm_normal: (3,) unit vector out of the palm, in the URDF root's frame.
+    finger_direction: (3,) unit vector from the wrist towards the fingertips, same frame.
+        With ``palm_normal`` it fixes the hand frame every hand shares (:func:`R_base_hand`):
+        z along the fingers, y out of the back of the hand, x = y x z across the fingers
+        (the fingers' flexion axis, pointing from the little-finger side to the index side).
     """
 
     name: str
@@ -80,6 +85,25 @@ class HandDescription:
     fingers: tuple[FingerSpec, ...]
     locked_joints: Mapping[str, float] = field(default_factory=dict)
     couplings: tuple[JointCoupling, ...] = ()
+    palm_normal: tuple[float, float, float] = (0.0, -1.0, 0.0)
+    finger_direction: tuple[float, float, float] = (0.0, 0.0, 1.0)
+
+
+def R_base_hand(description: HandDescription) -> np.ndarray:
+    """``R_base_hand`` (3, 3): the hand frame's axes (see :class:`HandDescription`) in the URDF
+    root's frame, as columns. Identity for the Shadow Hand."""
+    n = np.asarray(description.palm_normal, float)
+    f = np.asarray(description.finger_direction, float)
+    z = f / np.linalg.norm(f)
+    y = -(n - (n @ z) * z)
+    norm = np.linalg.norm(y)
+    if not (np.isfinite(norm) and norm > 1e-9):
+        raise HandModelError(
+            f"hand {description.name!r}: palm_normal and finger_direction must be finite and "
+            "not parallel"
+        )
+    y /= norm
+    return np.column_stack([np.cross(y, z), y, z])
 
 
 # --------------------------------------------------------------------------------------------
@@ -136,6 +160,9 @@ def example_robot_data_file(relative: str) -> Path:
 
 #: Allegro fingertip collision sphere radius in example-robot-data's URDF [m].
 ALLEGRO_TIP_RADIUS = 0.012
+#: Pad normal in the tip frame: every Allegro finger, the thumb too, flexes its distal link
+#: towards +x of that link (the distal joint's positive direction), so its pad faces +x.
+ALLEGRO_PAD_NORMAL = (1.0, 0.0, 0.0)
 
 
 def allegro_description() -> HandDescription:
@@ -147,8 +174,13 @@ def allegro_description() -> HandDescription:
         "mf": "link_7.0_tip",
         "rf": "link_11.0_tip",
     }
-    fingers = tuple(FingerSpec(n, f, ALLEGRO_TIP_RADIUS) for n, f in tips.items())
-    return HandDescription("allegro", path, fingers)
+    fingers = tuple(
+        FingerSpec(n, f, ALLEGRO_TIP_RADIUS, ALLEGRO_PAD_NORMAL) for n, f in tips.items()
+    )
+    # the fingers run along +z of palm_link and flex towards +x: the palm faces +x
+    return HandDescription(
+        "allegro", path, fingers, palm_normal=(1.0, 0.0, 0.0), finger_direction=(0.0, 0.0, 1.0)
+    )
 
 
 # --------------------------------------------------------------------------------------------

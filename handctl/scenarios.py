@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from handctl.control import LocalManipulationController
 from handctl.errors import ParameterError
-from handctl.hand import HandModel
+from handctl.hand import HandModel, R_base_hand
 from handctl.plant import Observation
 
 
@@ -37,7 +37,9 @@ def rotation_about(T_start: np.ndarray, axis_world: np.ndarray, angle: float) ->
 
 
 def palm_axis(hand: HandModel, axis: str | np.ndarray) -> np.ndarray:
-    """A unit axis (3,) in the world given in the hand's base frame (``"x"``, ``"y"``, ``"z"``)."""
+    """A unit axis (3,) in the world given in the hand frame (``"x"``: across the fingers, the
+    flexion axis; ``"y"``: out of the back of the hand; ``"z"``: along the fingers; see
+    :func:`handctl.hand.R_base_hand`)."""
     if isinstance(axis, str):
         if axis not in ("x", "y", "z"):
             raise ParameterError(f"axis must be 'x', 'y', 'z' or a 3-vector, got {axis!r}")
@@ -45,7 +47,7 @@ def palm_axis(hand: HandModel, axis: str | np.ndarray) -> np.ndarray:
     a = np.asarray(axis, dtype=float)
     if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) < 1e-9:
         raise ParameterError(f"axis must be a finite non-zero 3-vector, got {axis!r}")
-    return hand.T_world_base.rotation @ (a / np.linalg.norm(a))
+    return hand.T_world_base.rotation @ (R_base_hand(hand.description) @ (a / np.linalg.norm(a)))
 
 
 @dataclass(frozen=True)
