@@ -51,6 +51,7 @@ Run: ``handctl bench cycle [--json FILE] [--episodes N] [--replays N] [--seed S]
 
 from __future__ import annotations
 
+import argparse
 import copy
 import gc
 import json
@@ -63,7 +64,7 @@ import time
 import numpy as np
 
 from handctl.benchmarks.common import Timing, print_table, report, write_json
-from handctl.benchmarks.harness import Setup, build
+from handctl.benchmarks.harness import HANDS, build, hand_setup
 from handctl.cliargs import file_path, integer, seed, standalone
 from handctl.control import PHASES
 from handctl.episode import Episode
@@ -103,10 +104,12 @@ class _NoPlant:
         pass
 
 
-def _closed_loop(seed: int, params: Fig5Params, compiled: bool = True) -> dict:
-    """One Fig. 5 episode, instrumented; returns its per-cycle figures and what replay needs
-    (``compiled=False``: the controller runs the float reference)."""
-    hand, _, plant, ctrl = build(Setup(), seed)
+def _closed_loop(
+    seed: int, params: Fig5Params, compiled: bool = True, hand_name: str = "shadow"
+) -> dict:
+    """One Fig. 5 episode of a hand with its object, instrumented; returns its per-cycle figures
+    and what replay needs (``compiled=False``: the controller runs the float reference)."""
+    hand, _, plant, ctrl = build(hand_setup(hand_name), seed)
     ctrl.compiled = ctrl.estimator.compiled = compiled
     pristine = copy.deepcopy(ctrl, memo={id(hand): hand})  # the controller before the episode
     plant_ns: list[int] = []
@@ -287,10 +290,26 @@ def add_arguments(parser) -> None:
     )
     parser.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise")
     parser.add_argument(
+        "--hands",
+        type=_hand_list,
+        default="shadow,allegro",
+        help="the hands, comma-separated, each on Fig. 5 with its object (rows named by hand)",
+    )
+    parser.add_argument(
         "--no-compile-probe",
         action="store_true",
         help="skip the two subprocesses that time the kernels' compilation and cache load",
     )
+
+
+def _hand_list(text: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    bad = [n for n in names if n not in HANDS]
+    if not names or bad or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(
+            f"hands must be distinct names of {', '.join(HANDS)}, comma-separated, got {text!r}"
+        )
+    return names
 
 
 def run(argv: list[str] | None = None):
@@ -298,37 +317,39 @@ def run(argv: list[str] | None = None):
     return main(standalone("handctl bench cycle", __doc__, add_arguments).parse_args(argv))
 
 
-def main(args):
-    params = Fig5Params()
-
+def _hand_rows(name: str, args, params: Fig5Params):
+    """The rows, ratios and closed-loop figures of one hand (row names start with ``name/``)."""
     runs, reference_runs = [], []
     for _ in range(max(1, args.episodes)):  # interleaved: compiled, float reference, ...
-        runs.append(_closed_loop(args.seed, params))
-        reference_runs.append(_closed_loop(args.seed, params, compiled=False))
+        runs.append(_closed_loop(args.seed, params, hand_name=name))
+        reference_runs.append(_closed_loop(args.seed, params, compiled=False, hand_name=name))
     first = runs[0]
     replays, references = [], []
     for _ in range(max(1, args.replays)):  # interleaved: compiled, float reference, ...
         replays.append(_replay(first, params))
         references.append(_replay(first, params, compiled=False))
     if not all(r["identical"] for r in replays + references):
-        print("warning: a replay's commands differ from the closed loop's (state not reproduced)")
+        print(
+            f"warning: a {name} replay's commands differ from the closed loop's (state not "
+            "reproduced)"
+        )
 
     def cat(key, mask_of=None):
         return np.concatenate([r[key] if mask_of is None else r[key][mask_of(r)] for r in replays])
 
     four = lambda r: r["engaged"] == 4  # noqa: E731
     phases = first["phases"]
-    results = [_timing("shadow/cycle/4-contacts", cat("step_ns", four))]
-    for name in PHASES:
-        samples = np.concatenate([r["phase_ns"][name][four(r)] for r in replays])
-        results.append(_timing(f"shadow/cycle/phase/{name}", samples))
-    for name in FIG5_PHASES:
-        samples = cat("step_ns", lambda r, name=name: phases == name)
+    results = [_timing(f"{name}/cycle/4-contacts", cat("step_ns", four))]
+    for phase in PHASES:
+        samples = np.concatenate([r["phase_ns"][phase][four(r)] for r in replays])
+        results.append(_timing(f"{name}/cycle/phase/{phase}", samples))
+    for phase in FIG5_PHASES:
+        samples = cat("step_ns", lambda r, phase=phase: phases == phase)
         if samples.size:
-            results.append(_timing(f"shadow/cycle/fig5/{name}", samples))
-    results.append(_timing("shadow/cycle/all", cat("step_ns")))
+            results.append(_timing(f"{name}/cycle/fig5/{phase}", samples))
+    results.append(_timing(f"{name}/cycle/all", cat("step_ns")))
     reference = np.concatenate([r["step_ns"][four(r)] for r in references])
-    reference_row = _timing("shadow/cycle/4-contacts/float-reference", reference)
+    reference_row = _timing(f"{name}/cycle/4-contacts/float-reference", reference)
     results.append(reference_row)
 
     cycle = np.concatenate([r["cycle_ns"] for r in runs])
@@ -336,12 +357,12 @@ def main(args):
     ctrl = np.concatenate([r["ctrl_cycle_ns"] for r in runs])
     rest = np.concatenate([r["cycle_ns"] - r["plant_cycle_ns"] - r["ctrl_cycle_ns"] for r in runs])
     results += [
-        _timing("shadow/closed-loop/cycle", cycle),
-        _timing("shadow/closed-loop/plant", plant),
-        _timing("shadow/closed-loop/controller", ctrl),
-        _timing("shadow/closed-loop/schedule+logging", rest),
+        _timing(f"{name}/closed-loop/cycle", cycle),
+        _timing(f"{name}/closed-loop/plant", plant),
+        _timing(f"{name}/closed-loop/controller", ctrl),
+        _timing(f"{name}/closed-loop/schedule+logging", rest),
         _timing(
-            "shadow/closed-loop/controller/float-reference",
+            f"{name}/closed-loop/controller/float-reference",
             np.concatenate([r["ctrl_cycle_ns"] for r in reference_runs]),
         ),
     ]
@@ -377,6 +398,22 @@ def main(args):
         ),
         "reference_realtime_factor": reference_rtf.tolist(),
     }
+    return results, ratios, closed_loop
+
+
+def main(args):
+    params = Fig5Params()
+    results, ratios, closed_loops = [], {}, {}
+    for name in args.hands:
+        rows, hand_ratios, closed_loops[name] = _hand_rows(name, args, params)
+        results += rows
+        # the Shadow's ratios keep their names (the issue-12 targets); other hands' are prefixed
+        prefix = "" if name == args.hands[0] else f"{name} "
+        ratios.update({prefix + k: v for k, v in hand_ratios.items()})
+    first_hand = args.hands[0]
+    median_cycle = results[0].median_us
+    closed_loop = dict(closed_loops[first_hand])
+    closed_loop["hands"] = closed_loops
     if not args.no_compile_probe:
         results += _compile_rows()
     data = report(
@@ -384,7 +421,7 @@ def main(args):
         results,
         ratios,
         target={
-            "shadow/cycle/4-contacts": TARGET_CYCLE_US,
+            f"{first_hand}/cycle/4-contacts": TARGET_CYCLE_US,
             "closed-loop realtime factor": TARGET_REALTIME_FACTOR,
         },
         closed_loop=closed_loop,
@@ -392,7 +429,8 @@ def main(args):
     )
     print_table(results, ratios)
     print(
-        f"targets: cycle median {median_cycle:.1f} us (<= {TARGET_CYCLE_US:.0f}), closed loop "
+        f"targets ({first_hand}): cycle median {median_cycle:.1f} us (<= {TARGET_CYCLE_US:.0f}), "
+        "closed loop "
         f"{ratios['closed-loop realtime factor']:.1f}x real time (>= {TARGET_REALTIME_FACTOR:.0f})"
         f"; replay identical: {closed_loop['replay_identical']}"
     )

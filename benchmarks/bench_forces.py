@@ -46,6 +46,7 @@ import qpsolvers
 
 from handctl import forces as F
 from handctl.benchmarks.common import Timing, print_table, report, write_json
+from handctl.benchmarks.harness import HANDS
 from handctl.cliargs import file_path, integer, seed, standalone
 
 RADIUS = 0.025  # [m] the paper's sphere of 5 cm diameter
@@ -103,21 +104,21 @@ class _Recorder:
         return self.inner.plan(p_world_contact, f_ext, passive, check=check)
 
 
-def record_closed_loop(seed: int) -> list[tuple]:
+def record_closed_loop(seed: int, hand_name: str = "shadow") -> list[tuple]:
     """The planner inputs of one MuJoCo Fig. 5 episode, in order:
     ``(planner, p (m, 3), n_inward (m, 3), f_ext (3,), w_ext (6,))``; ``planner`` is
     ``"main"`` or ``"handoff"`` (the controller's second plan while a finger hands its load
     over), ``w_ext`` the weight estimate at the tracked object centre, about the passive
     centroid."""
-    from handctl.benchmarks.harness import Setup, build
+    from handctl.benchmarks.harness import build, fig5_params, hand_setup
     from handctl.episode import Episode
-    from handctl.scenarios import Fig5Params, Fig5Schedule
+    from handctl.scenarios import Fig5Schedule
 
-    hand, _, plant, ctrl = build(Setup(), seed)
+    hand, _, plant, ctrl = build(hand_setup(hand_name), seed)
     log: list[tuple] = []
     ctrl.planner = _Recorder(ctrl.planner, ctrl, log, "main")
     ctrl._handoff_planner = _Recorder(ctrl._handoff_planner, ctrl, log, "handoff")
-    params = Fig5Params()
+    params = fig5_params(hand)
     Episode(plant, ctrl, Fig5Schedule(plant, hand, params)).run(params.duration)
     out = []
     for tag, p, n, f, c in log:
@@ -413,6 +414,9 @@ def add_arguments(parser) -> None:
         help="grasps in the planner comparison (0: skip it)",
     )
     parser.add_argument("--seed", type=seed, default=0, help="seed of the Fig. 5 episode")
+    parser.add_argument(
+        "--hand", default="shadow", choices=HANDS, help="the hand of the Fig. 5 episode"
+    )
 
 
 def run(argv: list[str] | None = None) -> dict:
@@ -422,11 +426,11 @@ def run(argv: list[str] | None = None) -> dict:
 
 def main(args) -> dict:
     t0 = time.perf_counter()
-    sequence = record_closed_loop(args.seed)
+    sequence = record_closed_loop(args.seed, args.hand)
     record_s = time.perf_counter() - t0
     counts = np.array([len(entry[1]) for entry in sequence])
     print(
-        f"recorded {len(sequence)} plans of a Fig. 5 closed loop (seed {args.seed}) in "
+        f"recorded {len(sequence)} plans of a {args.hand} Fig. 5 closed loop (seed {args.seed}) in "
         f"{record_s:.1f} s: {int((counts == 3).sum())} with 3 contacts, "
         f"{int((counts == 4).sum())} with 4"
     )
@@ -445,7 +449,9 @@ def main(args) -> dict:
         targets=targets,
         comparison=comparison,
         sequence={
-            "source": "MuJoCo Fig. 5 closed loop (benchmarks.harness.build(Setup(), seed))",
+            "source": "MuJoCo Fig. 5 closed loop (benchmarks.harness.build(hand_setup(hand), "
+            "seed))",
+            "hand": args.hand,
             "seed": args.seed,
             "plans": len(sequence),
             "plans_by_contacts": {str(k): int((counts == k).sum()) for k in np.unique(counts)},

@@ -23,7 +23,15 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from handctl.benchmarks.harness import MOUNTS, OBJECTS, Setup, build
+from handctl.benchmarks.harness import (
+    GRASP_ROLES,
+    HANDS,
+    MOUNTS,
+    OBJECTS,
+    Setup,
+    build,
+    hand_setup,
+)
 from handctl.cliargs import finger_list, gif_path, noise, number, run_dir, seed, standalone
 from handctl.control import ControlParams
 from handctl.episode import Episode, run_folder, write_summary
@@ -34,8 +42,9 @@ from handctl.grasp import _grasp_matrix_unchecked, stability
 from handctl.scenarios import pose_errors
 from handctl.shape import fit_quadric, fit_sphere
 
-#: the demo's mount: the hand hangs fingers down, so F, M and R can carry the object while the
-#: thumb explores (palm down, no grasp of F, M and R within their reach holds a 5 cm sphere:
+#: the Shadow demo's mount (its ``SimHandSpec.gait_mount``; each hand's is in its spec): the
+#: hand hangs fingers down, so F, M and R can carry the object while the thumb explores (palm
+#: down, no grasp of F, M and R within their reach holds a 5 cm sphere:
 #: :func:`handctl.prediction.hold_margin` of the synthesised grasp; README "Finger gait")
 DEMO_MOUNT = "fingers-down"
 
@@ -59,11 +68,34 @@ GAIT_CONTROL = ControlParams(
 
 
 def demo_setup(**changes) -> Setup:
-    """The demo's Setup: :data:`DEMO_MOUNT` and :data:`GAIT_CONTROL` unless ``changes`` say
-    otherwise."""
-    changes.setdefault("mount", DEMO_MOUNT)
+    """The demo's Setup of ``changes["hand"]`` (``"shadow"`` by default): the hand's gait mount
+    (``SimHandSpec.gait_mount``), its object and grasp margin (:func:`hand_setup`) and
+    :data:`GAIT_CONTROL` unless ``changes`` say otherwise."""
+    from handctl.sim.scene import sim_hand_spec
+
+    hand = changes.pop("hand", "shadow")
+    changes.setdefault("mount", sim_hand_spec(hand).gait_mount)
     changes.setdefault("control", GAIT_CONTROL)
-    return Setup(**changes)
+    return hand_setup(hand, **changes)
+
+
+#: the gait's exploring order by role (the paper's R, M, F, T)
+ORDER_ROLES = ("ring", "middle", "index", "thumb")
+
+
+def hand_gait_params(hand: str = "shadow", **changes) -> GaitParams:
+    """:class:`GaitParams` on a shipped hand, its fingers chosen by role: the thumb, index,
+    middle and ring fingers grasp and explore ring first; the thumb's turn holds still and it
+    explores with 0.3 N (``GaitParams``' defaults, which name the Shadow's fingers)."""
+    from handctl.hand import fingers_by_role, load_hand
+
+    description = load_hand(hand).description
+    thumb, index, middle, ring = fingers_by_role(description, GRASP_ROLES)
+    changes.setdefault("grasp_fingers", (thumb, index, middle, ring))
+    changes.setdefault("order", fingers_by_role(description, ORDER_ROLES))
+    changes.setdefault("still", (thumb,))
+    changes.setdefault("touch_forces", ((thumb, 0.3),))
+    return GaitParams(**changes)
 
 
 def step_time(gp: GaitParams) -> float:
@@ -84,7 +116,7 @@ def run_demo(
     turns: int | None = None,
 ) -> dict:
     setup = setup or demo_setup()
-    gp = gait_params or GaitParams()
+    gp = gait_params or hand_gait_params(setup.hand)
     wall0 = time.perf_counter()
     hand, grasp, plant, ctrl = build(setup, seed)
     gait = FingerGait(plant, hand, gp, np.random.default_rng(seed))
@@ -235,6 +267,7 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         shape.update(quadric_is_ellipsoid=q.is_ellipsoid, quadric_semi_axes_m=q.semi_axes)
     return {
         "seed": seed,
+        "hand": setup.hand,
         "object": {
             "shape": setup.shape,
             "diameter_m": setup.diameter,
@@ -419,10 +452,19 @@ def plot_margins(gait, summary, path) -> None:
 
 
 def add_arguments(
-    ap: argparse.ArgumentParser, order=None, mount=DEMO_MOUNT, out="runs/demo", degrees=True
+    ap: argparse.ArgumentParser, order=None, mount=None, out="runs/demo", degrees=True
 ):
-    """The options of ``handctl demo`` (and, with other defaults, ``experiment fig7``)."""
+    """The options of ``handctl demo`` (and, with other defaults, ``experiment fig7``).
+
+    mount: the default mount (None: the hand's gait mount, ``SimHandSpec.gait_mount``).
+    """
     grasp = GaitParams().grasp_fingers
+    ap.add_argument(
+        "--hand",
+        default="shadow",
+        choices=HANDS,
+        help="the hand: its object, mount and grasp margin are the defaults (sim/scene.py)",
+    )
     if degrees:
         ap.add_argument(
             "--degrees",
@@ -436,8 +478,9 @@ def add_arguments(
     ap.add_argument(
         "--diameter",
         type=number(0.03, 0.08, "m"),
-        default=0.05,
-        help="sphere diameter, ellipsoid's short axes, cylinder's diameter [m]",
+        default=None,
+        help="sphere diameter, ellipsoid's short axes, cylinder's diameter [m] (default: the "
+        "hand's, 0.05 Shadow, 0.06 Allegro)",
     )
     ap.add_argument(
         "--length",
@@ -458,7 +501,12 @@ def add_arguments(
         default=",".join(order or GaitParams().order),
         help=f"exploring fingers in turn, comma-separated, of {','.join(grasp)}",
     )
-    ap.add_argument("--mount", default=mount, choices=MOUNTS, help="how the hand is mounted")
+    ap.add_argument(
+        "--mount",
+        default=mount,
+        choices=MOUNTS,
+        help="how the hand is mounted (default: the hand's gait mount, fingers-down for both)",
+    )
     ap.add_argument(
         "--axis", default="x", choices=("x", "y", "z"), help="rotation axis in the hand frame"
     )
@@ -481,15 +529,16 @@ def add_arguments(
 def setup_of(args: argparse.Namespace, make_setup=demo_setup) -> tuple[Setup, GaitParams]:
     """The experiment's Setup (``make_setup``: the demo's by default) and GaitParams from the
     parsed options."""
+    options = {"diameter": args.diameter, "mount": args.mount}
     setup = make_setup(
+        hand=args.hand,
         shape=args.object,
-        diameter=args.diameter,
         length=args.length,
         noise=args.noise,
-        mount=args.mount,
+        **{k: v for k, v in options.items() if v is not None},
     )
-    gait = GaitParams(
-        order=tuple(args.order), step_angle=float(np.deg2rad(args.step)), axis=args.axis
+    gait = hand_gait_params(
+        args.hand, order=tuple(args.order), step_angle=float(np.deg2rad(args.step)), axis=args.axis
     )
     return setup, gait
 

@@ -1,6 +1,7 @@
 """Paper Fig. 5: grasp, release, relax the ring finger, rotate the sphere with three fingers.
 
-``handctl experiment fig5 --seed S --out DIR [--degrees 5] [--axis x] [--noise paper|none|K]``
+``handctl experiment fig5 --seed S --out DIR [--hand shadow|allegro] [--degrees 5] [--axis x]
+[--noise paper|none|K]``
 
 Writes the run folder (DESIGN.md): ``summary.json``, ``fig5a_forces.png``, ``fig5b_pose.png``,
 ``log.npz``. The errors are truth against target in phase 3 (the relaxing finger's handoff, the
@@ -14,7 +15,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from handctl.benchmarks.harness import Setup, build
+from handctl.benchmarks.harness import HANDS, Setup, build, fig5_params, hand_setup
 from handctl.benchmarks.plots import plot_fig5
 from handctl.cliargs import integer, noise, number, run_dir, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
@@ -42,12 +43,17 @@ def run_fig5(
     setup: Setup | None = None,
     params: Fig5Params | None = None,
     out=None,
+    **changes,
 ) -> dict:
-    """Run the experiment; returns the summary (and writes the run folder if ``out``)."""
+    """Run the experiment; returns the summary (and writes the run folder if ``out``).
+
+    params: the schedule; None: :func:`handctl.benchmarks.harness.fig5_params` of the hand
+        with ``changes`` (e.g. ``angle``, ``axis``).
+    """
     setup = setup or Setup()
-    params = params or Fig5Params()
     wall0 = time.perf_counter()
     hand, grasp, plant, ctrl = build(setup, seed)
+    params = params or fig5_params(hand, **changes)
     schedule = Fig5Schedule(plant, hand, params)
     episode = Episode(plant, ctrl, schedule)
     log = episode.run(params.duration)
@@ -83,6 +89,7 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
         rotation = float(rotation_about(T[-1:], T[rot_phase[0]], schedule.axis_world)[0])
     return {
         "seed": seed,
+        "hand": setup.hand,
         "object": {"shape": setup.shape, "diameter_m": setup.diameter, "mass_kg": setup.mass},
         "rotation_rad": rotation,
         "noise": setup.noise,
@@ -107,6 +114,12 @@ def add_arguments(parser) -> None:
     """The options of ``handctl experiment fig5``."""
     parser.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise")
     parser.add_argument("--out", type=run_dir, default="runs/fig5", help="run folder to write")
+    parser.add_argument(
+        "--hand",
+        default="shadow",
+        choices=HANDS,
+        help="the hand, with its object (Shadow 5 cm, Allegro 6 cm sphere; sim/scene.py)",
+    )
     parser.add_argument(
         "--degrees", type=number(0, 30, "deg", True), default=5.0, help="rotation [deg]"
     )
@@ -133,12 +146,13 @@ def run(argv: list[str] | None = None):
 
 
 def main(args):
-    params = Fig5Params(angle=np.deg2rad(args.degrees), axis=args.axis)
     rows = []
     for k in range(args.seeds):
         seed = args.seed + k
         out = args.out if args.seeds == 1 else f"{args.out}/seed{seed}"
-        s = run_fig5(seed, Setup(noise=args.noise), params, out)
+        setup = hand_setup(args.hand, noise=args.noise)
+        # the schedule's fingers by role: the hand's ring finger relaxes (fig5_params)
+        s = run_fig5(seed, setup, None, out, angle=np.deg2rad(args.degrees), axis=args.axis)
         rows.append(s)
         print(
             f"seed {seed}: position error max {s['position_error_max_m'] * 1e3:.3f} mm, "

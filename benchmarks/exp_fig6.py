@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from handctl.benchmarks.harness import Setup, build
+from handctl.benchmarks.harness import HANDS, Setup, build, hand_setup
 from handctl.cliargs import run_dir, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.exploration import (
@@ -89,6 +89,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise")
     parser.add_argument("--out", type=run_dir, default="runs/fig6", help="run folder to write")
     parser.add_argument(
+        "--hand", default="shadow", choices=HANDS, help="the hand, with its object (sim/scene.py)"
+    )
+    parser.add_argument(
         "--estimator",
         default="algorithm1",
         choices=sorted(GAINS),
@@ -108,9 +111,12 @@ def main(args):
         "superposition": SuperpositionObjective(),
         "hierarchical": HierarchicalObjective(threshold=1.2, relative=True),
     }
-    series, summary = {}, {"seed": args.seed, "estimator": args.estimator, "runs": {}}
+    series, summary = {}, {"seed": args.seed, "hand": args.hand, "estimator": args.estimator}
+    summary["runs"] = {}
     for name, objective in runs.items():
-        log, schedule, episode, explorer = explore_run(args.seed, objective, args.estimator)
+        log, schedule, episode, explorer = explore_run(
+            args.seed, objective, args.estimator, setup=hand_setup(args.hand)
+        )
         q = quality_series(log, schedule)
         modes = [mode for _, mode in explorer.history]
         combined = 0.5 * _rel(q["manipulability"]) + 0.5 * _rel(q["stability"])

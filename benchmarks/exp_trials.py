@@ -1,6 +1,6 @@
 """The random-start study of section V-b: N random initial gradients, Algorithm 1 vs the faster one.
 
-``handctl experiment trials --n 50 --seed S --out DIR [--jobs 2]``
+``handctl experiment trials --n 50 --seed S --out DIR [--jobs 2] [--hand shadow|allegro]``
 
 Each trial: the Fig. 5 start (grasp, release, relax R), then the ring finger maximises its
 manipulability. Seed ``S + k`` draws trial k's random initial gradient (line 2 of Algorithm 1)
@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 from handctl.benchmarks.exp_fig6 import GAINS, explore_run
+from handctl.benchmarks.harness import HANDS, hand_setup
 from handctl.cliargs import integer, run_dir, seed, standalone
 from handctl.episode import run_folder, write_summary
 from handctl.exploration import ExplorationParams, ManipulabilityObjective
@@ -27,10 +28,10 @@ from handctl.exploration import ExplorationParams, ManipulabilityObjective
 ESTIMATORS = ("algorithm1", "lsq")
 
 
-def trial(seed: int, estimator: str, max_cycles: int | None = None) -> dict:
+def trial(seed: int, estimator: str, max_cycles: int | None = None, hand: str = "shadow") -> dict:
     """One exploration trial; the figures of one row of the study."""
     log, schedule, episode, explorer = explore_run(
-        seed, ManipulabilityObjective(), estimator, max_cycles=max_cycles
+        seed, ManipulabilityObjective(), estimator, hand_setup(hand), max_cycles=max_cycles
     )
     phi = np.array([v for v, _ in explorer.history])
     rel = phi / phi[0]
@@ -87,6 +88,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=seed, default=0, help="first seed (one per start)")
     parser.add_argument("--out", type=run_dir, default="runs/trials", help="run folder to write")
     parser.add_argument(
+        "--hand", default="shadow", choices=HANDS, help="the hand, with its object (sim/scene.py)"
+    )
+    parser.add_argument(
         "--jobs", type=integer(1, 256), default=2, help="parallel processes (1: in this one)"
     )
     parser.add_argument(
@@ -104,7 +108,9 @@ def run(argv: list[str] | None = None):
 
 def main(args):
     wall0 = time.perf_counter()
-    jobs = [(args.seed + k, e, args.max_cycles) for e in ESTIMATORS for k in range(args.n)]
+    jobs = [
+        (args.seed + k, e, args.max_cycles, args.hand) for e in ESTIMATORS for k in range(args.n)
+    ]
     if args.jobs > 1:
         from joblib import Parallel, delayed
 
@@ -119,6 +125,7 @@ def main(args):
     summary = {
         "n": args.n,
         "seed": args.seed,
+        "hand": args.hand,
         "objective": "manipulability of the ring finger",
         "max_cycles": args.max_cycles or ExplorationParams().max_cycles,
         "estimators": estimators,

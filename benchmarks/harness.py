@@ -13,8 +13,8 @@ import numpy as np
 
 from handctl.control import ControlParams, LocalManipulationController
 from handctl.errors import ExperimentError
-from handctl.hand import HandModel
-from handctl.scenarios import retract
+from handctl.hand import HandModel, fingers_by_role
+from handctl.scenarios import Fig5Params, retract
 from handctl.synthesis import GraspSynthesisParams, SphereGrasp, synthesize_sphere_grasp
 
 #: approach gap: the fingers start this far off the object and close onto it [m]
@@ -33,9 +33,14 @@ class Setup:
     mount: ``"palm-down"`` (gravity pulls the object away from the palm) or ``"fingers-down"``
         (the hand hangs, fingers pointing down: the object rests in the fingertips' cup with the
         thumb on top, so the thumb can let go).
-    noise: ``"paper"``, ``"none"``, or a factor on the paper's noise.
+    noise: ``"paper"``, ``"none"``, or a factor on the paper's noise (the hand's
+        ``SimHandSpec.noise``: the paper's figures on both shipped hands).
     faults: keyword arguments of ``handctl.sim.sensing.SensingFaults``.
     control: controller parameters.
+    hand: a shipped hand (``handctl.sim.scene.SIM_HANDS``); :func:`hand_setup` gives its
+        defaults (object size, grasp margin).
+    grasp_margin, grasp_starts: the initial grasp's ``limit_margin`` and ``starts``
+        (:class:`handctl.synthesis.GraspSynthesisParams`).
     """
 
     shape: str = "sphere"
@@ -50,6 +55,36 @@ class Setup:
     mount: str = "palm-down"
     grasp_margin: float = 0.05
     hand: str = "shadow"
+    grasp_starts: int = GraspSynthesisParams.starts
+
+
+HANDS = ("shadow", "allegro")
+#: the paper's grasp: thumb, index, middle and ring finger (by role, whatever a hand calls them)
+GRASP_ROLES = ("thumb", "index", "middle", "ring")
+
+
+def grasp_fingers(hand: HandModel) -> tuple[str, ...]:
+    """The names of the hand's thumb, index, middle and ring fingers."""
+    return fingers_by_role(hand.description, GRASP_ROLES)
+
+
+def fig5_params(hand: HandModel, **changes) -> Fig5Params:
+    """Fig. 5's schedule on ``hand``: its ring finger relaxes, its four grasp fingers hold."""
+    (ring,) = fingers_by_role(hand.description, ("ring",))
+    changes.setdefault("relax_finger", ring)
+    changes.setdefault("grasp_fingers", grasp_fingers(hand))
+    return Fig5Params(**changes)
+
+
+def hand_setup(hand: str = "shadow", **changes) -> Setup:
+    """The Setup of a shipped hand: its ``SimHandSpec``'s object diameter and grasp margin
+    unless ``changes`` say otherwise (``hand_setup("shadow") == Setup()``)."""
+    from handctl.sim.scene import sim_hand_spec
+
+    spec = sim_hand_spec(hand)
+    changes.setdefault("diameter", spec.object_diameter)
+    changes.setdefault("grasp_margin", spec.grasp_margin)
+    return Setup(hand=hand, **changes)
 
 
 def object_spec(setup: Setup):
@@ -67,18 +102,24 @@ def object_spec(setup: Setup):
     return ObjectSpec(shape=setup.shape, size=size, mass=setup.mass, friction=setup.friction)
 
 
-def sensor_noise(noise: str | float):
+def sensor_noise(noise: str | float, hand: str = "shadow"):
+    """The plant's sensor noise: ``"paper"`` is the hand's (``SimHandSpec.noise``), a factor
+    scales it, ``"none"`` turns it off."""
+    import dataclasses
+
+    from handctl.sim.scene import sim_hand_spec
     from handctl.sim.sensing import SensorNoise
 
+    base = sim_hand_spec(hand).noise
     if noise == "paper":
-        return SensorNoise()
+        return base
     if noise == "none":
         return SensorNoise.off()
     try:
         scale = float(noise)
     except (TypeError, ValueError):
         raise ExperimentError(f"noise must be 'paper', 'none' or a factor, got {noise!r}") from None
-    return SensorNoise(scale=scale)
+    return dataclasses.replace(base, scale=scale)
 
 
 def initial_grasp(hand: HandModel, setup: Setup) -> SphereGrasp:
@@ -89,8 +130,8 @@ def initial_grasp(hand: HandModel, setup: Setup) -> SphereGrasp:
     long axis lies along the hand's lateral axis, and the fingers close onto it from their
     pre-grasp gap.
     """
-    params = GraspSynthesisParams(limit_margin=setup.grasp_margin)
-    return synthesize_sphere_grasp(hand, setup.diameter / 2, params=params)
+    params = GraspSynthesisParams(limit_margin=setup.grasp_margin, starts=setup.grasp_starts)
+    return synthesize_sphere_grasp(hand, setup.diameter / 2, grasp_fingers(hand), params=params)
 
 
 def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray:
@@ -121,7 +162,7 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
     plant = MujocoPlant(
         plant_hand,
         object_spec(setup),
-        noise=sensor_noise(setup.noise),
+        noise=sensor_noise(setup.noise, setup.hand),
         faults=SensingFaults(**setup.faults),
         control_dt=control_dt,
         T_world_object=T_object,

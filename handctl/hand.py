@@ -42,12 +42,19 @@ class FingerSpec:
     tip_radius: radius of the fingertip's pad sphere [m].
     pad_normal: unit vector (3,) in the tip frame from the pad sphere's centre out through the
         middle of the tactile pad (the side that touches an object in a fingertip grasp).
+    role: what the finger is to a grasp, one of :data:`ROLES` (``""``: none); experiments
+        choose fingers by role (the paper's thumb, index, middle and ring), not by name.
     """
 
     name: str
     tip_frame: str
     tip_radius: float
     pad_normal: tuple[float, float, float] = (0.0, -1.0, 0.0)
+    role: str = ""
+
+
+#: The fingers' roles (:attr:`FingerSpec.role`).
+ROLES = ("thumb", "index", "middle", "ring", "little")
 
 
 @dataclass(frozen=True)
@@ -89,6 +96,18 @@ class HandDescription:
     finger_direction: tuple[float, float, float] = (0.0, 0.0, 1.0)
 
 
+def fingers_by_role(description: HandDescription, roles: Sequence[str]) -> tuple[str, ...]:
+    """The names of the fingers that have ``roles``, in that order."""
+    by_role = {f.role: f.name for f in description.fingers if f.role}
+    missing = [r for r in roles if r not in by_role]
+    if missing:
+        raise HandModelError(
+            f"hand {description.name!r} has no finger of role {', '.join(missing)}; roles: "
+            f"{', '.join(f'{r} ({n})' for r, n in by_role.items())}"
+        )
+    return tuple(by_role[r] for r in roles)
+
+
 def R_base_hand(description: HandDescription) -> np.ndarray:
     """``R_base_hand`` (3, 3): the hand frame's axes (see :class:`HandDescription`) in the URDF
     root's frame, as columns. Identity for the Shadow Hand."""
@@ -111,6 +130,7 @@ def R_base_hand(description: HandDescription) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 
 SHADOW_FINGERS = ("th", "ff", "mf", "rf", "lf")
+SHADOW_ROLES = {"th": "thumb", "ff": "index", "mf": "middle", "rf": "ring", "lf": "little"}
 #: Fingertip pad radius of our Shadow URDF [m] (the distal capsule's radius, see urdf/README.md).
 SHADOW_TIP_RADIUS = {"th": 0.00918, "ff": 0.00705, "mf": 0.00705, "rf": 0.00705, "lf": 0.00705}
 SHADOW_WRIST_JOINTS = ("rh_WRJ2", "rh_WRJ1")
@@ -133,7 +153,13 @@ def shadow_description(free_wrist: bool = False, coupled: bool = False) -> HandD
     coupled: declare the J1/J2 tendon coupling of FF, MF, RF and LF (ratio 1).
     """
     fingers = tuple(
-        FingerSpec(name, f"rh_{name}tip", SHADOW_TIP_RADIUS[name], SHADOW_PAD_NORMAL[name])
+        FingerSpec(
+            name,
+            f"rh_{name}tip",
+            SHADOW_TIP_RADIUS[name],
+            SHADOW_PAD_NORMAL[name],
+            SHADOW_ROLES[name],
+        )
         for name in SHADOW_FINGERS
     )
     locked = {} if free_wrist else dict.fromkeys(SHADOW_WRIST_JOINTS, 0.0)
@@ -168,14 +194,16 @@ ALLEGRO_PAD_NORMAL = (1.0, 0.0, 0.0)
 def allegro_description() -> HandDescription:
     """The right Allegro hand of ``example-robot-data`` (16 joints, fingers th, ff, mf, rf)."""
     path = example_robot_data_file("allegro_hand_description/urdf/allegro_right_hand.urdf")
+    # name: (tip frame, role); the Allegro's fingers take the Shadow's names of their roles
     tips = {
-        "th": "link_15.0_tip",
-        "ff": "link_3.0_tip",
-        "mf": "link_7.0_tip",
-        "rf": "link_11.0_tip",
+        "th": ("link_15.0_tip", "thumb"),
+        "ff": ("link_3.0_tip", "index"),
+        "mf": ("link_7.0_tip", "middle"),
+        "rf": ("link_11.0_tip", "ring"),
     }
     fingers = tuple(
-        FingerSpec(n, f, ALLEGRO_TIP_RADIUS, ALLEGRO_PAD_NORMAL) for n, f in tips.items()
+        FingerSpec(n, frame, ALLEGRO_TIP_RADIUS, ALLEGRO_PAD_NORMAL, role)
+        for n, (frame, role) in tips.items()
     )
     # the fingers run along +z of palm_link and flex towards +x: the palm faces +x
     return HandDescription(
@@ -232,6 +260,9 @@ class HandModel:
         self.finger_names: tuple[str, ...] = tuple(f.name for f in description.fingers)
         if len(set(self.finger_names)) != len(self.finger_names):
             raise HandModelError(f"finger names repeat: {self.finger_names}")
+        roles = [f.role for f in self.fingers if f.role]
+        if len(set(roles)) != len(roles):
+            raise HandModelError(f"finger roles repeat: {roles}")
         self.tip_frame_ids = np.array([self._frame_id(f.tip_frame) for f in self.fingers])
         self._tip_ids = [int(f) for f in self.tip_frame_ids]
         self.tip_radii = np.array([f.tip_radius for f in self.fingers], dtype=float)
@@ -626,6 +657,10 @@ def _check_finger_spec(spec: FingerSpec) -> None:
     if not (math.isfinite(r) and r > 0):
         raise HandModelError(
             f"finger {spec.name!r}: tip_radius must be finite and > 0 [m], got {r}"
+        )
+    if spec.role not in ("", *ROLES):
+        raise HandModelError(
+            f"finger {spec.name!r}: unknown role {spec.role!r}; roles: {', '.join(ROLES)} or ''"
         )
     n = _as_float_array(spec.pad_normal, f"finger {spec.name!r} pad_normal")
     if n.shape != (3,) or not np.all(np.isfinite(n)) or abs(math.sqrt(n @ n) - 1.0) > 1e-6:

@@ -24,7 +24,8 @@ import numpy as np
 from handctl.errors import PlantError
 from handctl.hand import HandModel, load_hand
 
-from .objects import ObjectSpec
+from .objects import ObjectSpec, is_number
+from .sensing import SensorNoise
 
 #: Collision bits: hand geoms collide with the object only (no self-collision by default).
 OBJECT_BIT, HAND_BIT = 1, 2
@@ -49,6 +50,17 @@ class SimHandSpec:
     grasp_fingers: the fingers of the default grasp (:func:`handctl.sim.grasps.find_grasp`).
     object_position_base: (3,) [m] centre of the default object in the root body's frame;
         None: the centroid of the grasp fingers' tips at the middle of the joint ranges.
+    kp: position servo gain [N m/rad] of this hand's joints; None: ``MujocoSettings.kp``.
+
+    The experiments' defaults for this hand (``handctl experiment``, ``handctl demo``; the
+    options override them):
+
+    object_diameter: diameter [m] of the sphere the experiments hand it.
+    gait_mount: the mount of the finger gait (``handctl demo``, ``experiment fig7``): a name of
+        :data:`handctl.benchmarks.harness.MOUNTS`.
+    grasp_margin: the initial grasp's joint-limit margin, a fraction of each range
+        (:class:`handctl.synthesis.GraspSynthesisParams` ``limit_margin``) [-].
+    noise: the sensor noise ``--noise paper`` means on this hand (a factor scales it).
     """
 
     name: str
@@ -61,8 +73,26 @@ class SimHandSpec:
     cylinders_as_capsules: bool = False
     grasp_fingers: tuple[str, ...] = ()
     object_position_base: tuple[float, float, float] | None = None
+    kp: float | None = None
+    object_diameter: float = 0.05
+    gait_mount: str = "fingers-down"
+    grasp_margin: float = 0.05
+    noise: SensorNoise = field(default_factory=SensorNoise)
 
     def __post_init__(self):
+        if self.kp is not None and not (is_number(self.kp) and self.kp > 0):
+            raise PlantError(f"{self.name}: kp must be a positive gain [N m/rad], got {self.kp!r}")
+        if not (is_number(self.object_diameter) and self.object_diameter > 0):
+            raise PlantError(
+                f"{self.name}: object_diameter must be a positive length [m], "
+                f"got {self.object_diameter!r}"
+            )
+        if not (is_number(self.grasp_margin) and 0 <= self.grasp_margin < 0.5):
+            raise PlantError(
+                f"{self.name}: grasp_margin must be in [0, 0.5), got {self.grasp_margin!r}"
+            )
+        if not isinstance(self.noise, SensorNoise):
+            raise PlantError(f"{self.name}: noise must be a SensorNoise, got {self.noise!r}")
         n, f = np.asarray(self.palm_normal, float), np.asarray(self.finger_direction, float)
         if (
             n.shape != (3,)
@@ -97,6 +127,9 @@ SIM_HANDS: dict[str, SimHandSpec] = {
         finger_direction=(0.0, 0.0, 1.0),
         grasp_fingers=("th", "ff", "mf", "rf"),
         object_position_base=(0.0925, 0.0143, 0.0313),
+        object_diameter=0.06,
+        grasp_margin=0.15,
+        gait_mount="palm-down",
     ),
 }
 
@@ -399,7 +432,8 @@ def build_scene(
     _mount(spec, T_world_base)
     tip_bodies, tip_geoms, sensor_bodies = _fingertips(spec, hand, hand_spec, path)
     _add_object(spec, obj, settings)
-    _add_actuators(spec, wanted, settings)
+    kp = settings.kp if hand_spec.kp is None else hand_spec.kp
+    _add_actuators(spec, wanted, settings, kp)
     index = SceneIndex(tuple(hand.joint_names), tuple(wanted), tip_bodies, tip_geoms, sensor_bodies)
     return spec, index
 
@@ -535,12 +569,12 @@ def _add_object(spec: mujoco.MjSpec, obj: ObjectSpec, s: MujocoSettings) -> None
     weld.active = False
 
 
-def _add_actuators(spec: mujoco.MjSpec, mj_joints: list[str], s: MujocoSettings) -> None:
+def _add_actuators(spec: mujoco.MjSpec, mj_joints: list[str], s: MujocoSettings, kp: float) -> None:
     for name in mj_joints:
         joint = spec.joint(name)
         act = spec.add_actuator(name=f"servo_{name}", target=name)
         act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        act.set_to_position(kp=s.kp, dampratio=s.dampratio)
+        act.set_to_position(kp=kp, dampratio=s.dampratio)
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.ctrlrange = np.asarray(joint.range, float)
         lim = np.asarray(joint.actfrcrange, float)

@@ -1,0 +1,73 @@
+"""The Allegro hand in closed loop: its description's data, its MuJoCo plant, a short hold.
+
+The Allegro's MuJoCo plant is built from example-robot-data's URDF by the same sim/ code as the
+Shadow's (its fingertips against Pinocchio: tests/test_sim_mujoco.py, for both hands). Here: the
+data that differ between the hands (pads, the hand frame, the experiments' defaults) and the
+Allegro holding and turning its sphere on MuJoCo under the paper's noise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handctl.hand import R_base_hand
+
+
+@pytest.mark.parametrize("name", ["shadow", "allegro"])
+def test_pad_normal_is_where_the_distal_joint_moves_the_pad(request, name):
+    """The pad faces the way the distal joint flexes the fingertip, on every finger (flexing:
+    towards the larger side of the joint's range; the Shadow thumb's THJ1 flexes negative)."""
+    hand = request.getfixturevalue(name)
+    cfg = hand.configuration(hand.neutral())
+    for finger in hand.finger_names:
+        distal = hand.finger_joint_indices(finger)[-1]
+        flex = np.sign(hand.upper[distal] + hand.lower[distal])
+        v = flex * cfg.point_jacobian(finger)[:, distal]
+        R = cfg.tip_pose(finger)[:3, :3]
+        pad = np.asarray(hand.finger(finger).pad_normal)
+        assert (R.T @ v) @ pad / np.linalg.norm(v) > 0.99, finger
+
+
+@pytest.mark.parametrize("name", ["shadow", "allegro"])
+def test_hand_frame_is_the_same_on_both_hands(request, name):
+    """x runs across the fingers from the ring to the index finger, z along them, y out of the
+    back of the hand; a rotation (Shadow: the URDF root's frame itself)."""
+    hand = request.getfixturevalue(name)
+    R = R_base_hand(hand.description)
+    assert np.allclose(R.T @ R, np.eye(3)) and np.isclose(np.linalg.det(R), 1.0)
+    straight = np.clip(np.zeros(hand.nq), hand.lower, hand.upper)
+    tips = hand.configuration(straight).tip_positions() @ R  # in the hand frame
+    ff, mf, rf = (tips[hand.finger_index(f)] for f in ("ff", "mf", "rf"))
+    assert ff[0] - mf[0] > 0.01 and mf[0] - rf[0] > 0.01
+    assert min(ff[2], mf[2], rf[2]) > 0.09  # the fingers point along +z of the hand frame
+    if name == "shadow":
+        assert np.array_equal(R, np.eye(3))
+
+
+def test_each_hand_has_its_sphere_and_mount():
+    from handctl.benchmarks.exp_demo import demo_setup
+    from handctl.benchmarks.harness import Setup, hand_setup
+    from handctl.sim.scene import SIM_HANDS
+
+    assert hand_setup("shadow") == Setup()
+    allegro = hand_setup("allegro")
+    assert allegro.diameter == SIM_HANDS["allegro"].object_diameter > Setup().diameter
+    assert demo_setup(hand="allegro").mount == SIM_HANDS["allegro"].gait_mount
+    assert demo_setup().mount == "fingers-down"
+
+
+def test_allegro_holds_and_turns_its_sphere_on_mujoco():
+    """Paper noise: grasp, release, relax R, rotate 5 deg with T, F, M and hold (Fig. 5) on
+    the Allegro; the phase-3 errors stay below the paper's figures, nothing is dropped."""
+    from handctl.benchmarks.exp_fig5 import run_fig5
+    from handctl.benchmarks.harness import hand_setup
+
+    # 3 starts of the grasp search, not 12 (12 s of CPU, not 50 s, on a cold cache): the same
+    # optimum to 1e-5 rad
+    s = run_fig5(0, hand_setup("allegro", noise="paper", grasp_starts=3))
+    assert s["hand"] == "allegro"
+    assert not s["dropped"] and not s["true_contact_lost"]
+    assert s["position_error_max_m"] < 1e-3
+    assert s["orientation_error_max_rad"] < 0.01
+    assert s["rotation_rad"] > 0.9 * s["angle_rad"]
