@@ -69,13 +69,16 @@ GAIT_CONTROL = ControlParams(
 
 def demo_setup(**changes) -> Setup:
     """The demo's Setup of ``changes["hand"]`` (``"shadow"`` by default): the hand's gait mount
-    (``SimHandSpec.gait_mount``), its object and grasp margin (:func:`hand_setup`) and
-    :data:`GAIT_CONTROL` unless ``changes`` say otherwise."""
+    and gait grasp margin (``SimHandSpec.gait_mount``, ``gait_grasp_margin``), its object
+    (:func:`hand_setup`) and :data:`GAIT_CONTROL` unless ``changes`` say otherwise."""
     from handctl.sim.scene import sim_hand_spec
 
     hand = changes.pop("hand", "shadow")
-    changes.setdefault("mount", sim_hand_spec(hand).gait_mount)
+    spec = sim_hand_spec(hand)
+    changes.setdefault("mount", spec.gait_mount)
     changes.setdefault("control", GAIT_CONTROL)
+    if spec.gait_grasp_margin is not None:
+        changes.setdefault("grasp_margin", spec.gait_grasp_margin)
     return hand_setup(hand, **changes)
 
 

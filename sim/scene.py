@@ -60,6 +60,8 @@ class SimHandSpec:
         :data:`handctl.benchmarks.harness.MOUNTS`.
     grasp_margin: the initial grasp's joint-limit margin, a fraction of each range
         (:class:`handctl.synthesis.GraspSynthesisParams` ``limit_margin``) [-].
+    gait_grasp_margin: the same for the finger gait, whose regrasps walk the joints over
+        their ranges (None: ``grasp_margin``) [-].
     noise: the sensor noise ``--noise paper`` means on this hand (a factor scales it).
     """
 
@@ -77,6 +79,7 @@ class SimHandSpec:
     object_diameter: float = 0.05
     gait_mount: str = "fingers-down"
     grasp_margin: float = 0.05
+    gait_grasp_margin: float | None = None
     noise: SensorNoise = field(default_factory=SensorNoise)
 
     def __post_init__(self):
@@ -87,10 +90,12 @@ class SimHandSpec:
                 f"{self.name}: object_diameter must be a positive length [m], "
                 f"got {self.object_diameter!r}"
             )
-        if not (is_number(self.grasp_margin) and 0 <= self.grasp_margin < 0.5):
-            raise PlantError(
-                f"{self.name}: grasp_margin must be in [0, 0.5), got {self.grasp_margin!r}"
-            )
+        for name in ("grasp_margin", "gait_grasp_margin"):
+            value = getattr(self, name)
+            if name == "gait_grasp_margin" and value is None:
+                continue
+            if not (is_number(value) and 0 <= value < 0.5):
+                raise PlantError(f"{self.name}: {name} must be in [0, 0.5), got {value!r}")
         if not isinstance(self.noise, SensorNoise):
             raise PlantError(f"{self.name}: noise must be a SensorNoise, got {self.noise!r}")
         n, f = np.asarray(self.palm_normal, float), np.asarray(self.finger_direction, float)
@@ -111,7 +116,13 @@ class SimHandSpec:
 
 #: The shipped hands. Shadow (urdf/shadow_hand.urdf): fingers along +z of rh_forearm, they
 #: flex towards -y, so the palm faces -y. Allegro (example-robot-data): fingers along +z of
-#: palm_link, they flex towards +x.
+#: palm_link, they flex towards +x. The Allegro's figures and why (README "The Allegro hand"):
+#: kp 6 N m/rad, the Shadow's 3 times the square of the finger-length ratio (135.5 / 94 mm
+#: from knuckle to pad centre), so that a pad is about as stiff as a Shadow pad; a 6 cm
+#: sphere for its 12 mm pads (Shadow: 5 cm, 7 mm); the gait palm down (the fingers-down
+#: mount dropped the sphere on 2 of the tuning seeds 0-6, palm down on none of 0-19) from
+#: a grasp 15 % of every joint range off its limits (at 5 % the gait's joint margins ran out
+#: after 2-4 regrasps).
 SIM_HANDS: dict[str, SimHandSpec] = {
     "shadow": SimHandSpec(
         "shadow",
@@ -127,9 +138,10 @@ SIM_HANDS: dict[str, SimHandSpec] = {
         finger_direction=(0.0, 0.0, 1.0),
         grasp_fingers=("th", "ff", "mf", "rf"),
         object_position_base=(0.0925, 0.0143, 0.0313),
+        kp=6.0,
         object_diameter=0.06,
-        grasp_margin=0.15,
         gait_mount="palm-down",
+        gait_grasp_margin=0.15,
     ),
 }
 
