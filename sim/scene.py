@@ -119,10 +119,10 @@ class SimHandSpec:
 #: palm_link, they flex towards +x. The Allegro's figures and why (README "The Allegro hand"):
 #: kp 6 N m/rad, the Shadow's 3 times the square of the finger-length ratio (135.5 / 94 mm
 #: from knuckle to pad centre), so that a pad is about as stiff as a Shadow pad; a 6 cm
-#: sphere for its 12 mm pads (Shadow: 5 cm, 7 mm); the gait palm down (the fingers-down
-#: mount dropped the sphere on 2 of the tuning seeds 0-6, palm down on none of 0-19) from
-#: a grasp 15 % of every joint range off its limits (at 5 % the gait's joint margins ran out
-#: after 2-4 regrasps).
+#: sphere for its 12 mm pads (Shadow: 5 cm, 7 mm); the gait palm down (hanging fingers down
+#: it dropped the sphere in 5 of the tuning seeds 0-9, palm down in 1 of 0-19) from a grasp
+#: 15 % of every joint range off its limits (at 5 % the gait's joint margins ran out after
+#: 2-4 regrasps).
 SIM_HANDS: dict[str, SimHandSpec] = {
     "shadow": SimHandSpec(
         "shadow",
