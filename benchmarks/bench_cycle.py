@@ -103,10 +103,13 @@ class _NoPlant:
         pass
 
 
-def _closed_loop(seed: int, params: Fig5Params, compiled: bool = True) -> dict:
+def _closed_loop(
+    seed: int, params: Fig5Params, compiled: bool = True, coupled: bool = False
+) -> dict:
     """One Fig. 5 episode, instrumented; returns its per-cycle figures and what replay needs
-    (``compiled=False``: the controller runs the float reference)."""
-    hand, _, plant, ctrl = build(Setup(), seed)
+    (``compiled=False``: the controller runs the float reference; ``coupled``: the coupled
+    hand)."""
+    hand, _, plant, ctrl = build(Setup(coupled=coupled), seed)
     ctrl.compiled = ctrl.estimator.compiled = compiled
     pristine = copy.deepcopy(ctrl, memo={id(hand): hand})  # the controller before the episode
     plant_ns: list[int] = []
@@ -291,6 +294,7 @@ def add_arguments(parser) -> None:
         action="store_true",
         help="skip the two subprocesses that time the kernels' compilation and cache load",
     )
+    parser.add_argument("--coupled", action="store_true", help="the Shadow Hand as it is built: J1 follows J2 in F, M, R, L (18 actuated finger joints) in the controller and the plant (default: 22 independent joints, the paper's)")
 
 
 def run(argv: list[str] | None = None):
@@ -303,8 +307,10 @@ def main(args):
 
     runs, reference_runs = [], []
     for _ in range(max(1, args.episodes)):  # interleaved: compiled, float reference, ...
-        runs.append(_closed_loop(args.seed, params))
-        reference_runs.append(_closed_loop(args.seed, params, compiled=False))
+        runs.append(_closed_loop(args.seed, params, coupled=args.coupled))
+        reference_runs.append(
+            _closed_loop(args.seed, params, compiled=False, coupled=args.coupled)
+        )
     first = runs[0]
     replays, references = [], []
     for _ in range(max(1, args.replays)):  # interleaved: compiled, float reference, ...

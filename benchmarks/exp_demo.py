@@ -243,6 +243,8 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         },
         "mount": setup.mount,
         "noise": setup.noise,
+        "coupled": setup.coupled,
+        "uncoupled_targets": int(episode.plant.stats.get("uncoupled_targets", 0)),
         "goal_rotation_rad": float(np.deg2rad(degrees)),
         "commanded_rotation_rad": float(gait.angle),
         "rotation_rad": final_rotation,
@@ -468,6 +470,7 @@ def add_arguments(
         default=round(float(np.rad2deg(GaitParams().step_angle)), 9),
         help="object rotation per gait state [deg]",
     )
+    ap.add_argument("--coupled", action="store_true", help="the Shadow Hand as it is built: J1 follows J2 in F, M, R, L (18 actuated finger joints) in the controller and the plant (default: 22 independent joints, the paper's)")
     ap.add_argument("--out", type=run_dir, default=out, help="run folder to write")
     ap.add_argument("--viewer", action="store_true", help="MuJoCo's viewer (needs a display)")
     ap.add_argument(
@@ -487,6 +490,7 @@ def setup_of(args: argparse.Namespace, make_setup=demo_setup) -> tuple[Setup, Ga
         length=args.length,
         noise=args.noise,
         mount=args.mount,
+        coupled=args.coupled,
     )
     gait = GaitParams(
         order=tuple(args.order), step_angle=float(np.deg2rad(args.step)), axis=args.axis

@@ -86,6 +86,8 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
         "object": {"shape": setup.shape, "diameter_m": setup.diameter, "mass_kg": setup.mass},
         "rotation_rad": rotation,
         "noise": setup.noise,
+        "coupled": setup.coupled,
+        "uncoupled_targets": int(episode.plant.stats.get("uncoupled_targets", 0)),
         "angle_rad": schedule.params.angle,
         "position_error_max_m": float(np.max(dp)),
         "orientation_error_max_rad": float(np.max(dr)),
@@ -125,6 +127,7 @@ def add_arguments(parser) -> None:
         default=1,
         help="run seeds SEED..SEED+N-1 (run folders OUT/seedK)",
     )
+    parser.add_argument("--coupled", action="store_true", help="the Shadow Hand as it is built: J1 follows J2 in F, M, R, L (18 actuated finger joints) in the controller and the plant (default: 22 independent joints, the paper's)")
 
 
 def run(argv: list[str] | None = None):
@@ -138,7 +141,7 @@ def main(args):
     for k in range(args.seeds):
         seed = args.seed + k
         out = args.out if args.seeds == 1 else f"{args.out}/seed{seed}"
-        s = run_fig5(seed, Setup(noise=args.noise), params, out)
+        s = run_fig5(seed, Setup(noise=args.noise, coupled=args.coupled), params, out)
         rows.append(s)
         print(
             f"seed {seed}: position error max {s['position_error_max_m'] * 1e3:.3f} mm, "

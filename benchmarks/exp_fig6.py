@@ -94,6 +94,7 @@ def add_arguments(parser) -> None:
         choices=sorted(GAINS),
         help="gradient estimator: Algorithm 1 as printed, or windowed least squares",
     )
+    parser.add_argument("--coupled", action="store_true", help="the Shadow Hand as it is built: J1 follows J2 in F, M, R, L (18 actuated finger joints) in the controller and the plant (default: 22 independent joints, the paper's)")
 
 
 def run(argv: list[str] | None = None):
@@ -110,7 +111,9 @@ def main(args):
     }
     series, summary = {}, {"seed": args.seed, "estimator": args.estimator, "runs": {}}
     for name, objective in runs.items():
-        log, schedule, episode, explorer = explore_run(args.seed, objective, args.estimator)
+        log, schedule, episode, explorer = explore_run(
+            args.seed, objective, args.estimator, Setup(coupled=args.coupled)
+        )
         q = quality_series(log, schedule)
         modes = [mode for _, mode in explorer.history]
         combined = 0.5 * _rel(q["manipulability"]) + 0.5 * _rel(q["stability"])

@@ -36,6 +36,9 @@ class Setup:
     noise: ``"paper"``, ``"none"``, or a factor on the paper's noise.
     faults: keyword arguments of ``handctl.sim.sensing.SensingFaults``.
     control: controller parameters.
+    coupled: the Shadow Hand as it is built (J1 follows J2 in F, M, R, L: 18 actuated finger
+        joints, :func:`handctl.hand.shadow_couplings`), in the controller and the plant; False
+        (default): 22 independent joints, as the paper's simulation has them.
     """
 
     shape: str = "sphere"
@@ -49,6 +52,7 @@ class Setup:
     link_scale_error: float = 0.0
     mount: str = "palm-down"
     grasp_margin: float = 0.05
+    coupled: bool = False
 
 
 def object_spec(setup: Setup):
@@ -111,7 +115,8 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
     from handctl.sim.scene import mounted_hand
     from handctl.sim.sensing import SensingFaults
 
-    hand = mounted_hand("shadow", T_world_base=hand_mount(setup.mount))
+    kwargs = {"coupled": True} if setup.coupled else {}
+    hand = mounted_hand("shadow", T_world_base=hand_mount(setup.mount), **kwargs)
     grasp = initial_grasp(hand, setup)
     T_object = object_pose(hand, grasp, setup)
     plant_hand = hand

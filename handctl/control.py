@@ -375,6 +375,19 @@ class LocalManipulationController:
             "M": np.eye(4),
         }
         self._lower, self._upper = hand.lower, hand.upper
+        # Coupled mode: the IK solves over the actuated coordinates q_a (q = C q_a + q0), with
+        # the contact Jacobians through C and the actuated limits (the joint limits on q); the
+        # commands stay full q vectors, exactly on the coupling. Without couplings, the full q.
+        self._coupled = hand.coupled
+        self._q_a: np.ndarray | None = None  # the commanded q_a (coupled mode)
+        if self._coupled:
+            self._ik_index = hand.finger_a_index
+            self._ik_nv = hand.na
+            self._ik_eye = np.eye(hand.finger_a_index.shape[1])
+            self._ik_lower, self._ik_upper = hand.lower_a, hand.upper_a
+        else:
+            self._ik_index, self._ik_nv, self._ik_eye = self._v_index, self._nv, self._eye_w
+            self._ik_lower, self._ik_upper = hand.lower, hand.upper
         self._gains_of = None
         self._control_gains()
         self.profile = False
@@ -383,8 +396,13 @@ class LocalManipulationController:
     # -- setup ------------------------------------------------------------------------------
 
     def reset(self, q_cmd: np.ndarray, T_target: np.ndarray | None = None) -> None:
-        """Start from joint targets ``q_cmd`` (nq,) [rad]; the object target pose (4, 4)."""
-        self.q_cmd = self.hand.clamp(q_cmd)
+        """Start from joint targets ``q_cmd`` (nq,) [rad] (in coupled mode: the nearest the
+        coupled hand can take, :meth:`HandModel.coupled_clamp`); the object target pose (4, 4)."""
+        if self._coupled:
+            self._q_a = np.clip(self.hand.actuated_q(q_cmd), self._ik_lower, self._ik_upper)
+            self.q_cmd = self.hand.full_q(self._q_a)
+        else:
+            self.q_cmd = self.hand.clamp(q_cmd)
         self.estimator.reset()
         self.pose_filter.reset()
         self.held_motion.reset()
@@ -510,6 +528,8 @@ class LocalManipulationController:
         # contact Jacobians of every finger that holds or seeks: at the contact, else the pad
         held_rows = buf["held_rows"][:k]
         J_held = cfg.contact_jacobians(buf["points"][:k], held_rows)  # (k, 3, w)
+        if self._coupled:  # over the actuated coordinates (the force gains' compliance, the IK)
+            J_held = self.hand.actuated_blocks(J_held, held_rows)  # (k, 3, wa)
         t2 = clock()
 
         # -- force plan over the passive contacts (the active finger gets zero) --------------
@@ -603,20 +623,21 @@ class LocalManipulationController:
 
         # -- inverse kinematics --------------------------------------------------------------
         if k:
-            q_new = np.empty(self.hand.nq)
+            q_ik, rest = (self._q_a, self._q_rest_a) if self._coupled else (self.q_cmd, self.q_rest)
+            q_new = np.empty(q_ik.shape[0])
             kernels.inverse_kinematics(
                 held_rows,
                 dp,
                 J_held,
-                self._v_index,
-                self.q_cmd,
-                self.q_rest,
-                self._lower,
-                self._upper,
+                self._ik_index,
+                q_ik,
+                rest,
+                self._ik_lower,
+                self._ik_upper,
                 self._ik_gains,
                 q_new,
             )
-            self.q_cmd = q_new
+            self._set_ik_result(q_new)
         t5 = clock()
         self.last_record = CycleRecord(obs.t, status)
         if self.profile:
@@ -704,6 +725,8 @@ class LocalManipulationController:
         held_rows = held.nonzero()[0]
         points = np.where(est.valid[held_rows, None], est.p_world[held_rows], centres[held_rows])
         J_held = cfg.contact_jacobians(points, held_rows)  # (k, 3, w)
+        if self._coupled:  # over the actuated coordinates (the force gains' compliance, the IK)
+            J_held = self.hand.actuated_blocks(J_held, held_rows)  # (k, 3, wa)
         t2 = clock()
 
         # -- force plan over the passive contacts (the active finger gets zero) -----------------
@@ -930,12 +953,28 @@ class LocalManipulationController:
             M[:3, 3] -= shift * (1 - max_t / n)
         return M
 
+    @property
+    def _q_rest_a(self) -> np.ndarray:
+        """The rest posture's actuated coordinates (coupled mode), cached per q_rest."""
+        if getattr(self, "_rest_a_of", None) is not self.q_rest:
+            self._rest_a = self.hand.actuated_q(self.q_rest)
+            self._rest_a_of = self.q_rest
+        return self._rest_a
+
+    def _set_ik_result(self, q_new: np.ndarray) -> None:
+        """The IK's new coordinates (full q, or q_a in coupled mode) as the joint targets."""
+        if self._coupled:
+            self._q_a = q_new
+            self.q_cmd = self.hand.full_q(q_new)
+        else:
+            self.q_cmd = q_new
+
     def _ik_without_blocked(self, idx, q_ext, dp, J, dq, pinv):
         """Solve again without the joints the step would drive past a limit (the others of
         the finger take their share of the contact displacement)."""
-        nv = self._nv
-        lower = np.append(self.hand.lower, 0.0)[idx]
-        upper = np.append(self.hand.upper, 0.0)[idx]
+        nv = self._ik_nv
+        lower = np.append(self._ik_lower, 0.0)[idx]
+        upper = np.append(self._ik_upper, 0.0)[idx]
         q_try = q_ext[idx] + dq
         blocked = ((q_try < lower) | (q_try > upper)) & (idx < nv)
         if not blocked.any():
@@ -949,23 +988,25 @@ class LocalManipulationController:
     def _ik(self, rows: np.ndarray, dp: np.ndarray, J: np.ndarray) -> None:
         """Joint target steps realising contact displacements ``dp`` (k, 3) of fingers ``rows``.
 
-        J: their contact Jacobians (k, 3, w) (layout of ``HandConfiguration.contact_jacobians``).
+        J: their contact Jacobians (k, 3, w) (layout of ``HandConfiguration.contact_jacobians``;
+        in coupled mode through C, (k, 3, wa), and the step is taken over q_a).
         """
         p = self.params
         JT = J.transpose(0, 2, 1)
         A = J @ JT + (p.ik_damping**2) * _EYE3
-        idx = self._v_index[rows]  # (k, w), padded with nv
-        nv = self._nv
-        q_ext = np.concatenate((self.q_cmd, _ZERO1))
-        rest_ext = np.concatenate((self.q_rest, _ZERO1))
+        idx = self._ik_index[rows]  # (k, w), padded with nv (na in coupled mode)
+        nv = self._ik_nv
+        q_ik, rest = (self._q_a, self._q_rest_a) if self._coupled else (self.q_cmd, self.q_rest)
+        q_ext = np.concatenate((q_ik, _ZERO1))
+        rest_ext = np.concatenate((rest, _ZERO1))
         pinv = JT @ batched_inv(A)  # (k, w, 3): damped pseudo-inverse
         dq = (pinv @ dp[:, :, None])[..., 0]  # (k, w)
         if p.ik_joint_limits:
             J, pinv, dq = self._ik_without_blocked(idx, q_ext, dp, J, dq, pinv)
         # posture in the null space of each finger's contact Jacobian
-        N = self._eye_w - pinv @ J
+        N = self._ik_eye - pinv @ J
         dq_posture = p.posture_gain * self.dt * (rest_ext[idx] - q_ext[idx])
         dq += (N @ dq_posture[:, :, None])[..., 0]
         dq = np.minimum(np.maximum(dq, -p.max_joint_step), p.max_joint_step)
         q_ext[idx] += np.where(idx < nv, dq, 0.0)
-        self.q_cmd = np.minimum(np.maximum(q_ext[:nv], self.hand.lower), self.hand.upper)
+        self._set_ik_result(np.minimum(np.maximum(q_ext[:nv], self._ik_lower), self._ik_upper))

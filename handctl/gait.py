@@ -675,13 +675,18 @@ class FingerGait:
         """
         hand = self.hand
         i = hand.finger_index(finger)
-        idx = hand.finger_joint_indices(finger)
-        rel = (ctrl.q_cmd[idx] - hand.lower[idx]) / (hand.upper[idx] - hand.lower[idx])
+        if hand.coupled:  # over the actuated coordinates and their ranges
+            idx = hand.finger_actuated_indices(finger)
+            q, lo, hi = hand.actuated_q(ctrl.q_cmd)[idx], hand.lower_a[idx], hand.upper_a[idx]
+        else:
+            idx = hand.finger_joint_indices(finger)
+            q, lo, hi = ctrl.q_cmd[idx], hand.lower[idx], hand.upper[idx]
+        rel = (q - lo) / (hi - lo)
         free = np.minimum(rel, 1.0 - rel) > 0.01
         p = ctrl.estimator.p_world[i]
         if free.sum() < 3 or not np.all(np.isfinite(p)):
             return 0.0
-        J = ctrl.cfg.finger_jacobian(finger, p)[:, free]
+        J = ctrl.cfg.actuated_finger_jacobian(finger, p)[:, free]
         return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
 
     def _range_left(self, ctrl):

@@ -52,16 +52,20 @@ class FingerSpec:
 
 @dataclass(frozen=True)
 class JointCoupling:
-    """A linear joint coupling ``q[follower] = ratio * q[leader]`` (e.g. the Shadow J1/J2 tendon).
+    """A linear joint coupling ``q[follower] = ratio * q[leader] + offset`` (e.g. the Shadow
+    J1/J2 tendon): the follower has no actuator of its own, the leader's actuator drives both.
 
     Declared in the description, not in the URDF, so one URDF serves coupled and independent modes.
-    Couplings are recorded and checked by :class:`HandModel`; the controller's inverse kinematics
-    currently treats all joints as independent, as the paper's simulation does.
+    :class:`HandModel` turns the couplings into the map ``q = C q_a + q0`` from the actuated
+    coordinates (every joint but the followers, each at its leader's value) to the full q.
+
+    leader, follower: joint names. ratio: [rad/rad], non-zero. offset: [rad].
     """
 
     leader: str
     follower: str
     ratio: float = 1.0
+    offset: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -101,21 +105,35 @@ SHADOW_PAD_NORMAL = {
 }
 
 
+#: The J1/J2 coupling of the Shadow fingers FF, MF, RF and LF [rad/rad]: the published MJCF's
+#: fixed tendon ``T_*J1c`` keeps 0.00705 q_J1 - 0.00805 q_J2 within +-0.001 (urdf/README.md,
+#: "Coupled mode"), i.e. q_J1 = (0.00805 / 0.00705) q_J2 at the middle of its band.
+SHADOW_J1_J2_RATIO = 0.00805 / 0.00705
+
+
+def shadow_couplings() -> tuple[JointCoupling, ...]:
+    """The Shadow Hand as it is built: one actuator for J1 and J2 of FF, MF, RF and LF (J1
+    follows J2 at :data:`SHADOW_J1_J2_RATIO`)."""
+    return tuple(
+        JointCoupling(f"rh_{f}J2", f"rh_{f}J1", SHADOW_J1_J2_RATIO) for f in ("FF", "MF", "RF", "LF")
+    )
+
+
 def shadow_description(free_wrist: bool = False, coupled: bool = False) -> HandDescription:
     """The right Shadow Dexterous Hand of ``urdf/shadow_hand.urdf`` (shipped as package data).
 
     free_wrist: keep ``rh_WRJ2`` and ``rh_WRJ1`` in the model (default: locked at 0, leaving the
         paper's 22 finger joints).
-    coupled: declare the J1/J2 tendon coupling of FF, MF, RF and LF (ratio 1).
+    coupled: the hand as it is built (:func:`shadow_couplings`): J1 follows J2 in FF, MF, RF
+        and LF, 18 actuated finger joints (20 with the wrist); default: 22 independent joints,
+        as the paper's simulation has them.
     """
     fingers = tuple(
         FingerSpec(name, f"rh_{name}tip", SHADOW_TIP_RADIUS[name], SHADOW_PAD_NORMAL[name])
         for name in SHADOW_FINGERS
     )
     locked = {} if free_wrist else dict.fromkeys(SHADOW_WRIST_JOINTS, 0.0)
-    couplings = ()
-    if coupled:
-        couplings = tuple(JointCoupling(f"rh_{f}J2", f"rh_{f}J1") for f in ("FF", "MF", "RF", "LF"))
+    couplings = shadow_couplings() if coupled else ()
     return HandDescription("shadow", urdf_path("shadow_hand.urdf"), fingers, locked, couplings)
 
 
@@ -204,13 +222,14 @@ class HandModel:
         self._tip_ids = [int(f) for f in self.tip_frame_ids]
         self.tip_radii = np.array([f.tip_radius for f in self.fingers], dtype=float)
         self._finger_joints = tuple(self._chain(fid) for fid in self.tip_frame_ids)
-        self._check_couplings(description.couplings)
         # Padded index table for batched contact Jacobians: row i lists finger i's velocity
         # indices, padded with index nv, which points at a column of zeros appended to J.
         width = max(len(c) for c in self._finger_joints)
         self.finger_v_index = np.full((len(self.fingers), width), m.nv, dtype=np.intp)
         for i, chain in enumerate(self._finger_joints):
             self.finger_v_index[i, : len(chain)] = chain
+        self._check_couplings(description.couplings)
+        self._actuation(description.couplings)
 
     # -- construction helpers ---------------------------------------------------------------
 
@@ -267,13 +286,78 @@ class HandModel:
         return tuple(reversed(chain))
 
     def _check_couplings(self, couplings: Sequence[JointCoupling]) -> None:
+        followers = [c.follower for c in couplings]
         for c in couplings:
+            if not isinstance(c, JointCoupling):
+                raise HandModelError(f"couplings must be JointCoupling, got {type(c).__name__}")
             for name in (c.leader, c.follower):
                 if name not in self.joint_names:
                     raise HandModelError(
                         f"coupled joint {name!r} is not in the model; joints: "
                         f"{', '.join(self.joint_names)}"
                     )
+            for name in ("ratio", "offset"):
+                v = getattr(c, name)
+                if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                    raise HandModelError(f"coupling {c.follower!r}: {name} must be a number")
+                if not math.isfinite(v):
+                    raise HandModelError(f"coupling {c.follower!r}: {name} must be finite, got {v}")
+            if c.ratio == 0:
+                raise HandModelError(f"coupling {c.follower!r}: ratio must be non-zero")
+            if c.leader == c.follower or c.leader in followers:
+                raise HandModelError(
+                    f"coupling {c.follower!r}: its leader {c.leader!r} must be an actuated joint "
+                    f"(not a follower); followers: {', '.join(followers)}"
+                )
+        if len(set(followers)) != len(followers):
+            raise HandModelError(f"a joint follows two leaders: followers {followers}")
+
+    def _actuation(self, couplings: Sequence[JointCoupling]) -> None:
+        """The map ``q = C q_a + q0`` (C (nv, na), q0 (nv,)), the actuated limits and the
+        per-finger tables of the actuated coordinates (see :attr:`finger_a_index`)."""
+        nv = self.nv
+        follows = {self.joint_index(c.follower): c for c in couplings}
+        self.coupled = bool(couplings)
+        actuated = [v for v in range(nv) if v not in follows]
+        self.actuated_indices = np.array(actuated, dtype=np.intp)  # q index of each q_a entry
+        self.actuated_names: tuple[str, ...] = tuple(self.joint_names[v] for v in actuated)
+        na = len(actuated)
+        column = {v: a for a, v in enumerate(actuated)}
+        C, q0 = np.zeros((nv, na)), np.zeros(nv)
+        for v in range(nv):
+            if v in follows:
+                c = follows[v]
+                C[v, column[self.joint_index(c.leader)]] = c.ratio
+                q0[v] = c.offset
+            else:
+                C[v, column[v]] = 1.0
+        self.C, self.q0 = C, q0
+        # Every row of C has one non-zero: a box on q_a is exactly the joint limits on q.
+        lower_a, upper_a = np.full(na, -np.inf), np.full(na, np.inf)
+        for v in range(nv):
+            a = int(np.flatnonzero(C[v])[0])
+            lo, hi = sorted(((self.lower[v] - q0[v]) / C[v, a], (self.upper[v] - q0[v]) / C[v, a]))
+            lower_a[a], upper_a[a] = max(lower_a[a], lo), min(upper_a[a], hi)
+        empty = [self.actuated_names[a] for a in range(na) if not lower_a[a] <= upper_a[a]]
+        if empty:
+            raise HandModelError(f"the couplings leave no range within the limits for {empty}")
+        self.lower_a, self.upper_a = lower_a, upper_a
+        self._column_norm2 = np.einsum("va,va->a", C, C)
+        # Per finger: its actuated coordinates (the columns of C its joints use), padded with
+        # na, and the block (w, wa) of C that maps them to its joints (zero where padded).
+        chains_a = []
+        for chain in self._finger_joints:
+            cols = sorted({int(np.flatnonzero(C[v])[0]) for v in chain})
+            chains_a.append(cols)
+        wa = max(len(c) for c in chains_a)
+        nf, w = self.finger_v_index.shape
+        self.finger_a_index = np.full((nf, wa), na, dtype=np.intp)
+        self.finger_C = np.zeros((nf, w, wa))
+        C_ext = np.zeros((nv + 1, na + 1))
+        C_ext[:nv, :na] = C
+        for i, cols in enumerate(chains_a):
+            self.finger_a_index[i, : len(cols)] = cols
+            self.finger_C[i] = C_ext[np.ix_(self.finger_v_index[i], self.finger_a_index[i])]
 
     def collision_model(self) -> pin.GeometryModel:
         """The URDF's collision geometry on :attr:`model` (locked joints removed, mounted)."""
@@ -360,6 +444,64 @@ class HandModel:
     def within_limits(self, q: FloatArray, tol: float = 1e-9) -> bool:
         q = self.check_q(q)
         return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
+
+    # -- coupled mode: q = C q_a + q0 ---------------------------------------------------------
+
+    @property
+    def na(self) -> int:
+        """Number of actuated coordinates (nv without couplings)."""
+        return self.C.shape[1]
+
+    def full_q(self, q_a: FloatArray) -> np.ndarray:
+        """``q = C q_a + q0`` (nq,) [rad] of actuated coordinates ``q_a`` (na,) [rad]."""
+        q_a = _as_float_array(q_a, "q_a")
+        if q_a.shape != (self.na,) or not np.all(np.isfinite(q_a)):
+            raise HandModelError(
+                f"q_a must be finite with shape ({self.na},) for the {self.name} hand "
+                f"(actuated: {', '.join(self.actuated_names)}), got shape {q_a.shape}"
+            )
+        return self.C @ q_a + self.q0
+
+    def actuated_q(self, q: FloatArray) -> np.ndarray:
+        """The actuated coordinates (na,) [rad] nearest ``q`` (nq,) (least squares through C:
+        its columns are orthogonal, so each is a weighted mean of the joints it drives)."""
+        q = self.check_q(q)
+        return ((q - self.q0) @ self.C) / self._column_norm2
+
+    def coupling_residual(self, q: FloatArray) -> float:
+        """Largest |q - C q_a - q0| [rad] of ``q`` (nq,) with its nearest q_a: 0 for a q the
+        coupled hand can take."""
+        q = self.check_q(q)
+        if not self.coupled:
+            return 0.0
+        return float(np.max(np.abs(q - self.full_q(self.actuated_q(q)))))
+
+    def coupled_clamp(self, q: FloatArray) -> np.ndarray:
+        """The q (nq,) the hand can take nearest ``q``: projected onto the coupling, with q_a
+        clamped so that every joint is within its limits (:meth:`clamp` without couplings)."""
+        if not self.coupled:
+            return self.clamp(q)
+        q_a = np.clip(self.actuated_q(q), self.lower_a, self.upper_a)
+        return self.full_q(q_a)
+
+    def actuated_jacobian(self, J: FloatArray) -> np.ndarray:
+        """``J_a = J C`` (..., na) of Jacobians ``J`` (..., nv) over the full q."""
+        J = np.asarray(J, dtype=float)
+        if J.shape[-1] != self.nv:
+            raise HandModelError(f"J must have {self.nv} columns (nv), got shape {J.shape}")
+        return J @ self.C
+
+    def actuated_blocks(self, J: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """Batched contact Jacobians (k, 3, w) (layout of
+        :meth:`HandConfiguration.contact_jacobians`) through C: (k, 3, wa), block k's columns
+        are ``finger_a_index[rows[k]]`` (zero where padded). Not validated (hot path)."""
+        blocks = self.finger_C if rows is None else self.finger_C.take(rows, axis=0)
+        return J @ blocks
+
+    def finger_actuated_indices(self, finger: str) -> np.ndarray:
+        """Indices into q_a of the actuated coordinates that move ``finger`` (n_a_i,)."""
+        row = self.finger_a_index[self.finger_index(finger)]
+        return row[row < self.na]
 
     def clamp(self, q: FloatArray) -> np.ndarray:
         """``q`` clamped into the joint limits, shape (nq,)."""
@@ -529,17 +671,32 @@ class HandConfiguration:
     def contact_kinematics(
         self, p_world_contact: FloatArray | None = None, rows: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Contact Jacobians (nc, 3, w) and manipulabilities (nc,) in one pass (the hot path).
+        """Contact Jacobians (nc, 3, w) and manipulabilities (nc,) in one pass (the hot path);
+        the manipulabilities are over the actuated coordinates (``J_a = J C``) in coupled mode.
 
         See :meth:`contact_jacobians` for the arguments and the layout.
         """
         JT = self._contact_jacobians_T(p_world_contact, rows)
         J = JT.transpose(0, 2, 1)
+        if self.hand.coupled:  # over the actuated coordinates: J_a = J C
+            Ja = self.hand.actuated_blocks(J, rows)
+            return J, _sqrt_det(Ja @ Ja.transpose(0, 2, 1))
         return J, _sqrt_det(J @ JT)
 
+    def actuated_finger_jacobian(
+        self, finger: str, p_world: FloatArray | None = None
+    ) -> np.ndarray:
+        """``J_a,i = J_i C_i`` (3, n_a_i): :meth:`point_jacobian` through C, restricted to the
+        actuated coordinates that move the finger (:meth:`finger_jacobian` without couplings)."""
+        if not self.hand.coupled:
+            return self.finger_jacobian(finger, p_world)
+        J = self.hand.actuated_jacobian(self.point_jacobian(finger, p_world))
+        return J[:, self.hand.finger_actuated_indices(finger)]
+
     def manipulability(self, finger: str, p_world: FloatArray | None = None) -> float:
-        """``sqrt(det(J_i J_i^T))`` of one finger at ``p_world`` (its pad centre if None)."""
-        return float(manipulability_of(self.finger_jacobian(finger, p_world)[None])[0])
+        """``sqrt(det(J_i J_i^T))`` of one finger at ``p_world`` (its pad centre if None), over
+        the actuated coordinates in coupled mode."""
+        return float(manipulability_of(self.actuated_finger_jacobian(finger, p_world)[None])[0])
 
 
 def manipulability_of(J: np.ndarray) -> np.ndarray:

@@ -114,6 +114,9 @@ class HoldPredictor:
         hand, cfg = self.hand, self.cfg
         idx = hand.finger_joint_indices(finger)
         lo, hi = hand.lower[idx], hand.upper[idx]
+        # the steps are taken over the actuated coordinates (the joints, without couplings)
+        coupled = hand.coupled
+        idx_a = hand.finger_actuated_indices(finger) if coupled else idx
         cfg.update(q)
         T_tip = cfg.tip_pose(finger)
         p_tip = T_tip[:3, :3].T @ (np.asarray(p_world_contact, float) - T_tip[:3, 3])
@@ -122,19 +125,25 @@ class HoldPredictor:
         K = targets.shape[0]
         qs = np.repeat(np.asarray(q, float)[None], K, axis=0)
         margins, manips, resid = np.empty((K, len(idx))), np.empty(K), np.empty(K)
+        q_a0 = hand.actuated_q(q) if coupled else None
         for k in range(K):
             qk = qs[k]
+            q_a = None if q_a0 is None else q_a0.copy()
             for it in range(self.iterations + 1):
                 if it:
                     cfg.update(qk)
                 T_tip = cfg.tip_pose(finger)
                 p = T_tip[:3, :3] @ p_tip + T_tip[:3, 3]
-                J = cfg.finger_jacobian(finger, p)
+                J = cfg.actuated_finger_jacobian(finger, p)
                 e = targets[k] - p
                 if it == self.iterations:
                     break
                 dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(3), e)
-                qk[idx] += dq
+                if coupled:
+                    q_a[idx_a] += dq
+                    qk[:] = hand.full_q(q_a)
+                else:
+                    qk[idx] += dq
             resid[k] = float(np.linalg.norm(e))
             rel = (qk[idx] - lo) / (hi - lo)
             margins[k] = np.minimum(rel, 1.0 - rel)

@@ -163,8 +163,11 @@ def pose_errors(T_true: np.ndarray, T_target: np.ndarray) -> tuple[np.ndarray, n
 def retract(hand: HandModel, q: np.ndarray, fingers, normals: np.ndarray, distance: float):
     """``q`` with each finger's pad moved ``distance`` [m] along its normal (n: object to finger).
 
-    Damped least-squares on the pad centres; used for a pre-grasp posture.
+    Damped least-squares on the pad centres; used for a pre-grasp posture. A coupled hand
+    moves its actuated coordinates (the result is on the coupling).
     """
+    if hand.coupled:
+        return _retract_coupled(hand, q, fingers, normals, distance)
     q = hand.check_q(q).copy()
     cfg = hand.configuration(q)
     rows = hand.finger_indices(fingers)
@@ -183,6 +186,27 @@ def retract(hand: HandModel, q: np.ndarray, fingers, normals: np.ndarray, distan
             q[cols[real]] += dq
         q = hand.clamp(q)
     return q
+
+
+def _retract_coupled(hand: HandModel, q, fingers, normals, distance) -> np.ndarray:
+    """:func:`retract` over the actuated coordinates q_a (J_a = J C)."""
+    q_a = hand.actuated_q(hand.coupled_clamp(q))
+    cfg = hand.configuration(hand.full_q(q_a))
+    rows = hand.finger_indices(fingers)
+    targets = cfg.tip_positions()[rows] + distance * np.asarray(normals)
+    for _ in range(50):
+        cfg.update(hand.full_q(q_a))
+        err = targets - cfg.tip_positions()[rows]
+        if np.abs(err).max() < 1e-6:
+            break
+        J = hand.actuated_blocks(cfg.contact_jacobians(None, rows), rows)
+        for k, i in enumerate(rows):
+            cols = hand.finger_a_index[i]
+            real = cols < hand.na
+            Jk = J[k][:, real]
+            q_a[cols[real]] += Jk.T @ np.linalg.solve(Jk @ Jk.T + 1e-6 * np.eye(3), err[k])
+        q_a = np.clip(q_a, hand.lower_a, hand.upper_a)
+    return hand.full_q(q_a)
 
 
 @dataclass(frozen=True)

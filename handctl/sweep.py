@@ -147,6 +147,11 @@ CONDITIONS: dict[str, dict] = {
     "gait180_sphere_d60": _condition(diameter=0.06, degrees=180.0),
     "gait180_axis_y": _condition(degrees=180.0, axis="y"),
     "gait180_axis_z": _condition(degrees=180.0, axis="z"),
+    # the Shadow Hand as it is built (J1 follows J2, 18 actuated finger joints): Fig. 5 and
+    # the gait in coupled mode (the key is absent from the uncoupled conditions)
+    "coupled": _condition(coupled=True),
+    "gait360_paper_coupled": _condition(degrees=360.0, coupled=True),
+    "gait360_noise_x2_coupled": _condition(noise=2.0, degrees=360.0, coupled=True),
     # Fig. 5's rotation of 10 degrees instead of 5, about the hand's x, y, z axes (fig5_trial)
     "rot10_x": _condition(degrees=10.0, axis="x"),
     "rot10_y": _condition(degrees=10.0, axis="y"),
@@ -173,6 +178,15 @@ _GRID_NAMES["gait180"] = (
     "gait180_sphere_d60",
     "gait180_axis_y",
     "gait180_axis_z",
+)
+#: coupled mode beside the default: Fig. 5 (``fig5_trial``) and the 360 degree gait
+#: (``gait_trial``)
+_GRID_NAMES["coupled"] = ("paper", "coupled")
+_GRID_NAMES["gait360_coupled"] = (
+    "gait360_paper",
+    "gait360_paper_coupled",
+    "gait360_noise_x2",
+    "gait360_noise_x2_coupled",
 )
 #: Fig. 5's accuracy at 5 degrees about x and 10 about x, y, z (``fig5_trial``; not in
 #: ``campaign``)

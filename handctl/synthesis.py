@@ -172,11 +172,16 @@ def synthesize_sphere_grasp(
 def _search(hand, radius, fingers, q_rest, params, seed) -> SphereGrasp:
     rows = hand.finger_indices(fingers)
     pads = [np.asarray(hand.fingers[i].pad_normal, dtype=float) for i in rows]
-    joints = np.concatenate([hand.finger_joint_indices(f) for f in fingers])
     q_base = hand.neutral() if q_rest is None else hand.check_q(q_rest, "q_rest").copy()
-    lo, hi = hand.lower[joints], hand.upper[joints]
+    # the search runs over the actuated coordinates (the joints themselves without couplings)
+    joints = np.concatenate([hand.finger_actuated_indices(f) for f in fingers])
+    if hand.coupled:
+        q_base = hand.actuated_q(hand.coupled_clamp(q_base))
+        lo, hi = hand.lower_a[joints], hand.upper_a[joints]
+    else:
+        lo, hi = hand.lower[joints], hand.upper[joints]
     span = hi - lo
-    cfg = hand.configuration(q_base)
+    cfg = hand.configuration(hand.full_q(q_base) if hand.coupled else q_base)
     r_tip = hand.tip_radii[rows]
     subsets = [rows_ for rows_ in itertools.combinations(range(len(rows)), 3)]
     cos_cone = np.cos(params.pad_cone)
@@ -184,7 +189,7 @@ def _search(hand, radius, fingers, q_rest, params, seed) -> SphereGrasp:
     def unpack(x):
         q = q_base.copy()
         q[joints] = x[:-3]
-        return q, x[-3:]
+        return (hand.full_q(q) if hand.coupled else q), x[-3:]
 
     def geometry(x):
         q, c = unpack(x)
@@ -233,7 +238,7 @@ def _search(hand, radius, fingers, q_rest, params, seed) -> SphereGrasp:
         x0_q = rng.uniform(lo + margin, hi - margin)
         q0 = q_base.copy()
         q0[joints] = x0_q
-        cfg.update(q0)
+        cfg.update(hand.full_q(q0) if hand.coupled else q0)
         tips = cfg.tip_positions()[rows]
         x0 = np.concatenate([x0_q, tips.mean(axis=0)])
         res = minimize(

@@ -151,6 +151,10 @@ class MujocoPlant:
         self._dadr = np.array([m.jnt_dofadr[j] for j in jids], dtype=np.intp)
         self._lower = self.hand.lower.copy()
         self._upper = self.hand.upper.copy()
+        # the servos are the hand's actuated joints (all of them without couplings), in order
+        self._coupled = self.hand.coupled
+        if m.nu != self.hand.na:
+            raise PlantError(f"{m.nu} servos in the scene for {self.hand.na} actuated joints")
         self._obj_body = m.body(OBJECT_BODY).id
         self._obj_geom = m.geom(OBJECT_GEOM).id
         oj = m.joint(OBJECT_JOINT).id
@@ -189,8 +193,9 @@ class MujocoPlant:
         T = self.T_world_object0 if T_world_object is None else check_pose(T_world_object)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        d.qpos[self._qadr] = q
-        d.ctrl[:] = q
+        q_servo, residual = self._servo_targets(q)
+        d.qpos[self._qadr] = q if not self._coupled else self.hand.full_q(q_servo)
+        d.ctrl[:] = q_servo
         self._set_object_pose(T)
         d.eq_active[self._weld] = 0
         mujoco.mj_forward(m, d)
@@ -200,7 +205,10 @@ class MujocoPlant:
             "clamped_commands": int(clamped > 0),
             "mujoco_warnings": 0,
             "warnings_by_type": {},
+            "uncoupled_targets": 0,
+            "coupling_residual_max": 0.0,
         }
+        self._count_uncoupled(residual)
         self._warnings_seen = np.zeros(_N_WARNING, dtype=np.int64)
         self._z_ref = float(T[2, 3])
         self.frozen = False
@@ -217,11 +225,36 @@ class MujocoPlant:
         )
 
     def apply(self, command: Command) -> None:
+        """Joint targets (nq,) to the servos. A coupled hand's servos take only the actuated
+        joints (the nearest q_a, :meth:`HandModel.actuated_q`): a target off the coupling is
+        not reached, and counted in ``stats["uncoupled_targets"]`` with its largest residual
+        ``stats["coupling_residual_max"]`` [rad]."""
         q, clamped = check_command(command, self.hand.nq, self._lower, self._upper)
         if clamped:
             self.stats["clamped_targets"] += clamped
             self.stats["clamped_commands"] += 1
-        self.data.ctrl[:] = q
+        q_servo, residual = self._servo_targets(q)
+        self._count_uncoupled(residual)
+        self.data.ctrl[:] = q_servo
+
+    #: a target further than this off the coupling counts as one the hand cannot follow [rad]
+    COUPLING_TOLERANCE = 1e-9
+
+    def _servo_targets(self, q: np.ndarray) -> tuple[np.ndarray, float]:
+        """The servo targets (nu,) of joint targets ``q`` (nq,), and how far [rad] the hand
+        they reach is from ``q`` (0 without couplings)."""
+        if not self._coupled:
+            return q, 0.0
+        hand = self.hand
+        q_a = np.clip(hand.actuated_q(q), hand.lower_a, hand.upper_a)
+        return q_a, float(np.max(np.abs(hand.full_q(q_a) - q)))
+
+    def _count_uncoupled(self, residual: float) -> None:
+        if residual > self.COUPLING_TOLERANCE:
+            self.stats["uncoupled_targets"] += 1
+            self.stats["coupling_residual_max"] = max(
+                self.stats["coupling_residual_max"], residual
+            )
 
     def step(self, command: Command | None = None) -> None:
         """Advance by ``control_dt`` (applying ``command`` first, if given)."""

@@ -173,6 +173,11 @@ class MujocoSettings:
         do), so a joint reaches its target in free space; the object always has gravity.
     self_collision: let hand geoms collide with each other (off: the controller keeps fingers
         apart and self-contacts would only add contact pairs).
+    coupling_solref, coupling_solimp: the joint equality ``q_follower = ratio q_leader +
+        offset`` of a coupled hand (:class:`handctl.hand.JointCoupling`: the follower has no
+        servo); 2 ms = 2 steps and impedance 0.99..0.999, as the freeze weld: measured, a static
+        torque on a Shadow J1 moves it off the coupling by 0.80 urad per 0.01 N m (1.26e4 N m/rad,
+        4000 times the servos' 3 N m/rad; the torque goes on to the J2 servo, sim/README.md).
     """
 
     timestep: float = 0.001
@@ -193,6 +198,8 @@ class MujocoSettings:
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
     gravity_compensation: bool = True
     self_collision: bool = False
+    coupling_solref: tuple[float, float] = (0.002, 1.0)
+    coupling_solimp: tuple[float, float, float, float, float] = (0.99, 0.999, 0.001, 0.5, 2.0)
 
     def __post_init__(self):
         if not (self.timestep > 0 and math.isfinite(self.timestep)):
@@ -209,7 +216,7 @@ class MujocoSettings:
         for name in ("dampratio", "joint_damping", "armature", "frictionloss"):
             if not getattr(self, name) >= 0:
                 raise PlantError(f"{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("contact_solref", "weld_solref"):
+        for name in ("contact_solref", "weld_solref", "coupling_solref"):
             tc = getattr(self, name)[0]
             if tc < 2 * self.timestep:
                 raise PlantError(
@@ -399,7 +406,9 @@ def build_scene(
     _mount(spec, T_world_base)
     tip_bodies, tip_geoms, sensor_bodies = _fingertips(spec, hand, hand_spec, path)
     _add_object(spec, obj, settings)
-    _add_actuators(spec, wanted, settings)
+    # one servo per actuated joint; a coupled follower moves with its leader (joint equality)
+    _add_actuators(spec, [hand_spec.mj_joint(j) for j in hand.actuated_names], settings)
+    _add_couplings(spec, hand, hand_spec, settings)
     index = SceneIndex(tuple(hand.joint_names), tuple(wanted), tip_bodies, tip_geoms, sensor_bodies)
     return spec, index
 
@@ -548,3 +557,26 @@ def _add_actuators(spec: mujoco.MjSpec, mj_joints: list[str], s: MujocoSettings)
             lim = np.array([-s.force_limit, s.force_limit])
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.forcerange = lim
+
+
+def _add_couplings(
+    spec: mujoco.MjSpec, hand: HandModel, hand_spec: SimHandSpec, s: MujocoSettings
+) -> None:
+    """A joint equality per coupling of the hand description, ``q_follower = offset + ratio
+    q_leader`` (MuJoCo's polynomial joint equality; both joints' qpos0 is 0).
+
+    An equality and not the published MJCF's tendon limit (0.00705 q_J1 - 0.00805 q_J2 within
+    +-0.001, urdf/README.md): that band leaves J1 0.28 rad of free play with no servo on it, a
+    finger the coupled controller (and the hand's own J0 = J1 + J2 command) does not describe.
+    """
+    for c in hand.description.couplings:
+        eq = spec.add_equality(name=f"coupling_{c.follower}")
+        eq.type = mujoco.mjtEq.mjEQ_JOINT
+        eq.objtype = mujoco.mjtObj.mjOBJ_JOINT
+        eq.name1, eq.name2 = hand_spec.mj_joint(c.follower), hand_spec.mj_joint(c.leader)
+        data = np.zeros(len(eq.data))
+        data[0], data[1] = c.offset, c.ratio
+        eq.data = data
+        eq.solref = np.asarray(s.coupling_solref, float)
+        eq.solimp = np.asarray(s.coupling_solimp, float)
+        eq.active = True
