@@ -63,7 +63,7 @@ import time
 import numpy as np
 
 from handctl.benchmarks.common import Timing, print_table, report, write_json
-from handctl.benchmarks.harness import Setup, build
+from handctl.benchmarks.harness import COUPLED_HELP, Setup, build
 from handctl.cliargs import file_path, integer, seed, standalone
 from handctl.control import PHASES
 from handctl.episode import Episode
@@ -294,7 +294,7 @@ def add_arguments(parser) -> None:
         action="store_true",
         help="skip the two subprocesses that time the kernels' compilation and cache load",
     )
-    parser.add_argument("--coupled", action="store_true", help="the Shadow Hand as it is built: J1 follows J2 in F, M, R, L (18 actuated finger joints) in the controller and the plant (default: 22 independent joints, the paper's)")
+    parser.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
 
 
 def run(argv: list[str] | None = None):
@@ -308,9 +308,7 @@ def main(args):
     runs, reference_runs = [], []
     for _ in range(max(1, args.episodes)):  # interleaved: compiled, float reference, ...
         runs.append(_closed_loop(args.seed, params, coupled=args.coupled))
-        reference_runs.append(
-            _closed_loop(args.seed, params, compiled=False, coupled=args.coupled)
-        )
+        reference_runs.append(_closed_loop(args.seed, params, compiled=False, coupled=args.coupled))
     first = runs[0]
     replays, references = [], []
     for _ in range(max(1, args.replays)):  # interleaved: compiled, float reference, ...

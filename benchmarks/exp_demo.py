@@ -23,7 +23,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from handctl.benchmarks.harness import MOUNTS, OBJECTS, Setup, build
+from handctl.benchmarks.harness import COUPLED_HELP, MOUNTS, OBJECTS, Setup, build
 from handctl.cliargs import finger_list, gif_path, noise, number, run_dir, seed, standalone
 from handctl.control import ControlParams
 from handctl.episode import Episode, run_folder, write_summary
@@ -470,7 +470,7 @@ def add_arguments(
         default=round(float(np.rad2deg(GaitParams().step_angle)), 9),
         help="object rotation per gait state [deg]",
     )
-    ap.add_argument("--coupled", action="store_true", help="the Shadow Hand as it is built: J1 follows J2 in F, M, R, L (18 actuated finger joints) in the controller and the plant (default: 22 independent joints, the paper's)")
+    ap.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
     ap.add_argument("--out", type=run_dir, default=out, help="run folder to write")
     ap.add_argument("--viewer", action="store_true", help="MuJoCo's viewer (needs a display)")
     ap.add_argument(

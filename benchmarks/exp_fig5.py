@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from handctl.benchmarks.harness import Setup, build
+from handctl.benchmarks.harness import COUPLED_HELP, Setup, build
 from handctl.benchmarks.plots import plot_fig5
 from handctl.cliargs import integer, noise, number, run_dir, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
@@ -127,7 +127,7 @@ def add_arguments(parser) -> None:
         default=1,
         help="run seeds SEED..SEED+N-1 (run folders OUT/seedK)",
     )
-    parser.add_argument("--coupled", action="store_true", help="the Shadow Hand as it is built: J1 follows J2 in F, M, R, L (18 actuated finger joints) in the controller and the plant (default: 22 independent joints, the paper's)")
+    parser.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
 
 
 def run(argv: list[str] | None = None):

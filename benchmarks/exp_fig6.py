@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from handctl.benchmarks.harness import Setup, build
+from handctl.benchmarks.harness import COUPLED_HELP, Setup, build
 from handctl.cliargs import run_dir, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.exploration import (
@@ -94,7 +94,7 @@ def add_arguments(parser) -> None:
         choices=sorted(GAINS),
         help="gradient estimator: Algorithm 1 as printed, or windowed least squares",
     )
-    parser.add_argument("--coupled", action="store_true", help="the Shadow Hand as it is built: J1 follows J2 in F, M, R, L (18 actuated finger joints) in the controller and the plant (default: 22 independent joints, the paper's)")
+    parser.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
 
 
 def run(argv: list[str] | None = None):

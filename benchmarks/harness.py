@@ -20,6 +20,11 @@ from handctl.synthesis import GraspSynthesisParams, SphereGrasp, synthesize_sphe
 #: approach gap: the fingers start this far off the object and close onto it [m]
 PREGRASP_GAP = 0.003
 OBJECTS = ("sphere", "ellipsoid", "cylinder")
+#: the help of the commands' ``--coupled`` (:attr:`Setup.coupled`)
+COUPLED_HELP = (
+    "the Shadow Hand as it is built: J1 follows J2 in F, M, R, L (18 actuated finger joints) "
+    "in the controller and the plant (default: 22 independent joints, as in the paper)"
+)
 
 
 @dataclass(frozen=True)

@@ -115,7 +115,8 @@ def shadow_couplings() -> tuple[JointCoupling, ...]:
     """The Shadow Hand as it is built: one actuator for J1 and J2 of FF, MF, RF and LF (J1
     follows J2 at :data:`SHADOW_J1_J2_RATIO`)."""
     return tuple(
-        JointCoupling(f"rh_{f}J2", f"rh_{f}J1", SHADOW_J1_J2_RATIO) for f in ("FF", "MF", "RF", "LF")
+        JointCoupling(f"rh_{f}J2", f"rh_{f}J1", SHADOW_J1_J2_RATIO)
+        for f in ("FF", "MF", "RF", "LF")
     )
 
 

@@ -252,9 +252,7 @@ class MujocoPlant:
     def _count_uncoupled(self, residual: float) -> None:
         if residual > self.COUPLING_TOLERANCE:
             self.stats["uncoupled_targets"] += 1
-            self.stats["coupling_residual_max"] = max(
-                self.stats["coupling_residual_max"], residual
-            )
+            self.stats["coupling_residual_max"] = max(self.stats["coupling_residual_max"], residual)
 
     def step(self, command: Command | None = None) -> None:
         """Advance by ``control_dt`` (applying ``command`` first, if given)."""

@@ -186,7 +186,7 @@ def test_coupled_ik_respects_the_coupling_and_the_kernel_equals_the_float_one(co
             pinv = Jk.T @ np.linalg.inv(Jk @ Jk.T + gains[0] * np.eye(3))
             step = pinv @ dp[row]
             step += (np.eye(len(idx)) - pinv @ Jk) @ (gains[1] * (ref._q_rest_a - q_a)[idx])
-            inside = np.all((q_a[idx] + pinv @ dp[row] > coupled.lower_a[idx]))
+            inside = np.all(q_a[idx] + pinv @ dp[row] > coupled.lower_a[idx])
             inside &= np.all(q_a[idx] + pinv @ dp[row] < coupled.upper_a[idx])
             if inside and np.abs(step).max() < 0.02:
                 np.testing.assert_allclose(ref._q_a[idx] - q_a[idx], step, rtol=0, atol=1e-12)
@@ -247,7 +247,9 @@ def test_coupling_errors_name_what_is_wrong():
     d = shadow_description()
 
     def build(*couplings):
-        return HandModel(HandDescription(d.name, d.urdf_path, d.fingers, d.locked_joints, couplings))
+        return HandModel(
+            HandDescription(d.name, d.urdf_path, d.fingers, d.locked_joints, couplings)
+        )
 
     with pytest.raises(HandModelError, match="not in the model"):
         build(JointCoupling("rh_FFJ2", "rh_XXJ1"))
