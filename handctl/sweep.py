@@ -183,10 +183,10 @@ _GRID_NAMES["gait180"] = (
 #: (``gait_trial``)
 _GRID_NAMES["coupled"] = ("paper", "coupled")
 _GRID_NAMES["gait360_coupled"] = (
-    "gait360_paper",
     "gait360_paper_coupled",
-    "gait360_noise_x2",
+    "gait360_paper",
     "gait360_noise_x2_coupled",
+    "gait360_noise_x2",
 )
 #: Fig. 5's accuracy at 5 degrees about x and 10 about x, y, z (``fig5_trial``; not in
 #: ``campaign``)
