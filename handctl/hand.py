@@ -495,9 +495,13 @@ class HandModel:
     def actuated_blocks(self, J: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """Batched contact Jacobians (k, 3, w) (layout of
         :meth:`HandConfiguration.contact_jacobians`) through C: (k, 3, wa), block k's columns
-        are ``finger_a_index[rows[k]]`` (zero where padded). Not validated (hot path)."""
+        are ``finger_a_index[rows[k]]`` (zero where padded). Not validated (hot path).
+
+        Laid out as the contact Jacobians are (the transpose of a C-contiguous (k, wa, 3)), so
+        that numpy's products on it take the same ways as on those (the compiled kernels mirror
+        their order of operations)."""
         blocks = self.finger_C if rows is None else self.finger_C.take(rows, axis=0)
-        return J @ blocks
+        return (blocks.transpose(0, 2, 1) @ J.transpose(0, 2, 1)).transpose(0, 2, 1)
 
     def finger_actuated_indices(self, finger: str) -> np.ndarray:
         """Indices into q_a of the actuated coordinates that move ``finger`` (n_a_i,)."""
