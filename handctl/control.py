@@ -379,7 +379,8 @@ class LocalManipulationController:
         # the contact Jacobians through C and the actuated limits (the joint limits on q); the
         # commands stay full q vectors, exactly on the coupling. Without couplings, the full q.
         self._coupled = hand.coupled
-        self._q_a: np.ndarray | None = None  # the commanded q_a (coupled mode)
+        self._q_a: np.ndarray | None = None  # the commanded q_a (coupled mode) ...
+        self._q_a_of: np.ndarray | None = None  # ... and the q_cmd it gave
         if self._coupled:
             self._ik_index = hand.finger_a_index
             self._ik_nv = hand.na
@@ -400,7 +401,7 @@ class LocalManipulationController:
         coupled hand can take, :meth:`HandModel.coupled_clamp`); the object target pose (4, 4)."""
         if self._coupled:
             self._q_a = np.clip(self.hand.actuated_q(q_cmd), self._ik_lower, self._ik_upper)
-            self.q_cmd = self.hand.full_q(self._q_a)
+            self.q_cmd = self._q_a_of = self.hand.full_q(self._q_a)
         else:
             self.q_cmd = self.hand.clamp(q_cmd)
         self.estimator.reset()
@@ -623,7 +624,9 @@ class LocalManipulationController:
 
         # -- inverse kinematics --------------------------------------------------------------
         if k:
-            q_ik, rest = (self._q_a, self._q_rest_a) if self._coupled else (self.q_cmd, self.q_rest)
+            q_ik, rest = (
+                (self._q_cmd_a, self._q_rest_a) if self._coupled else (self.q_cmd, self.q_rest)
+            )
             q_new = np.empty(q_ik.shape[0])
             kernels.inverse_kinematics(
                 held_rows,
@@ -961,11 +964,20 @@ class LocalManipulationController:
             self._rest_a_of = self.q_rest
         return self._rest_a
 
+    @property
+    def _q_cmd_a(self) -> np.ndarray:
+        """The commanded actuated coordinates (coupled mode): the IK's own, or, if ``q_cmd`` was
+        replaced from outside since, the nearest to it within the actuated limits."""
+        if self._q_a_of is not self.q_cmd:
+            self._q_a = np.clip(self.hand.actuated_q(self.q_cmd), self._ik_lower, self._ik_upper)
+            self._q_a_of = self.q_cmd
+        return self._q_a
+
     def _set_ik_result(self, q_new: np.ndarray) -> None:
         """The IK's new coordinates (full q, or q_a in coupled mode) as the joint targets."""
         if self._coupled:
             self._q_a = q_new
-            self.q_cmd = self.hand.full_q(q_new)
+            self.q_cmd = self._q_a_of = self.hand.full_q(q_new)
         else:
             self.q_cmd = q_new
 
@@ -996,7 +1008,7 @@ class LocalManipulationController:
         A = J @ JT + (p.ik_damping**2) * _EYE3
         idx = self._ik_index[rows]  # (k, w), padded with nv (na in coupled mode)
         nv = self._ik_nv
-        q_ik, rest = (self._q_a, self._q_rest_a) if self._coupled else (self.q_cmd, self.q_rest)
+        q_ik, rest = (self._q_cmd_a, self._q_rest_a) if self._coupled else (self.q_cmd, self.q_rest)
         q_ext = np.concatenate((q_ik, _ZERO1))
         rest_ext = np.concatenate((rest, _ZERO1))
         pinv = JT @ batched_inv(A)  # (k, w, 3): damped pseudo-inverse

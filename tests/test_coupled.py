@@ -153,13 +153,16 @@ def test_coupled_ik_respects_the_coupling_and_the_kernel_equals_the_float_one(co
     checked = 0
     for trial in range(40):
         ref.q_rest = coupled.full_q(random_q_a(coupled, rng))
-        ref.reset(coupled.random_q(rng))  # off the coupling: reset projects it
-        assert coupled.coupling_residual(ref.q_cmd) < 1e-9
+        if trial % 2:
+            ref.reset(coupled.random_q(rng))  # off the coupling: reset projects it
+            assert coupled.coupling_residual(ref.q_cmd) < 1e-9
+        else:  # targets replaced from outside, off the coupling: the IK starts from the nearest
+            ref.q_cmd = coupled.random_q(rng)
         cfg = coupled.configuration(coupled.full_q(random_q_a(coupled, rng)))
         rows = np.sort(rng.choice(nf, size=rng.integers(1, nf + 1), replace=False))
         J = coupled.actuated_blocks(cfg.contact_jacobians(None, rows), rows)
         dp = rng.normal(scale=10.0 ** rng.uniform(-5, -2), size=(nf, 3))
-        q_a = ref._q_a.copy()
+        q_a = ref._q_cmd_a.copy()
         fast = np.full(coupled.na, np.nan)
         kernels.inverse_kinematics(
             rows,
