@@ -64,7 +64,7 @@ import time
 import numpy as np
 
 from handctl.benchmarks.common import Timing, print_table, report, write_json
-from handctl.benchmarks.harness import HANDS, build, hand_setup
+from handctl.benchmarks.harness import COUPLED_HELP, HANDS, build, hand_setup
 from handctl.cliargs import file_path, integer, seed, standalone
 from handctl.control import PHASES
 from handctl.episode import Episode
@@ -105,11 +105,16 @@ class _NoPlant:
 
 
 def _closed_loop(
-    seed: int, params: Fig5Params, compiled: bool = True, hand_name: str = "shadow"
+    seed: int,
+    params: Fig5Params,
+    compiled: bool = True,
+    hand_name: str = "shadow",
+    coupled: bool = False,
 ) -> dict:
     """One Fig. 5 episode of a hand with its object, instrumented; returns its per-cycle figures
-    and what replay needs (``compiled=False``: the controller runs the float reference)."""
-    hand, _, plant, ctrl = build(hand_setup(hand_name), seed)
+    and what replay needs (``compiled=False``: the controller runs the float reference;
+    ``coupled``: the coupled hand)."""
+    hand, _, plant, ctrl = build(hand_setup(hand_name, coupled=coupled), seed)
     ctrl.compiled = ctrl.estimator.compiled = compiled
     pristine = copy.deepcopy(ctrl, memo={id(hand): hand})  # the controller before the episode
     plant_ns: list[int] = []
@@ -300,6 +305,7 @@ def add_arguments(parser) -> None:
         action="store_true",
         help="skip the two subprocesses that time the kernels' compilation and cache load",
     )
+    parser.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
 
 
 def _hand_list(text: str) -> tuple[str, ...]:
@@ -321,8 +327,10 @@ def _hand_rows(name: str, args, params: Fig5Params):
     """The rows, ratios and closed-loop figures of one hand (row names start with ``name/``)."""
     runs, reference_runs = [], []
     for _ in range(max(1, args.episodes)):  # interleaved: compiled, float reference, ...
-        runs.append(_closed_loop(args.seed, params, hand_name=name))
-        reference_runs.append(_closed_loop(args.seed, params, compiled=False, hand_name=name))
+        runs.append(_closed_loop(args.seed, params, hand_name=name, coupled=args.coupled))
+        reference_runs.append(
+            _closed_loop(args.seed, params, False, hand_name=name, coupled=args.coupled)
+        )
     first = runs[0]
     replays, references = [], []
     for _ in range(max(1, args.replays)):  # interleaved: compiled, float reference, ...

@@ -24,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from handctl.benchmarks.harness import (
+    COUPLED_HELP,
     GRASP_ROLES,
     HANDS,
     MOUNTS,
@@ -279,6 +280,8 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         },
         "mount": setup.mount,
         "noise": setup.noise,
+        "coupled": setup.coupled,
+        "uncoupled_targets": int(episode.plant.stats.get("uncoupled_targets", 0)),
         "goal_rotation_rad": float(np.deg2rad(degrees)),
         "commanded_rotation_rad": float(gait.angle),
         "rotation_rad": final_rotation,
@@ -519,6 +522,7 @@ def add_arguments(
         default=round(float(np.rad2deg(GaitParams().step_angle)), 9),
         help="object rotation per gait state [deg]",
     )
+    ap.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
     ap.add_argument("--out", type=run_dir, default=out, help="run folder to write")
     ap.add_argument("--viewer", action="store_true", help="MuJoCo's viewer (needs a display)")
     ap.add_argument(
@@ -538,6 +542,7 @@ def setup_of(args: argparse.Namespace, make_setup=demo_setup) -> tuple[Setup, Ga
         shape=args.object,
         length=args.length,
         noise=args.noise,
+        coupled=args.coupled,
         **{k: v for k, v in options.items() if v is not None},
     )
     gait = hand_gait_params(

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from handctl.benchmarks.harness import HANDS, Setup, build, fig5_params, hand_setup
+from handctl.benchmarks.harness import COUPLED_HELP, HANDS, Setup, build, fig5_params, hand_setup
 from handctl.benchmarks.plots import plot_fig5
 from handctl.cliargs import integer, noise, number, run_dir, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
@@ -93,6 +93,8 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
         "object": {"shape": setup.shape, "diameter_m": setup.diameter, "mass_kg": setup.mass},
         "rotation_rad": rotation,
         "noise": setup.noise,
+        "coupled": setup.coupled,
+        "uncoupled_targets": int(episode.plant.stats.get("uncoupled_targets", 0)),
         "angle_rad": schedule.params.angle,
         "position_error_max_m": float(np.max(dp)),
         "orientation_error_max_rad": float(np.max(dr)),
@@ -138,6 +140,7 @@ def add_arguments(parser) -> None:
         default=1,
         help="run seeds SEED..SEED+N-1 (run folders OUT/seedK)",
     )
+    parser.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
 
 
 def run(argv: list[str] | None = None):
@@ -150,7 +153,7 @@ def main(args):
     for k in range(args.seeds):
         seed = args.seed + k
         out = args.out if args.seeds == 1 else f"{args.out}/seed{seed}"
-        setup = hand_setup(args.hand, noise=args.noise)
+        setup = hand_setup(args.hand, noise=args.noise, coupled=args.coupled)
         # the schedule's fingers by role: the hand's ring finger relaxes (fig5_params)
         s = run_fig5(seed, setup, None, out, angle=np.deg2rad(args.degrees), axis=args.axis)
         rows.append(s)

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from handctl.benchmarks.harness import HANDS, Setup, build, hand_setup
+from handctl.benchmarks.harness import COUPLED_HELP, HANDS, Setup, build, hand_setup
 from handctl.cliargs import run_dir, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.exploration import (
@@ -97,6 +97,7 @@ def add_arguments(parser) -> None:
         choices=sorted(GAINS),
         help="gradient estimator: Algorithm 1 as printed, or windowed least squares",
     )
+    parser.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
 
 
 def run(argv: list[str] | None = None):
@@ -115,7 +116,7 @@ def main(args):
     summary["runs"] = {}
     for name, objective in runs.items():
         log, schedule, episode, explorer = explore_run(
-            args.seed, objective, args.estimator, setup=hand_setup(args.hand)
+            args.seed, objective, args.estimator, hand_setup(args.hand, coupled=args.coupled)
         )
         q = quality_series(log, schedule)
         modes = [mode for _, mode in explorer.history]

@@ -20,6 +20,11 @@ from handctl.synthesis import GraspSynthesisParams, SphereGrasp, synthesize_sphe
 #: approach gap: the fingers start this far off the object and close onto it [m]
 PREGRASP_GAP = 0.003
 OBJECTS = ("sphere", "ellipsoid", "cylinder")
+#: the help of the commands' ``--coupled`` (:attr:`Setup.coupled`)
+COUPLED_HELP = (
+    "the Shadow Hand as it is built: J1 follows J2 in F, M, R, L (18 actuated finger joints) "
+    "in the controller and the plant (default: 22 independent joints, as in the paper)"
+)
 
 
 @dataclass(frozen=True)
@@ -41,6 +46,9 @@ class Setup:
         defaults (object size, grasp margin).
     grasp_margin, grasp_starts: the initial grasp's ``limit_margin`` and ``starts``
         (:class:`handctl.synthesis.GraspSynthesisParams`).
+    coupled: the Shadow Hand as it is built (J1 follows J2 in F, M, R, L: 18 actuated finger
+        joints, :func:`handctl.hand.shadow_couplings`), in the controller and the plant; False
+        (default): 22 independent joints, as the paper's simulation has them.
     """
 
     shape: str = "sphere"
@@ -56,6 +64,7 @@ class Setup:
     grasp_margin: float = 0.05
     hand: str = "shadow"
     grasp_starts: int = GraspSynthesisParams.starts
+    coupled: bool = False
 
 
 HANDS = ("shadow", "allegro")
@@ -149,11 +158,17 @@ def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray
 
 def build(setup: Setup, seed: int, control_dt: float = 0.005):
     """(hand, grasp, plant, controller) for an experiment, reset and ready to run."""
+    import inspect
+
+    from handctl.hand import HANDS as BUILDERS
     from handctl.sim.mujoco_plant import MujocoPlant
     from handctl.sim.scene import mounted_hand
     from handctl.sim.sensing import SensingFaults
 
-    hand = mounted_hand(setup.hand, T_world_base=hand_mount(setup.mount, setup.hand))
+    kwargs = {"coupled": True} if setup.coupled else {}
+    if setup.coupled and "coupled" not in inspect.signature(BUILDERS[setup.hand]).parameters:
+        raise ExperimentError(f"the {setup.hand} hand has no coupled mode")
+    hand = mounted_hand(setup.hand, T_world_base=hand_mount(setup.mount, setup.hand), **kwargs)
     grasp = initial_grasp(hand, setup)
     T_object = object_pose(hand, grasp, setup)
     plant_hand = hand
