@@ -466,7 +466,7 @@ def add_arguments(
     )
     ap.add_argument(
         "--step",
-        type=number(0, 15, "deg", True),
+        type=number(0.5, 15, "deg"),
         default=round(float(np.rad2deg(GaitParams().step_angle)), 9),
         help="object rotation per gait state [deg]",
     )
