@@ -99,6 +99,9 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
         "other_link_contacts_max": int(np.max(log["other_contacts"])),
         "rejected_observations": int(ctrl.stats["rejected_observations"]),
         "force_plan_status": dict(ctrl.stats["plan_status"]),
+        "slip_cycles": int(ctrl.slip.events),
+        "grip_factor": float(ctrl.slip.grip),
+        "slip_speed_max_m_s": float(ctrl.slip.max_speed),
         "sim_time_s": episode.sim_time_s,
     }
 

@@ -49,6 +49,8 @@ class Setup:
     link_scale_error: float = 0.0
     mount: str = "palm-down"
     grasp_margin: float = 0.05
+    grasp_radius: float | None = None
+    long_axis: str = "x"
 
 
 def object_spec(setup: Setup):
@@ -89,15 +91,16 @@ def initial_grasp(hand: HandModel, setup: Setup) -> SphereGrasp:
     pre-grasp gap.
     """
     params = GraspSynthesisParams(limit_margin=setup.grasp_margin)
-    return synthesize_sphere_grasp(hand, setup.diameter / 2, params=params)
+    radius = setup.diameter / 2 if setup.grasp_radius is None else setup.grasp_radius
+    return synthesize_sphere_grasp(hand, radius, params=params)
 
 
 def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray:
     T = grasp.T_world_object()
     if setup.shape != "sphere":
         # long axis (object z) along the hand's lateral axis (base x), across the fingers
-        x_base = hand.T_world_base.rotation[:, 0]
-        z = x_base / np.linalg.norm(x_base)
+        axis_base = hand.T_world_base.rotation[:, "xyz".index(setup.long_axis)]
+        z = axis_base / np.linalg.norm(axis_base)
         a = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
         x = np.cross(a, z)
         x /= np.linalg.norm(x)

@@ -65,6 +65,9 @@ def fig5_trial(condition: dict, seed: int) -> dict:
         "contacts_lost",
         "true_contact_lost",
         "realtime_factor",
+        "slip_cycles",
+        "grip_factor",
+        "slip_speed_max_m_s",
     )
     return {"success": bool(ok), **{k: s[k] for k in keep}}
 

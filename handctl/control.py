@@ -48,6 +48,7 @@ from handctl.estimation import (
 )
 from handctl.hand import HandModel, batched_inv
 from handctl.plant import Command, Observation
+from handctl.slip import SlipMonitor, SlipParams, raise_grip
 
 log = logging.getLogger(__name__)
 
@@ -100,6 +101,8 @@ class ControlParams:
     approach_speed: speed of a finger re-approaching a lost contact along its last normal [m/s].
     max_pose_error: the pose error fed to eq. (1) is clipped to this translation [m] and
         rotation [rad] (a large error is corrected over several cycles).
+    slip: slip seen as the passive contacts' motion over the tracked object, and the grip
+        raised while it is seen (:mod:`handctl.slip`).
     """
 
     kp_position: float = 32.0
@@ -128,6 +131,7 @@ class ControlParams:
     approach_speed: float = 0.02
     max_pose_error: tuple[float, float] = (0.005, 0.1)
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
+    slip: SlipParams = field(default_factory=SlipParams)
 
     def __post_init__(self):
         owner = "ControlParams"
@@ -173,6 +177,8 @@ class ControlParams:
             raise ParameterError(
                 f"ControlParams.estimator must be EstimatorParams, got {self.estimator!r}"
             )
+        if not isinstance(self.slip, SlipParams):
+            raise ParameterError(f"ControlParams.slip must be SlipParams, got {self.slip!r}")
 
 
 @dataclass(frozen=True)
@@ -343,6 +349,7 @@ class LocalManipulationController:
         self.pose_filter = make_pose_filter(self.dt, self.params.estimator, compiled=self.compiled)
         self._pose_filter_predicts = not isinstance(self.pose_filter, PoseFilter)
         self.held_motion = HeldContactMotion(compiled=self.compiled)
+        self.slip = SlipMonitor(nf, self.dt, self.params.slip)
         self.f_ext = self.params.mass_estimate * np.asarray(self.params.gravity_world, float)
         self.f_desired = np.zeros(nf)
         self.f_normal_setpoint = np.zeros(nf)  # what the normal sensor should read [N]
@@ -388,6 +395,7 @@ class LocalManipulationController:
         self.estimator.reset()
         self.pose_filter.reset()
         self.held_motion.reset()
+        self.slip.reset()
         self._touching_prev[:] = False
         self.force_error_prev[:] = 0.0
         self.tangent_velocity[:] = 0.0
@@ -544,6 +552,8 @@ class LocalManipulationController:
                     f_planned,
                     directions,
                 )
+        if p.slip.enabled:
+            self._answer_slip(T_obj, est, buf["passive"][:m] if m >= 2 else (), f_planned, directions)
         t3 = clock()
 
         # -- control law: force set-points' slew limit, force PI, position law (eq. 1) -------
@@ -723,6 +733,8 @@ class LocalManipulationController:
                 directions[passive] = plan.directions
             if self.handoff is not None and engaged[self.handoff[0]]:
                 self._blend_handoff(passive, est, f_desired, directions)
+        if p.slip.enabled:
+            self._answer_slip(T_obj, est, passive if len(passive) >= 2 else (), f_desired, directions)
         # slew-rate limit: force set-points change smoothly across role changes
         step_f = p.max_force_rate * self.dt
         # a contact just made starts from what it measures
@@ -883,6 +895,16 @@ class LocalManipulationController:
             d = (1.0 - w) * hold.directions + w * directions[rows]
             # = np.linalg.norm(d, axis=1), without its wrapper
             directions[rows] = d / np.sqrt(np.add.reduce(d * d, axis=1))[:, None]
+
+    def _answer_slip(self, T_obj, est, passive, f_planned, directions) -> None:
+        """Watch the passive contacts for slip over the tracked object and raise the grip of
+        the plan (``f_planned`` (nf,), in place) by the factor the monitor asks for (the same
+        numpy code in both paths)."""
+        held = (self.roles == PASSIVE) & est.valid
+        grip = self.slip.update(T_obj, est.p_world, held)
+        if grip > 1.0 and len(passive) >= 2:
+            p = self.params
+            raise_grip(f_planned, directions, np.asarray(passive), grip, p.f_nominal, p.f_max)
 
     def _lead(self, F: np.ndarray) -> np.ndarray:
         """The target's motion ``F`` (4, 4) of the last cycle led by ``feedforward_lead``."""

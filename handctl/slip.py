@@ -1,0 +1,150 @@
+"""Slip seen from the sensors, and the grip raised where it is seen (issue 16, item 2).
+
+The controller does not know the friction coefficient (the paper's premise). What it can see is
+a holding contact that moves over the object: the measured contact point, expressed in the
+tracked object's frame, stays put while a fingertip holds (it moves only as slowly as the
+contacts roll), and travels when the object slides through the grip. :class:`SlipMonitor`
+low-passes each passive contact's position in the object frame and measures how far it moved
+over the last ``window``; a contact whose speed over that window exceeds ``speed`` slips.
+
+The answer is grip: while any passive contact slips, the grip factor ``g`` (1 = the planner's
+nominal grip) rises at ``grip_rate``; the planned magnitudes get ``(g - 1) f_nominal`` more of
+the internal force of the passive directions (the force pattern whose net force is smallest:
+none where the directions meet in one point, as the centroid planner's do, so the plan's
+balance of the external force is kept), bounded so that no contact exceeds ``f_max``,
+the fingers' force limit. The raised grip is kept (a hold that slipped once will slip again
+when the grip is lowered), and reset with the controller.
+
+Reads only what the controller reads: its contact estimates (positions on the pads), its roles
+and the filtered object pose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from handctl import validation as check
+
+
+@dataclass(frozen=True)
+class SlipParams:
+    """Slip detection and the grip's answer.
+
+    enabled: watch for slip and raise the grip where it is seen (False: the planner's grip).
+    tau: time constant of the low-pass on each contact's position in the object frame [s]
+        (the contact estimates carry the tactile noise through their filter).
+    window: the displacement of the filtered position is taken over this long [s].
+    speed: a contact moving faster than this over the object [m/s] slips (rolling during
+        Fig. 5's 5 deg turn moves the contacts ~2 mm in 1 s; a sliding hold 10-30 mm/s).
+    grip_rate: how fast the grip factor rises while a contact slips [1/s].
+    grip_max: the largest grip factor [-] (the force limit ``f_max`` bounds it too).
+    settle: slip is not judged in the first ``settle`` after a contact is made [s] (the
+        filter converges onto a new contact).
+    """
+
+    enabled: bool = True
+    tau: float = 0.03
+    window: float = 0.1
+    speed: float = 0.008
+    grip_rate: float = 5.0
+    grip_max: float = 3.0
+    settle: float = 0.15
+
+    def __post_init__(self):
+        owner = "SlipParams"
+        check.flag(owner, "enabled", self.enabled)
+        for name in ("tau", "settle"):
+            check.number(owner, name, getattr(self, name))
+        for name in ("window", "speed", "grip_rate"):
+            check.number(owner, name, getattr(self, name), strict=True)
+        check.number(owner, "grip_max", self.grip_max)
+        if self.grip_max < 1.0:
+            from handctl.errors import ParameterError
+
+            raise ParameterError(f"SlipParams.grip_max must be >= 1, got {self.grip_max!r}")
+
+
+class SlipMonitor:
+    """Per-contact slip over the tracked object and the grip factor it asks for.
+
+    nf: number of fingers. dt: control period [s].
+    State: ``grip`` (the factor, >= 1), ``slipping`` (nf,) bool of the last update, ``speed``
+    (nf,) [m/s] of the last update (0 where not judged), ``events`` (cycles with slip seen).
+    """
+
+    def __init__(self, nf: int, dt: float, params: SlipParams | None = None):
+        self.params = params or SlipParams()
+        self.nf = int(nf)
+        self.dt = float(dt)
+        self.n_window = max(1, int(round(self.params.window / self.dt)))
+        self._a = self.dt / (self.params.tau + self.dt)
+        self.reset()
+
+    def reset(self) -> None:
+        nf = self.nf
+        self.grip = 1.0
+        self.slipping = np.zeros(nf, dtype=bool)
+        self.speed = np.zeros(nf)
+        self.events = 0
+        self.max_speed = 0.0
+        self._s = np.full((nf, 3), np.nan)  # filtered contact position, object frame [m]
+        self._age = np.zeros(nf)  # how long each contact has been held [s]
+        self._history = np.full((self.n_window + 1, nf, 3), np.nan)
+        self._k = 0
+
+    def update(self, T_world_object: np.ndarray, p_world_contact: np.ndarray, held: np.ndarray):
+        """One cycle: ``held`` (nf,) marks the passive contacts believed; returns the grip."""
+        p = self.params
+        R, c = T_world_object[:3, :3], T_world_object[:3, 3]
+        s_now = (np.where(held[:, None], p_world_contact, 0.0) - c) @ R
+        new = held & ~(self._age > 0)
+        self._age = np.where(held, self._age + self.dt, 0.0)
+        self._s = np.where(new[:, None] | ~held[:, None], s_now, self._s)
+        self._s = np.where(held[:, None], self._s + self._a * (s_now - self._s), np.nan)
+        self._k = (self._k + 1) % (self.n_window + 1)
+        self._history[self._k] = self._s
+        old = self._history[(self._k + 1) % (self.n_window + 1)]  # n_window cycles ago
+        judged = held & (self._age >= p.settle + p.window)
+        moved = np.linalg.norm(self._s - old, axis=1) / (self.n_window * self.dt)
+        self.speed = np.where(judged & np.isfinite(moved), moved, 0.0)
+        self.slipping = self.speed > p.speed
+        if self.slipping.any():
+            self.events += 1
+            self.grip = min(self.grip + p.grip_rate * self.dt, p.grip_max)
+        self.max_speed = max(self.max_speed, float(self.speed.max(initial=0.0)))
+        return self.grip
+
+
+def raise_grip(
+    f_planned: np.ndarray,
+    directions: np.ndarray,
+    passive: np.ndarray,
+    grip: float,
+    f_nominal: float,
+    f_max: float,
+) -> None:
+    """Add ``(grip - 1) f_nominal`` of internal force to the passive rows of ``f_planned``.
+
+    f_planned: (nf,) [N] planned magnitudes, changed in place; directions: (nf, 3) unit force
+    directions; passive: the rows planned. The internal force pattern ``w`` (mean 1, >= 0) is
+    the one whose net force ``D w`` is smallest, ``w ~ (D^T D + eps I)^-1 1`` with ``D`` the
+    (3, m) direction matrix: exactly internal (``D w = 0``) where the directions allow it (the
+    centroid planner's meet in one point, so they do), nearly so where they are blended (a
+    handoff). Its amount is lowered so that no contact exceeds ``f_max``.
+    """
+    if grip <= 1.0 or len(passive) < 2:
+        return
+    D = directions[passive].T  # (3, m)
+    m = len(passive)
+    w = np.linalg.solve(D.T @ D + 1e-3 * np.eye(m), np.ones(m))
+    w = np.maximum(w, 0.0)
+    if not np.all(np.isfinite(w)) or w.sum() <= 1e-12:
+        return
+    w *= m / w.sum()
+    amount = (grip - 1.0) * f_nominal
+    f = f_planned[passive]
+    room = np.where(w > 1e-9, (f_max - f) / np.where(w > 1e-9, w, 1.0), np.inf)
+    amount = max(0.0, min(amount, float(room.min())))
+    f_planned[passive] = f + amount * w
