@@ -33,6 +33,7 @@ from handctl.gait import FingerGait, GaitParams
 from handctl.grasp import _grasp_matrix_unchecked, stability
 from handctl.scenarios import pose_errors
 from handctl.shape import fit_quadric, fit_sphere
+from handctl.slip import SlipParams
 
 #: the demo's mount: the hand hangs fingers down, so F, M and R can carry the object while the
 #: thumb explores (palm down, no grasp of F, M and R within their reach holds a 5 cm sphere:
@@ -55,6 +56,7 @@ GAIT_CONTROL = ControlParams(
     feedforward_active=False,
     ik_joint_limits=False,
     estimator=EstimatorParams(pose_filter="lowpass"),
+    slip=SlipParams(enabled=False),  # the gait's holds were tuned without it (issue 16)
 )
 
 
@@ -63,6 +65,7 @@ def demo_setup(**changes) -> Setup:
     otherwise."""
     changes.setdefault("mount", DEMO_MOUNT)
     changes.setdefault("control", GAIT_CONTROL)
+    changes.setdefault("rough_size", False)  # the gait's grasp: the object's smallest radius
     return Setup(**changes)
 
 

@@ -1,6 +1,11 @@
 """Paper Fig. 5: grasp, release, relax the ring finger, rotate the sphere with three fingers.
 
-``handctl experiment fig5 --seed S --out DIR [--degrees 5] [--axis x] [--noise paper|none|K]``
+``handctl experiment fig5 --seed S --out DIR [--degrees 5] [--axis x] [--noise paper|none|K]
+[--object sphere|ellipsoid|cylinder|superquadric] [--diameter 0.05] [--length 0.06]
+[--mass 0.05] [--mu 1.0]``
+
+The object (shape, size, mass, friction) is the plant's: the controller is given only a rough
+size (the bounding sphere, as a camera gives) to synthesise the grasp it closes from.
 
 Writes the run folder (DESIGN.md): ``summary.json``, ``fig5a_forces.png``, ``fig5b_pose.png``,
 ``log.npz``. The errors are truth against target in phase 3 (the relaxing finger's handoff, the
@@ -14,8 +19,9 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from handctl.benchmarks.harness import Setup, build
+from handctl.benchmarks.harness import OBJECTS, Setup, build
 from handctl.benchmarks.plots import plot_fig5
+from handctl.closing import ClosingGrasp
 from handctl.cliargs import integer, noise, number, run_dir, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.scenarios import Fig5Params, Fig5Schedule, pose_errors
@@ -48,9 +54,23 @@ def run_fig5(
     params = params or Fig5Params()
     wall0 = time.perf_counter()
     hand, grasp, plant, ctrl = build(setup, seed)
-    schedule = Fig5Schedule(plant, hand, params)
+    closing = None
+    if setup.closing is not None:
+        holding = tuple(f for f in params.grasp_fingers if f != params.relax_finger)
+        closing = ClosingGrasp(
+            hand,
+            grasp.fingers,
+            grasp.p_world_contact,
+            grasp.radius,
+            (params.grasp_fingers, holding),
+            ctrl.q_cmd.copy(),  # the pre-grasp posture
+            setup.closing,
+        )
+    schedule = Fig5Schedule(plant, hand, params, closing)
     episode = Episode(plant, ctrl, schedule)
     log = episode.run(params.duration)
+    if schedule.extension > 0 and episode.dropped_at is None:
+        log = episode.run(schedule.extension)  # the phases after the grasp ran that much later
     wall = time.perf_counter() - wall0
     summary = summarise(log, episode, ctrl, schedule, setup, seed)
     summary["wall_time_s"] = wall
@@ -103,6 +123,13 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
         "grip_factor": float(ctrl.slip.grip),
         "slip_speed_max_m_s": float(ctrl.slip.max_speed),
         "sim_time_s": episode.sim_time_s,
+        "grasp_radius_m": float(schedule.closing.length) if schedule.closing else None,
+        "grasp_extension_s": float(schedule.extension),
+        "grasp_accepted": bool(schedule.closing.accepted) if schedule.closing else None,
+        "grasp_adjustments": int(schedule.closing.adjustments) if schedule.closing else 0,
+        "grasp_stability_ratios": [float(r) for r in schedule.closing.ratios]
+        if schedule.closing
+        else [],
     }
 
 
@@ -123,6 +150,27 @@ def add_arguments(parser) -> None:
         help="sensor noise: paper, none or a factor on the paper's",
     )
     parser.add_argument(
+        "--object", default="sphere", choices=OBJECTS, help="the object (unknown to the controller)"
+    )
+    parser.add_argument(
+        "--diameter",
+        type=number(0.03, 0.08, "m"),
+        default=0.05,
+        help="sphere diameter, ellipsoid's short axes, cylinder's diameter, superquadric's edge [m]",
+    )
+    parser.add_argument(
+        "--length",
+        type=number(0.03, 0.12, "m"),
+        default=0.06,
+        help="ellipsoid's long axis / cylinder's length [m]",
+    )
+    parser.add_argument(
+        "--mass", type=number(0.005, 0.5, "kg"), default=0.05, help="object mass [kg]"
+    )
+    parser.add_argument(
+        "--mu", type=number(0.05, 2.0, ""), default=1.0, help="object friction coefficient [-]"
+    )
+    parser.add_argument(
         "--seeds",
         type=integer(1, 1000),
         default=1,
@@ -137,11 +185,19 @@ def run(argv: list[str] | None = None):
 
 def main(args):
     params = Fig5Params(angle=np.deg2rad(args.degrees), axis=args.axis)
+    setup = Setup(
+        noise=args.noise,
+        shape=args.object,
+        diameter=args.diameter,
+        length=args.length,
+        mass=args.mass,
+        friction=args.mu,
+    )
     rows = []
     for k in range(args.seeds):
         seed = args.seed + k
         out = args.out if args.seeds == 1 else f"{args.out}/seed{seed}"
-        s = run_fig5(seed, Setup(noise=args.noise), params, out)
+        s = run_fig5(seed, setup, params, out)
         rows.append(s)
         print(
             f"seed {seed}: position error max {s['position_error_max_m'] * 1e3:.3f} mm, "

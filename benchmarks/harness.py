@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from handctl.closing import ClosingParams
 from handctl.control import ControlParams, LocalManipulationController
 from handctl.errors import ExperimentError
 from handctl.hand import HandModel
@@ -19,15 +20,16 @@ from handctl.synthesis import GraspSynthesisParams, SphereGrasp, synthesize_sphe
 
 #: approach gap: the fingers start this far off the object and close onto it [m]
 PREGRASP_GAP = 0.003
-OBJECTS = ("sphere", "ellipsoid", "cylinder")
+OBJECTS = ("sphere", "ellipsoid", "cylinder", "superquadric")
 
 
 @dataclass(frozen=True)
 class Setup:
     """Object and sensing of one experiment (the plant's side; the controller never sees it).
 
-    shape: ``"sphere"``, ``"ellipsoid"`` or ``"cylinder"``.
-    diameter: sphere diameter, the ellipsoid's two short axes, the cylinder's diameter [m].
+    shape: ``"sphere"``, ``"ellipsoid"``, ``"cylinder"`` or ``"superquadric"``.
+    diameter: sphere diameter, the ellipsoid's two short axes, the cylinder's diameter, the
+        superquadric's edge [m].
     length: the ellipsoid's long axis / the cylinder's length [m] (ignored for a sphere).
     mass: [kg]. friction: sliding friction coefficient [-].
     mount: ``"palm-down"`` (gravity pulls the object away from the palm) or ``"fingers-down"``
@@ -36,6 +38,17 @@ class Setup:
     noise: ``"paper"``, ``"none"``, or a factor on the paper's noise.
     faults: keyword arguments of ``handctl.sim.sensing.SensingFaults``.
     control: controller parameters.
+    grasp_radius: the radius the initial grasp is synthesised for [m]; None: the rough size a
+        camera gives, the object's bounding sphere (:func:`grasp_radius`).
+    long_axis: the hand axis (``"x"`` lateral, ``"y"`` palm normal, ``"z"`` the fingers'
+        direction) a non-spherical object's long axis lies along.
+    closing: when the closing grasp is accepted (:mod:`handctl.closing`; Fig. 5 experiments);
+        None: the object is released at the end of the scheduled grasp phase.
+    rough_size: the grasp is synthesised on the object's bounding sphere (what a camera
+        gives); False: on the sphere of its smallest radius (``diameter / 2``, the grasp points
+        known, as before issue 16; the demo's gait keeps it).
+    exponent: a superquadric's exponent [-] (``shape="superquadric"``: a rounded cube of edge
+        ``diameter``; 2 is a sphere, larger is squarer).
     """
 
     shape: str = "sphere"
@@ -51,6 +64,9 @@ class Setup:
     grasp_margin: float = 0.05
     grasp_radius: float | None = None
     long_axis: str = "x"
+    closing: ClosingParams | None = field(default_factory=ClosingParams)
+    rough_size: bool = True
+    exponent: float = 4.0
 
 
 def object_spec(setup: Setup):
@@ -63,6 +79,8 @@ def object_spec(setup: Setup):
         size = (r, r, setup.length / 2)
     elif setup.shape == "cylinder":
         size = (r, setup.length / 2)
+    elif setup.shape == "superquadric":
+        size = (r, r, r, setup.exponent)
     else:
         raise ExperimentError(f"unknown object {setup.shape!r}; valid: {', '.join(OBJECTS)}")
     return ObjectSpec(shape=setup.shape, size=size, mass=setup.mass, friction=setup.friction)
@@ -82,22 +100,43 @@ def sensor_noise(noise: str | float):
     return SensorNoise(scale=scale)
 
 
-def initial_grasp(hand: HandModel, setup: Setup) -> SphereGrasp:
-    """The grasp the experiment starts from, for the object's smallest radius.
+#: the smallest sphere the initial grasp is synthesised on [m]: below it the synthesis packs F,
+#: M and R side by side across a small sphere (their pads cross, and the 4 cm sphere's own grasp
+#: lost a true contact after the ring finger let go in 17/20 runs); a smaller object is closed
+#: onto from this sphere's grasp
+MIN_GRASP_RADIUS = 0.0225
+#: the rough size is rounded up to this grid [m] (a camera's bounding sphere is coarse; and one
+#: synthesis, cached, serves every object of a size class)
+GRASP_RADIUS_STEP = 0.0025
 
-    For a non-spherical object the grasp is synthesised on the sphere of its cross-section
-    radius, placed where the object's centre will be; the object is then oriented so that its
-    long axis lies along the hand's lateral axis, and the fingers close onto it from their
-    pre-grasp gap.
+
+def grasp_radius(setup: Setup) -> float:
+    """The radius [m] the initial grasp is synthesised for: ``setup.grasp_radius``, or the
+    object's bounding sphere (the rough size a camera gives) rounded up to
+    :data:`GRASP_RADIUS_STEP`, at least :data:`MIN_GRASP_RADIUS`."""
+    if setup.grasp_radius is not None:
+        return float(setup.grasp_radius)
+    if not setup.rough_size:
+        return setup.diameter / 2
+    rough = object_spec(setup).bounding_radius
+    rough = GRASP_RADIUS_STEP * np.ceil(rough / GRASP_RADIUS_STEP - 1e-9)
+    return float(max(MIN_GRASP_RADIUS, rough))
+
+
+def initial_grasp(hand: HandModel, setup: Setup) -> SphereGrasp:
+    """The grasp the experiment starts from: synthesised on a sphere of :func:`grasp_radius`.
+
+    The sphere is placed where the object's centre will be; a non-spherical object is oriented
+    with its long axis along ``setup.long_axis``, and the fingers close onto it from their
+    pre-grasp gap along the synthesised directions (:mod:`handctl.closing`).
     """
     params = GraspSynthesisParams(limit_margin=setup.grasp_margin)
-    radius = setup.diameter / 2 if setup.grasp_radius is None else setup.grasp_radius
-    return synthesize_sphere_grasp(hand, radius, params=params)
+    return synthesize_sphere_grasp(hand, grasp_radius(setup), params=params)
 
 
 def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray:
     T = grasp.T_world_object()
-    if setup.shape != "sphere":
+    if setup.shape not in ("sphere", "superquadric"):
         # long axis (object z) along the hand's lateral axis (base x), across the fingers
         axis_base = hand.T_world_base.rotation[:, "xyz".index(setup.long_axis)]
         z = axis_base / np.linalg.norm(axis_base)

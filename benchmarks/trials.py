@@ -44,6 +44,7 @@ def setup_of(condition: dict, base: Setup | None = None) -> Setup:
         noise=float(c.get("noise", 1.0)),
         faults=faults,
         link_scale_error=float(c.get("link_scale_error", 0.0)),
+        exponent=float(c.get("exponent", 4.0)),
     )
 
 

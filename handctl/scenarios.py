@@ -84,14 +84,23 @@ class Fig5Params:
 
 
 class Fig5Schedule:
-    """The phases of Fig. 5 as a schedule; ``plant`` is used only to freeze/release the object."""
+    """The phases of Fig. 5 as a schedule; ``plant`` is used only to freeze/release the object.
+
+    closing: a :class:`~handctl.closing.ClosingGrasp` that must accept the grasp before the
+        object is released: the grasp phase then lasts until it does (at least ``grasp_time``,
+        at most ``grasp_time`` + its timeout) and the later phases shift by the extension
+        (``extension`` [s]). None: the grasp phase lasts ``grasp_time``.
+    """
 
     PHASES = ("grasp", "stabilise", "relax", "rotate", "hold")
 
-    def __init__(self, plant, hand: HandModel, params: Fig5Params | None = None):
+    def __init__(self, plant, hand: HandModel, params: Fig5Params | None = None, closing=None):
         self.plant = plant
         self.hand = hand
         self.params = params or Fig5Params()
+        self.closing = closing
+        self.extension = 0.0  # [s] the grasp phase ran past grasp_time
+        self._t_prev: float | None = None
         self.axis_world = palm_axis(hand, self.params.axis)
         self.phase: str | None = None
         self.T_hold: np.ndarray | None = None
@@ -119,9 +128,27 @@ class Fig5Schedule:
         s = min_jerk((t - t0) / p.rotate_time)
         return rotation_about(self.T_rotate_start, self.axis_world, p.angle * s)
 
+    def _closing_phase(self, t: float, ctrl: LocalManipulationController) -> str:
+        """The phase at t with the grasp phase held until the closing grasp accepts."""
+        p = self.params
+        dt = 0.0 if self._t_prev is None else t - self._t_prev
+        self._t_prev = t
+        closing = self.closing
+        phase = self.phase_at(t - self.extension)
+        if closing is None or self.phase not in (None, "grasp"):
+            return phase
+        accepted = closing.update(dt, ctrl)
+        if phase != "grasp" and not accepted:
+            if t - p.grasp_time < closing.params.timeout:
+                self.extension = t - p.grasp_time
+                return "grasp"
+            closing.give_up()
+        return phase
+
     def __call__(self, t: float, obs: Observation, ctrl: LocalManipulationController) -> str:
         p = self.params
-        phase = self.phase_at(t)
+        phase = self._closing_phase(t, ctrl)
+        t = t - self.extension  # the schedule's own time: the phases after the grasp shift
         entering = phase != self.phase
         if entering:
             if phase == "grasp":

@@ -76,8 +76,9 @@ TrialFn = Callable[[dict, int], dict]
 
 #: The reference condition: the paper's sphere (5 cm, 50 g, friction 1) at the paper's noise.
 #: Vocabulary (the fields of ``handctl.benchmarks.harness.Setup``): ``shape`` ("sphere",
-#: "ellipsoid", "cylinder"); ``diameter`` [m] (sphere diameter, the short axes); ``length`` [m]
-#: (long axis, ignored for a sphere); ``mass`` [kg]; ``friction`` [-]; ``noise``: factor on the
+#: "ellipsoid", "cylinder", "superquadric"); ``diameter`` [m] (sphere diameter, the short axes,
+#: the superquadric's edge); ``length`` [m] (long axis, ignored for a sphere); ``exponent``
+#: (the superquadric's, only in conditions that have one); ``mass`` [kg]; ``friction`` [-]; ``noise``: factor on the
 #: paper's sensor noise (0 = none); ``faults``: keyword arguments of
 #: ``handctl.sim.sensing.SensingFaults``, with each dropout a dict ``{"finger", "t_start",
 #: "t_end"}`` [s of plant time]; ``link_scale_error``: the plant's finger phalanx lengths are
@@ -119,14 +120,19 @@ CONDITIONS: dict[str, dict] = {
     "noise_x3": _condition(noise=3.0),
     "mass_-50%": _condition(mass=0.025),
     "mass_+100%": _condition(mass=0.10),
+    "mass_20g": _condition(mass=0.02),
+    "mass_200g": _condition(mass=0.20),
     "mu_0.3": _condition(friction=0.3),
     "mu_0.5": _condition(friction=0.5),
     "mu_0.7": _condition(friction=0.7),
+    "sphere_d35": _condition(diameter=0.035),
     "sphere_d40": _condition(diameter=0.04),
     "sphere_d60": _condition(diameter=0.06),
     "sphere_d70": _condition(diameter=0.07),
     "ellipsoid": _condition(shape="ellipsoid", diameter=0.05, length=0.06),
     "cylinder": _condition(shape="cylinder", diameter=0.05, length=0.06),
+    # a superquadric |x/a|^4 + |y/a|^4 + |z/a|^4 = 1 of edge 2a = 4 cm (bounding sphere 5.3 cm)
+    "rounded_cube": _condition(shape="superquadric", diameter=0.04, exponent=4.0),
     "dropout_20ms": _condition(faults=_dropout(0.020)),
     "dropout_50ms": _condition(faults=_dropout(0.050)),
     "dropout_100ms": _condition(faults=_dropout(0.100)),
@@ -155,10 +161,10 @@ CONDITIONS: dict[str, dict] = {
 
 _GRID_NAMES: dict[str, tuple[str, ...]] = {
     "noise": ("noise_x0", "paper", "noise_x2", "noise_x3"),
-    "mass": ("mass_-50%", "paper", "mass_+100%"),
+    "mass": ("mass_20g", "mass_-50%", "paper", "mass_+100%", "mass_200g"),
     "friction": ("mu_0.3", "mu_0.5", "mu_0.7", "paper"),
-    "size": ("sphere_d40", "paper", "sphere_d60", "sphere_d70"),
-    "shape": ("paper", "ellipsoid", "cylinder"),
+    "size": ("sphere_d35", "sphere_d40", "paper", "sphere_d60", "sphere_d70"),
+    "shape": ("paper", "ellipsoid", "cylinder", "rounded_cube"),
     "dropout": ("paper", "dropout_20ms", "dropout_50ms", "dropout_100ms", "dropout_random_5%"),
     "spikes": ("paper", "spikes_2N", "spikes_5N"),
     "bias": ("paper", "bias_1mm_x", "bias_1mm_z"),

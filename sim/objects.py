@@ -12,6 +12,7 @@ Shapes and their ``size`` (MuJoCo's convention, object frame: the symmetry axis 
 | ellipsoid   | (a, b, c) semi-axes along x, y, z |
 | cylinder    | (radius, half_length)             |
 | capsule     | (radius, half_length) of the straight part |
+| superquadric | (a, b, c, e): ``|x/a|^e + |y/b|^e + |z/c|^e = 1``, e >= 2 (convex; 2 is the ellipsoid, 4 a rounded cube) |
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ def check_length(name: str, value, allow_zero: bool = False) -> float:
 
 
 #: Valid object shapes and the number of ``size`` entries each takes.
-SHAPES = {"sphere": 1, "ellipsoid": 3, "cylinder": 2, "capsule": 2}
+SHAPES = {"sphere": 1, "ellipsoid": 3, "cylinder": 2, "capsule": 2, "superquadric": 4}
 
 
 @dataclass(frozen=True)
@@ -92,6 +93,10 @@ class ObjectSpec:
             )
         if not all(s > 0 for s in size):
             raise PlantError(f"object size must be positive and finite, got {size}")
+        if self.shape == "superquadric" and not 2.0 <= size[3] <= 20.0:
+            raise PlantError(
+                f"a superquadric's exponent (size[3]) must be in [2, 20] (convex), got {size[3]}"
+            )
         if not (is_number(self.mass) and self.mass > 0):
             raise PlantError(f"object mass must be positive and finite [kg], got {self.mass!r}")
         if not (is_number(self.friction) and self.friction > 0):
@@ -113,6 +118,8 @@ class ObjectSpec:
             return max(s)
         if self.shape == "capsule":
             return s[0] + s[1]
+        if self.shape == "superquadric":
+            return float(np.linalg.norm(superquadric_points(self, 24), axis=1).max())
         return math.hypot(s[0], s[1])
 
     def inertia(self) -> np.ndarray:
@@ -123,6 +130,8 @@ class ObjectSpec:
         if self.shape == "ellipsoid":
             a, b, c = s
             return 0.2 * m * np.array([b * b + c * c, a * a + c * c, a * a + b * b])
+        if self.shape == "superquadric":
+            return _superquadric_inertia(m, np.asarray(s[:3]), s[3])
         r, h = s  # h: half-length of the straight part
         if self.shape == "cylinder":
             perp = m * (3 * r * r + (2 * h) ** 2) / 12
@@ -159,6 +168,8 @@ def surface_query(spec: ObjectSpec, p_object: np.ndarray):
         return _sphere(p, r, axis_point)
     if spec.shape == "cylinder":
         return _cylinder(p, *spec.size)
+    if spec.shape == "superquadric":
+        return _superquadric(p, np.asarray(spec.size[:3], dtype=float), spec.size[3])
     return _ellipsoid(p, np.asarray(spec.size, dtype=float))
 
 
@@ -233,3 +244,78 @@ def _ellipsoid_newton(p, a2, t, iters):
         if not np.any(np.abs(step) > 1e-16 + 1e-13 * np.abs(t)):
             break
     return a2 * p / (a2 + t[:, None])
+
+
+# --------------------------------------------------------------------------------------------
+# Superquadric (a rounded box)
+# --------------------------------------------------------------------------------------------
+
+
+def _sq_level(p: np.ndarray, a: np.ndarray, e: float) -> np.ndarray:
+    """``(sum |p_i / a_i|^e)^(1/e)``: 1 on the surface, homogeneous of degree 1 in p."""
+    return np.sum(np.abs(p / a) ** e, axis=1) ** (1.0 / e)
+
+
+def _sq_normal(x: np.ndarray, a: np.ndarray, e: float) -> np.ndarray:
+    g = np.sign(x) * np.abs(x / a) ** (e - 1.0) / a
+    return _unit(g, np.array([0.0, 0.0, 1.0]))
+
+
+def _sq_radial(p: np.ndarray, a: np.ndarray, e: float) -> np.ndarray:
+    """The surface point on the ray from the centre through p (p != 0)."""
+    level = _sq_level(p, a, e)
+    return p / np.maximum(level, 1e-300)[:, None]
+
+
+def _superquadric(p: np.ndarray, a: np.ndarray, e: float, iters: int = 300):
+    """Closest point on a convex superquadric: from the radial projection, steps along the
+    tangent component of ``p - x`` projected radially back onto the surface, each point's
+    step length halved where it would not bring the point closer and grown where it does (the
+    rounded edges curve sharply, a full step overshoots there); stops where ``p - x`` is along
+    the normal."""
+    safe = np.where(np.linalg.norm(p, axis=1, keepdims=True) > 1e-12, p, [[0.0, 0.0, 1e-9]])
+    x = _sq_radial(safe, a, e)
+    dist2 = np.sum((p - x) ** 2, axis=1)
+    beta = np.ones(len(p))
+    for _ in range(iters):
+        n = _sq_normal(x, a, e)
+        r = p - x
+        t = r - np.sum(r * n, axis=1, keepdims=True) * n
+        if np.max(np.linalg.norm(t, axis=1)) < 1e-10:
+            break
+        y = x + beta[:, None] * t
+        y = np.where(np.linalg.norm(y, axis=1, keepdims=True) > 1e-12, y, x)
+        x_new = _sq_radial(y, a, e)
+        d_new = np.sum((p - x_new) ** 2, axis=1)
+        better = d_new <= dist2
+        x = np.where(better[:, None], x_new, x)
+        dist2 = np.where(better, d_new, dist2)
+        beta = np.where(better, np.minimum(beta * 1.5, 1.0), beta * 0.5)
+    n = _sq_normal(x, a, e)
+    outside = _sq_level(safe, a, e) >= 1.0
+    dist = np.linalg.norm(p - x, axis=1) * np.where(outside, 1.0, -1.0)
+    return dist, x, n
+
+
+def superquadric_points(spec: ObjectSpec, n: int = 32) -> np.ndarray:
+    """Surface points (k, 3) [m] of a superquadric: a latitude/longitude grid of directions
+    (n latitudes), projected radially onto the surface (the MuJoCo plant's mesh vertices)."""
+    a, e = np.asarray(spec.size[:3], dtype=float), spec.size[3]
+    theta = np.linspace(0.0, np.pi, n + 1)[1:-1]
+    phi = np.linspace(0.0, 2 * np.pi, 2 * n, endpoint=False)
+    T, P = np.meshgrid(theta, phi, indexing="ij")
+    d = np.c_[(np.sin(T) * np.cos(P)).ravel(), (np.sin(T) * np.sin(P)).ravel(), np.cos(T).ravel()]
+    d = np.vstack([d, [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]])
+    return _sq_radial(d, a, e)
+
+
+def _superquadric_inertia(m: float, a: np.ndarray, e: float, k: int = 40) -> np.ndarray:
+    """Principal moments (3,) [kg m^2] of a uniform solid superquadric, by a midpoint grid over
+    its bounding box (k^3 cells; symmetric, so the products of inertia vanish)."""
+    u = (np.arange(k) + 0.5) / k * 2.0 - 1.0
+    X, Y, Z = np.meshgrid(u * a[0], u * a[1], u * a[2], indexing="ij")
+    pts = np.c_[X.ravel(), Y.ravel(), Z.ravel()]
+    inside = _sq_level(pts, a, e) <= 1.0
+    q = pts[inside] ** 2
+    second = q.mean(axis=0)  # E[x^2], E[y^2], E[z^2] over the solid
+    return m * np.array([second[1] + second[2], second[0] + second[2], second[0] + second[1]])

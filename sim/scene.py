@@ -24,7 +24,7 @@ import numpy as np
 from handctl.errors import PlantError
 from handctl.hand import HandModel, load_hand
 
-from .objects import ObjectSpec
+from .objects import ObjectSpec, superquadric_points
 
 #: Collision bits: hand geoms collide with the object only (no self-collision by default).
 OBJECT_BIT, HAND_BIT = 1, 2
@@ -505,10 +505,21 @@ def _add_object(spec: mujoco.MjSpec, obj: ObjectSpec, s: MujocoSettings) -> None
     body.ipos = np.zeros(3)
     body.iquat = np.array([1.0, 0, 0, 0])
     geom = body.add_geom(name=OBJECT_GEOM)
-    geom.type = _SHAPE_TYPES[obj.shape]
-    size = np.zeros(3)
-    size[: len(obj.size)] = obj.size
-    geom.size = size
+    if obj.shape == "superquadric":
+        # MuJoCo has no superquadric primitive: a mesh of surface points. MuJoCo collides a
+        # mesh as its convex hull, and a superquadric of exponent >= 2 is convex, so the hull
+        # is the shape up to the tessellation (32 latitudes: the facets' chords sag < 0.1 mm
+        # on a 4 cm rounded cube), with MuJoCo's exact convex-convex contact (no SDF plugin,
+        # whose contacts are sampled and slower).
+        mesh = spec.add_mesh(name=f"{OBJECT_GEOM}_mesh")
+        mesh.uservert = superquadric_points(obj, 32).ravel()
+        geom.type = mujoco.mjtGeom.mjGEOM_MESH
+        geom.meshname = mesh.name
+    else:
+        geom.type = _SHAPE_TYPES[obj.shape]
+        size = np.zeros(3)
+        size[: len(obj.size)] = obj.size
+        geom.size = size
     geom.contype, geom.conaffinity = OBJECT_BIT, HAND_BIT
     geom.condim = obj.condim
     geom.friction = np.array([obj.friction, obj.torsional_friction, 0.0001])

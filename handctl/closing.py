@@ -1,0 +1,162 @@
+"""The initial grasp that closes onto what is there (issue 16, item 1).
+
+The paper assumes the grasp points are known. Here the grasp is synthesised on a sphere of a
+rough size (the bounding sphere a camera would give, :mod:`handctl.synthesis`), the fingers
+start off it and approach along their synthesised directions until each feels its contact (the
+controller's approach of a contact it lacks, ``ControlParams.approach_speed``). The object
+stays frozen (the paper's phase 1) until the grasp is accepted:
+
+- every grasping finger is believed in contact (the tactile estimate) and presses with at least
+  ``min_force`` for ``settle``;
+- the measured contacts make a stable enough grasp: the paper's eq. 2,
+  ``sqrt(det(G G^T))``, over the contacts actually found, for every group of fingers that will
+  hold (all grasping fingers, and the ones left when the relaxing finger lets go), is at least
+  ``stability_ratio`` times its value over the synthesised contacts (torques scaled by the
+  synthesised radius, so the ratio does not depend on the units).
+
+Otherwise the fingers adjust before the object is released: the finger whose measured contact
+costs the failing group most (the group's eq. 2 with that finger's planned contact instead of
+its measured one is highest) backs off to its pre-grasp posture and approaches again, aimed
+from its planned contact at the tracked object's centre, up to ``max_adjustments`` times; after ``timeout`` the grasp is
+released as it is (and the reason logged).
+
+Reads only the controller's estimates (contacts on the pads, the tracked pose), never the
+object's shape.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from handctl import validation as check
+from handctl.grasp import grasp_matrix, stability
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ClosingParams:
+    """When a closing grasp is accepted, and how it adjusts.
+
+    settle: every grasping finger believed in contact and pressing for this long [s].
+    min_force: the filtered normal force a finger must read to count as pressing [N].
+    stability_ratio: eq. 2 over the measured contacts / over the synthesised ones, per group [-].
+    timeout: longest the grasp phase is extended past its scheduled end [s].
+    max_adjustments: how often a finger may back off and approach again.
+    """
+
+    settle: float = 0.1
+    min_force: float = 0.15
+    stability_ratio: float = 0.5
+    timeout: float = 2.0
+    max_adjustments: int = 2
+
+    def __post_init__(self):
+        owner = "ClosingParams"
+        for name in ("settle", "min_force", "stability_ratio"):
+            check.number(owner, name, getattr(self, name))
+        check.number(owner, "timeout", self.timeout, strict=True)
+        if isinstance(self.max_adjustments, bool) or not isinstance(self.max_adjustments, int):
+            from handctl.errors import ParameterError
+
+            raise ParameterError(
+                f"ClosingParams.max_adjustments must be an integer >= 0, got "
+                f"{self.max_adjustments!r}"
+            )
+
+
+def group_stability(p_world_contact: np.ndarray, length: float) -> float:
+    """Eq. 2 of contacts (k, 3) [m] about their centroid, torques scaled by ``length`` [m]."""
+    p = np.asarray(p_world_contact, dtype=float)
+    G = grasp_matrix(p, p.mean(axis=0), check=False)
+    return stability(G, torque_scale=length, check=False)
+
+
+class ClosingGrasp:
+    """Judges (and adjusts) a closing grasp from the controller's estimates.
+
+    hand: the hand model. fingers: the grasping fingers. p_world_planned: their synthesised
+    contacts (len(fingers), 3) [m]. length: the synthesised radius [m] (eq. 2's torque scale).
+    groups: the finger groups that will hold (each a tuple of names among ``fingers``).
+    q_open: joint targets (nq,) the fingers back off towards (the pre-grasp posture).
+    """
+
+    def __init__(self, hand, fingers, p_world_planned, length, groups, q_open, params=None):
+        self.hand = hand
+        self.params = params or ClosingParams()
+        self.fingers = tuple(fingers)
+        self.rows = hand.finger_indices(self.fingers)
+        self.planned = np.asarray(p_world_planned, dtype=float)
+        self.length = float(length)
+        self.groups = [tuple(self.fingers.index(f) for f in g) for g in groups]
+        self.reference = [group_stability(self.planned[list(g)], self.length) for g in self.groups]
+        self.q_open = np.asarray(q_open, dtype=float)
+        self.settled_for = 0.0
+        self.adjustments = 0
+        self.ratios: list[float] = []
+        self.accepted = False
+        self.reason = ""
+
+    def ratios_of(self, p_world: np.ndarray) -> list[float]:
+        """Eq. 2 of each group over the contacts ``p_world`` (len(fingers), 3), over its
+        value at the synthesised contacts."""
+        return [
+            group_stability(p_world[list(g)], self.length) / ref
+            for g, ref in zip(self.groups, self.reference, strict=True)
+        ]
+
+    def update(self, dt: float, ctrl) -> bool:
+        """One cycle of the grasp phase: True once the grasp is accepted."""
+        if self.accepted:
+            return True
+        est = ctrl.estimator
+        rows = self.rows
+        pressing = est.valid[rows] & (est.force[rows] >= self.params.min_force)
+        self.settled_for = self.settled_for + dt if pressing.all() else 0.0
+        if self.settled_for < self.params.settle:
+            return False
+        p = est.p_world[rows]
+        self.ratios = self.ratios_of(p)
+        worst = int(np.argmin(self.ratios))
+        if self.ratios[worst] >= self.params.stability_ratio:
+            self.accepted = True
+            self.reason = "stable"
+            return True
+        if self.adjustments >= self.params.max_adjustments:
+            return False
+        self._adjust(ctrl, p, self.groups[worst])
+        return False
+
+    def give_up(self) -> None:
+        """The grasp phase ran out of time: release the grasp as it is."""
+        self.reason = f"timeout (eq. 2 ratios {np.round(self.ratios, 2).tolist()})"
+        _log.warning("closing grasp not accepted: %s", self.reason)
+
+    def _adjust(self, ctrl, p_measured: np.ndarray, group: tuple[int, ...]) -> None:
+        """Back the finger off that costs ``group`` most; let it approach the object again."""
+        gains = []
+        for k in group:
+            p = p_measured.copy()
+            p[k] = self.planned[k]
+            gains.append(group_stability(p[list(group)], self.length))
+        k = group[int(np.argmax(gains))]
+        finger = self.fingers[k]
+        joints = self.hand.finger_joint_indices(finger)
+        q = ctrl.q_cmd.copy()
+        q[joints] = self.q_open[joints]
+        ctrl.q_cmd = self.hand.clamp(q)
+        T = ctrl.T_object
+        if T is not None:
+            n = self.planned[k] - T[:3, 3]
+            if np.linalg.norm(n) > 1e-6:
+                ctrl.set_approach(finger, n)
+        self.settled_for = 0.0
+        self.adjustments += 1
+        _log.info(
+            "closing grasp: eq. 2 ratios %s, %s backs off and approaches again",
+            np.round(self.ratios, 2).tolist(),
+            finger,
+        )
