@@ -11,8 +11,9 @@ stays frozen (the paper's phase 1) until the grasp is accepted:
 - the measured contacts make a stable enough grasp: the paper's eq. 2,
   ``sqrt(det(G G^T))``, over the contacts actually found, for every group of fingers that will
   hold (all grasping fingers, and the ones left when the relaxing finger lets go), is at least
-  ``stability_ratio`` times its value over the synthesised contacts (torques scaled by the
-  synthesised radius, so the ratio does not depend on the units).
+  ``stability_ratio`` times its value over the synthesised contacts (torques scaled by each
+  configuration's own spread, so the ratio judges the contacts' arrangement, not the units or
+  the object's size).
 
 Otherwise the fingers adjust before the object is released: the finger whose measured contact
 costs the failing group most (the group's eq. 2 with that finger's planned contact instead of
@@ -68,18 +69,22 @@ class ClosingParams:
             )
 
 
-def group_stability(p_world_contact: np.ndarray, length: float) -> float:
-    """Eq. 2 of contacts (k, 3) [m] about their centroid, torques scaled by ``length`` [m]."""
+def group_stability(p_world_contact: np.ndarray) -> float:
+    """Eq. 2 of contacts (k, 3) [m] about their centroid, the torques scaled by the contacts'
+    own spread (their rms distance from the centroid): the shape of the contact configuration,
+    not its size (a smaller object's closing grasp is not less stable for being smaller)."""
     p = np.asarray(p_world_contact, dtype=float)
-    G = grasp_matrix(p, p.mean(axis=0), check=False)
-    return stability(G, torque_scale=length, check=False)
+    centroid = p.mean(axis=0)
+    spread = float(np.sqrt(np.mean(np.sum((p - centroid) ** 2, axis=1))))
+    G = grasp_matrix(p, centroid, check=False)
+    return stability(G, torque_scale=max(spread, 1e-6), check=False)
 
 
 class ClosingGrasp:
     """Judges (and adjusts) a closing grasp from the controller's estimates.
 
     hand: the hand model. fingers: the grasping fingers. p_world_planned: their synthesised
-    contacts (len(fingers), 3) [m]. length: the synthesised radius [m] (eq. 2's torque scale).
+    contacts (len(fingers), 3) [m]. length: the synthesised radius [m] (reported).
     groups: the finger groups that will hold (each a tuple of names among ``fingers``).
     q_open: joint targets (nq,) the fingers back off towards (the pre-grasp posture).
     """
@@ -92,7 +97,7 @@ class ClosingGrasp:
         self.planned = np.asarray(p_world_planned, dtype=float)
         self.length = float(length)
         self.groups = [tuple(self.fingers.index(f) for f in g) for g in groups]
-        self.reference = [group_stability(self.planned[list(g)], self.length) for g in self.groups]
+        self.reference = [group_stability(self.planned[list(g)]) for g in self.groups]
         self.q_open = np.asarray(q_open, dtype=float)
         self.settled_for = 0.0
         self.adjustments = 0
@@ -104,7 +109,7 @@ class ClosingGrasp:
         """Eq. 2 of each group over the contacts ``p_world`` (len(fingers), 3), over its
         value at the synthesised contacts."""
         return [
-            group_stability(p_world[list(g)], self.length) / ref
+            group_stability(p_world[list(g)]) / ref
             for g, ref in zip(self.groups, self.reference, strict=True)
         ]
 
@@ -141,7 +146,7 @@ class ClosingGrasp:
         for k in group:
             p = p_measured.copy()
             p[k] = self.planned[k]
-            gains.append(group_stability(p[list(group)], self.length))
+            gains.append(group_stability(p[list(group)]))
         k = group[int(np.argmax(gains))]
         finger = self.fingers[k]
         joints = self.hand.finger_joint_indices(finger)
