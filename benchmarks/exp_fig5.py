@@ -54,19 +54,7 @@ def run_fig5(
     params = params or Fig5Params()
     wall0 = time.perf_counter()
     hand, grasp, plant, ctrl = build(setup, seed)
-    closing = None
-    if setup.closing is not None:
-        holding = tuple(f for f in params.grasp_fingers if f != params.relax_finger)
-        closing = ClosingGrasp(
-            hand,
-            grasp.fingers,
-            grasp.p_world_contact,
-            grasp.radius,
-            (params.grasp_fingers, holding),
-            ctrl.q_cmd.copy(),  # the pre-grasp posture
-            setup.closing,
-        )
-    schedule = Fig5Schedule(plant, hand, params, closing)
+    schedule = fig5_schedule(hand, grasp, plant, ctrl, setup, params)
     episode = Episode(plant, ctrl, schedule)
     log = episode.run(params.duration)
     if schedule.extension > 0 and episode.dropped_at is None:
@@ -81,6 +69,25 @@ def run_fig5(
             log.save(folder / "log.npz")
             plot_fig5(log, schedule, folder)
     return summary
+
+
+def fig5_schedule(hand, grasp, plant, ctrl, setup: Setup, params: Fig5Params) -> Fig5Schedule:
+    """The experiment's schedule, with the closing grasp's acceptance if ``setup.closing``
+    (call right after :func:`~handctl.benchmarks.harness.build`: the controller's joint
+    targets are then the pre-grasp posture the fingers back off to)."""
+    closing = None
+    if setup.closing is not None:
+        holding = tuple(f for f in params.grasp_fingers if f != params.relax_finger)
+        closing = ClosingGrasp(
+            hand,
+            grasp.fingers,
+            grasp.p_world_contact,
+            grasp.radius,
+            (params.grasp_fingers, holding),
+            ctrl.q_cmd.copy(),
+            setup.closing,
+        )
+    return Fig5Schedule(plant, hand, params, closing)
 
 
 def rotation_about(T: np.ndarray, T0: np.ndarray, axis_world: np.ndarray) -> np.ndarray:
@@ -122,6 +129,7 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
         "slip_cycles": int(ctrl.slip.events),
         "grip_factor": float(ctrl.slip.grip),
         "slip_speed_max_m_s": float(ctrl.slip.max_speed),
+        "slip_common_speed_max_m_s": float(ctrl.slip.max_common_speed),
         "sim_time_s": episode.sim_time_s,
         "grasp_radius_m": float(schedule.closing.length) if schedule.closing else None,
         "grasp_extension_s": float(schedule.extension),

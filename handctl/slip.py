@@ -38,19 +38,34 @@ class SlipParams:
     window: the displacement of the filtered position is taken over this long [s].
     speed: a contact moving faster than this over the object [m/s] slips (rolling during
         Fig. 5's 5 deg turn moves the contacts ~2 mm in 1 s; a sliding hold 10-30 mm/s).
+    common_speed: the contacts slip together when their mean motion over the object exceeds
+        this [m/s] (the object sliding through the grip; the mean of independent noise and of
+        rolling in different directions is smaller); None: per contact only.
     grip_rate: how fast the grip factor rises while a contact slips [1/s].
     grip_max: the largest grip factor [-] (the force limit ``f_max`` bounds it too).
     settle: slip is not judged in the first ``settle`` after a contact is made [s] (the
         filter converges onto a new contact).
+    f_limit: the largest force the raised grip asks of a contact [N] (the fingers' force
+        limit); None: the planner's ``f_max``.
+    cone_mu: once slip has been seen, the passive forces come from the friction-cone planner
+        with cones of this friction coefficient [-] (an assumption, not a measurement: the
+        lower end of the range the hand is meant for), each contact pressing at least
+        ``grip * f_min`` along its measured normal; None: the centroid plan with more grip.
+    cone_tangential_weight: the cone plan's cost weight of tangential force [-] (> 1 prefers
+        normal force).
     """
 
     enabled: bool = True
     tau: float = 0.03
     window: float = 0.1
-    speed: float = 0.008
-    grip_rate: float = 5.0
+    speed: float = 0.007
+    common_speed: float | None = 0.0045
+    grip_rate: float = 10.0
     grip_max: float = 3.0
     settle: float = 0.15
+    f_limit: float | None = None
+    cone_mu: float | None = None
+    cone_tangential_weight: float = 4.0
 
     def __post_init__(self):
         owner = "SlipParams"
@@ -60,6 +75,13 @@ class SlipParams:
         for name in ("window", "speed", "grip_rate"):
             check.number(owner, name, getattr(self, name), strict=True)
         check.number(owner, "grip_max", self.grip_max)
+        check.number(owner, "cone_tangential_weight", self.cone_tangential_weight, strict=True)
+        if self.cone_mu is not None:
+            check.number(owner, "cone_mu", self.cone_mu, strict=True)
+        if self.common_speed is not None:
+            check.number(owner, "common_speed", self.common_speed, strict=True)
+        if self.f_limit is not None:
+            check.number(owner, "f_limit", self.f_limit, strict=True)
         if self.grip_max < 1.0:
             from handctl.errors import ParameterError
 
@@ -89,6 +111,8 @@ class SlipMonitor:
         self.speed = np.zeros(nf)
         self.events = 0
         self.max_speed = 0.0
+        self.common_speed = 0.0
+        self.max_common_speed = 0.0
         self._s = np.full((nf, 3), np.nan)  # filtered contact position, object frame [m]
         self._age = np.zeros(nf)  # how long each contact has been held [s]
         self._history = np.full((self.n_window + 1, nf, 3), np.nan)
@@ -107,9 +131,18 @@ class SlipMonitor:
         self._history[self._k] = self._s
         old = self._history[(self._k + 1) % (self.n_window + 1)]  # n_window cycles ago
         judged = held & (self._age >= p.settle + p.window)
-        moved = np.linalg.norm(self._s - old, axis=1) / (self.n_window * self.dt)
-        self.speed = np.where(judged & np.isfinite(moved), moved, 0.0)
+        motion = np.where(judged[:, None], self._s - old, 0.0) / (self.n_window * self.dt)
+        motion = np.where(np.isfinite(motion), motion, 0.0)
+        self.speed = np.linalg.norm(motion, axis=1)
         self.slipping = self.speed > p.speed
+        # the object sliding through the grip moves every contact the same way over it (rolling
+        # and the noise do not): their mean motion, on at least two contacts
+        n_judged = int(np.count_nonzero(judged))
+        common = np.linalg.norm(motion.sum(axis=0)) / n_judged if n_judged >= 2 else 0.0
+        self.common_speed = float(common)
+        self.max_common_speed = max(self.max_common_speed, self.common_speed)
+        if p.common_speed is not None and common > p.common_speed:
+            self.slipping = self.slipping | judged
         if self.slipping.any():
             self.events += 1
             self.grip = min(self.grip + p.grip_rate * self.dt, p.grip_max)
@@ -148,3 +181,55 @@ def raise_grip(
     room = np.where(w > 1e-9, (f_max - f) / np.where(w > 1e-9, w, 1.0), np.inf)
     amount = max(0.0, min(amount, float(room.min())))
     f_planned[passive] = f + amount * w
+
+
+class ConePlan:
+    """The friction-cone plan the slip answer prefers (:attr:`SlipParams.cone_mu`).
+
+    Plans 3D forces of the passive contacts (:class:`~handctl.forces.FrictionConePlanner`,
+    its own persistent workspace) and writes them as magnitudes along directions, the form the
+    control law takes: ``f_planned[i] = |f_i|``, ``directions[i] = f_i / |f_i|``. A plan that
+    is not optimal or relaxed (too few contacts, a solver failure) leaves the centroid plan.
+    """
+
+    def __init__(self, params: SlipParams, f_nominal: float, f_max: float):
+        from handctl.forces import FrictionConeParams, FrictionConePlanner
+
+        self.params = params
+        self.f_nominal, self.f_max = float(f_nominal), float(f_max)
+        self._planners = {}
+        self._make = lambda floor: FrictionConePlanner(
+            FrictionConeParams(
+                mu=params.cone_mu,
+                f_n_min=floor,
+                f_n_max=self.f_max,
+                tangential_weight=params.cone_tangential_weight,
+            )
+        )
+        self.used = 0
+
+    def apply(self, p_world, n_world, f_ext, passive, grip, f_planned, directions) -> bool:
+        """Replace the passive rows of ``f_planned`` and ``directions`` (in place); True if
+        the cone plan was used. n_world: outward contact normals (nf, 3) (object to finger)."""
+        if len(passive) < 2:
+            return False
+        # the floor on a grid of 0.1 N: one workspace per floor (the bounds are its data)
+        floor = min(0.8 * self.f_max, round(grip * self.f_nominal, 1))
+        planner = self._planners.get(floor)
+        if planner is None:
+            planner = self._planners[floor] = self._make(floor)
+        w_ext = np.concatenate((np.asarray(f_ext, dtype=float), np.zeros(3)))
+        try:
+            plan = planner.plan(p_world[passive], -n_world[passive], w_ext, check=False)
+        except Exception:  # noqa: BLE001 - a failed plan keeps the centroid one
+            return False
+        if plan.status not in ("optimal", "infeasible-relaxed", "residual"):
+            return False
+        f = plan.forces
+        size = np.linalg.norm(f, axis=1)
+        if not np.all(np.isfinite(size)) or size.min() < 1e-9:
+            return False
+        f_planned[passive] = np.minimum(size, self.f_max)
+        directions[passive] = f / size[:, None]
+        self.used += 1
+        return True
