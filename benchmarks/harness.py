@@ -47,6 +47,9 @@ class Setup:
     rough_size: the grasp is synthesised on the object's bounding sphere (what a camera
         gives); False: on the sphere of its smallest radius (``diameter / 2``, the grasp points
         known, as before issue 16; the demo's gait keeps it).
+    object_rotation: a rotation vector [rad] in the hand's base frame applied to the object's
+        start orientation (after ``long_axis``): e.g. a cube turned to put an edge towards the
+        palm.
     exponent: a superquadric's exponent [-] (``shape="superquadric"``: a rounded cube of edge
         ``diameter``; 2 is a sphere, larger is squarer).
     """
@@ -67,6 +70,7 @@ class Setup:
     closing: ClosingParams | None = field(default_factory=ClosingParams)
     rough_size: bool = True
     exponent: float = 4.0
+    object_rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 def object_spec(setup: Setup):
@@ -144,6 +148,12 @@ def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray
         x = np.cross(a, z)
         x /= np.linalg.norm(x)
         T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    if any(setup.object_rotation):
+        import pinocchio as pin
+
+        R_base = hand.T_world_base.rotation
+        turn = R_base @ pin.exp3(np.asarray(setup.object_rotation, dtype=float)) @ R_base.T
+        T[:3, :3] = turn @ T[:3, :3]
     return T
 
 

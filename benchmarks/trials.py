@@ -45,6 +45,8 @@ def setup_of(condition: dict, base: Setup | None = None) -> Setup:
         faults=faults,
         link_scale_error=float(c.get("link_scale_error", 0.0)),
         exponent=float(c.get("exponent", 4.0)),
+        long_axis=c.get("long_axis", "x"),
+        object_rotation=tuple(float(v) for v in c.get("object_rotation", (0.0, 0.0, 0.0))),
     )
 
 

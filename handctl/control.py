@@ -48,7 +48,7 @@ from handctl.estimation import (
 )
 from handctl.hand import HandModel, batched_inv
 from handctl.plant import Command, Observation
-from handctl.slip import ConePlan, SlipMonitor, SlipParams, raise_grip
+from handctl.slip import SlipMonitor, SlipParams, normals_meet_plan, raise_grip
 
 log = logging.getLogger(__name__)
 
@@ -350,7 +350,6 @@ class LocalManipulationController:
         self._pose_filter_predicts = not isinstance(self.pose_filter, PoseFilter)
         self.held_motion = HeldContactMotion(compiled=self.compiled)
         self.slip = SlipMonitor(nf, self.dt, self.params.slip)
-        self._cone_plan = ConePlan(self.params.slip, self.params.f_nominal, self.params.f_max)
         self.f_ext = self.params.mass_estimate * np.asarray(self.params.gravity_world, float)
         self.f_desired = np.zeros(nf)
         self.f_normal_setpoint = np.zeros(nf)  # what the normal sensor should read [N]
@@ -906,10 +905,19 @@ class LocalManipulationController:
         if grip > 1.0 and len(passive) >= 2:
             p = self.params
             passive = np.asarray(passive)
-            if p.slip.cone_mu is not None and self._cone_plan.apply(
-                est.p_world, est.n_world, self.f_ext, passive, grip, f_planned, directions
-            ):
-                return
+            if p.slip.normals_meet > 0 and p.force_direction == "centroid":
+                normals_meet_plan(
+                    p.slip.normals_meet,
+                    est.p_world,
+                    est.n_world,
+                    passive,
+                    self.f_ext,
+                    p.f_nominal,
+                    p.f_min,
+                    p.f_max,
+                    f_planned,
+                    directions,
+                )
             f_limit = p.f_max if p.slip.f_limit is None else p.slip.f_limit
             raise_grip(f_planned, directions, passive, grip, p.f_nominal, f_limit)
 

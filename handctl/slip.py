@@ -47,12 +47,13 @@ class SlipParams:
         filter converges onto a new contact).
     f_limit: the largest force the raised grip asks of a contact [N] (the fingers' force
         limit); None: the planner's ``f_max``.
-    cone_mu: once slip has been seen, the passive forces come from the friction-cone planner
-        with cones of this friction coefficient [-] (an assumption, not a measurement: the
-        lower end of the range the hand is meant for), each contact pressing at least
-        ``grip * f_min`` along its measured normal; None: the centroid plan with more grip.
-    cone_tangential_weight: the cone plan's cost weight of tangential force [-] (> 1 prefers
-        normal force).
+    normals_meet: once slip has been seen, the passive forces point towards a point this
+        fraction [0, 1] of the way from the contacts' centroid to the point where the measured
+        contact normals meet best (least squares; with three contacts, their projections onto
+        the contacts' plane, where three balanced forces must lie): the lines of action still
+        meet in one point (no torque about it), and at 1 each force is as close to its contact
+        normal as that allows, so it needs the least friction (:func:`normals_meet_plan`); 0:
+        the centroid plan with more grip.
     """
 
     enabled: bool = True
@@ -64,8 +65,7 @@ class SlipParams:
     grip_max: float = 3.0
     settle: float = 0.15
     f_limit: float | None = None
-    cone_mu: float | None = None
-    cone_tangential_weight: float = 4.0
+    normals_meet: float = 0.0
 
     def __post_init__(self):
         owner = "SlipParams"
@@ -75,9 +75,11 @@ class SlipParams:
         for name in ("window", "speed", "grip_rate"):
             check.number(owner, name, getattr(self, name), strict=True)
         check.number(owner, "grip_max", self.grip_max)
-        check.number(owner, "cone_tangential_weight", self.cone_tangential_weight, strict=True)
-        if self.cone_mu is not None:
-            check.number(owner, "cone_mu", self.cone_mu, strict=True)
+        check.number(owner, "normals_meet", self.normals_meet)
+        if self.normals_meet > 1.0:
+            from handctl.errors import ParameterError
+
+            raise ParameterError(f"SlipParams.normals_meet must be in [0, 1], got {self.normals_meet!r}")
         if self.common_speed is not None:
             check.number(owner, "common_speed", self.common_speed, strict=True)
         if self.f_limit is not None:
@@ -183,53 +185,67 @@ def raise_grip(
     f_planned[passive] = f + amount * w
 
 
-class ConePlan:
-    """The friction-cone plan the slip answer prefers (:attr:`SlipParams.cone_mu`).
 
-    Plans 3D forces of the passive contacts (:class:`~handctl.forces.FrictionConePlanner`,
-    its own persistent workspace) and writes them as magnitudes along directions, the form the
-    control law takes: ``f_planned[i] = |f_i|``, ``directions[i] = f_i / |f_i|``. A plan that
-    is not optimal or relaxed (too few contacts, a solver failure) leaves the centroid plan.
+def normals_meet_plan(
+    fraction: float,
+    p_world: np.ndarray,
+    n_world: np.ndarray,
+    passive: np.ndarray,
+    f_ext: np.ndarray,
+    f_nominal: float,
+    f_min: float,
+    f_max: float,
+    f_planned: np.ndarray,
+    directions: np.ndarray,
+) -> bool:
+    """Forces of the passive contacts towards the point where their normals meet (in place).
+
+    p_world: contact points (nf, 3) [m]; n_world: outward contact normals (nf, 3); passive:
+    the rows (>= 3); f_ext: the external force the plan balances (3,) [N]. The meeting point
+    ``c*`` minimises the squared distances to the lines through the contacts along their inward
+    normals (with three contacts, the normals projected onto the contacts' plane and ``c`` in
+    it); the forces point to ``c = centroid + fraction (c* - centroid)``. Directions
+    ``(c - p_i) / |c - p_i|``; magnitudes ``f = f_nominal 1 + D^+ (-f_ext -
+    D f_nominal 1)`` (the balance nearest the nominal grip), clipped to ``[f_min, f_max]``.
+    Returns False (nothing written) where the lines do not determine a point (parallel
+    normals) or a contact sits at it.
     """
-
-    def __init__(self, params: SlipParams, f_nominal: float, f_max: float):
-        from handctl.forces import FrictionConeParams, FrictionConePlanner
-
-        self.params = params
-        self.f_nominal, self.f_max = float(f_nominal), float(f_max)
-        self._planners = {}
-        self._make = lambda floor: FrictionConePlanner(
-            FrictionConeParams(
-                mu=params.cone_mu,
-                f_n_min=floor,
-                f_n_max=self.f_max,
-                tangential_weight=params.cone_tangential_weight,
-            )
-        )
-        self.used = 0
-
-    def apply(self, p_world, n_world, f_ext, passive, grip, f_planned, directions) -> bool:
-        """Replace the passive rows of ``f_planned`` and ``directions`` (in place); True if
-        the cone plan was used. n_world: outward contact normals (nf, 3) (object to finger)."""
-        if len(passive) < 2:
+    m = len(passive)
+    if m < 3:
+        return False
+    p = p_world[passive]
+    u = -n_world[passive]
+    A = np.zeros((3, 3))
+    b = np.zeros(3)
+    if m == 3:
+        e = np.cross(p[1] - p[0], p[2] - p[0])
+        if np.linalg.norm(e) < 1e-9:
             return False
-        # the floor on a grid of 0.1 N: one workspace per floor (the bounds are its data)
-        floor = min(0.8 * self.f_max, round(grip * self.f_nominal, 1))
-        planner = self._planners.get(floor)
-        if planner is None:
-            planner = self._planners[floor] = self._make(floor)
-        w_ext = np.concatenate((np.asarray(f_ext, dtype=float), np.zeros(3)))
-        try:
-            plan = planner.plan(p_world[passive], -n_world[passive], w_ext, check=False)
-        except Exception:  # noqa: BLE001 - a failed plan keeps the centroid one
-            return False
-        if plan.status not in ("optimal", "infeasible-relaxed", "residual"):
-            return False
-        f = plan.forces
-        size = np.linalg.norm(f, axis=1)
-        if not np.all(np.isfinite(size)) or size.min() < 1e-9:
-            return False
-        f_planned[passive] = np.minimum(size, self.f_max)
-        directions[passive] = f / size[:, None]
-        self.used += 1
-        return True
+        e /= np.linalg.norm(e)
+        u = u - np.outer(u @ e, e)
+        A += np.outer(e, e)  # keep the point in the contacts' plane
+        b += e * (e @ p[0])
+    size = np.linalg.norm(u, axis=1)
+    if size.min() < 1e-6:
+        return False
+    u = u / size[:, None]
+    for pi, ui in zip(p, u, strict=True):
+        P = np.eye(3) - np.outer(ui, ui)
+        A += P
+        b += P @ pi
+    if np.linalg.cond(A) > 1e6:
+        return False
+    c = np.linalg.solve(A, b)
+    centroid = p.mean(axis=0)
+    c = centroid + fraction * (c - centroid)
+    d = c - p
+    dist = np.linalg.norm(d, axis=1)
+    if dist.min() < 1e-4:
+        return False
+    d /= dist[:, None]
+    D = d.T
+    nominal = np.full(m, f_nominal)
+    f = nominal + np.linalg.pinv(D, rcond=1e-6) @ (-np.asarray(f_ext) - D @ nominal)
+    f_planned[passive] = np.clip(f, f_min, f_max)
+    directions[passive] = d
+    return True

@@ -130,9 +130,18 @@ CONDITIONS: dict[str, dict] = {
     "sphere_d60": _condition(diameter=0.06),
     "sphere_d70": _condition(diameter=0.07),
     "ellipsoid": _condition(shape="ellipsoid", diameter=0.05, length=0.06),
+    # lying on its side, its axis across the fingers (the hand's x): F, M, R on its curved side
     "cylinder": _condition(shape="cylinder", diameter=0.05, length=0.06),
-    # a superquadric |x/a|^4 + |y/a|^4 + |z/a|^4 = 1 of edge 2a = 4 cm (bounding sphere 5.3 cm)
-    "rounded_cube": _condition(shape="superquadric", diameter=0.04, exponent=4.0),
+    # lying on its side, its axis along the fingers (the hand's z): the thumb and the fingers
+    # on its end faces
+    "cylinder_along": _condition(shape="cylinder", diameter=0.05, length=0.06, long_axis="z"),
+    # a superquadric |x/a|^4 + |y/a|^4 + |z/a|^4 = 1 of edge 2a = 4 cm (bounding sphere 5.3 cm),
+    # turned 45 deg about the hand's x axis: an edge towards the palm, the fingers on two faces
+    "rounded_cube": _condition(
+        shape="superquadric", diameter=0.04, exponent=4.0, object_rotation=[math.pi / 4, 0, 0]
+    ),
+    # the same cube with its faces along the hand's axes: F and the thumb on its rounded edges
+    "rounded_cube_faces": _condition(shape="superquadric", diameter=0.04, exponent=4.0),
     "dropout_20ms": _condition(faults=_dropout(0.020)),
     "dropout_50ms": _condition(faults=_dropout(0.050)),
     "dropout_100ms": _condition(faults=_dropout(0.100)),
@@ -164,12 +173,39 @@ _GRID_NAMES: dict[str, tuple[str, ...]] = {
     "mass": ("mass_20g", "mass_-50%", "paper", "mass_+100%", "mass_200g"),
     "friction": ("mu_0.3", "mu_0.5", "mu_0.7", "paper"),
     "size": ("sphere_d35", "sphere_d40", "paper", "sphere_d60", "sphere_d70"),
-    "shape": ("paper", "ellipsoid", "cylinder", "rounded_cube"),
+    "shape": (
+        "paper",
+        "ellipsoid",
+        "cylinder",
+        "cylinder_along",
+        "rounded_cube",
+        "rounded_cube_faces",
+    ),
     "dropout": ("paper", "dropout_20ms", "dropout_50ms", "dropout_100ms", "dropout_random_5%"),
     "spikes": ("paper", "spikes_2N", "spikes_5N"),
     "bias": ("paper", "bias_1mm_x", "bias_1mm_z"),
     "mismatch": ("paper", "links_+3%", "links_+5%", "links_-5%"),
     "smoke": ("paper", "noise_x2"),
+    # issue 16: the objects, sizes, masses and frictions nobody tuned for
+    "objects": (
+        "sphere_d35",
+        "sphere_d40",
+        "paper",
+        "sphere_d60",
+        "sphere_d70",
+        "ellipsoid",
+        "cylinder",
+        "cylinder_along",
+        "rounded_cube",
+        "rounded_cube_faces",
+        "mass_20g",
+        "mass_-50%",
+        "mass_+100%",
+        "mass_200g",
+        "mu_0.3",
+        "mu_0.5",
+        "mu_0.7",
+    ),
 }
 _GRID_NAMES["campaign"] = tuple(dict.fromkeys(n for g in _GRID_NAMES.values() for n in g))
 # the gait's grids (not in the local controller's campaign)

@@ -119,7 +119,11 @@ class ObjectSpec:
         if self.shape == "capsule":
             return s[0] + s[1]
         if self.shape == "superquadric":
-            return float(np.linalg.norm(superquadric_points(self, 24), axis=1).max())
+            # a grid of directions and the corners' (the farthest points of a cube-like one)
+            a, e = np.asarray(s[:3]), s[3]
+            corners = _sq_radial(np.array([[1.0, 1.0, 1.0]]) * a, a, e)
+            grid = superquadric_points(self, 24)
+            return float(max(np.linalg.norm(grid, axis=1).max(), np.linalg.norm(corners)))
         return math.hypot(s[0], s[1])
 
     def inertia(self) -> np.ndarray:

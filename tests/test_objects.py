@@ -1,0 +1,248 @@
+"""Objects nobody tuned for (issue 16): the closing grasp, slip seen and answered, the superquadric.
+
+- The closing grasp on the geometric plant, for two sphere sizes smaller than the rough size the
+  grasp was synthesised for: the grasp is accepted only once every finger presses on the real
+  surface, and the contacts it accepts lie on it (not on the synthesised sphere).
+- Slip on a low-friction MuJoCo hold: the monitor sees it and raises the grip; with the answer
+  switched off the same hold drops the object.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from handctl.closing import ClosingGrasp, ClosingParams, group_stability
+from handctl.control import ControlParams, LocalManipulationController
+from handctl.estimation import EstimatorParams
+from handctl.scenarios import Fig5Params, Fig5Schedule, retract
+from handctl.slip import SlipMonitor, SlipParams, raise_grip
+from handctl.synthesis import synthesize_sphere_grasp
+
+GRASP = ("th", "ff", "mf", "rf")
+
+
+@pytest.fixture(scope="module")
+def mounted():
+    from handctl.sim.scene import mounted_hand
+
+    hand = mounted_hand("shadow")
+    return hand, synthesize_sphere_grasp(hand, 0.025)
+
+
+@pytest.mark.parametrize("diameter", [0.045, 0.040])
+def test_closing_grasp_closes_onto_a_smaller_sphere_on_the_geometric_plant(mounted, diameter):
+    from handctl.benchmarks.harness import PREGRASP_GAP
+    from handctl.sim.geometric import GeometricPlant
+    from handctl.sim.objects import ObjectSpec
+    from handctl.sim.sensing import SensorNoise
+
+    hand, grasp = mounted  # synthesised on a 25 mm sphere: the rough size, larger than the object
+    radius = diameter / 2
+    T = grasp.T_world_object()
+    plant = GeometricPlant(
+        hand, ObjectSpec(size=(radius,)), noise=SensorNoise.off(), T_world_object=T
+    )
+    q_pre = retract(hand, grasp.q, grasp.fingers, grasp.n_world_contact, PREGRASP_GAP)
+    plant.reset(q_pre, T, seed=0)
+    params = ControlParams(estimator=EstimatorParams(pose_prediction="target"))
+    ctrl = LocalManipulationController(hand, plant.control_dt, params, q_rest=grasp.q)
+    ctrl.reset(q_pre)
+    for finger, n in zip(grasp.fingers, grasp.n_world_contact, strict=True):
+        ctrl.set_approach(finger, n)
+    closing = ClosingGrasp(
+        hand, GRASP, grasp.p_world_contact, grasp.radius, (GRASP, GRASP[:3]), q_pre
+    )
+    fig5 = Fig5Params()
+    schedule = Fig5Schedule(plant, hand, fig5, closing)
+    rows = hand.finger_indices(GRASP)
+    touching_at_scheduled_end = None
+    touching = []  # the true contacts, cycle by cycle
+    t, phase = 0.0, "grasp"
+    while phase == "grasp" and t < fig5.grasp_time + closing.params.timeout + 0.1:
+        obs = plant.observe()
+        touching.append(plant.truth().in_contact[rows])
+        if touching_at_scheduled_end is None and obs.t >= fig5.grasp_time:
+            touching_at_scheduled_end = touching[-1].copy()
+        phase = schedule(obs.t, obs, ctrl)
+        plant.apply(ctrl.step(obs))
+        plant.step()
+        t = obs.t
+    assert closing.accepted and phase == "stabilise"
+    # every finger on the real surface through the settle window before the release (the
+    # frictionless plant lets the lightest-loaded pad flicker: 90 % of the window)
+    window = np.array(touching[-int(closing.params.settle / plant.control_dt) :])
+    assert np.all(window.mean(axis=0) >= 0.9)
+    # the accepted contacts lie on the object's surface (the plant's pads press in ~0.5 mm at
+    # 1 N), 2.5-5 mm inside the synthesised sphere
+    r_measured = np.linalg.norm(ctrl.estimator.p_world[rows] - T[:3, 3], axis=1)
+    np.testing.assert_allclose(r_measured, radius, atol=1e-3)
+    assert np.all(grasp.radius - r_measured > 0.002)
+    assert min(closing.ratios) >= closing.params.stability_ratio
+    # released after the fingers had all closed: later than scheduled where they had not
+    if not touching_at_scheduled_end.all():
+        assert schedule.extension > 0
+
+
+class _FakeEstimator:
+    def __init__(self, p, force):
+        self.p_world = p
+        self.valid = np.ones(len(p), dtype=bool)
+        self.force = force
+
+
+class _FakeController:
+    def __init__(self, hand, p):
+        self.estimator = _FakeEstimator(p, np.full(len(p), 1.0))
+        self.q_cmd = hand.neutral() + 0.1
+        self.T_object = np.eye(4)
+        self.approach = {}
+
+    def set_approach(self, finger, n):
+        self.approach[finger] = n / np.linalg.norm(n)
+
+
+def test_closing_grasp_refuses_a_degenerate_grasp_and_adjusts_the_finger_that_costs_it(mounted):
+    hand, grasp = mounted
+    planned = grasp.p_world_contact
+    measured = np.zeros((len(hand.finger_names), 3))
+    rows = hand.finger_indices(GRASP)
+    measured[rows] = planned
+    # the middle finger found its contact on the line through the thumb's and the forefinger's:
+    # three of the group's contacts collinear, eq. 2 of the group collapses
+    th, ff = planned[0], planned[1]
+    measured[rows[2]] = th + 0.5 * (ff - th)
+    q_open = hand.neutral()
+    closing = ClosingGrasp(hand, GRASP, planned, grasp.radius, (GRASP, GRASP[:3]), q_open)
+    ctrl = _FakeController(hand, measured)
+    for _ in range(int(closing.params.settle / 0.005) + 1):
+        assert not closing.update(0.005, ctrl)
+    assert closing.adjustments == 1 and min(closing.ratios) < closing.params.stability_ratio
+    mf = hand.finger_joint_indices("mf")
+    np.testing.assert_array_equal(ctrl.q_cmd[mf], q_open[mf])  # mf backed off, no other
+    others = np.setdiff1d(np.arange(hand.nq), mf)
+    np.testing.assert_array_equal(ctrl.q_cmd[others], hand.neutral()[others] + 0.1)
+    assert set(ctrl.approach) == {"mf"}
+    # the planned contacts themselves pass; a uniformly smaller copy of them passes too (the
+    # measure judges the arrangement, not the size)
+    assert group_stability(planned) == pytest.approx(group_stability(0.7 * planned), rel=1e-9)
+    ok = ClosingGrasp(hand, GRASP, planned, grasp.radius, (GRASP, GRASP[:3]), q_open)
+    good = _FakeController(hand, np.where(np.arange(len(measured))[:, None] == 4, 0.0, measured))
+    good.estimator.p_world[rows] = planned
+    for _ in range(int(ok.params.settle / 0.005) + 2):
+        accepted = ok.update(0.005, good)
+    assert accepted and ok.adjustments == 0
+
+
+def test_closing_params_are_checked():
+    from handctl.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="max_adjustments"):
+        ClosingParams(max_adjustments=1.5)
+    with pytest.raises(ParameterError, match="timeout"):
+        ClosingParams(timeout=0.0)
+
+
+def test_slip_monitor_sees_a_contact_moving_over_the_object_and_not_a_still_one():
+    dt = 0.005
+    monitor = SlipMonitor(5, dt)
+    held = np.array([True, True, True, False, False])
+    p = np.array([[0.02, 0, 0], [-0.02, 0, 0], [0, 0.02, 0], [0, 0, 0], [0, 0, 0]], float)
+    rng = np.random.default_rng(0)
+    T = np.eye(4)
+    for _ in range(100):  # 0.5 s still (0.1 mm noise on the contacts)
+        monitor.update(T, p + rng.normal(0, 1e-4, p.shape), held)
+    assert monitor.grip == 1.0 and monitor.events == 0
+    for k in range(40):  # the object slides 20 mm/s through the grip (world contacts still)
+        T = np.eye(4)
+        T[2, 3] = -0.02 * dt * k
+        monitor.update(T, p, held)
+    assert monitor.events > 0 and monitor.grip > 1.0
+    assert monitor.slipping[:3].all() and not monitor.slipping[3:].any()
+    assert monitor.grip <= SlipParams().grip_max
+
+
+def test_raise_grip_adds_internal_force_only_and_respects_the_force_limit():
+    from handctl.forces import CentroidForcePlanner, CentroidParams
+
+    p = np.array([[0.02, 0.0, 0.0], [-0.015, 0.012, 0.003], [-0.01, -0.015, 0.004]])
+    planner = CentroidForcePlanner(CentroidParams(f_min=0.3, f_max=3.0))
+    f_ext = np.array([0.0, 0.0, -0.1])
+    plan = planner.plan(p, f_ext)
+    f = np.zeros(5)
+    d = np.zeros((5, 3))
+    passive = np.arange(3)
+    f[passive], d[passive] = plan.magnitudes, plan.directions
+    net_before = (f[passive, None] * d[passive]).sum(axis=0)
+    raise_grip(f, d, passive, grip=2.0, f_nominal=1.0, f_max=3.0)
+    net_after = (f[passive, None] * d[passive]).sum(axis=0)
+    np.testing.assert_allclose(net_after, net_before, atol=5e-3)  # the balance is kept
+    assert f[passive].mean() == pytest.approx(plan.magnitudes.mean() + 1.0, rel=1e-6)
+    g = f.copy()
+    raise_grip(g, d, passive, grip=50.0, f_nominal=1.0, f_max=3.0)
+    assert g.max() == pytest.approx(3.0) and np.all(g[passive] >= f[passive])
+
+
+def test_slip_is_seen_and_answered_on_a_low_friction_mujoco_hold():
+    """Friction 0.3 (unknown to the controller): the grip rises where slip is seen and the
+    sphere is held and turned; without the answer the same hold (seed) drops it."""
+    from handctl.benchmarks.exp_fig5 import run_fig5
+    from handctl.benchmarks.harness import Setup
+
+    setup = Setup(friction=0.3)
+    s = run_fig5(0, setup)
+    assert s["slip_cycles"] > 0 and s["grip_factor"] > 1.5
+    assert not s["dropped"] and s["rotation_rad"] >= 0.9 * s["angle_rad"]
+    off = dataclasses.replace(setup.control, slip=SlipParams(enabled=False))
+    s_off = run_fig5(0, dataclasses.replace(setup, control=off))
+    assert s_off["slip_cycles"] == 0 and s_off["grip_factor"] == 1.0
+    assert s_off["dropped"]
+
+
+def test_superquadric_surface_query_and_its_mujoco_mesh():
+    from handctl.sim.objects import ObjectSpec, superquadric_points, surface_query
+
+    spec = ObjectSpec("superquadric", (0.02, 0.02, 0.02, 4.0))
+    rng = np.random.default_rng(3)
+    p = rng.normal(size=(300, 3)) * 0.03
+    d, x, n = surface_query(spec, p)
+    np.testing.assert_allclose(np.sum((x / 0.02) ** 4, axis=1), 1.0, atol=1e-9)
+    # the closest point: p - x along the normal, and no surface sample closer than it
+    r = p - x
+    assert np.linalg.norm(np.cross(r, n), axis=1).max() < 1e-5
+    np.testing.assert_allclose(np.sign(d), np.sign(np.sum(r * n, axis=1)))
+    dense = superquadric_points(spec, 120)
+    brute = np.min(np.linalg.norm(p[:, None, :] - dense[None], axis=2), axis=1)
+    assert np.all(np.abs(d) <= brute + 1e-6)
+    assert spec.bounding_radius == pytest.approx(0.02 * 3 ** 0.25, rel=1e-3)
+    # the solid's inertia lies between the inscribed and the circumscribed spheres'
+    inscribed, outer = 0.4 * 0.05 * 0.02**2, 0.4 * 0.05 * spec.bounding_radius**2
+    assert np.all((spec.inertia() > inscribed) & (spec.inertia() < outer))
+    with pytest.raises(Exception, match="exponent"):
+        ObjectSpec("superquadric", (0.02, 0.02, 0.02, 1.5))
+
+
+def test_superquadric_in_mujoco_rests_on_its_analytic_surface(mounted):
+    """The MuJoCo plant's mesh: pads touching the cube are where the analytic surface is."""
+    from handctl.sim import find_grasp
+    from handctl.sim.mujoco_plant import MujocoPlant
+    from handctl.sim.objects import ObjectSpec, surface_query
+    from handctl.sim.sensing import SensorNoise
+
+    hand, grasp = mounted
+    spec = ObjectSpec("superquadric", (0.02, 0.02, 0.02, 4.0))
+    T = grasp.T_world_object()
+    g = find_grasp(hand, spec, T, fingers=GRASP, squeeze=0.0005, q0=grasp.q)
+    plant = MujocoPlant(hand, spec, noise=SensorNoise.off(), T_world_object=T)
+    plant.reset(g.q, T, seed=0)
+    from handctl.plant import Command
+
+    for _ in range(20):
+        plant.step(Command(g.q))
+    truth = plant.truth()
+    rows = hand.finger_indices(GRASP)
+    assert truth.in_contact[rows].all()
+    d, _, _ = surface_query(spec, (truth.p_world_contact[rows] - T[:3, 3]) @ T[:3, :3])
+    assert np.abs(d).max() < 1e-3  # the mesh's contacts on the analytic surface within 1 mm
