@@ -2,7 +2,7 @@
 
 ``handctl experiment fig5 --seed S --out DIR [--degrees 5] [--axis x] [--noise paper|none|K]
 [--object sphere|ellipsoid|cylinder|superquadric] [--diameter 0.05] [--length 0.06]
-[--mass 0.05] [--mu 1.0]``
+[--long-axis x|y|z] [--tilt 0] [--mass 0.05] [--mu 1.0]``
 
 The object (shape, size, mass, friction) is the plant's: the controller is given only a rough
 size (the bounding sphere, as a camera gives) to synthesise the grasp it closes from.
@@ -173,6 +173,18 @@ def add_arguments(parser) -> None:
         help="ellipsoid's long axis / cylinder's length [m]",
     )
     parser.add_argument(
+        "--long-axis",
+        default="x",
+        choices=("x", "y", "z"),
+        help="hand axis an ellipsoid's or a cylinder's long axis lies along (z: the fingers')",
+    )
+    parser.add_argument(
+        "--tilt",
+        type=number(-180, 180, "deg"),
+        default=0.0,
+        help="the object turned about the hand's x axis [deg] (45: the cube's edge to the palm)",
+    )
+    parser.add_argument(
         "--mass", type=number(0.005, 0.5, "kg"), default=0.05, help="object mass [kg]"
     )
     parser.add_argument(
@@ -200,6 +212,8 @@ def main(args):
         length=args.length,
         mass=args.mass,
         friction=args.mu,
+        long_axis=args.long_axis,
+        object_rotation=(float(np.deg2rad(args.tilt)), 0.0, 0.0),
     )
     rows = []
     for k in range(args.seeds):

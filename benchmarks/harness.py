@@ -15,9 +15,12 @@ from handctl.closing import ClosingParams
 from handctl.control import ControlParams, LocalManipulationController
 from handctl.errors import ExperimentError
 from handctl.hand import HandModel
+from handctl.slip import SlipParams
 from handctl.scenarios import retract
 from handctl.synthesis import GraspSynthesisParams, SphereGrasp, synthesize_sphere_grasp
 
+#: the Fig. 5 experiments' controller: the defaults, with slip seen and answered (issue 16)
+FIG5_CONTROL = ControlParams(slip=SlipParams(enabled=True))
 #: approach gap: the fingers start this far off the object and close onto it [m]
 PREGRASP_GAP = 0.003
 OBJECTS = ("sphere", "ellipsoid", "cylinder", "superquadric")
@@ -37,7 +40,7 @@ class Setup:
         thumb on top, so the thumb can let go).
     noise: ``"paper"``, ``"none"``, or a factor on the paper's noise.
     faults: keyword arguments of ``handctl.sim.sensing.SensingFaults``.
-    control: controller parameters.
+    control: controller parameters (:data:`FIG5_CONTROL`: the defaults with the slip answer).
     grasp_radius: the radius the initial grasp is synthesised for [m]; None: the rough size a
         camera gives, the object's bounding sphere (:func:`grasp_radius`).
     long_axis: the hand axis (``"x"`` lateral, ``"y"`` palm normal, ``"z"`` the fingers'
@@ -61,7 +64,7 @@ class Setup:
     friction: float = 1.0
     noise: str | float = "paper"
     faults: dict = field(default_factory=dict)
-    control: ControlParams = field(default_factory=ControlParams)
+    control: ControlParams = FIG5_CONTROL
     link_scale_error: float = 0.0
     mount: str = "palm-down"
     grasp_margin: float = 0.05

@@ -524,7 +524,8 @@ class LocalManipulationController:
         status = "none"
         if m >= 2:
             passive = buf["passive"][:m]
-            plan = self.planner.plan(passive_points[:m], self.f_ext, check=False)
+            f_ext = self.f_ext + self.slip.load  # the load slip revealed (0 until it does)
+            plan = self.planner.plan(passive_points[:m], f_ext, check=False)
             status = plan.status
             self.stats["plan_status"][status] = self.stats["plan_status"].get(status, 0) + 1
             centroid = p.force_direction == "centroid"
@@ -539,7 +540,7 @@ class LocalManipulationController:
             if self.handoff is not None and engaged[self.handoff[0]]:
                 i, weight = self.handoff
                 hold = self._handoff_planner.plan(
-                    kernels.handoff_points(est.p_world, passive, i), self.f_ext, check=False
+                    kernels.handoff_points(est.p_world, passive, i), f_ext, check=False
                 )
                 kernels.blend_handoff(
                     passive,
@@ -725,7 +726,7 @@ class LocalManipulationController:
         f_desired = np.where(engaged & is_active, self.active_force, 0.0)
         status = "none"
         if len(passive) >= 2:
-            plan = self.planner.plan(est.p_world[passive], self.f_ext, check=False)
+            plan = self.planner.plan(est.p_world[passive], self.f_ext + self.slip.load, check=False)
             status = plan.status
             self.stats["plan_status"][status] = self.stats["plan_status"].get(status, 0) + 1
             f_desired[passive] = plan.magnitudes
@@ -888,7 +889,9 @@ class LocalManipulationController:
     def _blend_handoff(self, passive, est, f_desired, directions) -> None:
         i, w = self.handoff
         rows = np.concatenate((passive, [i]))
-        hold = self._handoff_planner.plan(est.p_world[rows], self.f_ext, check=False)
+        hold = self._handoff_planner.plan(
+            est.p_world[rows], self.f_ext + self.slip.load, check=False
+        )
         f_desired[passive] = (1.0 - w) * hold.magnitudes[:-1] + w * f_desired[passive]
         f_desired[i] = (1.0 - w) * hold.magnitudes[-1] + w * self.active_force
         if self.params.force_direction == "centroid":
@@ -911,7 +914,7 @@ class LocalManipulationController:
                     est.p_world,
                     est.n_world,
                     passive,
-                    self.f_ext,
+                    self.f_ext + self.slip.load,
                     p.f_nominal,
                     p.f_min,
                     p.f_max,

@@ -21,18 +21,64 @@ and the filtered object pose.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from handctl import validation as check
+from handctl.resources import numba_cache_to_user_folder
+
+_restore_numba_cache = numba_cache_to_user_folder()
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _track_contacts(T, P, held, age, s, history, k, a, dt, judge_after, span, speed, total):
+    """The monitor's per-contact pass, in place: ``age`` (nf,) [s] each contact has been held,
+    ``s`` (nf, 3) its low-passed position in the object frame ``T`` (NaN where not held),
+    ``history[k] = s``; ``speed`` (nf,) [m/s] of the contacts held for ``judge_after`` over the
+    last ``span`` [s] (from ``history``'s oldest row), 0 elsewhere; ``total`` (3,) the sum of
+    their motions. Returns how many contacts were judged."""
+    nf = P.shape[0]
+    rows = history.shape[0]
+    old = history[(k + 1) % rows]
+    n = 0
+    total[:] = 0.0
+    for i in range(nf):
+        speed[i] = 0.0
+        if not held[i]:
+            age[i] = 0.0
+            for j in range(3):
+                s[i, j] = np.nan
+                history[k, i, j] = np.nan
+            continue
+        fresh = age[i] <= 0.0
+        age[i] += dt
+        m2 = 0.0
+        motion = np.empty(3)
+        for j in range(3):
+            now = (P[i, 0] - T[0, 3]) * T[0, j] + (P[i, 1] - T[1, 3]) * T[1, j]
+            now += (P[i, 2] - T[2, 3]) * T[2, j]
+            s[i, j] = now if fresh else s[i, j] + a * (now - s[i, j])
+            history[k, i, j] = s[i, j]
+            motion[j] = (s[i, j] - old[i, j]) / span
+            m2 += motion[j] * motion[j]
+        if age[i] >= judge_after and np.isfinite(m2):
+            speed[i] = np.sqrt(m2)
+            for j in range(3):
+                total[j] += motion[j]
+            n += 1
+    return n
 
 
 @dataclass(frozen=True)
 class SlipParams:
     """Slip detection and the grip's answer.
 
-    enabled: watch for slip and raise the grip where it is seen (False: the planner's grip).
+    enabled: watch for slip and raise the grip where it is seen (False, the default of
+        :class:`~handctl.control.ControlParams`: the planner's grip; the Fig. 5 experiments'
+        controller, ``handctl.benchmarks.harness.FIG5_CONTROL``, turns it on).
     tau: time constant of the low-pass on each contact's position in the object frame [s]
         (the contact estimates carry the tactile noise through their filter).
     window: the displacement of the filtered position is taken over this long [s].
@@ -47,6 +93,10 @@ class SlipParams:
         filter converges onto a new contact).
     f_limit: the largest force the raised grip asks of a contact [N] (the fingers' force
         limit); None: the planner's ``f_max``.
+    load_rate: while the contacts slip together, the external force the planner balances grows
+        along the object's slide over the fingertips (world frame) at this rate [N/s]: the
+        object is heavier, or pushed, more than the controller's estimate says (0: off).
+    load_max: the largest such load [N].
     normals_meet: once slip has been seen, the passive forces point towards a point this
         fraction [0, 1] of the way from the contacts' centroid to the point where the measured
         contact normals meet best (least squares; with three contacts, their projections onto
@@ -56,7 +106,7 @@ class SlipParams:
         the centroid plan with more grip.
     """
 
-    enabled: bool = True
+    enabled: bool = False
     tau: float = 0.03
     window: float = 0.1
     speed: float = 0.007
@@ -66,6 +116,8 @@ class SlipParams:
     settle: float = 0.15
     f_limit: float | None = None
     normals_meet: float = 0.0
+    load_rate: float = 2.0
+    load_max: float = 2.0
 
     def __post_init__(self):
         owner = "SlipParams"
@@ -76,6 +128,8 @@ class SlipParams:
             check.number(owner, name, getattr(self, name), strict=True)
         check.number(owner, "grip_max", self.grip_max)
         check.number(owner, "normals_meet", self.normals_meet)
+        check.number(owner, "load_rate", self.load_rate)
+        check.number(owner, "load_max", self.load_max)
         if self.normals_meet > 1.0:
             from handctl.errors import ParameterError
 
@@ -115,40 +169,89 @@ class SlipMonitor:
         self.max_speed = 0.0
         self.common_speed = 0.0
         self.max_common_speed = 0.0
+        self.load = np.zeros(3)  # [N] world: the load slip revealed beyond the estimate
         self._s = np.full((nf, 3), np.nan)  # filtered contact position, object frame [m]
         self._age = np.zeros(nf)  # how long each contact has been held [s]
         self._history = np.full((self.n_window + 1, nf, 3), np.nan)
         self._k = 0
+        self._total = np.zeros(3)  # the judged contacts' summed motion [m/s]
 
     def update(self, T_world_object: np.ndarray, p_world_contact: np.ndarray, held: np.ndarray):
         """One cycle: ``held`` (nf,) marks the passive contacts believed; returns the grip."""
         p = self.params
-        R, c = T_world_object[:3, :3], T_world_object[:3, 3]
-        s_now = (np.where(held[:, None], p_world_contact, 0.0) - c) @ R
-        new = held & ~(self._age > 0)
-        self._age = np.where(held, self._age + self.dt, 0.0)
-        self._s = np.where(new[:, None] | ~held[:, None], s_now, self._s)
-        self._s = np.where(held[:, None], self._s + self._a * (s_now - self._s), np.nan)
         self._k = (self._k + 1) % (self.n_window + 1)
-        self._history[self._k] = self._s
-        old = self._history[(self._k + 1) % (self.n_window + 1)]  # n_window cycles ago
-        judged = held & (self._age >= p.settle + p.window)
-        motion = np.where(judged[:, None], self._s - old, 0.0) / (self.n_window * self.dt)
-        motion = np.where(np.isfinite(motion), motion, 0.0)
-        self.speed = np.linalg.norm(motion, axis=1)
-        self.slipping = self.speed > p.speed
-        # the object sliding through the grip moves every contact the same way over it (rolling
-        # and the noise do not): their mean motion, on at least two contacts
-        n_judged = int(np.count_nonzero(judged))
-        common = np.linalg.norm(motion.sum(axis=0)) / n_judged if n_judged >= 2 else 0.0
-        self.common_speed = float(common)
-        self.max_common_speed = max(self.max_common_speed, self.common_speed)
+        T = np.ascontiguousarray(T_world_object, dtype=float)
+        n_judged = _track_contacts(
+            T,
+            np.ascontiguousarray(p_world_contact, dtype=float),
+            np.ascontiguousarray(held, dtype=np.bool_),
+            self._age,
+            self._s,
+            self._history,
+            self._k,
+            self._a,
+            self.dt,
+            p.settle + p.window,
+            self.n_window * self.dt,
+            self.speed,
+            self._total,
+        )
+        speed = self.speed
+        slipping = speed > p.speed
+        total = self._total
+        common = math.sqrt(total @ total) / n_judged if n_judged >= 2 else 0.0
+        self.common_speed = common
+        if common > self.max_common_speed:
+            self.max_common_speed = common
         if p.common_speed is not None and common > p.common_speed:
-            self.slipping = self.slipping | judged
-        if self.slipping.any():
+            # the object sliding through the grip moves every contact the same way over it
+            # (rolling and the noise do not): their mean motion, on at least two contacts
+            slipping |= self._age >= p.settle + p.window
+            if p.load_rate > 0:
+                # the contacts move over the object one way: the object slides the other
+                slide = -(T[:3, :3] @ total)
+                self.load = self.load + p.load_rate * self.dt * slide / math.sqrt(slide @ slide)
+                size = math.sqrt(self.load @ self.load)
+                if size > p.load_max:
+                    self.load *= p.load_max / size
+        self.slipping = slipping
+        if slipping.any():
             self.events += 1
             self.grip = min(self.grip + p.grip_rate * self.dt, p.grip_max)
-        self.max_speed = max(self.max_speed, float(self.speed.max(initial=0.0)))
+        top = float(speed.max())
+        if top > self.max_speed:
+            self.max_speed = top
+        return self.grip
+        old = self._history[(k + 1) % (self.n_window + 1)]  # n_window cycles ago
+        motion = (s - old) * (judged / (self.n_window * self.dt))[:, None]
+        motion[~np.isfinite(motion)] = 0.0
+        speed = np.sqrt(np.einsum("ij,ij->i", motion, motion))
+        self.speed = speed
+        slipping = speed > p.speed
+        # the object sliding through the grip moves every contact the same way over it (rolling
+        # and the noise do not): their mean motion, on at least two contacts
+        n_judged = int(judged.sum())
+        total = motion.sum(axis=0)
+        common = math.sqrt(total @ total) / n_judged if n_judged >= 2 else 0.0
+        self.common_speed = common
+        if common > self.max_common_speed:
+            self.max_common_speed = common
+        if p.common_speed is not None and common > p.common_speed:
+            slipping |= judged
+            if p.load_rate > 0:
+                # the contacts move over the object one way: the object slides the other
+                slide = -(R @ total)
+                self.load = self.load + p.load_rate * self.dt * slide / math.sqrt(slide @ slide)
+                size = math.sqrt(self.load @ self.load)
+                if size > p.load_max:
+                    self.load *= p.load_max / size
+        self.slipping = slipping
+        if slipping.any():
+            self.events += 1
+            self.grip = min(self.grip + p.grip_rate * self.dt, p.grip_max)
+        top = float(speed.max())
+        if top > self.max_speed:
+            self.max_speed = top
         return self.grip
 
 
@@ -249,3 +352,6 @@ def normals_meet_plan(
     f_planned[passive] = np.clip(f, f_min, f_max)
     directions[passive] = d
     return True
+
+
+_restore_numba_cache()  # the kernel above is decorated: numba's setting back as it was
