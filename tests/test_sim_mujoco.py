@@ -34,6 +34,7 @@ OBJECTS = {
     "ellipsoid": ObjectSpec("ellipsoid", (0.03, 0.025, 0.02)),
     "cylinder": ObjectSpec("cylinder", (0.02, 0.012)),
     "capsule": ObjectSpec("capsule", (0.02, 0.015)),
+    "superquadric": ObjectSpec("superquadric", (0.02, 0.02, 0.02, 4.0)),
 }
 
 
