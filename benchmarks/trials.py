@@ -71,6 +71,9 @@ def fig5_trial(condition: dict, seed: int) -> dict:
         "slip_cycles",
         "grip_factor",
         "slip_speed_max_m_s",
+        "grasp_extension_s",
+        "grasp_adjustments",
+        "grasp_accepted",
     )
     return {"success": bool(ok), **{k: s[k] for k in keep}}
 
