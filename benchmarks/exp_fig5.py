@@ -21,8 +21,8 @@ import pinocchio as pin
 
 from handctl.benchmarks.harness import OBJECTS, Setup, build
 from handctl.benchmarks.plots import plot_fig5
-from handctl.closing import ClosingGrasp
 from handctl.cliargs import integer, noise, number, run_dir, seed, standalone
+from handctl.closing import ClosingGrasp
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.scenarios import Fig5Params, Fig5Schedule, pose_errors
 
@@ -164,7 +164,7 @@ def add_arguments(parser) -> None:
         "--diameter",
         type=number(0.03, 0.08, "m"),
         default=0.05,
-        help="sphere diameter, ellipsoid's short axes, cylinder's diameter, superquadric's edge [m]",
+        help="sphere diameter, ellipsoid's short axes, cylinder's diameter, cube's edge [m]",
     )
     parser.add_argument(
         "--length",

@@ -15,8 +15,8 @@ from handctl.closing import ClosingParams
 from handctl.control import ControlParams, LocalManipulationController
 from handctl.errors import ExperimentError
 from handctl.hand import HandModel
-from handctl.slip import SlipParams
 from handctl.scenarios import retract
+from handctl.slip import SlipParams
 from handctl.synthesis import GraspSynthesisParams, SphereGrasp, synthesize_sphere_grasp
 
 #: the Fig. 5 experiments' controller: the defaults, with slip seen and answered (issue 16)

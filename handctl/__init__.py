@@ -11,7 +11,8 @@ hands
     :class:`SphereGrasp`, :class:`GraspSynthesisParams` (the initial grasp).
 controller
     :class:`LocalManipulationController`, :class:`ControlParams`,
-    :class:`EstimatorParams`.
+    :class:`EstimatorParams`, :class:`SlipParams` (slip seen and answered);
+    :class:`ClosingGrasp`, :class:`ClosingParams` (a grasp that closes onto the object).
 force planners
     :class:`CentroidForcePlanner` (the paper's), :class:`FrictionConePlanner`,
     :class:`CentroidParams`, :class:`FrictionConeParams`, :class:`OSQPSettings`,
@@ -92,6 +93,9 @@ _LAZY = {
     "LocalManipulationController": "handctl.control",
     "ControlParams": "handctl.control",
     "EstimatorParams": "handctl.estimation",
+    "SlipParams": "handctl.slip",
+    "ClosingGrasp": "handctl.closing",
+    "ClosingParams": "handctl.closing",
     # force planners
     "CentroidForcePlanner": "handctl.forces",
     "FrictionConePlanner": "handctl.forces",

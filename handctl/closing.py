@@ -17,9 +17,9 @@ stays frozen (the paper's phase 1) until the grasp is accepted:
 
 Otherwise the fingers adjust before the object is released: the finger whose measured contact
 costs the failing group most (the group's eq. 2 with that finger's planned contact instead of
-its measured one is highest) backs off to its pre-grasp posture and approaches again, aimed
-from its planned contact at the tracked object's centre, up to ``max_adjustments`` times; after ``timeout`` the grasp is
-released as it is (and the reason logged).
+its measured one is highest) backs off to its pre-grasp posture and approaches again, aimed from
+its planned contact at the tracked object's centre, up to ``max_adjustments`` times; after
+``timeout`` the grasp is released as it is (and the reason logged).
 
 Reads only the controller's estimates (contacts on the pads, the tracked pose), never the
 object's shape.

@@ -554,7 +554,9 @@ class LocalManipulationController:
                     directions,
                 )
         if p.slip.enabled:
-            self._answer_slip(T_obj, est, buf["passive"][:m] if m >= 2 else (), f_planned, directions)
+            self._answer_slip(
+                T_obj, est, buf["passive"][:m] if m >= 2 else (), f_planned, directions
+            )
         t3 = clock()
 
         # -- control law: force set-points' slew limit, force PI, position law (eq. 1) -------
@@ -735,7 +737,9 @@ class LocalManipulationController:
             if self.handoff is not None and engaged[self.handoff[0]]:
                 self._blend_handoff(passive, est, f_desired, directions)
         if p.slip.enabled:
-            self._answer_slip(T_obj, est, passive if len(passive) >= 2 else (), f_desired, directions)
+            self._answer_slip(
+                T_obj, est, passive if len(passive) >= 2 else (), f_desired, directions
+            )
         # slew-rate limit: force set-points change smoothly across role changes
         step_f = p.max_force_rate * self.dt
         # a contact just made starts from what it measures

@@ -133,7 +133,9 @@ class SlipParams:
         if self.normals_meet > 1.0:
             from handctl.errors import ParameterError
 
-            raise ParameterError(f"SlipParams.normals_meet must be in [0, 1], got {self.normals_meet!r}")
+            raise ParameterError(
+                f"SlipParams.normals_meet must be in [0, 1], got {self.normals_meet!r}"
+            )
         if self.common_speed is not None:
             check.number(owner, "common_speed", self.common_speed, strict=True)
         if self.f_limit is not None:
@@ -222,37 +224,6 @@ class SlipMonitor:
         if top > self.max_speed:
             self.max_speed = top
         return self.grip
-        old = self._history[(k + 1) % (self.n_window + 1)]  # n_window cycles ago
-        motion = (s - old) * (judged / (self.n_window * self.dt))[:, None]
-        motion[~np.isfinite(motion)] = 0.0
-        speed = np.sqrt(np.einsum("ij,ij->i", motion, motion))
-        self.speed = speed
-        slipping = speed > p.speed
-        # the object sliding through the grip moves every contact the same way over it (rolling
-        # and the noise do not): their mean motion, on at least two contacts
-        n_judged = int(judged.sum())
-        total = motion.sum(axis=0)
-        common = math.sqrt(total @ total) / n_judged if n_judged >= 2 else 0.0
-        self.common_speed = common
-        if common > self.max_common_speed:
-            self.max_common_speed = common
-        if p.common_speed is not None and common > p.common_speed:
-            slipping |= judged
-            if p.load_rate > 0:
-                # the contacts move over the object one way: the object slides the other
-                slide = -(R @ total)
-                self.load = self.load + p.load_rate * self.dt * slide / math.sqrt(slide @ slide)
-                size = math.sqrt(self.load @ self.load)
-                if size > p.load_max:
-                    self.load *= p.load_max / size
-        self.slipping = slipping
-        if slipping.any():
-            self.events += 1
-            self.grip = min(self.grip + p.grip_rate * self.dt, p.grip_max)
-        top = float(speed.max())
-        if top > self.max_speed:
-            self.max_speed = top
-        return self.grip
 
 
 def raise_grip(
@@ -286,7 +257,6 @@ def raise_grip(
     room = np.where(w > 1e-9, (f_max - f) / np.where(w > 1e-9, w, 1.0), np.inf)
     amount = max(0.0, min(amount, float(room.min())))
     f_planned[passive] = f + amount * w
-
 
 
 def normals_meet_plan(

@@ -78,8 +78,8 @@ TrialFn = Callable[[dict, int], dict]
 #: Vocabulary (the fields of ``handctl.benchmarks.harness.Setup``): ``shape`` ("sphere",
 #: "ellipsoid", "cylinder", "superquadric"); ``diameter`` [m] (sphere diameter, the short axes,
 #: the superquadric's edge); ``length`` [m] (long axis, ignored for a sphere); ``exponent``
-#: (the superquadric's, only in conditions that have one); ``mass`` [kg]; ``friction`` [-]; ``noise``: factor on the
-#: paper's sensor noise (0 = none); ``faults``: keyword arguments of
+#: (the superquadric's, only in conditions that have one); ``mass`` [kg]; ``friction`` [-];
+#: ``noise``: factor on the paper's sensor noise (0 = none); ``faults``: keyword arguments of
 #: ``handctl.sim.sensing.SensingFaults``, with each dropout a dict ``{"finger", "t_start",
 #: "t_end"}`` [s of plant time]; ``link_scale_error``: the plant's finger phalanx lengths are
 #: (1 + this) times the controller's URDF [-].

@@ -12,7 +12,9 @@ Shapes and their ``size`` (MuJoCo's convention, object frame: the symmetry axis 
 | ellipsoid   | (a, b, c) semi-axes along x, y, z |
 | cylinder    | (radius, half_length)             |
 | capsule     | (radius, half_length) of the straight part |
-| superquadric | (a, b, c, e): ``|x/a|^e + |y/b|^e + |z/c|^e = 1``, e >= 2 (convex; 2 is the ellipsoid, 4 a rounded cube) |
+| superquadric | (a, b, c, e): ``|x/a|^e + |y/b|^e + |z/c|^e = 1``, e >= 2 (convex) |
+
+(A superquadric of exponent 2 is the ellipsoid; 4 is a rounded cube.)
 """
 
 from __future__ import annotations

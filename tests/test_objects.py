@@ -216,7 +216,7 @@ def test_superquadric_surface_query_and_its_mujoco_mesh():
     dense = superquadric_points(spec, 120)
     brute = np.min(np.linalg.norm(p[:, None, :] - dense[None], axis=2), axis=1)
     assert np.all(np.abs(d) <= brute + 1e-6)
-    assert spec.bounding_radius == pytest.approx(0.02 * 3 ** 0.25, rel=1e-3)
+    assert spec.bounding_radius == pytest.approx(0.02 * 3**0.25, rel=1e-3)
     # the solid's inertia lies between the inscribed and the circumscribed spheres'
     inscribed, outer = 0.4 * 0.05 * 0.02**2, 0.4 * 0.05 * spec.bounding_radius**2
     assert np.all((spec.inertia() > inscribed) & (spec.inertia() < outer))
