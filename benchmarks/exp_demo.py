@@ -23,7 +23,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from handctl.benchmarks.harness import MOUNTS, OBJECTS, Setup, build
+from handctl.benchmarks.harness import COUPLED_HELP, MOUNTS, OBJECTS, Setup, build
 from handctl.cliargs import finger_list, gif_path, noise, number, run_dir, seed, standalone
 from handctl.control import ControlParams
 from handctl.episode import Episode, run_folder, write_summary
@@ -246,6 +246,8 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         },
         "mount": setup.mount,
         "noise": setup.noise,
+        "coupled": setup.coupled,
+        "uncoupled_targets": int(episode.plant.stats.get("uncoupled_targets", 0)),
         "goal_rotation_rad": float(np.deg2rad(degrees)),
         "commanded_rotation_rad": float(gait.angle),
         "rotation_rad": final_rotation,
@@ -471,6 +473,7 @@ def add_arguments(
         default=round(float(np.rad2deg(GaitParams().step_angle)), 9),
         help="object rotation per gait state [deg]",
     )
+    ap.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
     ap.add_argument("--out", type=run_dir, default=out, help="run folder to write")
     ap.add_argument("--viewer", action="store_true", help="MuJoCo's viewer (needs a display)")
     ap.add_argument(
@@ -490,6 +493,7 @@ def setup_of(args: argparse.Namespace, make_setup=demo_setup) -> tuple[Setup, Ga
         length=args.length,
         noise=args.noise,
         mount=args.mount,
+        coupled=args.coupled,
     )
     gait = GaitParams(
         order=tuple(args.order), step_angle=float(np.deg2rad(args.step)), axis=args.axis

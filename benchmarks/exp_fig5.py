@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from handctl.benchmarks.harness import OBJECTS, Setup, build
+from handctl.benchmarks.harness import COUPLED_HELP, OBJECTS, Setup, build
 from handctl.benchmarks.plots import plot_fig5
 from handctl.cliargs import integer, noise, number, run_dir, seed, standalone
 from handctl.closing import ClosingGrasp
@@ -113,6 +113,8 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
         "object": {"shape": setup.shape, "diameter_m": setup.diameter, "mass_kg": setup.mass},
         "rotation_rad": rotation,
         "noise": setup.noise,
+        "coupled": setup.coupled,
+        "uncoupled_targets": int(episode.plant.stats.get("uncoupled_targets", 0)),
         "angle_rad": schedule.params.angle,
         "position_error_max_m": float(np.max(dp)),
         "orientation_error_max_rad": float(np.max(dr)),
@@ -196,6 +198,7 @@ def add_arguments(parser) -> None:
         default=1,
         help="run seeds SEED..SEED+N-1 (run folders OUT/seedK)",
     )
+    parser.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
 
 
 def run(argv: list[str] | None = None):
@@ -214,6 +217,7 @@ def main(args):
         friction=args.mu,
         long_axis=args.long_axis,
         object_rotation=(float(np.deg2rad(args.tilt)), 0.0, 0.0),
+        coupled=args.coupled,
     )
     rows = []
     for k in range(args.seeds):

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from handctl.benchmarks.harness import Setup, build
+from handctl.benchmarks.harness import COUPLED_HELP, Setup, build
 from handctl.cliargs import run_dir, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.exploration import (
@@ -94,6 +94,7 @@ def add_arguments(parser) -> None:
         choices=sorted(GAINS),
         help="gradient estimator: Algorithm 1 as printed, or windowed least squares",
     )
+    parser.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
 
 
 def run(argv: list[str] | None = None):
@@ -110,7 +111,9 @@ def main(args):
     }
     series, summary = {}, {"seed": args.seed, "estimator": args.estimator, "runs": {}}
     for name, objective in runs.items():
-        log, schedule, episode, explorer = explore_run(args.seed, objective, args.estimator)
+        log, schedule, episode, explorer = explore_run(
+            args.seed, objective, args.estimator, Setup(coupled=args.coupled)
+        )
         q = quality_series(log, schedule)
         modes = [mode for _, mode in explorer.history]
         combined = 0.5 * _rel(q["manipulability"]) + 0.5 * _rel(q["stability"])

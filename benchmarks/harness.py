@@ -24,6 +24,11 @@ FIG5_CONTROL = ControlParams(slip=SlipParams(enabled=True))
 #: approach gap: the fingers start this far off the object and close onto it [m]
 PREGRASP_GAP = 0.003
 OBJECTS = ("sphere", "ellipsoid", "cylinder", "superquadric")
+#: the help of the commands' ``--coupled`` (:attr:`Setup.coupled`)
+COUPLED_HELP = (
+    "the Shadow Hand as it is built: J1 follows J2 in F, M, R, L (18 actuated finger joints) "
+    "in the controller and the plant (default: 22 independent joints, as in the paper)"
+)
 
 
 @dataclass(frozen=True)
@@ -55,6 +60,9 @@ class Setup:
         palm.
     exponent: a superquadric's exponent [-] (``shape="superquadric"``: a rounded cube of edge
         ``diameter``; 2 is a sphere, larger is squarer).
+    coupled: the Shadow Hand as it is built (J1 follows J2 in F, M, R, L: 18 actuated finger
+        joints, :func:`handctl.hand.shadow_couplings`), in the controller and the plant; False
+        (default): 22 independent joints, as the paper's simulation has them.
     """
 
     shape: str = "sphere"
@@ -74,6 +82,7 @@ class Setup:
     rough_size: bool = True
     exponent: float = 4.0
     object_rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    coupled: bool = False
 
 
 def object_spec(setup: Setup):
@@ -166,7 +175,8 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
     from handctl.sim.scene import mounted_hand
     from handctl.sim.sensing import SensingFaults
 
-    hand = mounted_hand("shadow", T_world_base=hand_mount(setup.mount))
+    kwargs = {"coupled": True} if setup.coupled else {}
+    hand = mounted_hand("shadow", T_world_base=hand_mount(setup.mount), **kwargs)
     grasp = initial_grasp(hand, setup)
     T_object = object_pose(hand, grasp, setup)
     plant_hand = hand

@@ -47,6 +47,7 @@ def setup_of(condition: dict, base: Setup | None = None) -> Setup:
         exponent=float(c.get("exponent", 4.0)),
         long_axis=c.get("long_axis", "x"),
         object_rotation=tuple(float(v) for v in c.get("object_rotation", (0.0, 0.0, 0.0))),
+        coupled=bool(c.get("coupled", False)),
     )
 
 
