@@ -42,6 +42,7 @@ from handctl.gait import FingerGait, GaitParams
 from handctl.grasp import _grasp_matrix_unchecked, stability
 from handctl.scenarios import pose_errors
 from handctl.shape import fit_quadric, fit_sphere
+from handctl.slip import SlipParams
 
 #: the Shadow demo's mount (its ``SimHandSpec.gait_mount``; each hand's is in its spec): the
 #: hand hangs fingers down, so F, M and R can carry the object while the thumb explores (palm
@@ -65,6 +66,7 @@ GAIT_CONTROL = ControlParams(
     feedforward_active=False,
     ik_joint_limits=False,
     estimator=EstimatorParams(pose_filter="lowpass"),
+    slip=SlipParams(enabled=False),  # the gait's holds were tuned without it (issue 16)
 )
 
 
@@ -80,6 +82,7 @@ def demo_setup(**changes) -> Setup:
     changes.setdefault("control", GAIT_CONTROL)
     if spec.gait_grasp_margin is not None:
         changes.setdefault("grasp_margin", spec.gait_grasp_margin)
+    changes.setdefault("rough_size", False)  # the gait's grasp: the object's smallest radius
     return hand_setup(hand, **changes)
 
 
@@ -518,7 +521,7 @@ def add_arguments(
     )
     ap.add_argument(
         "--step",
-        type=number(0, 15, "deg", True),
+        type=number(0.5, 15, "deg"),
         default=round(float(np.rad2deg(GaitParams().step_angle)), 9),
         help="object rotation per gait state [deg]",
     )

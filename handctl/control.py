@@ -48,6 +48,7 @@ from handctl.estimation import (
 )
 from handctl.hand import HandModel, batched_inv
 from handctl.plant import Command, Observation
+from handctl.slip import SlipMonitor, SlipParams, normals_meet_plan, raise_grip
 
 log = logging.getLogger(__name__)
 
@@ -100,6 +101,8 @@ class ControlParams:
     approach_speed: speed of a finger re-approaching a lost contact along its last normal [m/s].
     max_pose_error: the pose error fed to eq. (1) is clipped to this translation [m] and
         rotation [rad] (a large error is corrected over several cycles).
+    slip: slip seen as the passive contacts' motion over the tracked object, and the grip
+        raised while it is seen (:mod:`handctl.slip`).
     """
 
     kp_position: float = 32.0
@@ -128,6 +131,7 @@ class ControlParams:
     approach_speed: float = 0.02
     max_pose_error: tuple[float, float] = (0.005, 0.1)
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
+    slip: SlipParams = field(default_factory=SlipParams)
 
     def __post_init__(self):
         owner = "ControlParams"
@@ -173,6 +177,8 @@ class ControlParams:
             raise ParameterError(
                 f"ControlParams.estimator must be EstimatorParams, got {self.estimator!r}"
             )
+        if not isinstance(self.slip, SlipParams):
+            raise ParameterError(f"ControlParams.slip must be SlipParams, got {self.slip!r}")
 
 
 @dataclass(frozen=True)
@@ -343,6 +349,7 @@ class LocalManipulationController:
         self.pose_filter = make_pose_filter(self.dt, self.params.estimator, compiled=self.compiled)
         self._pose_filter_predicts = not isinstance(self.pose_filter, PoseFilter)
         self.held_motion = HeldContactMotion(compiled=self.compiled)
+        self.slip = SlipMonitor(nf, self.dt, self.params.slip)
         self.f_ext = self.params.mass_estimate * np.asarray(self.params.gravity_world, float)
         self.f_desired = np.zeros(nf)
         self.f_normal_setpoint = np.zeros(nf)  # what the normal sensor should read [N]
@@ -407,6 +414,7 @@ class LocalManipulationController:
         self.estimator.reset()
         self.pose_filter.reset()
         self.held_motion.reset()
+        self.slip.reset()
         self._touching_prev[:] = False
         self.force_error_prev[:] = 0.0
         self.tangent_velocity[:] = 0.0
@@ -537,7 +545,8 @@ class LocalManipulationController:
         status = "none"
         if m >= 2:
             passive = buf["passive"][:m]
-            plan = self.planner.plan(passive_points[:m], self.f_ext, check=False)
+            f_ext = self.f_ext + self.slip.load  # the load slip revealed (0 until it does)
+            plan = self.planner.plan(passive_points[:m], f_ext, check=False)
             status = plan.status
             self.stats["plan_status"][status] = self.stats["plan_status"].get(status, 0) + 1
             centroid = p.force_direction == "centroid"
@@ -552,7 +561,7 @@ class LocalManipulationController:
             if self.handoff is not None and engaged[self.handoff[0]]:
                 i, weight = self.handoff
                 hold = self._handoff_planner.plan(
-                    kernels.handoff_points(est.p_world, passive, i), self.f_ext, check=False
+                    kernels.handoff_points(est.p_world, passive, i), f_ext, check=False
                 )
                 kernels.blend_handoff(
                     passive,
@@ -565,6 +574,10 @@ class LocalManipulationController:
                     f_planned,
                     directions,
                 )
+        if p.slip.enabled:
+            self._answer_slip(
+                T_obj, est, buf["passive"][:m] if m >= 2 else (), f_planned, directions
+            )
         t3 = clock()
 
         # -- control law: force set-points' slew limit, force PI, position law (eq. 1) -------
@@ -741,7 +754,7 @@ class LocalManipulationController:
         f_desired = np.where(engaged & is_active, self.active_force, 0.0)
         status = "none"
         if len(passive) >= 2:
-            plan = self.planner.plan(est.p_world[passive], self.f_ext, check=False)
+            plan = self.planner.plan(est.p_world[passive], self.f_ext + self.slip.load, check=False)
             status = plan.status
             self.stats["plan_status"][status] = self.stats["plan_status"].get(status, 0) + 1
             f_desired[passive] = plan.magnitudes
@@ -749,6 +762,10 @@ class LocalManipulationController:
                 directions[passive] = plan.directions
             if self.handoff is not None and engaged[self.handoff[0]]:
                 self._blend_handoff(passive, est, f_desired, directions)
+        if p.slip.enabled:
+            self._answer_slip(
+                T_obj, est, passive if len(passive) >= 2 else (), f_desired, directions
+            )
         # slew-rate limit: force set-points change smoothly across role changes
         step_f = p.max_force_rate * self.dt
         # a contact just made starts from what it measures
@@ -902,13 +919,40 @@ class LocalManipulationController:
     def _blend_handoff(self, passive, est, f_desired, directions) -> None:
         i, w = self.handoff
         rows = np.concatenate((passive, [i]))
-        hold = self._handoff_planner.plan(est.p_world[rows], self.f_ext, check=False)
+        hold = self._handoff_planner.plan(
+            est.p_world[rows], self.f_ext + self.slip.load, check=False
+        )
         f_desired[passive] = (1.0 - w) * hold.magnitudes[:-1] + w * f_desired[passive]
         f_desired[i] = (1.0 - w) * hold.magnitudes[-1] + w * self.active_force
         if self.params.force_direction == "centroid":
             d = (1.0 - w) * hold.directions + w * directions[rows]
             # = np.linalg.norm(d, axis=1), without its wrapper
             directions[rows] = d / np.sqrt(np.add.reduce(d * d, axis=1))[:, None]
+
+    def _answer_slip(self, T_obj, est, passive, f_planned, directions) -> None:
+        """Watch the passive contacts for slip over the tracked object and raise the grip of
+        the plan (``f_planned`` (nf,), in place) by the factor the monitor asks for (the same
+        numpy code in both paths)."""
+        held = (self.roles == PASSIVE) & est.valid
+        grip = self.slip.update(T_obj, est.p_world, held)
+        if grip > 1.0 and len(passive) >= 2:
+            p = self.params
+            passive = np.asarray(passive)
+            if p.slip.normals_meet > 0 and p.force_direction == "centroid":
+                normals_meet_plan(
+                    p.slip.normals_meet,
+                    est.p_world,
+                    est.n_world,
+                    passive,
+                    self.f_ext + self.slip.load,
+                    p.f_nominal,
+                    p.f_min,
+                    p.f_max,
+                    f_planned,
+                    directions,
+                )
+            f_limit = p.f_max if p.slip.f_limit is None else p.slip.f_limit
+            raise_grip(f_planned, directions, passive, grip, p.f_nominal, f_limit)
 
     def _lead(self, F: np.ndarray) -> np.ndarray:
         """The target's motion ``F`` (4, 4) of the last cycle led by ``feedforward_lead``."""

@@ -1,0 +1,327 @@
+"""Slip seen from the sensors, and the grip raised where it is seen (issue 16, item 2).
+
+The controller does not know the friction coefficient (the paper's premise). What it can see is
+a holding contact that moves over the object: the measured contact point, expressed in the
+tracked object's frame, stays put while a fingertip holds (it moves only as slowly as the
+contacts roll), and travels when the object slides through the grip. :class:`SlipMonitor`
+low-passes each passive contact's position in the object frame and measures how far it moved
+over the last ``window``; a contact whose speed over that window exceeds ``speed`` slips.
+
+The answer is grip: while any passive contact slips, the grip factor ``g`` (1 = the planner's
+nominal grip) rises at ``grip_rate``; the planned magnitudes get ``(g - 1) f_nominal`` more of
+the internal force of the passive directions (the force pattern whose net force is smallest:
+none where the directions meet in one point, as the centroid planner's do, so the plan's
+balance of the external force is kept), bounded so that no contact exceeds ``f_max``,
+the fingers' force limit. The raised grip is kept (a hold that slipped once will slip again
+when the grip is lowered), and reset with the controller.
+
+Reads only what the controller reads: its contact estimates (positions on the pads), its roles
+and the filtered object pose.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from handctl import validation as check
+from handctl.resources import numba_cache_to_user_folder
+
+_restore_numba_cache = numba_cache_to_user_folder()
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _track_contacts(T, P, held, age, s, history, k, a, dt, judge_after, span, speed, total):
+    """The monitor's per-contact pass, in place: ``age`` (nf,) [s] each contact has been held,
+    ``s`` (nf, 3) its low-passed position in the object frame ``T`` (NaN where not held),
+    ``history[k] = s``; ``speed`` (nf,) [m/s] of the contacts held for ``judge_after`` over the
+    last ``span`` [s] (from ``history``'s oldest row), 0 elsewhere; ``total`` (3,) the sum of
+    their motions. Returns how many contacts were judged."""
+    nf = P.shape[0]
+    rows = history.shape[0]
+    old = history[(k + 1) % rows]
+    n = 0
+    total[:] = 0.0
+    for i in range(nf):
+        speed[i] = 0.0
+        if not held[i]:
+            age[i] = 0.0
+            for j in range(3):
+                s[i, j] = np.nan
+                history[k, i, j] = np.nan
+            continue
+        fresh = age[i] <= 0.0
+        age[i] += dt
+        m2 = 0.0
+        motion = np.empty(3)
+        for j in range(3):
+            now = (P[i, 0] - T[0, 3]) * T[0, j] + (P[i, 1] - T[1, 3]) * T[1, j]
+            now += (P[i, 2] - T[2, 3]) * T[2, j]
+            s[i, j] = now if fresh else s[i, j] + a * (now - s[i, j])
+            history[k, i, j] = s[i, j]
+            motion[j] = (s[i, j] - old[i, j]) / span
+            m2 += motion[j] * motion[j]
+        if age[i] >= judge_after and np.isfinite(m2):
+            speed[i] = np.sqrt(m2)
+            for j in range(3):
+                total[j] += motion[j]
+            n += 1
+    return n
+
+
+@dataclass(frozen=True)
+class SlipParams:
+    """Slip detection and the grip's answer.
+
+    enabled: watch for slip and raise the grip where it is seen (False, the default of
+        :class:`~handctl.control.ControlParams`: the planner's grip; the Fig. 5 experiments'
+        controller, ``handctl.benchmarks.harness.FIG5_CONTROL``, turns it on).
+    tau: time constant of the low-pass on each contact's position in the object frame [s]
+        (the contact estimates carry the tactile noise through their filter).
+    window: the displacement of the filtered position is taken over this long [s].
+    speed: a contact moving faster than this over the object [m/s] slips (rolling during
+        Fig. 5's 5 deg turn moves the contacts ~2 mm in 1 s; a sliding hold 10-30 mm/s).
+    common_speed: the contacts slip together when their mean motion over the object exceeds
+        this [m/s] (the object sliding through the grip; the mean of independent noise and of
+        rolling in different directions is smaller); None: per contact only.
+    grip_rate: how fast the grip factor rises while a contact slips [1/s].
+    grip_max: the largest grip factor [-] (the force limit ``f_max`` bounds it too).
+    settle: slip is not judged in the first ``settle`` after a contact is made [s] (the
+        filter converges onto a new contact).
+    f_limit: the largest force the raised grip asks of a contact [N] (the fingers' force
+        limit); None: the planner's ``f_max``.
+    load_rate: while the contacts slip together, the external force the planner balances grows
+        along the object's slide over the fingertips (world frame) at this rate [N/s]: the
+        object is heavier, or pushed, more than the controller's estimate says (0: off).
+    load_max: the largest such load [N].
+    normals_meet: once slip has been seen, the passive forces point towards a point this
+        fraction [0, 1] of the way from the contacts' centroid to the point where the measured
+        contact normals meet best (least squares; with three contacts, their projections onto
+        the contacts' plane, where three balanced forces must lie): the lines of action still
+        meet in one point (no torque about it), and at 1 each force is as close to its contact
+        normal as that allows, so it needs the least friction (:func:`normals_meet_plan`); 0:
+        the centroid plan with more grip.
+    """
+
+    enabled: bool = False
+    tau: float = 0.03
+    window: float = 0.1
+    speed: float = 0.007
+    common_speed: float | None = 0.0045
+    grip_rate: float = 10.0
+    grip_max: float = 3.0
+    settle: float = 0.15
+    f_limit: float | None = None
+    normals_meet: float = 0.0
+    load_rate: float = 2.0
+    load_max: float = 2.0
+
+    def __post_init__(self):
+        owner = "SlipParams"
+        check.flag(owner, "enabled", self.enabled)
+        for name in ("tau", "settle"):
+            check.number(owner, name, getattr(self, name))
+        for name in ("window", "speed", "grip_rate"):
+            check.number(owner, name, getattr(self, name), strict=True)
+        check.number(owner, "grip_max", self.grip_max)
+        check.number(owner, "normals_meet", self.normals_meet)
+        check.number(owner, "load_rate", self.load_rate)
+        check.number(owner, "load_max", self.load_max)
+        if self.normals_meet > 1.0:
+            from handctl.errors import ParameterError
+
+            raise ParameterError(
+                f"SlipParams.normals_meet must be in [0, 1], got {self.normals_meet!r}"
+            )
+        if self.common_speed is not None:
+            check.number(owner, "common_speed", self.common_speed, strict=True)
+        if self.f_limit is not None:
+            check.number(owner, "f_limit", self.f_limit, strict=True)
+        if self.grip_max < 1.0:
+            from handctl.errors import ParameterError
+
+            raise ParameterError(f"SlipParams.grip_max must be >= 1, got {self.grip_max!r}")
+
+
+class SlipMonitor:
+    """Per-contact slip over the tracked object and the grip factor it asks for.
+
+    nf: number of fingers. dt: control period [s].
+    State: ``grip`` (the factor, >= 1), ``slipping`` (nf,) bool of the last update, ``speed``
+    (nf,) [m/s] of the last update (0 where not judged), ``events`` (cycles with slip seen).
+    """
+
+    def __init__(self, nf: int, dt: float, params: SlipParams | None = None):
+        self.params = params or SlipParams()
+        self.nf = int(nf)
+        self.dt = float(dt)
+        self.n_window = max(1, int(round(self.params.window / self.dt)))
+        self._a = self.dt / (self.params.tau + self.dt)
+        self.reset()
+
+    def reset(self) -> None:
+        nf = self.nf
+        self.grip = 1.0
+        self.slipping = np.zeros(nf, dtype=bool)
+        self.speed = np.zeros(nf)
+        self.events = 0
+        self.max_speed = 0.0
+        self.common_speed = 0.0
+        self.max_common_speed = 0.0
+        self.load = np.zeros(3)  # [N] world: the load slip revealed beyond the estimate
+        self._s = np.full((nf, 3), np.nan)  # filtered contact position, object frame [m]
+        self._age = np.zeros(nf)  # how long each contact has been held [s]
+        self._history = np.full((self.n_window + 1, nf, 3), np.nan)
+        self._k = 0
+        self._total = np.zeros(3)  # the judged contacts' summed motion [m/s]
+
+    def update(self, T_world_object: np.ndarray, p_world_contact: np.ndarray, held: np.ndarray):
+        """One cycle: ``held`` (nf,) marks the passive contacts believed; returns the grip."""
+        p = self.params
+        self._k = (self._k + 1) % (self.n_window + 1)
+        T = np.ascontiguousarray(T_world_object, dtype=float)
+        n_judged = _track_contacts(
+            T,
+            np.ascontiguousarray(p_world_contact, dtype=float),
+            np.ascontiguousarray(held, dtype=np.bool_),
+            self._age,
+            self._s,
+            self._history,
+            self._k,
+            self._a,
+            self.dt,
+            p.settle + p.window,
+            self.n_window * self.dt,
+            self.speed,
+            self._total,
+        )
+        speed = self.speed
+        slipping = speed > p.speed
+        total = self._total
+        common = math.sqrt(total @ total) / n_judged if n_judged >= 2 else 0.0
+        self.common_speed = common
+        if common > self.max_common_speed:
+            self.max_common_speed = common
+        if p.common_speed is not None and common > p.common_speed:
+            # the object sliding through the grip moves every contact the same way over it
+            # (rolling and the noise do not): their mean motion, on at least two contacts
+            slipping |= self._age >= p.settle + p.window
+            if p.load_rate > 0:
+                # the contacts move over the object one way: the object slides the other
+                slide = -(T[:3, :3] @ total)
+                self.load = self.load + p.load_rate * self.dt * slide / math.sqrt(slide @ slide)
+                size = math.sqrt(self.load @ self.load)
+                if size > p.load_max:
+                    self.load *= p.load_max / size
+        self.slipping = slipping
+        if slipping.any():
+            self.events += 1
+            self.grip = min(self.grip + p.grip_rate * self.dt, p.grip_max)
+        top = float(speed.max())
+        if top > self.max_speed:
+            self.max_speed = top
+        return self.grip
+
+
+def raise_grip(
+    f_planned: np.ndarray,
+    directions: np.ndarray,
+    passive: np.ndarray,
+    grip: float,
+    f_nominal: float,
+    f_max: float,
+) -> None:
+    """Add ``(grip - 1) f_nominal`` of internal force to the passive rows of ``f_planned``.
+
+    f_planned: (nf,) [N] planned magnitudes, changed in place; directions: (nf, 3) unit force
+    directions; passive: the rows planned. The internal force pattern ``w`` (mean 1, >= 0) is
+    the one whose net force ``D w`` is smallest, ``w ~ (D^T D + eps I)^-1 1`` with ``D`` the
+    (3, m) direction matrix: exactly internal (``D w = 0``) where the directions allow it (the
+    centroid planner's meet in one point, so they do), nearly so where they are blended (a
+    handoff). Its amount is lowered so that no contact exceeds ``f_max``.
+    """
+    if grip <= 1.0 or len(passive) < 2:
+        return
+    D = directions[passive].T  # (3, m)
+    m = len(passive)
+    w = np.linalg.solve(D.T @ D + 1e-3 * np.eye(m), np.ones(m))
+    w = np.maximum(w, 0.0)
+    if not np.all(np.isfinite(w)) or w.sum() <= 1e-12:
+        return
+    w *= m / w.sum()
+    amount = (grip - 1.0) * f_nominal
+    f = f_planned[passive]
+    room = np.where(w > 1e-9, (f_max - f) / np.where(w > 1e-9, w, 1.0), np.inf)
+    amount = max(0.0, min(amount, float(room.min())))
+    f_planned[passive] = f + amount * w
+
+
+def normals_meet_plan(
+    fraction: float,
+    p_world: np.ndarray,
+    n_world: np.ndarray,
+    passive: np.ndarray,
+    f_ext: np.ndarray,
+    f_nominal: float,
+    f_min: float,
+    f_max: float,
+    f_planned: np.ndarray,
+    directions: np.ndarray,
+) -> bool:
+    """Forces of the passive contacts towards the point where their normals meet (in place).
+
+    p_world: contact points (nf, 3) [m]; n_world: outward contact normals (nf, 3); passive:
+    the rows (>= 3); f_ext: the external force the plan balances (3,) [N]. The meeting point
+    ``c*`` minimises the squared distances to the lines through the contacts along their inward
+    normals (with three contacts, the normals projected onto the contacts' plane and ``c`` in
+    it); the forces point to ``c = centroid + fraction (c* - centroid)``. Directions
+    ``(c - p_i) / |c - p_i|``; magnitudes ``f = f_nominal 1 + D^+ (-f_ext -
+    D f_nominal 1)`` (the balance nearest the nominal grip), clipped to ``[f_min, f_max]``.
+    Returns False (nothing written) where the lines do not determine a point (parallel
+    normals) or a contact sits at it.
+    """
+    m = len(passive)
+    if m < 3:
+        return False
+    p = p_world[passive]
+    u = -n_world[passive]
+    A = np.zeros((3, 3))
+    b = np.zeros(3)
+    if m == 3:
+        e = np.cross(p[1] - p[0], p[2] - p[0])
+        if np.linalg.norm(e) < 1e-9:
+            return False
+        e /= np.linalg.norm(e)
+        u = u - np.outer(u @ e, e)
+        A += np.outer(e, e)  # keep the point in the contacts' plane
+        b += e * (e @ p[0])
+    size = np.linalg.norm(u, axis=1)
+    if size.min() < 1e-6:
+        return False
+    u = u / size[:, None]
+    for pi, ui in zip(p, u, strict=True):
+        P = np.eye(3) - np.outer(ui, ui)
+        A += P
+        b += P @ pi
+    if np.linalg.cond(A) > 1e6:
+        return False
+    c = np.linalg.solve(A, b)
+    centroid = p.mean(axis=0)
+    c = centroid + fraction * (c - centroid)
+    d = c - p
+    dist = np.linalg.norm(d, axis=1)
+    if dist.min() < 1e-4:
+        return False
+    d /= dist[:, None]
+    D = d.T
+    nominal = np.full(m, f_nominal)
+    f = nominal + np.linalg.pinv(D, rcond=1e-6) @ (-np.asarray(f_ext) - D @ nominal)
+    f_planned[passive] = np.clip(f, f_min, f_max)
+    directions[passive] = d
+    return True
+
+
+_restore_numba_cache()  # the kernel above is decorated: numba's setting back as it was
