@@ -242,7 +242,78 @@ def raise_grip(
     (3, m) direction matrix: exactly internal (``D w = 0``) where the directions allow it (the
     centroid planner's meet in one point, so they do), nearly so where they are blended (a
     handoff). Its amount is lowered so that no contact exceeds ``f_max``.
+
+    A compiled kernel (:func:`_raise_grip`, the (m, m) system by Cholesky: it runs every cycle
+    the grip is raised, 25 us a call in numpy); :func:`raise_grip_python` is its reference.
     """
+    if grip <= 1.0 or len(passive) < 2:
+        return
+    _raise_grip(
+        f_planned,
+        np.ascontiguousarray(directions, dtype=np.float64),
+        np.asarray(passive, dtype=np.int64),
+        float(grip),
+        float(f_nominal),
+        float(f_max),
+    )
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _raise_grip(f_planned, directions, passive, grip, f_nominal, f_max):  # pragma: no cover
+    m = passive.shape[0]
+    # A = D^T D + 1e-3 I (symmetric positive definite), factored A = L L^T
+    L = np.zeros((m, m))
+    for a in range(m):
+        for b in range(a + 1):
+            s = 0.0
+            for k in range(3):
+                s += directions[passive[a], k] * directions[passive[b], k]
+            if a == b:
+                s += 1e-3
+            for c in range(b):
+                s -= L[a, c] * L[b, c]
+            if a == b:
+                L[a, a] = math.sqrt(s)
+            else:
+                L[a, b] = s / L[b, b]
+    w = np.ones(m)
+    for a in range(m):  # L y = 1
+        s = w[a]
+        for c in range(a):
+            s -= L[a, c] * w[c]
+        w[a] = s / L[a, a]
+    for a in range(m - 1, -1, -1):  # L^T w = y
+        s = w[a]
+        for c in range(a + 1, m):
+            s -= L[c, a] * w[c]
+        w[a] = s / L[a, a]
+    total = 0.0
+    for a in range(m):
+        if not math.isfinite(w[a]):
+            return
+        w[a] = max(w[a], 0.0)
+        total += w[a]
+    if total <= 1e-12:
+        return
+    amount = (grip - 1.0) * f_nominal
+    for a in range(m):
+        w[a] *= m / total
+        if w[a] > 1e-9:
+            amount = min(amount, (f_max - f_planned[passive[a]]) / w[a])
+    amount = max(0.0, amount)
+    for a in range(m):
+        f_planned[passive[a]] += amount * w[a]
+
+
+def raise_grip_python(
+    f_planned: np.ndarray,
+    directions: np.ndarray,
+    passive: np.ndarray,
+    grip: float,
+    f_nominal: float,
+    f_max: float,
+) -> None:
+    """The numpy reference of :func:`raise_grip` (the tests compare the two)."""
     if grip <= 1.0 or len(passive) < 2:
         return
     D = directions[passive].T  # (3, m)

@@ -185,6 +185,26 @@ def test_raise_grip_adds_internal_force_only_and_respects_the_force_limit():
     assert g.max() == pytest.approx(3.0) and np.all(g[passive] >= f[passive])
 
 
+
+def test_raise_grip_kernel_equals_its_numpy_reference():
+    """The compiled raise_grip (Cholesky by hand) against the numpy solve, on random plans:
+    2-5 passive rows, blended (non-meeting) directions, tight and loose force limits."""
+    from handctl.slip import raise_grip_python
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        m = int(rng.integers(2, 6))
+        d = rng.normal(size=(5, 3))
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        passive = np.sort(rng.choice(5, size=m, replace=False))
+        f = rng.uniform(0.1, 2.5, size=5)
+        grip, f_max = float(rng.uniform(1.0, 3.0)), float(rng.uniform(2.5, 4.0))
+        a, b = f.copy(), f.copy()
+        raise_grip(a, d, passive, grip, 1.0, f_max)
+        raise_grip_python(b, d, passive, grip, 1.0, f_max)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
+        assert np.all(a[passive] <= max(f_max, f[passive].max()) + 1e-12)
+
 def test_slip_is_seen_and_answered_on_a_low_friction_mujoco_hold():
     """Friction 0.3 (unknown to the controller): the grip rises where slip is seen and the
     sphere is held and turned; without the answer the same hold (seed) drops it."""
