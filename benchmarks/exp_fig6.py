@@ -36,8 +36,9 @@ from handctl.scenarios import ExploreParams, ExploreSchedule
 #: per-estimator gain η [m/s per unit gradient]: Algorithm 1's per-axis slopes overstate the
 #: gradient (by 1/|u_x|, 1/|u_y|, then clipped at ∇max), the least-squares fit does not, so at
 #: one common η it would move ~3x slower; each gets the η that makes the contact travel at
-#: comparable speeds (measured: 5-8 mm over 4 s).
-GAINS = {"algorithm1": 0.02, "lsq": 0.05}
+#: comparable speeds (measured: 5-8 mm over 4 s). The corrected line 6 measures the slope along
+#: the motion, as the fit does, and gets the fit's η.
+GAINS = {"algorithm1": 0.02, "algorithm1-corrected": 0.05, "lsq": 0.05}
 
 
 def explore_run(

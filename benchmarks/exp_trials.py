@@ -1,16 +1,29 @@
-"""The random-start study of section V-b: N random initial gradients, Algorithm 1 vs the faster one.
+"""The random-start study of section V-b, judged against the true optimum (issue 14).
 
-``handctl experiment trials --n 50 --seed S --out DIR [--jobs 2]``
+``handctl experiment trials --n 50 --seed S --out DIR [--jobs 1]``
 
 Each trial: the Fig. 5 start (grasp, release, relax R), then the ring finger maximises its
 manipulability. Seed ``S + k`` draws trial k's random initial gradient (line 2 of Algorithm 1)
-and its sensor noise, the same for both estimators. Per estimator, ``summary.json`` holds:
+and its sensor noise, the same for the three estimators: Algorithm 1 as printed
+(``algorithm1``), Algorithm 1 with line 6 corrected (``algorithm1-corrected``) and the windowed
+least squares (``lsq``). The three runs of a seed share their start (checked: the measured joints
+when the exploration begins are identical).
 
-- ``success``: trials whose objective ends ≥ 10 % above its start, converged (stopped by ε, or
-  its last 20 % of cycles changed it by less than 2 % of the start), and did not drop;
-- ``median_cycles_to_95``: cycles until the improvement first reaches 95 % of the final one
-  (on a 10-cycle moving average of φ);
-- the final objective's spread (median, IQR, min, max of φ_end/φ_0), contacts lost, drops.
+The oracle (:mod:`handctl.benchmarks.oracle`, the experiment's only, never the controller's)
+computes, from the true object and its true pose when the exploration starts, the objective φ
+over the ring finger's reachable patch of the true surface and φ*, the maximum of the basin the
+finger starts in; φ0 and φ_end are the same function at the true start and final contacts. Per
+estimator, ``summary.json`` holds:
+
+- ``success``: trials with no drop and ``φ_end >= φ0 + 0.9 (φ* - φ0)``;
+- ``median_regret``: median of ``(φ* - φ_end) / φ*``;
+- ``median_cycles_to_95``: cycles until the oracle's φ along the true path first reaches
+  ``φ0 + 0.95 (φ* - φ0)`` (a trial that never does counts as never: the median is over all
+  trials, ``None`` when more than half never get there; ``reached_95`` counts those that did);
+  ``median_cycles_to_95_of_final`` is the older measure (95 % of the trial's own final gain, on
+  a 10-cycle moving average of the measured φ);
+- ``contacts_lost``: contacts lost over all trials (the controller's count: a held contact
+  unreported for longer than the estimator's dropout grace), and per trial in ``trials``.
 """
 
 from __future__ import annotations
@@ -20,61 +33,151 @@ import time
 import numpy as np
 
 from handctl.benchmarks.exp_fig6 import GAINS, explore_run
+from handctl.benchmarks.oracle import ExplorationOracle, OracleParams
 from handctl.cliargs import integer, run_dir, seed, standalone
 from handctl.episode import run_folder, write_summary
+from handctl.errors import ExperimentError
 from handctl.exploration import ExplorationParams, ManipulabilityObjective
 
-ESTIMATORS = ("algorithm1", "lsq")
+ESTIMATORS = ("algorithm1", "algorithm1-corrected", "lsq")
+#: success: the final φ at least this fraction of the way from φ0 to φ*
+SUCCESS_FRACTION = 0.9
+#: the speed measure: cycles until this fraction of the way from φ0 to φ*
+SPEED_FRACTION = 0.95
 
 
-def trial(seed: int, estimator: str, max_cycles: int | None = None) -> dict:
-    """One exploration trial; the figures of one row of the study."""
-    log, schedule, episode, explorer = explore_run(
-        seed, ManipulabilityObjective(), estimator, max_cycles=max_cycles
+def _oracle_for(run, params: OracleParams | None = None) -> tuple[ExplorationOracle, dict]:
+    """The oracle of one run's start (the true pose and contacts when the exploration began)."""
+    log, schedule, episode, _ = run
+    hand, ctrl, plant = schedule.hand, episode.controller, episode.plant
+    rows = np.flatnonzero(log["phase"] == "explore")
+    if not len(rows):
+        raise ExperimentError("the run has no exploration phase (dropped before it?)")
+    k0 = rows[0]
+    T0, q0 = log["T_true"][k0], log["q"][k0]
+    cfg = hand.configuration(q0)
+    tips = cfg.tip_positions()
+    oracle = ExplorationOracle(
+        hand,
+        plant.object,
+        T0,
+        q0,
+        ctrl.q_rest,
+        schedule.active,
+        schedule.next_passive,
+        np.full_like(tips, np.nan),
+        ManipulabilityObjective(),
+        params,
     )
-    phi = np.array([v for v, _ in explorer.history])
-    rel = phi / phi[0]
+    # the other fingers' true contacts where they hold (the stability objectives read them)
+    R, t = T0[:3, :3], T0[:3, 3]
+    others = np.full_like(tips, np.nan)
+    for i in np.flatnonzero(log["true_in_contact"][k0]):
+        others[i] = R @ oracle.contact_of_tip(T0, tips[i]) + t
+    oracle.p_others = others
+    oracle.set_start(oracle.contact_of_tip(T0, tips[schedule.active]))
+    return oracle, oracle.climb()
+
+
+def _true_path(oracle: ExplorationOracle, run) -> tuple[np.ndarray, np.ndarray]:
+    """True contacts of the active finger (object frame) per exploration cycle, and the last."""
+    log, schedule, _, _ = run
+    cfg = schedule.hand.configuration()
+    rows = np.flatnonzero(log["phase"] == "explore")
+    path = []
+    for k in list(rows) + [len(log) - 1]:
+        cfg.update(log["q"][k])
+        path.append(oracle.contact_of_tip(log["T_true"][k], cfg.tip_positions()[schedule.active]))
+    path = np.array(path)
+    return path[:-1], path[-1]
+
+
+def judge(run, oracle: ExplorationOracle, best: dict, estimator: str, seed_: int) -> dict:
+    """The figures of one run against the oracle."""
+    log, schedule, episode, explorer = run
+    path, c_end = _true_path(oracle, run)
+    phi_path = oracle.along(path)
+    phi_end = float(oracle.along(c_end[None])[0])
+    phi0, phi_star = best["phi0"], best["phi_star"]
+    if np.isfinite(phi_end) and phi_end > phi_star:
+        phi_star = phi_end  # the run found more than the climb did: the basin's maximum is higher
+    dropped = episode.dropped_at is not None
+    measured = np.array([v for v, _ in explorer.history])
+    rel = measured / measured[0]
     smooth = np.convolve(rel, np.ones(10) / 10, mode="valid")
     gain = smooth[-1] - smooth[0]
-    reached = np.flatnonzero(smooth - smooth[0] >= 0.95 * gain) if gain > 0 else []
-    tail = smooth[int(0.8 * len(smooth)) :]
-    plateau = bool(len(tail) and tail.max() - tail.min() < 0.02)
-    converged = explorer.reason == "converged" or plateau
-    dropped = episode.dropped_at is not None
+    own95 = np.flatnonzero(smooth - smooth[0] >= 0.95 * gain) if gain > 0 else []
+    target95 = phi0 + SPEED_FRACTION * (phi_star - phi0)
+    reached = np.flatnonzero(np.nan_to_num(phi_path, nan=-np.inf) >= target95)
+    ok = np.isfinite(phi_end) and phi_end >= phi0 + SUCCESS_FRACTION * (phi_star - phi0)
     return {
-        "seed": seed,
+        "seed": seed_,
         "estimator": estimator,
-        "final_ratio": float(smooth[-1]),
+        "phi0": phi0,
+        "phi_star": phi_star,
+        "phi_end": phi_end,
+        "phi_star_over_phi0": phi_star / phi0,
+        "phi_end_over_phi0": phi_end / phi0,
+        "regret": (phi_star - phi_end) / phi_star if np.isfinite(phi_end) else 1.0,
+        "fraction_of_way": (phi_end - phi0) / (phi_star - phi0) if phi_star > phi0 else 1.0,
+        "star_distance_mm": 1000 * best["distance_to_star_m"],
+        "star_on_edge": best["on_edge"],
+        "end_distance_to_star_mm": 1000 * float(np.hypot(*(oracle.uv_of(c_end) - best["uv_star"]))),
+        "measured_end_over_start": float(smooth[-1]),
         "cycles": explorer.cycles,
         "stop": explorer.reason or "time",
-        "converged": converged,
         "cycles_to_95": int(reached[0]) if len(reached) else None,
+        "cycles_to_95_of_final": int(own95[0]) if len(own95) else None,
         "dropped": dropped,
         "contacts_lost": int(episode.controller.stats["lost_contacts"]),
-        "success": bool(smooth[-1] >= 1.10 and converged and not dropped),
+        "success": bool(ok and not dropped),
     }
 
 
-def _trial_args(args):
-    return trial(*args)
+def trial_group(seed_: int, max_cycles: int | None = None, estimators=ESTIMATORS) -> list[dict]:
+    """The runs of one seed, one per estimator, judged by one oracle (their common start)."""
+    rows, oracle, best, q_start = [], None, None, None
+    for estimator in estimators:
+        run = explore_run(seed_, ManipulabilityObjective(), estimator, max_cycles=max_cycles)
+        log = run[0]
+        k0 = np.flatnonzero(log["phase"] == "explore")[0]
+        if q_start is None:
+            q_start = log["q"][k0].copy()
+            oracle, best = _oracle_for(run)
+        elif not np.array_equal(q_start, log["q"][k0]):
+            raise ExperimentError(f"seed {seed_}: the {estimator} run did not start as the first")
+        rows.append(judge(run, oracle, best, estimator, seed_))
+    return rows
+
+
+def _median_censored(values: list[int | None]) -> float | None:
+    """Median over all trials, a trial that never got there counting as longer than any."""
+    x = np.sort([np.inf if v is None else v for v in values])
+    if not len(x):
+        return None
+    m = float(np.median(x))
+    return m if np.isfinite(m) else None
 
 
 def aggregate(rows: list[dict]) -> dict:
-    ratios = np.array([r["final_ratio"] for r in rows])
-    c95 = [r["cycles_to_95"] for r in rows if r["cycles_to_95"] is not None]
+    regret = np.array([r["regret"] for r in rows])
+    ratios = np.array([r["phi_end_over_phi0"] for r in rows])
+    own = [r["cycles_to_95_of_final"] for r in rows if r["cycles_to_95_of_final"] is not None]
     return {
         "trials": len(rows),
         "success": int(sum(r["success"] for r in rows)),
         "success_rate": float(np.mean([r["success"] for r in rows])),
-        "median_cycles_to_95": float(np.median(c95)) if c95 else None,
-        "final_ratio_median": float(np.median(ratios)),
-        "final_ratio_iqr": float(np.subtract(*np.percentile(ratios, [75, 25]))),
-        "final_ratio_min": float(ratios.min()),
-        "final_ratio_max": float(ratios.max()),
-        "converged": int(sum(r["converged"] for r in rows)),
-        "stopped_by_epsilon": int(sum(r["stop"] == "converged" for r in rows)),
+        "median_cycles_to_95": _median_censored([r["cycles_to_95"] for r in rows]),
+        "reached_95": int(sum(r["cycles_to_95"] is not None for r in rows)),
+        "median_cycles_to_95_of_final": float(np.median(own)) if own else None,
+        "median_regret": float(np.median(regret)),
+        "max_regret": float(regret.max()),
+        "median_fraction_of_way": float(np.median([r["fraction_of_way"] for r in rows])),
+        "final_ratio_median": float(np.nanmedian(ratios)),
+        "final_ratio_min": float(np.nanmin(ratios)),
         "dropped": int(sum(r["dropped"] for r in rows)),
-        "contacts_lost_total": int(sum(r["contacts_lost"] for r in rows)),
+        "contacts_lost": int(sum(r["contacts_lost"] for r in rows)),
+        "trials_with_lost_contacts": int(sum(r["contacts_lost"] > 0 for r in rows)),
         "gain_m_per_s": GAINS[rows[0]["estimator"]],
     }
 
@@ -87,7 +190,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=seed, default=0, help="first seed (one per start)")
     parser.add_argument("--out", type=run_dir, default="runs/trials", help="run folder to write")
     parser.add_argument(
-        "--jobs", type=integer(1, 256), default=2, help="parallel processes (1: in this one)"
+        "--jobs", type=integer(1, 256), default=1, help="parallel processes (1: in this one)"
     )
     parser.add_argument(
         "--max-cycles",
@@ -104,25 +207,34 @@ def run(argv: list[str] | None = None):
 
 def main(args):
     wall0 = time.perf_counter()
-    jobs = [(args.seed + k, e, args.max_cycles) for e in ESTIMATORS for k in range(args.n)]
+    seeds = [args.seed + k for k in range(args.n)]
     if args.jobs > 1:
         from joblib import Parallel, delayed
 
-        rows = Parallel(n_jobs=args.jobs)(delayed(_trial_args)(j) for j in jobs)
+        groups = Parallel(n_jobs=args.jobs)(
+            delayed(trial_group)(s, args.max_cycles) for s in seeds
+        )
     else:
-        rows = [_trial_args(j) for j in jobs]
+        groups = [trial_group(s, args.max_cycles) for s in seeds]
+    rows = [r for g in groups for r in g]
     estimators = {e: aggregate([r for r in rows if r["estimator"] == e]) for e in ESTIMATORS}
-    a, b = estimators["algorithm1"], estimators["lsq"]
-    ratio = None
-    if a["median_cycles_to_95"] and b["median_cycles_to_95"]:
-        ratio = b["median_cycles_to_95"] / a["median_cycles_to_95"]
+    base = estimators["algorithm1"]["median_cycles_to_95"]
+    ratios = {}
+    for e in ESTIMATORS[1:]:
+        m = estimators[e]["median_cycles_to_95"]
+        ratios[f"{e}_over_algorithm1"] = (m / base) if (m is not None and base) else None
     summary = {
         "n": args.n,
         "seed": args.seed,
-        "objective": "manipulability of the ring finger",
+        "seeds": [seeds[0], seeds[-1]],
+        "objective": "manipulability of the ring finger (eq. 3 at the contact)",
+        "criterion": (
+            f"success: no drop and phi_end >= phi0 + {SUCCESS_FRACTION} (phi* - phi0), "
+            "phi the oracle's (true surface, the finger's IK, true contacts)"
+        ),
         "max_cycles": args.max_cycles or ExplorationParams().max_cycles,
         "estimators": estimators,
-        "ratio_cycles_to_95_lsq_over_algorithm1": ratio,
+        "ratio_median_cycles_to_95": ratios,
         "wall_time_s": time.perf_counter() - wall0,
         "trials": rows,
     }
@@ -130,13 +242,14 @@ def main(args):
         write_summary(folder, summary)
     for name, s in estimators.items():
         print(
-            f"{name:10s} success {s['success']}/{s['trials']}, median cycles to 95 % "
-            f"{s['median_cycles_to_95']}, final φ/φ0 median {s['final_ratio_median']:.3f} "
-            f"(IQR {s['final_ratio_iqr']:.3f}, min {s['final_ratio_min']:.3f}), "
-            f"drops {s['dropped']}, contacts lost {s['contacts_lost_total']}"
+            f"{name:21s} success {s['success']}/{s['trials']}, median cycles to 95 % "
+            f"{s['median_cycles_to_95']} (reached by {s['reached_95']}), median regret "
+            f"{s['median_regret']:.4f} (max {s['max_regret']:.4f}), drops {s['dropped']}, "
+            f"contacts lost {s['contacts_lost']}"
         )
-    if ratio is not None:
-        print(f"cycles to 95 %: lsq / algorithm1 = {ratio:.2f}")
+    for name, r in ratios.items():
+        if r is not None:
+            print(f"median cycles to 95 %: {name.replace('_over_', ' / ')} = {r:.2f}")
     print(f"-> {args.out}")
     return summary
 

@@ -395,12 +395,7 @@ class Algorithm1:
             return
         # line 5: Δc_c = P T_r^c (c' - c), in length_scale units
         dc = P_TANGENT @ (R_world_contact.T @ (self.c_prev - c_world)) / p.length_scale
-        grad_c = np.zeros(3)
-        dphi = self.phi_prev - phi  # line 6: (φ' - φ) / Δc
-        small = p.min_step / p.length_scale
-        for axis in (0, 1):
-            if abs(dc[axis]) > small:
-                grad_c[axis] = dphi / dc[axis]
+        grad_c = self.slope(dc, self.phi_prev - phi)  # line 6
         norm = np.linalg.norm(grad_c)  # line 7
         if norm > p.grad_max:
             grad_c *= p.grad_max / norm
@@ -408,9 +403,73 @@ class Algorithm1:
         self.grad = lam * self.grad + (1.0 - lam) * (R_world_contact @ grad_c)
         self.restart_slope(c_world, phi)  # line 9
 
+    def slope(self, dc: np.ndarray, dphi: float) -> np.ndarray:
+        """Line 6 as printed: ``[(φ' - φ) / Δc_x, (φ' - φ) / Δc_y, 0]`` (contact frame)."""
+        grad_c = np.zeros(3)
+        small = self.params.min_step / self.params.length_scale
+        for axis in (0, 1):
+            if abs(dc[axis]) > small:
+                grad_c[axis] = dphi / dc[axis]
+        return grad_c
+
     def tangent_gradient(self, R_world_contact: np.ndarray) -> np.ndarray:
         """``T P T^-1 ∇̃φ`` (3,), world frame [1/length_scale]."""
         return R_world_contact @ (P_TANGENT @ (R_world_contact.T @ self.grad))
+
+
+def transverse_dither(
+    g: np.ndarray, n_world: np.ndarray, amplitude: float, period: int, i: int
+) -> np.ndarray:
+    """``g`` (3,) plus ``amplitude sin(2 pi i / period) (n x g)``: a sideways excitation in the
+    tangent plane (normal ``n_world``), in proportion to the speed, so that a path driven by
+    ``g`` also moves across it and both tangent directions are observed."""
+    if amplitude <= 0:
+        return g
+    side = np.cross(n_world, g)  # |side| = |g| for g in the tangent plane
+    return g + amplitude * np.sin(2 * np.pi * i / period) * side
+
+
+class Algorithm1Corrected(Algorithm1):
+    """Algorithm 1 with line 6 made consistent, the smallest change (beyond the paper).
+
+    Line 6 as printed divides the one change of φ by each displacement component. The slope a
+    displacement Δc measures is that of φ along Δc, so line 6 here returns the gradient's part
+    along Δc: ``(φ' - φ) Δc / |Δc|²`` (the minimum-norm gradient that explains the one
+    measured change; for φ linear it is ``(∇φ·u) u``, u = Δc/|Δc|). Averaged by line 8 over
+    displacements u it gives ``E[u uᵀ] ∇φ``, parallel to ∇φ as soon as the displacements span
+    the tangent plane; a path that follows the estimate alone does not (it is straight), so the
+    commanded motion (line 11) gets a small transverse dither, ``dither`` times the speed
+    across it with a period of ``dither_period`` cycles. Everything else is line by line the
+    printed algorithm (n, clipping, λ, ε).
+
+    dither: amplitude of the transverse dither as a fraction of the speed [-].
+    dither_period: its period [cycles].
+    """
+
+    name = "algorithm1-corrected"
+
+    def __init__(
+        self,
+        params: ExplorationParams,
+        rng: np.random.Generator,
+        dither: float = 0.5,
+        dither_period: int = 40,
+    ):
+        super().__init__(params, rng)
+        self.dither = float(dither)
+        self.dither_period = int(dither_period)
+
+    def slope(self, dc: np.ndarray, dphi: float) -> np.ndarray:
+        """Corrected line 6: ``(φ' - φ) Δc / |Δc|²`` (contact frame; 0 for a null Δc)."""
+        d2 = float(dc @ dc)
+        small = self.params.min_step / self.params.length_scale
+        if d2 <= small * small:
+            return np.zeros(3)
+        return dphi * dc / d2
+
+    def tangent_gradient(self, R_world_contact: np.ndarray) -> np.ndarray:
+        g = super().tangent_gradient(R_world_contact)
+        return transverse_dither(g, R_world_contact[:, 2], self.dither, self.dither_period, self.i)
 
 
 class WindowedLeastSquares:
@@ -480,21 +539,22 @@ class WindowedLeastSquares:
 
     def tangent_gradient(self, R_world_contact: np.ndarray) -> np.ndarray:
         g = R_world_contact @ (P_TANGENT @ (R_world_contact.T @ self.grad))
-        if self.dither > 0:
-            side = np.cross(R_world_contact[:, 2], g)  # |side| = |g|: dither scales with speed
-            phase = np.sin(2 * np.pi * self.i / self.dither_period)
-            g = g + self.dither * phase * side
-        return g
+        return transverse_dither(g, R_world_contact[:, 2], self.dither, self.dither_period, self.i)
 
 
-ESTIMATORS = {"algorithm1": Algorithm1, "lsq": WindowedLeastSquares}
+ESTIMATORS = {
+    "algorithm1": Algorithm1,
+    "algorithm1-corrected": Algorithm1Corrected,
+    "lsq": WindowedLeastSquares,
+}
 
 
 class SurfaceExplorer:
     """Drives the active finger: estimate ∇φ, command ``ċ = η T P T⁻¹ ∇̃φ`` (line 11).
 
     objective: what to maximise.
-    estimator: ``"algorithm1"`` (the reference) or ``"lsq"`` (the faster one).
+    estimator: ``"algorithm1"`` (the reference, as printed), ``"algorithm1-corrected"`` (line 6
+        made consistent) or ``"lsq"`` (the windowed least squares).
     """
 
     def __init__(
