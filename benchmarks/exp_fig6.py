@@ -42,9 +42,20 @@ GAINS = {"algorithm1": 0.02, "algorithm1-corrected": 0.05, "lsq": 0.05}
 
 
 def explore_run(
-    seed, objective, estimator="algorithm1", setup=None, params=None, gain=None, max_cycles=None
+    seed,
+    objective,
+    estimator="algorithm1",
+    setup=None,
+    params=None,
+    gain=None,
+    max_cycles=None,
+    estimator_options=None,
+    **exploration,
 ):
-    """One exploration from the Fig. 5 start; returns (log, schedule, episode, explorer)."""
+    """One exploration from the Fig. 5 start; returns (log, schedule, episode, explorer).
+
+    exploration: further fields of :class:`ExplorationParams` (e.g. ``limit_aware=True``).
+    """
     setup = setup or Setup()
     params = params or ExploreParams()
     n_max = max_cycles or ExplorationParams().max_cycles
@@ -53,8 +64,12 @@ def explore_run(
     # the start (grasp) is the same for every seed; the seed draws the sensor noise and the
     # random initial gradient, identically for every estimator and objective
     hand, _, plant, ctrl = build(setup, seed)
-    eparams = ExplorationParams(gain=GAINS[estimator] if gain is None else gain, max_cycles=n_max)
-    explorer = SurfaceExplorer(objective, eparams, estimator, np.random.default_rng(seed))
+    eparams = ExplorationParams(
+        gain=GAINS[estimator] if gain is None else gain, max_cycles=n_max, **exploration
+    )
+    explorer = SurfaceExplorer(
+        objective, eparams, estimator, np.random.default_rng(seed), estimator_options
+    )
     schedule = ExploreSchedule(plant, hand, explorer, params)
     episode = Episode(plant, ctrl, schedule)
     log = episode.run(params.duration)

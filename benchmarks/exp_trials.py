@@ -38,12 +38,27 @@ from handctl.cliargs import integer, run_dir, seed, standalone
 from handctl.episode import run_folder, write_summary
 from handctl.errors import ExperimentError
 from handctl.exploration import ExplorationParams, ManipulabilityObjective
+from handctl.scenarios import ExploreParams
 
 ESTIMATORS = ("algorithm1", "algorithm1-corrected", "lsq")
 #: success: the final φ at least this fraction of the way from φ0 to φ*
 SUCCESS_FRACTION = 0.9
 #: the speed measure: cycles until this fraction of the way from φ0 to φ*
 SPEED_FRACTION = 0.95
+#: the exploring finger's normal force while it slides [N], the same for every estimator (the
+#: paper's 0.1 N makes the finger tap the surface instead of sliding on it: in contact in 43 %
+#: of the cycles on seed 0, a contact lost whenever a gap outlasts the estimator's 0.12 s
+#: grace; at 0.3 N it is in contact in 52 % and lost none on seeds 0-7; 0.5 N slides worse)
+EXPLORE_FORCE = 0.3
+#: per estimator, the options of its runs (:func:`explore_run` keywords): Algorithm 1 as
+#: printed and with line 6 corrected run the paper's line 11 and slopes over the estimated
+#: contact; the least squares also restricts the motion to the finger's reach
+#: (``limit_aware``) and takes its slopes over the pad centre (``slope_point="pad"``)
+OPTIONS: dict[str, dict] = {
+    "algorithm1": {},
+    "algorithm1-corrected": {},
+    "lsq": {"limit_aware": True, "limit_margin": 0.003, "slope_point": "pad"},
+}
 
 
 def _oracle_for(run, params: OracleParams | None = None) -> tuple[ExplorationOracle, dict]:
@@ -134,11 +149,22 @@ def judge(run, oracle: ExplorationOracle, best: dict, estimator: str, seed_: int
     }
 
 
-def trial_group(seed_: int, max_cycles: int | None = None, estimators=ESTIMATORS) -> list[dict]:
-    """The runs of one seed, one per estimator, judged by one oracle (their common start)."""
+def trial_group(
+    seed_: int, max_cycles: int | None = None, estimators=ESTIMATORS, options=None
+) -> list[dict]:
+    """The runs of one seed, one per estimator, judged by one oracle (their common start).
+
+    options: per estimator, keyword arguments of :func:`explore_run` (``estimator_options``,
+        fields of ``ExplorationParams``); :data:`OPTIONS` by default.
+    """
+    options = OPTIONS if options is None else options
     rows, oracle, best, q_start = [], None, None, None
     for estimator in estimators:
-        run = explore_run(seed_, ManipulabilityObjective(), estimator, max_cycles=max_cycles)
+        kwargs = {"params": ExploreParams(explore_force=EXPLORE_FORCE)}
+        kwargs.update(options.get(estimator, {}))
+        run = explore_run(
+            seed_, ManipulabilityObjective(), estimator, max_cycles=max_cycles, **kwargs
+        )
         log = run[0]
         k0 = np.flatnonzero(log["phase"] == "explore")[0]
         if q_start is None:
@@ -233,6 +259,8 @@ def main(args):
             "phi the oracle's (true surface, the finger's IK, true contacts)"
         ),
         "max_cycles": args.max_cycles or ExplorationParams().max_cycles,
+        "explore_force_N": EXPLORE_FORCE,
+        "options": {e: {k: str(v) for k, v in OPTIONS[e].items()} for e in ESTIMATORS},
         "estimators": estimators,
         "ratio_median_cycles_to_95": ratios,
         "wall_time_s": time.perf_counter() - wall0,

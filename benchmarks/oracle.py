@@ -43,8 +43,10 @@ from handctl.hand import HandModel
 
 #: The pad of the finger: the contact's direction from the pad centre, in the tip frame, has
 #: ``z >= PAD_MIN_AXIAL`` (the end hemisphere of the distal capsule, whose axis is the tip
-#: frame's z) and ``pad_normal . d >= PAD_MIN_PAD`` (the pad's half of it).
-PAD_MIN_AXIAL = 0.0
+#: frame's z, and 6 deg past its seam with the cylinder: the initial grasp puts the ring finger's
+#: contact on that seam, z within +-0.03 over seeds 0-19, where the pad sphere's model and the
+#: capsule agree to first order) and ``pad_normal . d >= PAD_MIN_PAD`` (the pad's half of it).
+PAD_MIN_AXIAL = -0.1
 PAD_MIN_PAD = 0.0
 
 
@@ -226,6 +228,30 @@ class ExplorationOracle:
         value, _ = self.objective.value(state)
         return float(value), q
 
+    def why_not(self, uv: np.ndarray) -> str:
+        """Why patch point ``uv`` is out of reach: ``"patch"``, ``"joint limit"``, ``"pad"``,
+        or ``""`` when it is not."""
+        uv = np.asarray(uv, float)
+        if np.hypot(*uv) > self.params.radius:
+            return "patch"
+        c, n = self.surface_point(self.c0_obj + self.E @ uv)
+        R, t = self.T[:3, :3], self.T[:3, 3]
+        c_w, n_w = R @ c[0] + t, R @ n[0]
+        q, ok = self.ik.solve(self._q_near, c_w + self.radius_pad * n_w)
+        if not ok:
+            return "joint limit"
+        self.cfg.update(q)
+        d_tip = self.cfg.tip_pose(self.finger)[:3, :3].T @ (-n_w)
+        if d_tip[2] < PAD_MIN_AXIAL or d_tip @ self.pad_normal < PAD_MIN_PAD:
+            return "pad"
+        return ""
+
+    def pad_direction(self, c_obj: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """The contact's direction from the pad centre in the tip frame (3,) at joints q."""
+        _, n = self.surface_point(c_obj)
+        self.cfg.update(q)
+        return self.cfg.tip_pose(self.finger)[:3, :3].T @ (-(self.T[:3, :3] @ n[0]))
+
     def phi_uv(self, uv: np.ndarray) -> float:
         """φ at patch coordinates ``uv`` (2,) [m]; NaN outside the patch or not reachable."""
         uv = np.asarray(uv, float)
@@ -249,7 +275,15 @@ class ExplorationOracle:
         p = self.params
         phi0 = self.phi_uv(np.zeros(2))
         if not np.isfinite(phi0):
-            return {"phi0": phi0, "phi_star": np.nan, "uv_star": [np.nan, np.nan], "steps": 0}
+            return {
+                "phi0": phi0,
+                "phi_star": np.nan,
+                "uv_star": [np.nan, np.nan],
+                "distance_to_star_m": np.nan,
+                "steps": 0,
+                "on_edge": True,
+                "edge": self.why_not(np.zeros(2)),
+            }
         key, best, steps = (0, 0), phi0, 0
         moves = [(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1) if a or b]
         while True:
@@ -288,7 +322,14 @@ class ExplorationOracle:
         on_edge = on_edge or not all(
             np.isfinite(self.phi_uv(uv - d)) for d in p.fine_step * np.eye(2)
         )
+        edge = ""
+        if on_edge:
+            for d in list(p.fine_step * np.eye(2)) + list(-p.fine_step * np.eye(2)):
+                edge = self.why_not(uv + d)
+                if edge:
+                    break
         return {
+            "edge": edge,
             "phi0": float(phi0),
             "phi_star": float(fbest),
             "uv_star": [float(x) for x in uv],

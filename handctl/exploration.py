@@ -43,6 +43,19 @@ class ExplorationParams:
         initial gradient of line 2 can be below ε before any slope was measured) [-].
     length_scale: length unit of gradients [m] (ours: 1 cm).
     min_step: a displacement component below this does not give a slope (avoids 0/0) [m].
+    limit_aware: the commanded motion (line 11) is restricted to what the finger can do: where
+        joints of the active finger sit at a limit and the motion would drive them past it, it
+        is projected onto the tangent directions the other joints give without moving the
+        contact along the normal (:func:`feasible_tangent_velocity`), and the ε test of line 3
+        is on that projection (beyond the paper: at a maximum on the edge of the finger's reach
+        the gradient does not vanish, the finger slides along the edge instead of pressing into
+        it). False, the default, is the paper's line 11.
+    limit_margin: a joint this close to its limit counts as at it [rad].
+    slope_point: the position the slopes are taken over: ``"contact"`` (the paper's c, the
+        estimated contact point, as noisy as the tactile reading it is fused from) or ``"pad"``
+        (the pad sphere's centre from the joint encoders and the kinematics: it travels with
+        the contact, by R / (R + r) on a sphere of radius R, and carries no tactile noise, so the
+        slopes' regressor is clean; beyond the paper).
 
     Line 6 as printed divides one change of φ by each displacement component. Moving along a
     unit direction u it returns ``(g·u) (1/u_x, 1/u_y)``: its component along the motion has the
@@ -62,6 +75,9 @@ class ExplorationParams:
     min_cycles: int = 300
     length_scale: float = 0.01
     min_step: float = 1e-5
+    limit_aware: bool = False
+    limit_margin: float = 0.01
+    slope_point: str = "contact"
 
     def __post_init__(self):
         owner = "ExplorationParams"
@@ -70,8 +86,13 @@ class ExplorationParams:
         for name in ("update_every", "max_cycles"):
             check.integer(owner, name, getattr(self, name), minimum=1)
         check.integer(owner, "min_cycles", self.min_cycles)
-        for name in ("sigma_init", "gain", "grad_max", "epsilon", "min_step"):
+        for name in ("sigma_init", "gain", "grad_max", "epsilon", "min_step", "limit_margin"):
             check.number(owner, name, getattr(self, name))
+        check.flag(owner, "limit_aware", self.limit_aware)
+        if self.slope_point not in ("contact", "pad"):
+            raise ParameterError(
+                f"slope_point must be 'contact' or 'pad', got {self.slope_point!r}"
+            )
         check.number(owner, "length_scale", self.length_scale, strict=True)
 
 
@@ -87,6 +108,54 @@ def contact_rotation(n_world: np.ndarray, hint: np.ndarray | None = None) -> np.
     x = hint - (hint @ z) * z
     x /= np.linalg.norm(x)
     return np.column_stack([x, np.cross(z, x), z])
+
+
+def feasible_tangent_velocity(
+    state: ExplorationState, v_world: np.ndarray, margin: float = 0.01
+) -> np.ndarray:
+    """The part of a tangential contact velocity (3,) [m/s] the active finger can realise.
+
+    The joints of the finger within ``margin`` [rad] of a limit that the minimum-norm joint
+    motion of ``v_world`` drives past it are held; the others give the contact velocities
+    ``J_f x`` (J_f their columns of the contact Jacobian), of which those without a normal
+    component (``n · J_f x = 0``: the contact stays on the surface) span a subspace of the
+    tangent plane; ``v_world`` is projected onto it. Reads only the hand's kinematics, its
+    joint angles and limits, and the estimated contact (what the controller knows).
+    """
+    cfg = state.cfg
+    hand = cfg.hand
+    i = state.active
+    finger = hand.finger_names[i]
+    idx = hand.finger_joint_indices(finger)
+    q, lo, hi = cfg.q[idx], hand.lower[idx], hand.upper[idx]
+    at_lo, at_hi = q <= lo + margin, q >= hi - margin
+    if not (at_lo.any() or at_hi.any()):
+        return v_world
+    J = cfg.finger_jacobian(finger, state.p_world_contact[i])  # (3, n_i)
+    free = np.ones(len(idx), dtype=bool)
+    for _ in range(len(idx)):
+        Jf = J[:, free]
+        dq = np.zeros(len(idx))
+        dq[free] = np.linalg.lstsq(Jf, v_world, rcond=None)[0]
+        out = free & ((at_lo & (dq < 0)) | (at_hi & (dq > 0)))
+        if not out.any():
+            break
+        free &= ~out
+    if free.all():
+        return v_world
+    Jf = J[:, free]
+    if Jf.shape[1] == 0:
+        return np.zeros(3)
+    n = state.n_world_contact[i]
+    # x with n . Jf x = 0: the null space of the row n^T Jf
+    _, s, Vt = np.linalg.svd((n @ Jf)[None, :])
+    rank = int(s[0] > 1e-12)
+    Z = Vt[rank:].T
+    if Z.shape[1] == 0:
+        return np.zeros(3)
+    U, sv, _ = np.linalg.svd(Jf @ Z, full_matrices=False)
+    B = U[:, sv > 1e-9 * max(sv.max(), 1e-30)]
+    return B @ (B.T @ v_world)
 
 
 # -- objectives ----------------------------------------------------------------------------
@@ -555,6 +624,7 @@ class SurfaceExplorer:
     objective: what to maximise.
     estimator: ``"algorithm1"`` (the reference, as printed), ``"algorithm1-corrected"`` (line 6
         made consistent) or ``"lsq"`` (the windowed least squares).
+    estimator_options: keyword arguments of the estimator's class (e.g. ``window`` of ``lsq``).
     """
 
     def __init__(
@@ -563,6 +633,7 @@ class SurfaceExplorer:
         params: ExplorationParams | None = None,
         estimator: str = "algorithm1",
         rng: np.random.Generator | None = None,
+        estimator_options: dict | None = None,
     ):
         if estimator not in ESTIMATORS:
             raise ParameterError(f"unknown estimator {estimator!r}; valid: {', '.join(ESTIMATORS)}")
@@ -571,7 +642,7 @@ class SurfaceExplorer:
         if hasattr(objective, "reset"):
             objective.reset()
         self.rng = rng or np.random.default_rng(0)
-        self.estimator = ESTIMATORS[estimator](self.params, self.rng)
+        self.estimator = ESTIMATORS[estimator](self.params, self.rng, **(estimator_options or {}))
         self.cycles = 0
         self.phi0: float | None = None
         self.mode: str | None = None
@@ -587,6 +658,8 @@ class SurfaceExplorer:
         if self.done or not state.valid[i]:
             return np.zeros(3)
         c = state.p_world_contact[i]
+        if p.slope_point == "pad":
+            c = state.cfg.tip_positions()[i]
         self.R = contact_rotation(
             state.n_world_contact[i], None if self.R is None else self.R[:, 0]
         )
@@ -601,12 +674,13 @@ class SurfaceExplorer:
         self.cycles += 1
         self.estimator.update(c, phi, self.R)
         g_t = self.estimator.tangent_gradient(self.R)
+        g_eps = P_TANGENT @ (self.R.T @ self.estimator.grad)
+        if p.limit_aware:
+            g_t = feasible_tangent_velocity(state, g_t, p.limit_margin)
+            g_eps = feasible_tangent_velocity(state, self.R @ g_eps, p.limit_margin)
         if self.cycles >= p.max_cycles:
             self.done, self.reason = True, "max_cycles"
-        elif (
-            self.cycles >= p.min_cycles
-            and np.linalg.norm(P_TANGENT @ (self.R.T @ self.estimator.grad)) <= p.epsilon
-        ):
+        elif self.cycles >= p.min_cycles and np.linalg.norm(g_eps) <= p.epsilon:
             self.done, self.reason = True, "converged"
         if self.done:
             return np.zeros(3)

@@ -195,6 +195,8 @@ class ExploreParams:
     finger: the exploring finger (paper: R).
     next_active: the finger that explores next; the fingers that hold next are the grasp
         fingers without it (they define the stability objective, eq. 2).
+    explore_force: the exploring finger's normal force while it slides [N] (None: the
+        controller's ``f_active``, the paper's 0.1 N, which it also keeps while relaxing).
     """
 
     grasp_time: float = 0.5
@@ -205,6 +207,7 @@ class ExploreParams:
     finger: str = "rf"
     next_active: str = "mf"
     grasp_fingers: tuple[str, ...] = ("th", "ff", "mf", "rf")
+    explore_force: float | None = None
 
     @property
     def duration(self) -> float:
@@ -261,6 +264,8 @@ class ExploreSchedule:
             phase = "explore"
             if self.phase != "explore":
                 ctrl.set_handoff(None)
+                if p.explore_force is not None:
+                    ctrl.active_force = float(p.explore_force)
             v = self.explorer.step(self.state(ctrl))
             ctrl.set_tangent_velocity(p.finger, v)
             if self.explorer.done:
