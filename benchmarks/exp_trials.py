@@ -12,7 +12,9 @@ when the exploration begins are identical).
 The oracle (:mod:`handctl.benchmarks.oracle`, the experiment's only, never the controller's)
 computes, from the true object and its true pose when the exploration starts, the objective φ
 over the ring finger's reachable patch of the true surface and φ*, the maximum of the basin the
-finger starts in; φ0 and φ_end are the same function at the true start and final contacts. Per
+finger starts in; φ0 and φ_end are the same function at the true start contact and at the true
+contact where the exploration ended (the point the finger would regrasp at; the run then holds
+still until its time is up, and φ there is reported as ``phi_settled_over_phi0``). Per
 estimator, ``summary.json`` holds:
 
 - ``success``: trials with no drop and ``φ_end >= φ0 + 0.9 (φ* - φ0)``;
@@ -95,7 +97,8 @@ def _oracle_for(run, params: OracleParams | None = None) -> tuple[ExplorationOra
 
 
 def _true_path(oracle: ExplorationOracle, run) -> tuple[np.ndarray, np.ndarray]:
-    """True contacts of the active finger (object frame) per exploration cycle, and the last."""
+    """True contacts of the active finger (object frame) per exploration cycle, and the one at
+    the end of the run (after the settle phase)."""
     log, schedule, _, _ = run
     cfg = schedule.hand.configuration()
     rows = np.flatnonzero(log["phase"] == "explore")
@@ -110,9 +113,11 @@ def _true_path(oracle: ExplorationOracle, run) -> tuple[np.ndarray, np.ndarray]:
 def judge(run, oracle: ExplorationOracle, best: dict, estimator: str, seed_: int) -> dict:
     """The figures of one run against the oracle."""
     log, schedule, episode, explorer = run
-    path, c_end = _true_path(oracle, run)
+    path, c_settled = _true_path(oracle, run)
     phi_path = oracle.along(path)
-    phi_end = float(oracle.along(c_end[None])[0])
+    # the final φ: where the exploration ended (the contact the finger regrasps at)
+    c_end, phi_end = path[-1], float(phi_path[-1])
+    phi_settled = float(oracle.along(c_settled[None])[0])
     phi0, phi_star = best["phi0"], best["phi_star"]
     if np.isfinite(phi_end) and phi_end > phi_star:
         phi_star = phi_end  # the run found more than the climb did: the basin's maximum is higher
@@ -133,6 +138,7 @@ def judge(run, oracle: ExplorationOracle, best: dict, estimator: str, seed_: int
         "phi_end": phi_end,
         "phi_star_over_phi0": phi_star / phi0,
         "phi_end_over_phi0": phi_end / phi0,
+        "phi_settled_over_phi0": phi_settled / phi0,
         "regret": (phi_star - phi_end) / phi_star if np.isfinite(phi_end) else 1.0,
         "fraction_of_way": (phi_end - phi0) / (phi_star - phi0) if phi_star > phi0 else 1.0,
         "star_distance_mm": 1000 * best["distance_to_star_m"],
