@@ -1,13 +1,15 @@
 """Paper Fig. 6: the ring finger explores the unknown surface (Algorithm 1).
 
-``handctl experiment fig6 --out DIR [--seed S] [--estimator algorithm1|lsq]``
+``handctl experiment fig6 --out DIR [--seed S] [--estimator algorithm1|algorithm1-corrected|lsq]
+[--trial-settings]``
 
 From the same start (grasp, release, relax R), the ring finger explores three times: with the
 manipulability only, with the ½/½ superposition of manipulability and stability the paper argues
 against, and with the paper's hierarchical switch at a stability threshold above the start's
 (so it must pick the stability gradient). Plots: manipulability, average grasp stability,
-σ_min of G and the combined value over the cycles, as in Fig. 6; ``summary.json`` with each run's
-start and end values.
+σ_min of G and the combined value over the cycles, as in Fig. 6, and, for the manipulability run,
+the oracle's φ along the true path and φ*, the maximum of the start's basin on the true surface
+(:mod:`handctl.benchmarks.oracle`); ``summary.json`` with each run's start and end values.
 """
 
 from __future__ import annotations
@@ -60,7 +62,7 @@ def explore_run(
     params = params or ExploreParams()
     n_max = max_cycles or ExplorationParams().max_cycles
     # the phase lasts long enough for N_max cycles at 5 ms
-    params = dataclasses.replace(params, explore_time=max(params.explore_time, n_max * 0.005 + 0.5))
+    params = dataclasses.replace(params, explore_time=max(params.explore_time, n_max * 0.005 + 1.0))
     # the start (grasp) is the same for every seed; the seed draws the sensor noise and the
     # random initial gradient, identically for every estimator and objective
     hand, _, plant, ctrl = build(setup, seed)
@@ -108,7 +110,14 @@ def add_arguments(parser) -> None:
         "--estimator",
         default="algorithm1",
         choices=sorted(GAINS),
-        help="gradient estimator: Algorithm 1 as printed, or windowed least squares",
+        help="gradient estimator: Algorithm 1 as printed, with line 6 corrected, or windowed "
+        "least squares",
+    )
+    parser.add_argument(
+        "--trial-settings",
+        action="store_true",
+        help="run as `handctl experiment trials` does: its sliding force and the estimator's "
+        "options there (default: the paper's 0.1 N and line 11)",
     )
 
 
@@ -125,8 +134,16 @@ def main(args):
         "hierarchical": HierarchicalObjective(threshold=1.2, relative=True),
     }
     series, summary = {}, {"seed": args.seed, "estimator": args.estimator, "runs": {}}
+    kwargs = {}
+    if args.trial_settings:
+        from handctl.benchmarks.exp_trials import EXPLORE_FORCE, OPTIONS
+
+        kwargs = dict(OPTIONS[args.estimator], params=ExploreParams(explore_force=EXPLORE_FORCE))
+        summary["trial_settings"] = {k: str(v) for k, v in kwargs.items()}
+    oracle_series = None
     for name, objective in runs.items():
-        log, schedule, episode, explorer = explore_run(args.seed, objective, args.estimator)
+        run = explore_run(args.seed, objective, args.estimator, **kwargs)
+        log, schedule, episode, explorer = run
         q = quality_series(log, schedule)
         modes = [mode for _, mode in explorer.history]
         combined = 0.5 * _rel(q["manipulability"]) + 0.5 * _rel(q["stability"])
@@ -141,6 +158,14 @@ def main(args):
             "combined_change": float(combined[-1] - 1),
             "modes": {m: modes.count(m) for m in set(modes)},
         }
+        if name == "manipulability":
+            oracle_series = _oracle_series(run)
+            summary["runs"][name].update(
+                phi_star_over_phi0=oracle_series["phi_star_over_phi0"],
+                oracle_end_over_phi0=float(oracle_series["phi"][-1]),
+                star_distance_mm=oracle_series["star_distance_mm"],
+                star_edge=oracle_series["edge"],
+            )
         r = summary["runs"][name]
         print(
             f"{name:15s} cycles {r['cycles']:4d} ({r['stop']}), manipulability "
@@ -148,6 +173,12 @@ def main(args):
             f"combined {r['combined_change']:+.1%}, modes {r['modes']}, "
             f"contacts lost {r['contacts_lost']}, dropped {r['dropped']}"
         )
+        if name == "manipulability":
+            print(
+                f"{'':15s} oracle: phi*/phi0 {r['phi_star_over_phi0']:.4f} "
+                f"({r['star_distance_mm']:.1f} mm from the start, on the {r['star_edge']} edge), "
+                f"phi_end/phi0 {r['oracle_end_over_phi0']:.4f} at the true contacts"
+            )
     summary["wall_time_s"] = time.perf_counter() - wall0
     with run_folder(args.out) as folder:
         write_summary(folder, summary)
@@ -155,12 +186,27 @@ def main(args):
             folder / "log.npz",
             **{f"{run_name}/{k}": v for run_name, s in series.items() for k, v in s.items()},
         )
-        _plot(series, folder)
+        _plot(series, folder, oracle_series)
     print(f"-> {args.out}")
     return summary
 
 
-def _plot(series, folder) -> None:
+def _oracle_series(run) -> dict:
+    """The oracle's φ (true surface, the finger's IK) along the run's true path, and φ*."""
+    from handctl.benchmarks.exp_trials import _oracle_for, _true_path
+
+    oracle, best = _oracle_for(run)
+    path, _ = _true_path(oracle, run)
+    phi = oracle.along(path) / best["phi0"]
+    return {
+        "phi": phi,
+        "phi_star_over_phi0": float(max(best["phi_star"] / best["phi0"], np.nanmax(phi))),
+        "star_distance_mm": 1000 * best["distance_to_star_m"],
+        "edge": best["edge"] or "none",
+    }
+
+
+def _plot(series, folder, oracle_series=None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -178,6 +224,11 @@ def _plot(series, folder) -> None:
         axes[1].plot(_rel(s["stability"]), style)
         axes[2].plot(_rel(s["sigma_min"]), style)
         axes[3].plot(s["combined"], style)
+    if oracle_series is not None:
+        axes[0].plot(oracle_series["phi"], "k-", lw=0.8, label="manipulability only, oracle (truth)")
+        axes[0].axhline(
+            oracle_series["phi_star_over_phi0"], color="k", ls="-.", lw=1.0, label="φ* (oracle)"
+        )
     for ax, ylabel in zip(
         axes,
         (

@@ -146,6 +146,7 @@ def judge(run, oracle: ExplorationOracle, best: dict, estimator: str, seed_: int
         "end_distance_to_star_mm": 1000 * float(np.hypot(*(oracle.uv_of(c_end) - best["uv_star"]))),
         "measured_end_over_start": float(smooth[-1]),
         "cycles": explorer.cycles,
+        "return_cycles": int(explorer.returning),
         "stop": explorer.reason or "time",
         "cycles_to_95": int(reached[0]) if len(reached) else None,
         "cycles_to_95_of_final": int(own95[0]) if len(own95) else None,

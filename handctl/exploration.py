@@ -56,6 +56,13 @@ class ExplorationParams:
         (the pad sphere's centre from the joint encoders and the kinematics: it travels with
         the contact, by R / (R + r) on a sphere of radius R, and carries no tactile noise, so the
         slopes' regressor is clean; beyond the paper).
+    return_to_best: when the exploration ends (ε or N_max), the finger first slides back to
+        where the estimator's own smoothed φ (the windowed fit's value at the contact, for
+        ``lsq``) was highest on its path, at ``return_gain`` [1/s] times the tangential
+        distance, for at most ``return_cycles`` cycles or until within ``return_tolerance`` [m]
+        (beyond the paper: near a maximum the noisy estimate wanders, and the finger should
+        regrasp at the best point it found, not where the wandering left it). The point is in
+        the frame of ``slope_point``.
 
     Line 6 as printed divides one change of φ by each displacement component. Moving along a
     unit direction u it returns ``(g·u) (1/u_x, 1/u_y)``: its component along the motion has the
@@ -78,6 +85,10 @@ class ExplorationParams:
     limit_aware: bool = False
     limit_margin: float = 0.01
     slope_point: str = "contact"
+    return_to_best: bool = False
+    return_gain: float = 5.0
+    return_cycles: int = 100
+    return_tolerance: float = 0.0002
 
     def __post_init__(self):
         owner = "ExplorationParams"
@@ -89,6 +100,10 @@ class ExplorationParams:
         for name in ("sigma_init", "gain", "grad_max", "epsilon", "min_step", "limit_margin"):
             check.number(owner, name, getattr(self, name))
         check.flag(owner, "limit_aware", self.limit_aware)
+        check.flag(owner, "return_to_best", self.return_to_best)
+        check.number(owner, "return_gain", self.return_gain, strict=True)
+        check.integer(owner, "return_cycles", self.return_cycles)
+        check.number(owner, "return_tolerance", self.return_tolerance)
         if self.slope_point not in ("contact", "pad"):
             raise ParameterError(
                 f"slope_point must be 'contact' or 'pad', got {self.slope_point!r}"
@@ -579,9 +594,11 @@ class WindowedLeastSquares:
         self._c = np.zeros((self.window, 3))
         self._phi = np.zeros(self.window)
         self._n = 0
+        self.value: float | None = None
 
     def restart_slope(self, c_world: np.ndarray, phi: float) -> None:
         self._n = 0
+        self.value = None
 
     def update(self, c_world: np.ndarray, phi: float, R_world_contact: np.ndarray) -> None:
         self.i += 1
@@ -600,6 +617,7 @@ class WindowedLeastSquares:
         A[1:, 1:] += self.ridge * np.eye(3)
         b[1:] += self.ridge * self.grad
         theta = np.linalg.solve(A, b)
+        self.value = float(theta[0])  # the fit's φ at c_world (smoothed over the window)
         g = theta[1:]
         norm = np.linalg.norm(g)
         if norm > self.params.grad_max:
@@ -650,6 +668,8 @@ class SurfaceExplorer:
         self.done = False
         self.reason = ""
         self.history: list[tuple[float, str]] = []
+        self.best: tuple[float, np.ndarray] | None = None  # (smoothed φ, where) on the path
+        self.returning = 0  # cycles spent returning to the best point (return_to_best)
 
     def step(self, state: ExplorationState) -> np.ndarray:
         """One cycle: returns the commanded tangential contact velocity (3,) [m/s], world frame."""
@@ -663,16 +683,22 @@ class SurfaceExplorer:
         self.R = contact_rotation(
             state.n_world_contact[i], None if self.R is None else self.R[:, 0]
         )
+        if self.returning:
+            return self._return(state, c)
         raw, mode = self.objective.value(state)
         if self.phi0 is None or mode != self.mode:
             self.phi0 = max(raw, 1e-12)
             if self.mode is not None:
                 self.estimator.restart_slope(c, 1.0)
+                self.best = None
             self.mode = mode
         phi = raw / self.phi0
         self.history.append((raw, mode))
         self.cycles += 1
         self.estimator.update(c, phi, self.R)
+        smoothed = getattr(self.estimator, "value", None)
+        if smoothed is not None and (self.best is None or smoothed > self.best[0]):
+            self.best = (smoothed, c.copy())
         g_t = self.estimator.tangent_gradient(self.R)
         g_eps = P_TANGENT @ (self.R.T @ self.estimator.grad)
         if p.limit_aware:
@@ -683,5 +709,21 @@ class SurfaceExplorer:
         elif self.cycles >= p.min_cycles and np.linalg.norm(g_eps) <= p.epsilon:
             self.done, self.reason = True, "converged"
         if self.done:
+            if p.return_to_best and self.best is not None:
+                self.done, self.returning = False, 1
+                return self._return(state, c)
             return np.zeros(3)
         return p.gain * g_t
+
+    def _return(self, state: ExplorationState, c: np.ndarray) -> np.ndarray:
+        """One cycle of the slide back to the best point (``return_to_best``)."""
+        p = self.params
+        self.returning += 1
+        d = self.R @ (P_TANGENT @ (self.R.T @ (self.best[1] - c)))
+        if np.linalg.norm(d) <= p.return_tolerance or self.returning > p.return_cycles:
+            self.done = True
+            return np.zeros(3)
+        v = p.return_gain * d
+        if p.limit_aware:
+            v = feasible_tangent_velocity(state, v, p.limit_margin)
+        return v

@@ -179,3 +179,75 @@ def test_short_exploration_on_mujoco_climbs_the_manipulability():
     lost = episode.controller.stats["lost_contacts"]
     active = schedule.active
     assert lost == 0 or log["valid"][-1][active]
+
+
+def test_corrected_line6_returns_the_slope_along_the_motion():
+    """For φ linear with gradient g and a displacement Δc, the corrected line 6 returns
+    (g·u) u, u = Δc/|Δc|: the part of g the one measured change of φ can tell."""
+    from handctl.exploration import Algorithm1Corrected
+
+    est = Algorithm1Corrected(ExplorationParams(), np.random.default_rng(0))
+    g = np.array([0.3, -0.2, 0.0])
+    dc = np.array([0.5, 1.5, 0.0])
+    u = dc / np.linalg.norm(dc)
+    assert np.allclose(est.slope(dc, g @ dc), (g @ u) * u)
+    printed = Algorithm1(ExplorationParams(), np.random.default_rng(0)).slope(dc, g @ dc)
+    assert np.allclose(printed[:2], (g @ dc) / dc[:2])  # as printed: one change / each component
+
+
+def test_corrected_estimate_converges_to_true_gradient_direction():
+    """With the dither the averaged slopes span the tangent plane: the estimate turns to the
+    true gradient, which line 6 as printed does not (see above)."""
+    cos = alignment("algorithm1-corrected")
+    assert np.all(cos > 0.5) and np.median(cos) > 0.8, f"cos {cos.round(2)}"
+    assert np.median(cos) > np.median(alignment("algorithm1")) + 0.3
+
+
+def test_feasible_velocity_keeps_the_contact_on_the_surface_at_a_limit(shadow):
+    """With a joint at its limit, the motion is projected onto what the other joints give
+    without a normal component; with none at a limit it is unchanged."""
+    from handctl.exploration import feasible_tangent_velocity
+
+    hand = shadow
+    i = hand.finger_index("rf")
+    idx = hand.finger_joint_indices("rf")
+    q = hand.neutral()
+    cfg = hand.configuration(q)
+    tip = cfg.tip_positions()[i]
+    n = -cfg.tip_pose("rf")[:3, :3] @ np.array(hand.finger("rf").pad_normal)
+    p = np.full((len(hand.finger_names), 3), np.nan)
+    p[i] = tip - hand.finger("rf").tip_radius * n
+    normals = np.zeros_like(p)
+    normals[i] = n
+    state = ExplorationState(cfg, p, normals, np.isfinite(p[:, 0]), i, np.array([0]))
+    t1 = np.cross(n, [1.0, 0.0, 0.0])
+    t1 /= np.linalg.norm(t1)
+    for v in (0.01 * t1, 0.01 * np.cross(n, t1)):
+        assert np.allclose(feasible_tangent_velocity(state, v), v)  # no joint at a limit
+    q = q.copy()
+    q[idx[0]] = hand.upper[idx[0]]  # J4 at its upper limit
+    q[idx[1]] = hand.lower[idx[1]]  # J3 at its lower limit
+    cfg.update(q)
+    p[i] = cfg.tip_positions()[i] - hand.finger("rf").tip_radius * n
+    J = cfg.finger_jacobian("rf", p[i])
+    rng = np.random.default_rng(5)
+    projected = 0
+    for ang in np.linspace(0, 2 * np.pi, 12, endpoint=False):
+        v = 0.01 * (np.cos(ang) * t1 + np.sin(ang) * np.cross(n, t1))
+        w = feasible_tangent_velocity(state, v)
+        assert abs(w @ n) < 1e-9 and np.linalg.norm(w) <= np.linalg.norm(v) + 1e-12
+        dq = np.linalg.lstsq(J, v, rcond=None)[0]
+        free = ~np.array([dq[0] > 0, dq[1] < 0, False, False])
+        if free.all():
+            continue
+        projected += 1
+        # w is made by the joints the motion does not push past a limit ...
+        x = np.linalg.lstsq(J[:, free], w, rcond=None)[0]
+        assert np.linalg.norm(J[:, free] @ x - w) < 1e-9
+        # ... and no other such velocity without a normal component is closer to v
+        Jf = J[:, free]
+        Z = np.linalg.svd((n @ Jf)[None, :])[2][1:].T
+        for _ in range(20):
+            y = Jf @ Z @ rng.normal(size=Z.shape[1]) * 0.01
+            assert np.linalg.norm(v - w) <= np.linalg.norm(v - y) + 1e-12
+    assert projected > 0
