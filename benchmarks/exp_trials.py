@@ -53,13 +53,23 @@ SPEED_FRACTION = 0.95
 #: grace; at 0.3 N it is in contact in 52 % and lost none on seeds 0-7; 0.5 N slides worse)
 EXPLORE_FORCE = 0.3
 #: per estimator, the options of its runs (:func:`explore_run` keywords): Algorithm 1 as
-#: printed and with line 6 corrected run the paper's line 11 and slopes over the estimated
-#: contact; the least squares also restricts the motion to the finger's reach
-#: (``limit_aware``) and takes its slopes over the pad centre (``slope_point="pad"``)
+#: printed and with line 6 corrected run the paper's lines 3 and 11 and take their slopes over
+#: the estimated contact. The least squares (tuned on seeds 0-39, see docs/exploration.md)
+#: restricts the motion to the finger's reach (``limit_aware``), takes its slopes over the pad
+#: centre (``slope_point="pad"``), slows down where its gradient is not significant
+#: (``shrink``), runs its N_max cycles (ε = 0) and ends at the best point it found
+#: (``return_to_best``)
 OPTIONS: dict[str, dict] = {
     "algorithm1": {},
     "algorithm1-corrected": {},
-    "lsq": {"limit_aware": True, "limit_margin": 0.003, "slope_point": "pad"},
+    "lsq": {
+        "limit_aware": True,
+        "limit_margin": 0.003,
+        "slope_point": "pad",
+        "epsilon": 0.0,
+        "return_to_best": True,
+        "estimator_options": {"shrink": 2.0},
+    },
 }
 
 
@@ -215,6 +225,18 @@ def aggregate(rows: list[dict]) -> dict:
     }
 
 
+def _estimator_list(text: str) -> tuple[str, ...]:
+    import argparse
+
+    names = tuple(x.strip() for x in text.split(",") if x.strip())
+    bad = [x for x in names if x not in ESTIMATORS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown estimator(s) {', '.join(bad) or repr(text)}; valid: {', '.join(ESTIMATORS)}"
+        )
+    return names
+
+
 def add_arguments(parser) -> None:
     """The options of ``handctl experiment trials``."""
     parser.add_argument(
@@ -224,6 +246,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", type=run_dir, default="runs/trials", help="run folder to write")
     parser.add_argument(
         "--jobs", type=integer(1, 256), default=1, help="parallel processes (1: in this one)"
+    )
+    parser.add_argument(
+        "--estimators",
+        type=_estimator_list,
+        default=ESTIMATORS,
+        help=f"estimators to run, comma-separated (default: {','.join(ESTIMATORS)})",
     )
     parser.add_argument(
         "--max-cycles",
@@ -245,15 +273,17 @@ def main(args):
         from joblib import Parallel, delayed
 
         groups = Parallel(n_jobs=args.jobs)(
-            delayed(trial_group)(s, args.max_cycles) for s in seeds
+            delayed(trial_group)(s, args.max_cycles, args.estimators) for s in seeds
         )
     else:
-        groups = [trial_group(s, args.max_cycles) for s in seeds]
+        groups = [trial_group(s, args.max_cycles, args.estimators) for s in seeds]
     rows = [r for g in groups for r in g]
-    estimators = {e: aggregate([r for r in rows if r["estimator"] == e]) for e in ESTIMATORS}
-    base = estimators["algorithm1"]["median_cycles_to_95"]
+    estimators = {e: aggregate([r for r in rows if r["estimator"] == e]) for e in args.estimators}
+    base = estimators.get("algorithm1", {}).get("median_cycles_to_95")
     ratios = {}
-    for e in ESTIMATORS[1:]:
+    for e in args.estimators:
+        if e == "algorithm1":
+            continue
         m = estimators[e]["median_cycles_to_95"]
         ratios[f"{e}_over_algorithm1"] = (m / base) if (m is not None and base) else None
     summary = {
@@ -267,7 +297,7 @@ def main(args):
         ),
         "max_cycles": args.max_cycles or ExplorationParams().max_cycles,
         "explore_force_N": EXPLORE_FORCE,
-        "options": {e: {k: str(v) for k, v in OPTIONS[e].items()} for e in ESTIMATORS},
+        "options": {e: {k: str(v) for k, v in OPTIONS[e].items()} for e in args.estimators},
         "estimators": estimators,
         "ratio_median_cycles_to_95": ratios,
         "wall_time_s": time.perf_counter() - wall0,

@@ -571,6 +571,11 @@ class WindowedLeastSquares:
     ridge: weight of the previous gradient in the fit [-] (relative to one sample at 1 unit).
     dither: amplitude of the transverse dither as a fraction of the speed [-].
     dither_period: period of the dither [cycles].
+    shrink: z of the motion's shrinkage (0: off). The gradient's standard error along its own
+        direction, σ, comes from the fit's residuals; the motion (and the ε test) use the
+        gradient times ``max(0, 1 - z² σ² / |∇φ|²)``: a gradient the window cannot tell from
+        zero moves the finger little, so at a maximum the finger stops instead of following
+        the noise (beyond the paper).
     """
 
     name = "lsq"
@@ -583,9 +588,12 @@ class WindowedLeastSquares:
         ridge: float = 0.05,
         dither: float = 0.5,
         dither_period: int = 40,
+        shrink: float = 0.0,
     ):
         self.params = params
         self.grad = rng.normal(0.0, params.sigma_init, size=3)  # the same random start
+        self.shrink = float(shrink)
+        self.k = 1.0  # the shrinkage factor of the motion
         self.window = int(window)
         self.ridge = float(ridge)
         self.dither = dither
@@ -620,12 +628,18 @@ class WindowedLeastSquares:
         self.value = float(theta[0])  # the fit's φ at c_world (smoothed over the window)
         g = theta[1:]
         norm = np.linalg.norm(g)
+        if self.shrink > 0 and norm > 0 and m > 4:
+            r = self._phi[:m] - X @ theta
+            s2 = float(r @ r) / (m - 4)
+            u = np.concatenate(([0.0], g / norm))
+            var = s2 * float(u @ np.linalg.solve(A, u))
+            self.k = max(0.0, 1.0 - self.shrink**2 * var / norm**2)
         if norm > self.params.grad_max:
             g = g * (self.params.grad_max / norm)
         self.grad = g
 
     def tangent_gradient(self, R_world_contact: np.ndarray) -> np.ndarray:
-        g = R_world_contact @ (P_TANGENT @ (R_world_contact.T @ self.grad))
+        g = R_world_contact @ (P_TANGENT @ (R_world_contact.T @ (self.k * self.grad)))
         return transverse_dither(g, R_world_contact[:, 2], self.dither, self.dither_period, self.i)
 
 
@@ -700,7 +714,7 @@ class SurfaceExplorer:
         if smoothed is not None and (self.best is None or smoothed > self.best[0]):
             self.best = (smoothed, c.copy())
         g_t = self.estimator.tangent_gradient(self.R)
-        g_eps = P_TANGENT @ (self.R.T @ self.estimator.grad)
+        g_eps = P_TANGENT @ (self.R.T @ self.estimator.grad) * getattr(self.estimator, "k", 1.0)
         if p.limit_aware:
             g_t = feasible_tangent_velocity(state, g_t, p.limit_margin)
             g_eps = feasible_tangent_velocity(state, self.R @ g_eps, p.limit_margin)

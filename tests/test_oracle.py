@@ -88,3 +88,21 @@ def test_phi_star_is_a_local_maximum_above_the_start(start):
         for b in (-1, 0, 1):
             value = oracle.phi_uv(uv + h * np.array([a, b]))
             assert not value > best["phi_star"] * (1 + 1e-9), (a, b)
+
+
+def test_trials_summary_has_the_three_estimators(tmp_path):
+    """One seed of ``handctl experiment trials``: the summary's layout, and the oracle's φ at the
+    exploration's end agrees with what the explorer measured there (same objective)."""
+    import json
+
+    from handctl.benchmarks.exp_trials import ESTIMATORS, run
+
+    run(["--n", "1", "--seed", "0", "--out", str(tmp_path / "t")])
+    summary = json.loads((tmp_path / "t" / "summary.json").read_text())
+    assert summary["n"] == 1 and set(summary["estimators"]) == set(ESTIMATORS)
+    for figures in summary["estimators"].values():
+        for key in ("success", "median_cycles_to_95", "median_regret", "contacts_lost"):
+            assert key in figures
+    for row in summary["trials"]:
+        assert row["phi_star"] >= row["phi_end"] and row["regret"] >= 0
+        assert row["phi_end_over_phi0"] == pytest.approx(row["measured_end_over_start"], rel=0.03)
