@@ -63,7 +63,7 @@ import time
 import numpy as np
 
 from handctl.benchmarks.common import Timing, print_table, report, write_json
-from handctl.benchmarks.harness import Setup, build
+from handctl.benchmarks.harness import COUPLED_HELP, Setup, build
 from handctl.cliargs import file_path, integer, seed, standalone
 from handctl.control import PHASES
 from handctl.episode import Episode
@@ -103,10 +103,13 @@ class _NoPlant:
         pass
 
 
-def _closed_loop(seed: int, params: Fig5Params, compiled: bool = True) -> dict:
+def _closed_loop(
+    seed: int, params: Fig5Params, compiled: bool = True, coupled: bool = False
+) -> dict:
     """One Fig. 5 episode, instrumented; returns its per-cycle figures and what replay needs
-    (``compiled=False``: the controller runs the float reference)."""
-    hand, _, plant, ctrl = build(Setup(), seed)
+    (``compiled=False``: the controller runs the float reference; ``coupled``: the coupled
+    hand)."""
+    hand, _, plant, ctrl = build(Setup(coupled=coupled), seed)
     ctrl.compiled = ctrl.estimator.compiled = compiled
     pristine = copy.deepcopy(ctrl, memo={id(hand): hand})  # the controller before the episode
     plant_ns: list[int] = []
@@ -291,6 +294,7 @@ def add_arguments(parser) -> None:
         action="store_true",
         help="skip the two subprocesses that time the kernels' compilation and cache load",
     )
+    parser.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
 
 
 def run(argv: list[str] | None = None):
@@ -303,8 +307,8 @@ def main(args):
 
     runs, reference_runs = [], []
     for _ in range(max(1, args.episodes)):  # interleaved: compiled, float reference, ...
-        runs.append(_closed_loop(args.seed, params))
-        reference_runs.append(_closed_loop(args.seed, params, compiled=False))
+        runs.append(_closed_loop(args.seed, params, coupled=args.coupled))
+        reference_runs.append(_closed_loop(args.seed, params, compiled=False, coupled=args.coupled))
     first = runs[0]
     replays, references = [], []
     for _ in range(max(1, args.replays)):  # interleaved: compiled, float reference, ...

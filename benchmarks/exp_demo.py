@@ -23,7 +23,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from handctl.benchmarks.harness import MOUNTS, OBJECTS, Setup, build
+from handctl.benchmarks.harness import COUPLED_HELP, MOUNTS, OBJECTS, Setup, build
 from handctl.cliargs import finger_list, gif_path, noise, number, run_dir, seed, standalone
 from handctl.control import ControlParams
 from handctl.episode import Episode, run_folder, write_summary
@@ -33,6 +33,7 @@ from handctl.gait import FingerGait, GaitParams
 from handctl.grasp import _grasp_matrix_unchecked, stability
 from handctl.scenarios import pose_errors
 from handctl.shape import fit_quadric, fit_sphere
+from handctl.slip import SlipParams
 
 #: the demo's mount: the hand hangs fingers down, so F, M and R can carry the object while the
 #: thumb explores (palm down, no grasp of F, M and R within their reach holds a 5 cm sphere:
@@ -55,6 +56,7 @@ GAIT_CONTROL = ControlParams(
     feedforward_active=False,
     ik_joint_limits=False,
     estimator=EstimatorParams(pose_filter="lowpass"),
+    slip=SlipParams(enabled=False),  # the gait's holds were tuned without it (issue 16)
 )
 
 
@@ -63,6 +65,7 @@ def demo_setup(**changes) -> Setup:
     otherwise."""
     changes.setdefault("mount", DEMO_MOUNT)
     changes.setdefault("control", GAIT_CONTROL)
+    changes.setdefault("rough_size", False)  # the gait's grasp: the object's smallest radius
     return Setup(**changes)
 
 
@@ -243,6 +246,8 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         },
         "mount": setup.mount,
         "noise": setup.noise,
+        "coupled": setup.coupled,
+        "uncoupled_targets": int(episode.plant.stats.get("uncoupled_targets", 0)),
         "goal_rotation_rad": float(np.deg2rad(degrees)),
         "commanded_rotation_rad": float(gait.angle),
         "rotation_rad": final_rotation,
@@ -464,10 +469,11 @@ def add_arguments(
     )
     ap.add_argument(
         "--step",
-        type=number(0, 15, "deg", True),
+        type=number(0.5, 15, "deg"),
         default=round(float(np.rad2deg(GaitParams().step_angle)), 9),
         help="object rotation per gait state [deg]",
     )
+    ap.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
     ap.add_argument("--out", type=run_dir, default=out, help="run folder to write")
     ap.add_argument("--viewer", action="store_true", help="MuJoCo's viewer (needs a display)")
     ap.add_argument(
@@ -487,6 +493,7 @@ def setup_of(args: argparse.Namespace, make_setup=demo_setup) -> tuple[Setup, Ga
         length=args.length,
         noise=args.noise,
         mount=args.mount,
+        coupled=args.coupled,
     )
     gait = GaitParams(
         order=tuple(args.order), step_angle=float(np.deg2rad(args.step)), axis=args.axis

@@ -1,6 +1,11 @@
 """Paper Fig. 5: grasp, release, relax the ring finger, rotate the sphere with three fingers.
 
-``handctl experiment fig5 --seed S --out DIR [--degrees 5] [--axis x] [--noise paper|none|K]``
+``handctl experiment fig5 --seed S --out DIR [--degrees 5] [--axis x] [--noise paper|none|K]
+[--object sphere|ellipsoid|cylinder|superquadric] [--diameter 0.05] [--length 0.06]
+[--long-axis x|y|z] [--tilt 0] [--mass 0.05] [--mu 1.0]``
+
+The object (shape, size, mass, friction) is the plant's: the controller is given only a rough
+size (the bounding sphere, as a camera gives) to synthesise the grasp it closes from.
 
 Writes the run folder (DESIGN.md): ``summary.json``, ``fig5a_forces.png``, ``fig5b_pose.png``,
 ``log.npz``. The errors are truth against target in phase 3 (the relaxing finger's handoff, the
@@ -14,9 +19,10 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from handctl.benchmarks.harness import Setup, build
+from handctl.benchmarks.harness import COUPLED_HELP, OBJECTS, Setup, build
 from handctl.benchmarks.plots import plot_fig5
 from handctl.cliargs import integer, noise, number, run_dir, seed, standalone
+from handctl.closing import ClosingGrasp
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.scenarios import Fig5Params, Fig5Schedule, pose_errors
 
@@ -48,9 +54,11 @@ def run_fig5(
     params = params or Fig5Params()
     wall0 = time.perf_counter()
     hand, grasp, plant, ctrl = build(setup, seed)
-    schedule = Fig5Schedule(plant, hand, params)
+    schedule = fig5_schedule(hand, grasp, plant, ctrl, setup, params)
     episode = Episode(plant, ctrl, schedule)
     log = episode.run(params.duration)
+    if schedule.extension > 0 and episode.dropped_at is None:
+        log = episode.run(schedule.extension)  # the phases after the grasp ran that much later
     wall = time.perf_counter() - wall0
     summary = summarise(log, episode, ctrl, schedule, setup, seed)
     summary["wall_time_s"] = wall
@@ -61,6 +69,25 @@ def run_fig5(
             log.save(folder / "log.npz")
             plot_fig5(log, schedule, folder)
     return summary
+
+
+def fig5_schedule(hand, grasp, plant, ctrl, setup: Setup, params: Fig5Params) -> Fig5Schedule:
+    """The experiment's schedule, with the closing grasp's acceptance if ``setup.closing``
+    (call right after :func:`~handctl.benchmarks.harness.build`: the controller's joint
+    targets are then the pre-grasp posture the fingers back off to)."""
+    closing = None
+    if setup.closing is not None:
+        holding = tuple(f for f in params.grasp_fingers if f != params.relax_finger)
+        closing = ClosingGrasp(
+            hand,
+            grasp.fingers,
+            grasp.p_world_contact,
+            grasp.radius,
+            (params.grasp_fingers, holding),
+            ctrl.q_cmd.copy(),
+            setup.closing,
+        )
+    return Fig5Schedule(plant, hand, params, closing)
 
 
 def rotation_about(T: np.ndarray, T0: np.ndarray, axis_world: np.ndarray) -> np.ndarray:
@@ -86,6 +113,8 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
         "object": {"shape": setup.shape, "diameter_m": setup.diameter, "mass_kg": setup.mass},
         "rotation_rad": rotation,
         "noise": setup.noise,
+        "coupled": setup.coupled,
+        "uncoupled_targets": int(episode.plant.stats.get("uncoupled_targets", 0)),
         "angle_rad": schedule.params.angle,
         "position_error_max_m": float(np.max(dp)),
         "orientation_error_max_rad": float(np.max(dr)),
@@ -99,7 +128,18 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
         "other_link_contacts_max": int(np.max(log["other_contacts"])),
         "rejected_observations": int(ctrl.stats["rejected_observations"]),
         "force_plan_status": dict(ctrl.stats["plan_status"]),
+        "slip_cycles": int(ctrl.slip.events),
+        "grip_factor": float(ctrl.slip.grip),
+        "slip_speed_max_m_s": float(ctrl.slip.max_speed),
+        "slip_common_speed_max_m_s": float(ctrl.slip.max_common_speed),
         "sim_time_s": episode.sim_time_s,
+        "grasp_radius_m": float(schedule.closing.length) if schedule.closing else None,
+        "grasp_extension_s": float(schedule.extension),
+        "grasp_accepted": bool(schedule.closing.accepted) if schedule.closing else None,
+        "grasp_adjustments": int(schedule.closing.adjustments) if schedule.closing else 0,
+        "grasp_stability_ratios": [float(r) for r in schedule.closing.ratios]
+        if schedule.closing
+        else [],
     }
 
 
@@ -120,11 +160,45 @@ def add_arguments(parser) -> None:
         help="sensor noise: paper, none or a factor on the paper's",
     )
     parser.add_argument(
+        "--object", default="sphere", choices=OBJECTS, help="the object (unknown to the controller)"
+    )
+    parser.add_argument(
+        "--diameter",
+        type=number(0.03, 0.08, "m"),
+        default=0.05,
+        help="sphere diameter, ellipsoid's short axes, cylinder's diameter, cube's edge [m]",
+    )
+    parser.add_argument(
+        "--length",
+        type=number(0.03, 0.12, "m"),
+        default=0.06,
+        help="ellipsoid's long axis / cylinder's length [m]",
+    )
+    parser.add_argument(
+        "--long-axis",
+        default="x",
+        choices=("x", "y", "z"),
+        help="hand axis an ellipsoid's or a cylinder's long axis lies along (z: the fingers')",
+    )
+    parser.add_argument(
+        "--tilt",
+        type=number(-180, 180, "deg"),
+        default=0.0,
+        help="the object turned about the hand's x axis [deg] (45: the cube's edge to the palm)",
+    )
+    parser.add_argument(
+        "--mass", type=number(0.005, 0.5, "kg"), default=0.05, help="object mass [kg]"
+    )
+    parser.add_argument(
+        "--mu", type=number(0.05, 2.0, ""), default=1.0, help="object friction coefficient [-]"
+    )
+    parser.add_argument(
         "--seeds",
         type=integer(1, 1000),
         default=1,
         help="run seeds SEED..SEED+N-1 (run folders OUT/seedK)",
     )
+    parser.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
 
 
 def run(argv: list[str] | None = None):
@@ -134,11 +208,22 @@ def run(argv: list[str] | None = None):
 
 def main(args):
     params = Fig5Params(angle=np.deg2rad(args.degrees), axis=args.axis)
+    setup = Setup(
+        noise=args.noise,
+        shape=args.object,
+        diameter=args.diameter,
+        length=args.length,
+        mass=args.mass,
+        friction=args.mu,
+        long_axis=args.long_axis,
+        object_rotation=(float(np.deg2rad(args.tilt)), 0.0, 0.0),
+        coupled=args.coupled,
+    )
     rows = []
     for k in range(args.seeds):
         seed = args.seed + k
         out = args.out if args.seeds == 1 else f"{args.out}/seed{seed}"
-        s = run_fig5(seed, Setup(noise=args.noise), params, out)
+        s = run_fig5(seed, setup, params, out)
         rows.append(s)
         print(
             f"seed {seed}: position error max {s['position_error_max_m'] * 1e3:.3f} mm, "

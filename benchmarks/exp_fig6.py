@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from handctl.benchmarks.harness import Setup, build
+from handctl.benchmarks.harness import COUPLED_HELP, Setup, build
 from handctl.cliargs import run_dir, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.exploration import (
@@ -119,6 +119,7 @@ def add_arguments(parser) -> None:
         help="run as `handctl experiment trials` does: its sliding force and the estimator's "
         "options there (default: the paper's 0.1 N and line 11)",
     )
+    parser.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
 
 
 def run(argv: list[str] | None = None):
@@ -142,7 +143,8 @@ def main(args):
         summary["trial_settings"] = {k: str(v) for k, v in kwargs.items()}
     oracle_series = None
     for name, objective in runs.items():
-        run = explore_run(args.seed, objective, args.estimator, **kwargs)
+        setup = Setup(coupled=args.coupled)
+        run = explore_run(args.seed, objective, args.estimator, setup, **kwargs)
         log, schedule, episode, explorer = run
         q = quality_series(log, schedule)
         modes = [mode for _, mode in explorer.history]
@@ -225,7 +227,9 @@ def _plot(series, folder, oracle_series=None) -> None:
         axes[2].plot(_rel(s["sigma_min"]), style)
         axes[3].plot(s["combined"], style)
     if oracle_series is not None:
-        axes[0].plot(oracle_series["phi"], "k-", lw=0.8, label="manipulability only, oracle (truth)")
+        axes[0].plot(
+            oracle_series["phi"], "k-", lw=0.8, label="manipulability only, oracle (truth)"
+        )
         axes[0].axhline(
             oracle_series["phi_star_over_phi0"], color="k", ls="-.", lw=1.0, label="φ* (oracle)"
         )

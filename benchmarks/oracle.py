@@ -209,7 +209,9 @@ class ExplorationOracle:
         c, n = c[0], n[0]
         R, t = self.T[:3, :3], self.T[:3, 3]
         c_w, n_w = R @ c + t, R @ n
-        q, ok = self.ik.solve(self.q_start if q_init is None else q_init, c_w + self.radius_pad * n_w)
+        q, ok = self.ik.solve(
+            self.q_start if q_init is None else q_init, c_w + self.radius_pad * n_w
+        )
         self.evaluations += 1
         if not ok:
             return np.nan, q

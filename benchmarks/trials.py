@@ -44,6 +44,10 @@ def setup_of(condition: dict, base: Setup | None = None) -> Setup:
         noise=float(c.get("noise", 1.0)),
         faults=faults,
         link_scale_error=float(c.get("link_scale_error", 0.0)),
+        exponent=float(c.get("exponent", 4.0)),
+        long_axis=c.get("long_axis", "x"),
+        object_rotation=tuple(float(v) for v in c.get("object_rotation", (0.0, 0.0, 0.0))),
+        coupled=bool(c.get("coupled", False)),
     )
 
 
@@ -65,6 +69,12 @@ def fig5_trial(condition: dict, seed: int) -> dict:
         "contacts_lost",
         "true_contact_lost",
         "realtime_factor",
+        "slip_cycles",
+        "grip_factor",
+        "slip_speed_max_m_s",
+        "grasp_extension_s",
+        "grasp_adjustments",
+        "grasp_accepted",
     )
     return {"success": bool(ok), **{k: s[k] for k in keep}}
 

@@ -84,14 +84,23 @@ class Fig5Params:
 
 
 class Fig5Schedule:
-    """The phases of Fig. 5 as a schedule; ``plant`` is used only to freeze/release the object."""
+    """The phases of Fig. 5 as a schedule; ``plant`` is used only to freeze/release the object.
+
+    closing: a :class:`~handctl.closing.ClosingGrasp` that must accept the grasp before the
+        object is released: the grasp phase then lasts until it does (at least ``grasp_time``,
+        at most ``grasp_time`` + its timeout) and the later phases shift by the extension
+        (``extension`` [s]). None: the grasp phase lasts ``grasp_time``.
+    """
 
     PHASES = ("grasp", "stabilise", "relax", "rotate", "hold")
 
-    def __init__(self, plant, hand: HandModel, params: Fig5Params | None = None):
+    def __init__(self, plant, hand: HandModel, params: Fig5Params | None = None, closing=None):
         self.plant = plant
         self.hand = hand
         self.params = params or Fig5Params()
+        self.closing = closing
+        self.extension = 0.0  # [s] the grasp phase ran past grasp_time
+        self._t_prev: float | None = None
         self.axis_world = palm_axis(hand, self.params.axis)
         self.phase: str | None = None
         self.T_hold: np.ndarray | None = None
@@ -119,9 +128,27 @@ class Fig5Schedule:
         s = min_jerk((t - t0) / p.rotate_time)
         return rotation_about(self.T_rotate_start, self.axis_world, p.angle * s)
 
+    def _closing_phase(self, t: float, ctrl: LocalManipulationController) -> str:
+        """The phase at t with the grasp phase held until the closing grasp accepts."""
+        p = self.params
+        dt = 0.0 if self._t_prev is None else t - self._t_prev
+        self._t_prev = t
+        closing = self.closing
+        phase = self.phase_at(t - self.extension)
+        if closing is None or self.phase not in (None, "grasp"):
+            return phase
+        accepted = closing.update(dt, ctrl)
+        if phase != "grasp" and not accepted:
+            if t - p.grasp_time < closing.params.timeout:
+                self.extension = t - p.grasp_time
+                return "grasp"
+            closing.give_up()
+        return phase
+
     def __call__(self, t: float, obs: Observation, ctrl: LocalManipulationController) -> str:
         p = self.params
-        phase = self.phase_at(t)
+        phase = self._closing_phase(t, ctrl)
+        t = t - self.extension  # the schedule's own time: the phases after the grasp shift
         entering = phase != self.phase
         if entering:
             if phase == "grasp":
@@ -163,8 +190,11 @@ def pose_errors(T_true: np.ndarray, T_target: np.ndarray) -> tuple[np.ndarray, n
 def retract(hand: HandModel, q: np.ndarray, fingers, normals: np.ndarray, distance: float):
     """``q`` with each finger's pad moved ``distance`` [m] along its normal (n: object to finger).
 
-    Damped least-squares on the pad centres; used for a pre-grasp posture.
+    Damped least-squares on the pad centres; used for a pre-grasp posture. A coupled hand
+    moves its actuated coordinates (the result is on the coupling).
     """
+    if hand.coupled:
+        return _retract_coupled(hand, q, fingers, normals, distance)
     q = hand.check_q(q).copy()
     cfg = hand.configuration(q)
     rows = hand.finger_indices(fingers)
@@ -183,6 +213,27 @@ def retract(hand: HandModel, q: np.ndarray, fingers, normals: np.ndarray, distan
             q[cols[real]] += dq
         q = hand.clamp(q)
     return q
+
+
+def _retract_coupled(hand: HandModel, q, fingers, normals, distance) -> np.ndarray:
+    """:func:`retract` over the actuated coordinates q_a (J_a = J C)."""
+    q_a = hand.actuated_q(hand.coupled_clamp(q))
+    cfg = hand.configuration(hand.full_q(q_a))
+    rows = hand.finger_indices(fingers)
+    targets = cfg.tip_positions()[rows] + distance * np.asarray(normals)
+    for _ in range(50):
+        cfg.update(hand.full_q(q_a))
+        err = targets - cfg.tip_positions()[rows]
+        if np.abs(err).max() < 1e-6:
+            break
+        J = hand.actuated_blocks(cfg.contact_jacobians(None, rows), rows)
+        for k, i in enumerate(rows):
+            cols = hand.finger_a_index[i]
+            real = cols < hand.na
+            Jk = J[k][:, real]
+            q_a[cols[real]] += Jk.T @ np.linalg.solve(Jk @ Jk.T + 1e-6 * np.eye(3), err[k])
+        q_a = np.clip(q_a, hand.lower_a, hand.upper_a)
+    return hand.full_q(q_a)
 
 
 @dataclass(frozen=True)
