@@ -592,7 +592,7 @@ class WindowedLeastSquares:
     ):
         self.params = params
         self.grad = rng.normal(0.0, params.sigma_init, size=3)  # the same random start
-        self.shrink = float(shrink)
+        self.shrink = check.number("WindowedLeastSquares", "shrink", shrink)
         self.k = 1.0  # the shrinkage factor of the motion
         self.window = int(window)
         self.ridge = float(ridge)
