@@ -232,7 +232,8 @@ def _estimator_list(text: str) -> tuple[str, ...]:
     bad = [x for x in names if x not in ESTIMATORS]
     if bad or not names:
         raise argparse.ArgumentTypeError(
-            f"unknown estimator(s) {', '.join(bad) or repr(text)}; valid: {', '.join(ESTIMATORS)}"
+            f"unknown estimator(s) {', '.join(map(repr, bad)) or repr(text)}; "
+            f"valid: {', '.join(ESTIMATORS)}"
         )
     return names
 
