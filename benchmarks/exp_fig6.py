@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from handctl.benchmarks.harness import COUPLED_HELP, Setup, build
+from handctl.benchmarks.harness import COUPLED_HELP, HANDS, Setup, build, hand_setup
 from handctl.cliargs import run_dir, seed, standalone
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.exploration import (
@@ -107,6 +107,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise")
     parser.add_argument("--out", type=run_dir, default="runs/fig6", help="run folder to write")
     parser.add_argument(
+        "--hand", default="shadow", choices=HANDS, help="the hand, with its object (sim/scene.py)"
+    )
+    parser.add_argument(
         "--estimator",
         default="algorithm1",
         choices=sorted(GAINS),
@@ -134,7 +137,8 @@ def main(args):
         "superposition": SuperpositionObjective(),
         "hierarchical": HierarchicalObjective(threshold=1.2, relative=True),
     }
-    series, summary = {}, {"seed": args.seed, "estimator": args.estimator, "runs": {}}
+    series, summary = {}, {"seed": args.seed, "hand": args.hand, "estimator": args.estimator}
+    summary["runs"] = {}
     kwargs = {}
     if args.trial_settings:
         from handctl.benchmarks.exp_trials import EXPLORE_FORCE, OPTIONS
@@ -143,7 +147,7 @@ def main(args):
         summary["trial_settings"] = {k: str(v) for k, v in kwargs.items()}
     oracle_series = None
     for name, objective in runs.items():
-        setup = Setup(coupled=args.coupled)
+        setup = hand_setup(args.hand, coupled=args.coupled)
         run = explore_run(args.seed, objective, args.estimator, setup, **kwargs)
         log, schedule, episode, explorer = run
         q = quality_series(log, schedule)

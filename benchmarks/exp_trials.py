@@ -1,6 +1,6 @@
 """The random-start study of section V-b, judged against the true optimum (issue 14).
 
-``handctl experiment trials --n 50 --seed S --out DIR [--jobs 1]``
+``handctl experiment trials --n 50 --seed S --out DIR [--jobs 1] [--hand shadow|allegro]``
 
 Each trial: the Fig. 5 start (grasp, release, relax R), then the ring finger maximises its
 manipulability. Seed ``S + k`` draws trial k's random initial gradient (line 2 of Algorithm 1)
@@ -35,6 +35,7 @@ import time
 import numpy as np
 
 from handctl.benchmarks.exp_fig6 import GAINS, explore_run
+from handctl.benchmarks.harness import HANDS, hand_setup
 from handctl.benchmarks.oracle import ExplorationOracle, OracleParams
 from handctl.cliargs import integer, run_dir, seed, standalone
 from handctl.episode import run_folder, write_summary
@@ -167,7 +168,11 @@ def judge(run, oracle: ExplorationOracle, best: dict, estimator: str, seed_: int
 
 
 def trial_group(
-    seed_: int, max_cycles: int | None = None, estimators=ESTIMATORS, options=None
+    seed_: int,
+    max_cycles: int | None = None,
+    estimators=ESTIMATORS,
+    options=None,
+    hand: str = "shadow",
 ) -> list[dict]:
     """The runs of one seed, one per estimator, judged by one oracle (their common start).
 
@@ -177,7 +182,7 @@ def trial_group(
     options = OPTIONS if options is None else options
     rows, oracle, best, q_start = [], None, None, None
     for estimator in estimators:
-        kwargs = {"params": ExploreParams(explore_force=EXPLORE_FORCE)}
+        kwargs = {"params": ExploreParams(explore_force=EXPLORE_FORCE), "setup": hand_setup(hand)}
         kwargs.update(options.get(estimator, {}))
         run = explore_run(
             seed_, ManipulabilityObjective(), estimator, max_cycles=max_cycles, **kwargs
@@ -246,6 +251,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=seed, default=0, help="first seed (one per start)")
     parser.add_argument("--out", type=run_dir, default="runs/trials", help="run folder to write")
     parser.add_argument(
+        "--hand", default="shadow", choices=HANDS, help="the hand, with its object (sim/scene.py)"
+    )
+    parser.add_argument(
         "--jobs", type=integer(1, 256), default=1, help="parallel processes (1: in this one)"
     )
     parser.add_argument(
@@ -274,10 +282,11 @@ def main(args):
         from joblib import Parallel, delayed
 
         groups = Parallel(n_jobs=args.jobs)(
-            delayed(trial_group)(s, args.max_cycles, args.estimators) for s in seeds
+            delayed(trial_group)(s, args.max_cycles, args.estimators, None, args.hand)
+            for s in seeds
         )
     else:
-        groups = [trial_group(s, args.max_cycles, args.estimators) for s in seeds]
+        groups = [trial_group(s, args.max_cycles, args.estimators, None, args.hand) for s in seeds]
     rows = [r for g in groups for r in g]
     estimators = {e: aggregate([r for r in rows if r["estimator"] == e]) for e in args.estimators}
     base = estimators.get("algorithm1", {}).get("median_cycles_to_95")
@@ -291,6 +300,7 @@ def main(args):
         "n": args.n,
         "seed": args.seed,
         "seeds": [seeds[0], seeds[-1]],
+        "hand": args.hand,
         "objective": "manipulability of the ring finger (eq. 3 at the contact)",
         "criterion": (
             f"success: no drop and phi_end >= phi0 + {SUCCESS_FRACTION} (phi* - phi0), "

@@ -42,12 +42,19 @@ class FingerSpec:
     tip_radius: radius of the fingertip's pad sphere [m].
     pad_normal: unit vector (3,) in the tip frame from the pad sphere's centre out through the
         middle of the tactile pad (the side that touches an object in a fingertip grasp).
+    role: what the finger is to a grasp, one of :data:`ROLES` (``""``: none); experiments
+        choose fingers by role (the paper's thumb, index, middle and ring), not by name.
     """
 
     name: str
     tip_frame: str
     tip_radius: float
     pad_normal: tuple[float, float, float] = (0.0, -1.0, 0.0)
+    role: str = ""
+
+
+#: The fingers' roles (:attr:`FingerSpec.role`).
+ROLES = ("thumb", "index", "middle", "ring", "little")
 
 
 @dataclass(frozen=True)
@@ -77,6 +84,11 @@ class HandDescription:
     fingers: the fingers, in the order handctl reports them.
     locked_joints: joints removed from the model, held at the given value [rad].
     couplings: joint couplings (empty: all joints independent).
+    palm_normal: (3,) unit vector out of the palm, in the URDF root's frame.
+    finger_direction: (3,) unit vector from the wrist towards the fingertips, same frame.
+        With ``palm_normal`` it fixes the hand frame every hand shares (:func:`R_base_hand`):
+        z along the fingers, y out of the back of the hand, x = y x z across the fingers
+        (the fingers' flexion axis, pointing from the little-finger side to the index side).
     """
 
     name: str
@@ -84,6 +96,37 @@ class HandDescription:
     fingers: tuple[FingerSpec, ...]
     locked_joints: Mapping[str, float] = field(default_factory=dict)
     couplings: tuple[JointCoupling, ...] = ()
+    palm_normal: tuple[float, float, float] = (0.0, -1.0, 0.0)
+    finger_direction: tuple[float, float, float] = (0.0, 0.0, 1.0)
+
+
+def fingers_by_role(description: HandDescription, roles: Sequence[str]) -> tuple[str, ...]:
+    """The names of the fingers that have ``roles``, in that order."""
+    by_role = {f.role: f.name for f in description.fingers if f.role}
+    missing = [r for r in roles if r not in by_role]
+    if missing:
+        raise HandModelError(
+            f"hand {description.name!r} has no finger of role {', '.join(missing)}; roles: "
+            f"{', '.join(f'{r} ({n})' for r, n in by_role.items())}"
+        )
+    return tuple(by_role[r] for r in roles)
+
+
+def R_base_hand(description: HandDescription) -> np.ndarray:
+    """``R_base_hand`` (3, 3): the hand frame's axes (see :class:`HandDescription`) in the URDF
+    root's frame, as columns. Identity for the Shadow Hand."""
+    n = np.asarray(description.palm_normal, float)
+    f = np.asarray(description.finger_direction, float)
+    z = f / np.linalg.norm(f)
+    y = -(n - (n @ z) * z)
+    norm = np.linalg.norm(y)
+    if not (np.isfinite(norm) and norm > 1e-9):
+        raise HandModelError(
+            f"hand {description.name!r}: palm_normal and finger_direction must be finite and "
+            "not parallel"
+        )
+    y /= norm
+    return np.column_stack([np.cross(y, z), y, z])
 
 
 # --------------------------------------------------------------------------------------------
@@ -91,6 +134,7 @@ class HandDescription:
 # --------------------------------------------------------------------------------------------
 
 SHADOW_FINGERS = ("th", "ff", "mf", "rf", "lf")
+SHADOW_ROLES = {"th": "thumb", "ff": "index", "mf": "middle", "rf": "ring", "lf": "little"}
 #: Fingertip pad radius of our Shadow URDF [m] (the distal capsule's radius, see urdf/README.md).
 SHADOW_TIP_RADIUS = {"th": 0.00918, "ff": 0.00705, "mf": 0.00705, "rf": 0.00705, "lf": 0.00705}
 SHADOW_WRIST_JOINTS = ("rh_WRJ2", "rh_WRJ1")
@@ -130,7 +174,13 @@ def shadow_description(free_wrist: bool = False, coupled: bool = False) -> HandD
         as the paper's simulation has them.
     """
     fingers = tuple(
-        FingerSpec(name, f"rh_{name}tip", SHADOW_TIP_RADIUS[name], SHADOW_PAD_NORMAL[name])
+        FingerSpec(
+            name,
+            f"rh_{name}tip",
+            SHADOW_TIP_RADIUS[name],
+            SHADOW_PAD_NORMAL[name],
+            SHADOW_ROLES[name],
+        )
         for name in SHADOW_FINGERS
     )
     locked = {} if free_wrist else dict.fromkeys(SHADOW_WRIST_JOINTS, 0.0)
@@ -155,19 +205,29 @@ def example_robot_data_file(relative: str) -> Path:
 
 #: Allegro fingertip collision sphere radius in example-robot-data's URDF [m].
 ALLEGRO_TIP_RADIUS = 0.012
+#: Pad normal in the tip frame: every Allegro finger, the thumb too, flexes its distal link
+#: towards +x of that link (the distal joint's positive direction), so its pad faces +x.
+ALLEGRO_PAD_NORMAL = (1.0, 0.0, 0.0)
 
 
 def allegro_description() -> HandDescription:
     """The right Allegro hand of ``example-robot-data`` (16 joints, fingers th, ff, mf, rf)."""
     path = example_robot_data_file("allegro_hand_description/urdf/allegro_right_hand.urdf")
+    # name: (tip frame, role); the Allegro's fingers take the Shadow's names of their roles
     tips = {
-        "th": "link_15.0_tip",
-        "ff": "link_3.0_tip",
-        "mf": "link_7.0_tip",
-        "rf": "link_11.0_tip",
+        "th": ("link_15.0_tip", "thumb"),
+        "ff": ("link_3.0_tip", "index"),
+        "mf": ("link_7.0_tip", "middle"),
+        "rf": ("link_11.0_tip", "ring"),
     }
-    fingers = tuple(FingerSpec(n, f, ALLEGRO_TIP_RADIUS) for n, f in tips.items())
-    return HandDescription("allegro", path, fingers)
+    fingers = tuple(
+        FingerSpec(n, frame, ALLEGRO_TIP_RADIUS, ALLEGRO_PAD_NORMAL, role)
+        for n, (frame, role) in tips.items()
+    )
+    # the fingers run along +z of palm_link and flex towards +x: the palm faces +x
+    return HandDescription(
+        "allegro", path, fingers, palm_normal=(1.0, 0.0, 0.0), finger_direction=(0.0, 0.0, 1.0)
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -219,6 +279,9 @@ class HandModel:
         self.finger_names: tuple[str, ...] = tuple(f.name for f in description.fingers)
         if len(set(self.finger_names)) != len(self.finger_names):
             raise HandModelError(f"finger names repeat: {self.finger_names}")
+        roles = [f.role for f in self.fingers if f.role]
+        if len(set(roles)) != len(roles):
+            raise HandModelError(f"finger roles repeat: {roles}")
         self.tip_frame_ids = np.array([self._frame_id(f.tip_frame) for f in self.fingers])
         self._tip_ids = [int(f) for f in self.tip_frame_ids]
         self.tip_radii = np.array([f.tip_radius for f in self.fingers], dtype=float)
@@ -756,6 +819,10 @@ def _check_finger_spec(spec: FingerSpec) -> None:
     if not (math.isfinite(r) and r > 0):
         raise HandModelError(
             f"finger {spec.name!r}: tip_radius must be finite and > 0 [m], got {r}"
+        )
+    if spec.role not in ("", *ROLES):
+        raise HandModelError(
+            f"finger {spec.name!r}: unknown role {spec.role!r}; roles: {', '.join(ROLES)} or ''"
         )
     n = _as_float_array(spec.pad_normal, f"finger {spec.name!r} pad_normal")
     if n.shape != (3,) or not np.all(np.isfinite(n)) or abs(math.sqrt(n @ n) - 1.0) > 1e-6:

@@ -24,7 +24,8 @@ import numpy as np
 from handctl.errors import PlantError
 from handctl.hand import HandModel, load_hand
 
-from .objects import ObjectSpec, superquadric_points
+from .objects import ObjectSpec, is_number, superquadric_points
+from .sensing import SensorNoise
 
 #: Collision bits: hand geoms collide with the object only (no self-collision by default).
 OBJECT_BIT, HAND_BIT = 1, 2
@@ -49,6 +50,19 @@ class SimHandSpec:
     grasp_fingers: the fingers of the default grasp (:func:`handctl.sim.grasps.find_grasp`).
     object_position_base: (3,) [m] centre of the default object in the root body's frame;
         None: the centroid of the grasp fingers' tips at the middle of the joint ranges.
+    kp: position servo gain [N m/rad] of this hand's joints; None: ``MujocoSettings.kp``.
+
+    The experiments' defaults for this hand (``handctl experiment``, ``handctl demo``; the
+    options override them):
+
+    object_diameter: diameter [m] of the sphere the experiments hand it.
+    gait_mount: the mount of the finger gait (``handctl demo``, ``experiment fig7``): a name of
+        :data:`handctl.benchmarks.harness.MOUNTS`.
+    grasp_margin: the initial grasp's joint-limit margin, a fraction of each range
+        (:class:`handctl.synthesis.GraspSynthesisParams` ``limit_margin``) [-].
+    gait_grasp_margin: the same for the finger gait, whose regrasps walk the joints over
+        their ranges (None: ``grasp_margin``) [-].
+    noise: the sensor noise ``--noise paper`` means on this hand (a factor scales it).
     """
 
     name: str
@@ -61,8 +75,29 @@ class SimHandSpec:
     cylinders_as_capsules: bool = False
     grasp_fingers: tuple[str, ...] = ()
     object_position_base: tuple[float, float, float] | None = None
+    kp: float | None = None
+    object_diameter: float = 0.05
+    gait_mount: str = "fingers-down"
+    grasp_margin: float = 0.05
+    gait_grasp_margin: float | None = None
+    noise: SensorNoise = field(default_factory=SensorNoise)
 
     def __post_init__(self):
+        if self.kp is not None and not (is_number(self.kp) and self.kp > 0):
+            raise PlantError(f"{self.name}: kp must be a positive gain [N m/rad], got {self.kp!r}")
+        if not (is_number(self.object_diameter) and self.object_diameter > 0):
+            raise PlantError(
+                f"{self.name}: object_diameter must be a positive length [m], "
+                f"got {self.object_diameter!r}"
+            )
+        for name in ("grasp_margin", "gait_grasp_margin"):
+            value = getattr(self, name)
+            if name == "gait_grasp_margin" and value is None:
+                continue
+            if not (is_number(value) and 0 <= value < 0.5):
+                raise PlantError(f"{self.name}: {name} must be in [0, 0.5), got {value!r}")
+        if not isinstance(self.noise, SensorNoise):
+            raise PlantError(f"{self.name}: noise must be a SensorNoise, got {self.noise!r}")
         n, f = np.asarray(self.palm_normal, float), np.asarray(self.finger_direction, float)
         if (
             n.shape != (3,)
@@ -81,7 +116,13 @@ class SimHandSpec:
 
 #: The shipped hands. Shadow (urdf/shadow_hand.urdf): fingers along +z of rh_forearm, they
 #: flex towards -y, so the palm faces -y. Allegro (example-robot-data): fingers along +z of
-#: palm_link, they flex towards +x.
+#: palm_link, they flex towards +x. The Allegro's figures and why (README "The Allegro hand"):
+#: kp 6 N m/rad, the Shadow's 3 times the square of the finger-length ratio (135.5 / 94 mm
+#: from knuckle to pad centre), so that a pad is about as stiff as a Shadow pad; a 6 cm
+#: sphere for its 12 mm pads (Shadow: 5 cm, 7 mm); the gait palm down (hanging fingers down
+#: it dropped the sphere in 5 of the tuning seeds 0-9, palm down in 1 of 0-19) from a grasp
+#: 15 % of every joint range off its limits (at 5 % the gait's joint margins ran out after
+#: 2-4 regrasps).
 SIM_HANDS: dict[str, SimHandSpec] = {
     "shadow": SimHandSpec(
         "shadow",
@@ -97,6 +138,10 @@ SIM_HANDS: dict[str, SimHandSpec] = {
         finger_direction=(0.0, 0.0, 1.0),
         grasp_fingers=("th", "ff", "mf", "rf"),
         object_position_base=(0.0925, 0.0143, 0.0313),
+        kp=6.0,
+        object_diameter=0.06,
+        gait_mount="palm-down",
+        gait_grasp_margin=0.15,
     ),
 }
 
@@ -406,8 +451,9 @@ def build_scene(
     _mount(spec, T_world_base)
     tip_bodies, tip_geoms, sensor_bodies = _fingertips(spec, hand, hand_spec, path)
     _add_object(spec, obj, settings)
+    kp = settings.kp if hand_spec.kp is None else hand_spec.kp
     # one servo per actuated joint; a coupled follower moves with its leader (joint equality)
-    _add_actuators(spec, [hand_spec.mj_joint(j) for j in hand.actuated_names], settings)
+    _add_actuators(spec, [hand_spec.mj_joint(j) for j in hand.actuated_names], settings, kp)
     _add_couplings(spec, hand, hand_spec, settings)
     index = SceneIndex(tuple(hand.joint_names), tuple(wanted), tip_bodies, tip_geoms, sensor_bodies)
     return spec, index
@@ -555,12 +601,12 @@ def _add_object(spec: mujoco.MjSpec, obj: ObjectSpec, s: MujocoSettings) -> None
     weld.active = False
 
 
-def _add_actuators(spec: mujoco.MjSpec, mj_joints: list[str], s: MujocoSettings) -> None:
+def _add_actuators(spec: mujoco.MjSpec, mj_joints: list[str], s: MujocoSettings, kp: float) -> None:
     for name in mj_joints:
         joint = spec.joint(name)
         act = spec.add_actuator(name=f"servo_{name}", target=name)
         act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        act.set_to_position(kp=s.kp, dampratio=s.dampratio)
+        act.set_to_position(kp=kp, dampratio=s.dampratio)
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.ctrlrange = np.asarray(joint.range, float)
         lim = np.asarray(joint.actfrcrange, float)
