@@ -43,6 +43,26 @@ class ExplorationParams:
         initial gradient of line 2 can be below ε before any slope was measured) [-].
     length_scale: length unit of gradients [m] (ours: 1 cm).
     min_step: a displacement component below this does not give a slope (avoids 0/0) [m].
+    limit_aware: the commanded motion (line 11) is restricted to what the finger can do: where
+        joints of the active finger sit at a limit and the motion would drive them past it, it
+        is projected onto the tangent directions the other joints give without moving the
+        contact along the normal (:func:`feasible_tangent_velocity`), and the ε test of line 3
+        is on that projection (beyond the paper: at a maximum on the edge of the finger's reach
+        the gradient does not vanish, the finger slides along the edge instead of pressing into
+        it). False, the default, is the paper's line 11.
+    limit_margin: a joint this close to its limit counts as at it [rad].
+    slope_point: the position the slopes are taken over: ``"contact"`` (the paper's c, the
+        estimated contact point, as noisy as the tactile reading it is fused from) or ``"pad"``
+        (the pad sphere's centre from the joint encoders and the kinematics: it travels with
+        the contact, by R / (R + r) on a sphere of radius R, and carries no tactile noise, so the
+        slopes' regressor is clean; beyond the paper).
+    return_to_best: when the exploration ends (ε or N_max), the finger first slides back to
+        where the estimator's own smoothed φ (the windowed fit's value at the contact, for
+        ``lsq``) was highest on its path, at ``return_gain`` [1/s] times the tangential
+        distance, for at most ``return_cycles`` cycles or until within ``return_tolerance`` [m]
+        (beyond the paper: near a maximum the noisy estimate wanders, and the finger should
+        regrasp at the best point it found, not where the wandering left it). The point is in
+        the frame of ``slope_point``.
 
     Line 6 as printed divides one change of φ by each displacement component. Moving along a
     unit direction u it returns ``(g·u) (1/u_x, 1/u_y)``: its component along the motion has the
@@ -62,6 +82,13 @@ class ExplorationParams:
     min_cycles: int = 300
     length_scale: float = 0.01
     min_step: float = 1e-5
+    limit_aware: bool = False
+    limit_margin: float = 0.01
+    slope_point: str = "contact"
+    return_to_best: bool = False
+    return_gain: float = 5.0
+    return_cycles: int = 100
+    return_tolerance: float = 0.0002
 
     def __post_init__(self):
         owner = "ExplorationParams"
@@ -70,8 +97,17 @@ class ExplorationParams:
         for name in ("update_every", "max_cycles"):
             check.integer(owner, name, getattr(self, name), minimum=1)
         check.integer(owner, "min_cycles", self.min_cycles)
-        for name in ("sigma_init", "gain", "grad_max", "epsilon", "min_step"):
+        for name in ("sigma_init", "gain", "grad_max", "epsilon", "min_step", "limit_margin"):
             check.number(owner, name, getattr(self, name))
+        check.flag(owner, "limit_aware", self.limit_aware)
+        check.flag(owner, "return_to_best", self.return_to_best)
+        check.number(owner, "return_gain", self.return_gain, strict=True)
+        check.integer(owner, "return_cycles", self.return_cycles)
+        check.number(owner, "return_tolerance", self.return_tolerance)
+        if self.slope_point not in ("contact", "pad"):
+            raise ParameterError(
+                f"slope_point must be 'contact' or 'pad', got {self.slope_point!r}"
+            )
         check.number(owner, "length_scale", self.length_scale, strict=True)
 
 
@@ -87,6 +123,54 @@ def contact_rotation(n_world: np.ndarray, hint: np.ndarray | None = None) -> np.
     x = hint - (hint @ z) * z
     x /= np.linalg.norm(x)
     return np.column_stack([x, np.cross(z, x), z])
+
+
+def feasible_tangent_velocity(
+    state: ExplorationState, v_world: np.ndarray, margin: float = 0.01
+) -> np.ndarray:
+    """The part of a tangential contact velocity (3,) [m/s] the active finger can realise.
+
+    The joints of the finger within ``margin`` [rad] of a limit that the minimum-norm joint
+    motion of ``v_world`` drives past it are held; the others give the contact velocities
+    ``J_f x`` (J_f their columns of the contact Jacobian), of which those without a normal
+    component (``n · J_f x = 0``: the contact stays on the surface) span a subspace of the
+    tangent plane; ``v_world`` is projected onto it. Reads only the hand's kinematics, its
+    joint angles and limits, and the estimated contact (what the controller knows).
+    """
+    cfg = state.cfg
+    hand = cfg.hand
+    i = state.active
+    finger = hand.finger_names[i]
+    idx = hand.finger_joint_indices(finger)
+    q, lo, hi = cfg.q[idx], hand.lower[idx], hand.upper[idx]
+    at_lo, at_hi = q <= lo + margin, q >= hi - margin
+    if not (at_lo.any() or at_hi.any()):
+        return v_world
+    J = cfg.finger_jacobian(finger, state.p_world_contact[i])  # (3, n_i)
+    free = np.ones(len(idx), dtype=bool)
+    for _ in range(len(idx)):
+        Jf = J[:, free]
+        dq = np.zeros(len(idx))
+        dq[free] = np.linalg.lstsq(Jf, v_world, rcond=None)[0]
+        out = free & ((at_lo & (dq < 0)) | (at_hi & (dq > 0)))
+        if not out.any():
+            break
+        free &= ~out
+    if free.all():
+        return v_world
+    Jf = J[:, free]
+    if Jf.shape[1] == 0:
+        return np.zeros(3)
+    n = state.n_world_contact[i]
+    # x with n . Jf x = 0: the null space of the row n^T Jf
+    _, s, Vt = np.linalg.svd((n @ Jf)[None, :])
+    rank = int(s[0] > 1e-12)
+    Z = Vt[rank:].T
+    if Z.shape[1] == 0:
+        return np.zeros(3)
+    U, sv, _ = np.linalg.svd(Jf @ Z, full_matrices=False)
+    B = U[:, sv > 1e-9 * max(sv.max(), 1e-30)]
+    return B @ (B.T @ v_world)
 
 
 # -- objectives ----------------------------------------------------------------------------
@@ -395,12 +479,7 @@ class Algorithm1:
             return
         # line 5: Δc_c = P T_r^c (c' - c), in length_scale units
         dc = P_TANGENT @ (R_world_contact.T @ (self.c_prev - c_world)) / p.length_scale
-        grad_c = np.zeros(3)
-        dphi = self.phi_prev - phi  # line 6: (φ' - φ) / Δc
-        small = p.min_step / p.length_scale
-        for axis in (0, 1):
-            if abs(dc[axis]) > small:
-                grad_c[axis] = dphi / dc[axis]
+        grad_c = self.slope(dc, self.phi_prev - phi)  # line 6
         norm = np.linalg.norm(grad_c)  # line 7
         if norm > p.grad_max:
             grad_c *= p.grad_max / norm
@@ -408,9 +487,73 @@ class Algorithm1:
         self.grad = lam * self.grad + (1.0 - lam) * (R_world_contact @ grad_c)
         self.restart_slope(c_world, phi)  # line 9
 
+    def slope(self, dc: np.ndarray, dphi: float) -> np.ndarray:
+        """Line 6 as printed: ``[(φ' - φ) / Δc_x, (φ' - φ) / Δc_y, 0]`` (contact frame)."""
+        grad_c = np.zeros(3)
+        small = self.params.min_step / self.params.length_scale
+        for axis in (0, 1):
+            if abs(dc[axis]) > small:
+                grad_c[axis] = dphi / dc[axis]
+        return grad_c
+
     def tangent_gradient(self, R_world_contact: np.ndarray) -> np.ndarray:
         """``T P T^-1 ∇̃φ`` (3,), world frame [1/length_scale]."""
         return R_world_contact @ (P_TANGENT @ (R_world_contact.T @ self.grad))
+
+
+def transverse_dither(
+    g: np.ndarray, n_world: np.ndarray, amplitude: float, period: int, i: int
+) -> np.ndarray:
+    """``g`` (3,) plus ``amplitude sin(2 pi i / period) (n x g)``: a sideways excitation in the
+    tangent plane (normal ``n_world``), in proportion to the speed, so that a path driven by
+    ``g`` also moves across it and both tangent directions are observed."""
+    if amplitude <= 0:
+        return g
+    side = np.cross(n_world, g)  # |side| = |g| for g in the tangent plane
+    return g + amplitude * np.sin(2 * np.pi * i / period) * side
+
+
+class Algorithm1Corrected(Algorithm1):
+    """Algorithm 1 with line 6 made consistent, the smallest change (beyond the paper).
+
+    Line 6 as printed divides the one change of φ by each displacement component. The slope a
+    displacement Δc measures is that of φ along Δc, so line 6 here returns the gradient's part
+    along Δc: ``(φ' - φ) Δc / |Δc|²`` (the minimum-norm gradient that explains the one
+    measured change; for φ linear it is ``(∇φ·u) u``, u = Δc/|Δc|). Averaged by line 8 over
+    displacements u it gives ``E[u uᵀ] ∇φ``, parallel to ∇φ as soon as the displacements span
+    the tangent plane; a path that follows the estimate alone does not (it is straight), so the
+    commanded motion (line 11) gets a small transverse dither, ``dither`` times the speed
+    across it with a period of ``dither_period`` cycles. Everything else is line by line the
+    printed algorithm (n, clipping, λ, ε).
+
+    dither: amplitude of the transverse dither as a fraction of the speed [-].
+    dither_period: its period [cycles].
+    """
+
+    name = "algorithm1-corrected"
+
+    def __init__(
+        self,
+        params: ExplorationParams,
+        rng: np.random.Generator,
+        dither: float = 0.5,
+        dither_period: int = 40,
+    ):
+        super().__init__(params, rng)
+        self.dither = float(dither)
+        self.dither_period = int(dither_period)
+
+    def slope(self, dc: np.ndarray, dphi: float) -> np.ndarray:
+        """Corrected line 6: ``(φ' - φ) Δc / |Δc|²`` (contact frame; 0 for a null Δc)."""
+        d2 = float(dc @ dc)
+        small = self.params.min_step / self.params.length_scale
+        if d2 <= small * small:
+            return np.zeros(3)
+        return dphi * dc / d2
+
+    def tangent_gradient(self, R_world_contact: np.ndarray) -> np.ndarray:
+        g = super().tangent_gradient(R_world_contact)
+        return transverse_dither(g, R_world_contact[:, 2], self.dither, self.dither_period, self.i)
 
 
 class WindowedLeastSquares:
@@ -428,6 +571,11 @@ class WindowedLeastSquares:
     ridge: weight of the previous gradient in the fit [-] (relative to one sample at 1 unit).
     dither: amplitude of the transverse dither as a fraction of the speed [-].
     dither_period: period of the dither [cycles].
+    shrink: z of the motion's shrinkage (0: off). The gradient's standard error along its own
+        direction, σ, comes from the fit's residuals; the motion (and the ε test) use the
+        gradient times ``max(0, 1 - z² σ² / |∇φ|²)``: a gradient the window cannot tell from
+        zero moves the finger little, so at a maximum the finger stops instead of following
+        the noise (beyond the paper).
     """
 
     name = "lsq"
@@ -440,9 +588,12 @@ class WindowedLeastSquares:
         ridge: float = 0.05,
         dither: float = 0.5,
         dither_period: int = 40,
+        shrink: float = 0.0,
     ):
         self.params = params
         self.grad = rng.normal(0.0, params.sigma_init, size=3)  # the same random start
+        self.shrink = check.number("WindowedLeastSquares", "shrink", shrink)
+        self.k = 1.0  # the shrinkage factor of the motion
         self.window = int(window)
         self.ridge = float(ridge)
         self.dither = dither
@@ -451,9 +602,11 @@ class WindowedLeastSquares:
         self._c = np.zeros((self.window, 3))
         self._phi = np.zeros(self.window)
         self._n = 0
+        self.value: float | None = None
 
     def restart_slope(self, c_world: np.ndarray, phi: float) -> None:
         self._n = 0
+        self.value = None
 
     def update(self, c_world: np.ndarray, phi: float, R_world_contact: np.ndarray) -> None:
         self.i += 1
@@ -472,29 +625,38 @@ class WindowedLeastSquares:
         A[1:, 1:] += self.ridge * np.eye(3)
         b[1:] += self.ridge * self.grad
         theta = np.linalg.solve(A, b)
+        self.value = float(theta[0])  # the fit's φ at c_world (smoothed over the window)
         g = theta[1:]
         norm = np.linalg.norm(g)
+        if self.shrink > 0 and norm > 0 and m > 4:
+            r = self._phi[:m] - X @ theta
+            s2 = float(r @ r) / (m - 4)
+            u = np.concatenate(([0.0], g / norm))
+            var = s2 * float(u @ np.linalg.solve(A, u))
+            self.k = max(0.0, 1.0 - self.shrink**2 * var / norm**2)
         if norm > self.params.grad_max:
             g = g * (self.params.grad_max / norm)
         self.grad = g
 
     def tangent_gradient(self, R_world_contact: np.ndarray) -> np.ndarray:
-        g = R_world_contact @ (P_TANGENT @ (R_world_contact.T @ self.grad))
-        if self.dither > 0:
-            side = np.cross(R_world_contact[:, 2], g)  # |side| = |g|: dither scales with speed
-            phase = np.sin(2 * np.pi * self.i / self.dither_period)
-            g = g + self.dither * phase * side
-        return g
+        g = R_world_contact @ (P_TANGENT @ (R_world_contact.T @ (self.k * self.grad)))
+        return transverse_dither(g, R_world_contact[:, 2], self.dither, self.dither_period, self.i)
 
 
-ESTIMATORS = {"algorithm1": Algorithm1, "lsq": WindowedLeastSquares}
+ESTIMATORS = {
+    "algorithm1": Algorithm1,
+    "algorithm1-corrected": Algorithm1Corrected,
+    "lsq": WindowedLeastSquares,
+}
 
 
 class SurfaceExplorer:
     """Drives the active finger: estimate ∇φ, command ``ċ = η T P T⁻¹ ∇̃φ`` (line 11).
 
     objective: what to maximise.
-    estimator: ``"algorithm1"`` (the reference) or ``"lsq"`` (the faster one).
+    estimator: ``"algorithm1"`` (the reference, as printed), ``"algorithm1-corrected"`` (line 6
+        made consistent) or ``"lsq"`` (the windowed least squares).
+    estimator_options: keyword arguments of the estimator's class (e.g. ``window`` of ``lsq``).
     """
 
     def __init__(
@@ -503,6 +665,7 @@ class SurfaceExplorer:
         params: ExplorationParams | None = None,
         estimator: str = "algorithm1",
         rng: np.random.Generator | None = None,
+        estimator_options: dict | None = None,
     ):
         if estimator not in ESTIMATORS:
             raise ParameterError(f"unknown estimator {estimator!r}; valid: {', '.join(ESTIMATORS)}")
@@ -511,7 +674,7 @@ class SurfaceExplorer:
         if hasattr(objective, "reset"):
             objective.reset()
         self.rng = rng or np.random.default_rng(0)
-        self.estimator = ESTIMATORS[estimator](self.params, self.rng)
+        self.estimator = ESTIMATORS[estimator](self.params, self.rng, **(estimator_options or {}))
         self.cycles = 0
         self.phi0: float | None = None
         self.mode: str | None = None
@@ -519,6 +682,8 @@ class SurfaceExplorer:
         self.done = False
         self.reason = ""
         self.history: list[tuple[float, str]] = []
+        self.best: tuple[float, np.ndarray] | None = None  # (smoothed φ, where) on the path
+        self.returning = 0  # cycles spent returning to the best point (return_to_best)
 
     def step(self, state: ExplorationState) -> np.ndarray:
         """One cycle: returns the commanded tangential contact velocity (3,) [m/s], world frame."""
@@ -527,27 +692,52 @@ class SurfaceExplorer:
         if self.done or not state.valid[i]:
             return np.zeros(3)
         c = state.p_world_contact[i]
+        if p.slope_point == "pad":
+            c = state.cfg.tip_positions()[i]
         self.R = contact_rotation(
             state.n_world_contact[i], None if self.R is None else self.R[:, 0]
         )
+        if self.returning:
+            return self._return(state, c)
         raw, mode = self.objective.value(state)
         if self.phi0 is None or mode != self.mode:
             self.phi0 = max(raw, 1e-12)
             if self.mode is not None:
                 self.estimator.restart_slope(c, 1.0)
+                self.best = None
             self.mode = mode
         phi = raw / self.phi0
         self.history.append((raw, mode))
         self.cycles += 1
         self.estimator.update(c, phi, self.R)
+        smoothed = getattr(self.estimator, "value", None)
+        if smoothed is not None and (self.best is None or smoothed > self.best[0]):
+            self.best = (smoothed, c.copy())
         g_t = self.estimator.tangent_gradient(self.R)
+        g_eps = P_TANGENT @ (self.R.T @ self.estimator.grad) * getattr(self.estimator, "k", 1.0)
+        if p.limit_aware:
+            g_t = feasible_tangent_velocity(state, g_t, p.limit_margin)
+            g_eps = feasible_tangent_velocity(state, self.R @ g_eps, p.limit_margin)
         if self.cycles >= p.max_cycles:
             self.done, self.reason = True, "max_cycles"
-        elif (
-            self.cycles >= p.min_cycles
-            and np.linalg.norm(P_TANGENT @ (self.R.T @ self.estimator.grad)) <= p.epsilon
-        ):
+        elif self.cycles >= p.min_cycles and np.linalg.norm(g_eps) <= p.epsilon:
             self.done, self.reason = True, "converged"
         if self.done:
+            if p.return_to_best and self.best is not None:
+                self.done, self.returning = False, 1
+                return self._return(state, c)
             return np.zeros(3)
         return p.gain * g_t
+
+    def _return(self, state: ExplorationState, c: np.ndarray) -> np.ndarray:
+        """One cycle of the slide back to the best point (``return_to_best``)."""
+        p = self.params
+        self.returning += 1
+        d = self.R @ (P_TANGENT @ (self.R.T @ (self.best[1] - c)))
+        if np.linalg.norm(d) <= p.return_tolerance or self.returning > p.return_cycles:
+            self.done = True
+            return np.zeros(3)
+        v = p.return_gain * d
+        if p.limit_aware:
+            v = feasible_tangent_velocity(state, v, p.limit_margin)
+        return v
