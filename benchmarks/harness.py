@@ -19,8 +19,9 @@ from handctl.scenarios import retract
 from handctl.slip import SlipParams
 from handctl.synthesis import GraspSynthesisParams, SphereGrasp, synthesize_sphere_grasp
 
-#: the Fig. 5 experiments' controller: the defaults, with slip seen and answered (issue 16)
-FIG5_CONTROL = ControlParams(slip=SlipParams(enabled=True))
+#: the Fig. 5 experiments' controller: the defaults, with slip seen and answered (issue 16), the
+#: force set-points slewing at 10 N/s (twice the default) while a contact slips
+FIG5_CONTROL = ControlParams(slip=SlipParams(enabled=True, force_rate=10.0))
 #: approach gap: the fingers start this far off the object and close onto it [m]
 PREGRASP_GAP = 0.003
 OBJECTS = ("sphere", "ellipsoid", "cylinder", "superquadric")

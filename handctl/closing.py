@@ -47,6 +47,9 @@ class ClosingParams:
     stability_ratio: eq. 2 over the measured contacts / over the synthesised ones, per group [-].
     timeout: longest the grasp phase is extended past its scheduled end [s].
     max_adjustments: how often a finger may back off and approach again.
+    tracking: a finger counts as pressing only when its filtered normal force is at least this
+        fraction of the controller's force set-point too (the grip is established: released
+        while the fingers still close in, the object drops before they press); 0: off.
     """
 
     settle: float = 0.1
@@ -54,10 +57,11 @@ class ClosingParams:
     stability_ratio: float = 0.5
     timeout: float = 2.0
     max_adjustments: int = 2
+    tracking: float = 0.5
 
     def __post_init__(self):
         owner = "ClosingParams"
-        for name in ("settle", "min_force", "stability_ratio"):
+        for name in ("settle", "min_force", "stability_ratio", "tracking"):
             check.number(owner, name, getattr(self, name))
         check.number(owner, "timeout", self.timeout, strict=True)
         if isinstance(self.max_adjustments, bool) or not isinstance(self.max_adjustments, int):
@@ -119,7 +123,10 @@ class ClosingGrasp:
             return True
         est = ctrl.estimator
         rows = self.rows
-        pressing = est.valid[rows] & (est.force[rows] >= self.params.min_force)
+        force = est.force[rows]
+        pressing = est.valid[rows] & (force >= self.params.min_force)
+        if self.params.tracking > 0:
+            pressing &= force >= self.params.tracking * ctrl.f_desired[rows]
         self.settled_for = self.settled_for + dt if pressing.all() else 0.0
         if self.settled_for < self.params.settle:
             return False

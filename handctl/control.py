@@ -617,7 +617,7 @@ class LocalManipulationController:
             T_obj_prev is not None,
             _EYE4 if F_lead is None else F_lead,
             F_lead is not None,
-            self._control_gains(),
+            self._slip_gains(),
             f_desired,
             setpoint,
             err,
@@ -767,7 +767,7 @@ class LocalManipulationController:
                 T_obj, est, passive if len(passive) >= 2 else (), f_desired, directions
             )
         # slew-rate limit: force set-points change smoothly across role changes
-        step_f = p.max_force_rate * self.dt
+        step_f = self._slip_gains()[0]
         # a contact just made starts from what it measures
         f_prev = np.where(engaged & ~self._engaged_prev, est.force, self.f_desired)
         self._engaged_prev = engaged
@@ -953,6 +953,16 @@ class LocalManipulationController:
                 )
             f_limit = p.f_max if p.slip.f_limit is None else p.slip.f_limit
             raise_grip(f_planned, directions, passive, grip, p.f_nominal, f_limit)
+
+    def _slip_gains(self) -> np.ndarray:
+        """The control law's constants, with the force set-points' slew limit raised to
+        ``SlipParams.force_rate`` while a contact slips (the raised grip arrives in time)."""
+        gains = self._control_gains()
+        rate = self.params.slip.force_rate
+        if rate is not None and self.params.slip.enabled and self.slip.slipping.any():
+            gains = gains.copy()
+            gains[0] = max(gains[0], rate * self.dt)
+        return gains
 
     def _lead(self, F: np.ndarray) -> np.ndarray:
         """The target's motion ``F`` (4, 4) of the last cycle led by ``feedforward_lead``."""

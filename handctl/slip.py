@@ -97,6 +97,8 @@ class SlipParams:
         along the object's slide over the fingertips (world frame) at this rate [N/s]: the
         object is heavier, or pushed, more than the controller's estimate says (0: off).
     load_max: the largest such load [N].
+    force_rate: the force set-points' slew limit [N/s] while a contact slips (None: the
+        controller's ``max_force_rate`` always): the raised grip reaches the fingers in time.
     normals_meet: once slip has been seen, the passive forces point towards a point this
         fraction [0, 1] of the way from the contacts' centroid to the point where the measured
         contact normals meet best (least squares; with three contacts, their projections onto
@@ -118,6 +120,7 @@ class SlipParams:
     normals_meet: float = 0.0
     load_rate: float = 2.0
     load_max: float = 2.0
+    force_rate: float | None = None
 
     def __post_init__(self):
         owner = "SlipParams"
@@ -138,6 +141,8 @@ class SlipParams:
             )
         if self.common_speed is not None:
             check.number(owner, "common_speed", self.common_speed, strict=True)
+        if self.force_rate is not None:
+            check.number(owner, "force_rate", self.force_rate, strict=True)
         if self.f_limit is not None:
             check.number(owner, "f_limit", self.f_limit, strict=True)
         if self.grip_max < 1.0:

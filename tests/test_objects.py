@@ -96,6 +96,7 @@ class _FakeEstimator:
 class _FakeController:
     def __init__(self, hand, p):
         self.estimator = _FakeEstimator(p, np.full(len(p), 1.0))
+        self.f_desired = np.full(len(p), 1.0)  # the set-points the measured forces track
         self.q_cmd = hand.neutral() + 0.1
         self.T_object = np.eye(4)
         self.approach = {}
@@ -134,6 +135,29 @@ def test_closing_grasp_refuses_a_degenerate_grasp_and_adjusts_the_finger_that_co
     for _ in range(int(ok.params.settle / 0.005) + 2):
         accepted = ok.update(0.005, good)
     assert accepted and ok.adjustments == 0
+
+
+def test_closing_grasp_waits_until_every_finger_presses_as_planned(mounted):
+    # the planned contacts found exactly (eq. 2 ratio 1), but one finger reads less than
+    # ClosingParams.tracking of its set-point: not accepted, however long; once it tracks, it is
+    hand, grasp = mounted
+    rows = hand.finger_indices(GRASP)
+    measured = np.zeros((len(hand.finger_names), 3))
+    measured[rows] = grasp.p_world_contact
+    ctrl = _FakeController(hand, measured)
+    ctrl.f_desired[rows] = 1.5
+    ctrl.f_desired[rows[2]] = 2.5  # reads 1.0 < 0.5 x 2.5
+    closing = ClosingGrasp(
+        hand, GRASP, grasp.p_world_contact, grasp.radius, (GRASP,), hand.neutral()
+    )
+    assert closing.params.tracking == 0.5
+    for _ in range(100):
+        assert not closing.update(0.005, ctrl)
+    assert closing.adjustments == 0
+    ctrl.f_desired[rows[2]] = 1.9  # 1.0 >= 0.5 x 1.9
+    accepted = [closing.update(0.005, ctrl) for _ in range(30)]
+    assert accepted[-1] and closing.reason == "stable"
+    assert not accepted[0]  # it must press through the settle window first
 
 
 def test_closing_params_are_checked():
