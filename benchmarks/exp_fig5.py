@@ -86,6 +86,7 @@ def fig5_schedule(hand, grasp, plant, ctrl, setup: Setup, params: Fig5Params) ->
             (params.grasp_fingers, holding),
             ctrl.q_cmd.copy(),
             setup.closing,
+            n_world_planned=grasp.n_world_contact,
         )
     return Fig5Schedule(plant, hand, params, closing)
 
@@ -138,6 +139,9 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
         "grasp_accepted": bool(schedule.closing.accepted) if schedule.closing else None,
         "grasp_adjustments": int(schedule.closing.adjustments) if schedule.closing else 0,
         "grasp_stability_ratios": [float(r) for r in schedule.closing.ratios]
+        if schedule.closing
+        else [],
+        "grasp_lean_excess_rad": [float(r) for r in schedule.closing.lean_excesses]
         if schedule.closing
         else [],
     }

@@ -50,6 +50,19 @@ class ClosingParams:
     tracking: a finger counts as pressing only when its filtered normal force is at least this
         fraction of the controller's force set-point too (the grip is established: released
         while the fingers still close in, the object drops before they press); 0: off.
+    lean_excess: the measured normals are judged too: in each group, the angle between a
+        contact's measured normal and the force the centroid plan puts there (towards the
+        group's contacts' centroid) may exceed the same angle at the synthesised contacts by at
+        most this [rad] (a fingertip on a rounded edge, its normal leaning off the grasp);
+        otherwise the finger leaning most backs off and approaches again ``shift`` [m] along
+        the surface the way its normal must turn. None: positions only.
+    lean_cap: a contact leaning more than this [rad] beyond the synthesised one is not moved
+        (measured on the tuning seeds: the cylinder across the fingers leans 0.65-0.77 rad and a
+        shift made it worse; the rounded cube's edges 0.33-0.38 rad, fixed by one).
+    shift: how far a leaning finger's new approach is moved along the surface [m].
+    retry_time: a shifted finger that does not press again within this long [s] goes back to
+        its first approach (the place it pressed at before), and the normals are not judged
+        again.
     """
 
     settle: float = 0.1
@@ -58,12 +71,21 @@ class ClosingParams:
     timeout: float = 2.0
     max_adjustments: int = 2
     tracking: float = 0.5
+    lean_excess: float | None = 0.32
+    shift: float = 0.015
+    retry_time: float = 0.8
+    lean_cap: float = 0.5
 
     def __post_init__(self):
         owner = "ClosingParams"
         for name in ("settle", "min_force", "stability_ratio", "tracking"):
             check.number(owner, name, getattr(self, name))
         check.number(owner, "timeout", self.timeout, strict=True)
+        check.number(owner, "shift", self.shift)
+        check.number(owner, "retry_time", self.retry_time, strict=True)
+        check.number(owner, "lean_cap", self.lean_cap, strict=True)
+        if self.lean_excess is not None:
+            check.number(owner, "lean_excess", self.lean_excess, strict=True)
         if isinstance(self.max_adjustments, bool) or not isinstance(self.max_adjustments, int):
             from handctl.errors import ParameterError
 
@@ -71,6 +93,17 @@ class ClosingParams:
                 f"ClosingParams.max_adjustments must be an integer >= 0, got "
                 f"{self.max_adjustments!r}"
             )
+
+
+def leans(p_world: np.ndarray, n_world: np.ndarray) -> np.ndarray:
+    """Angles (k,) [rad] between each contact's normal (object to finger) and the force the
+    centroid plan puts there (towards the contacts' centroid), for contacts (k, 3)."""
+    p = np.asarray(p_world, dtype=float)
+    n = np.asarray(n_world, dtype=float)
+    d = p.mean(axis=0) - p
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    return np.arccos(np.clip(-np.sum(n * d, axis=1), -1.0, 1.0))
 
 
 def group_stability(p_world_contact: np.ndarray) -> float:
@@ -93,7 +126,9 @@ class ClosingGrasp:
     q_open: joint targets (nq,) the fingers back off towards (the pre-grasp posture).
     """
 
-    def __init__(self, hand, fingers, p_world_planned, length, groups, q_open, params=None):
+    def __init__(
+        self, hand, fingers, p_world_planned, length, groups, q_open, params=None, n_world_planned=None
+    ):
         self.hand = hand
         self.params = params or ClosingParams()
         self.fingers = tuple(fingers)
@@ -103,6 +138,15 @@ class ClosingGrasp:
         self.groups = [tuple(self.fingers.index(f) for f in g) for g in groups]
         self.reference = [group_stability(self.planned[list(g)]) for g in self.groups]
         self.q_open = np.asarray(q_open, dtype=float)
+        self.n_planned = None if n_world_planned is None else np.asarray(n_world_planned, float)
+        self.lean_reference = (
+            None
+            if self.n_planned is None
+            else [leans(self.planned[list(g)], self.n_planned[list(g)]) for g in self.groups]
+        )
+        self.lean_excesses: list[float] = []
+        self._shifted: tuple[int, float] | None = None  # (finger k, time since the shift)
+        self.reverted = False
         self.settled_for = 0.0
         self.adjustments = 0
         self.ratios: list[float] = []
@@ -128,12 +172,24 @@ class ClosingGrasp:
         if self.params.tracking > 0:
             pressing &= force >= self.params.tracking * ctrl.f_desired[rows]
         self.settled_for = self.settled_for + dt if pressing.all() else 0.0
+        if self._shifted is not None:
+            k, since = self._shifted
+            since += dt
+            self._shifted = (k, since)
+            if self.settled_for <= 0.0 and since > self.params.retry_time:
+                self._revert(ctrl, k)
+                return False
         if self.settled_for < self.params.settle:
             return False
+        self._shifted = None
         p = est.p_world[rows]
         self.ratios = self.ratios_of(p)
         worst = int(np.argmin(self.ratios))
         if self.ratios[worst] >= self.params.stability_ratio:
+            leaning = self._leaning(p, est.n_world[rows])
+            if leaning is not None and self.adjustments < self.params.max_adjustments:
+                self._shift(ctrl, leaning, p, est.n_world[rows])
+                return False
             self.accepted = True
             self.reason = "stable"
             return True
@@ -141,6 +197,70 @@ class ClosingGrasp:
             return False
         self._adjust(ctrl, p, self.groups[worst])
         return False
+
+    def _leaning(self, p, n):
+        """The finger (index into ``fingers``) whose measured normal leans off its group's plan
+        more than ``lean_excess`` beyond the synthesised grasp's (the most such), or None."""
+        limit = self.params.lean_excess
+        if limit is None or self.reverted or self.lean_reference is None or not np.all(np.isfinite(n)):
+            return None
+        best, worst = None, limit
+        self.lean_excesses = []
+        # the whole grasp only (its first group): the holding group's forces lean by design
+        for g, ref in zip(self.groups[:1], self.lean_reference[:1], strict=True):
+            excess = leans(p[list(g)], n[list(g)]) - ref
+            self.lean_excesses.append(float(excess.max()))
+            excess = np.where(excess > self.params.lean_cap, -np.inf, excess)
+            k = int(np.argmax(excess))
+            if excess[k] > worst:
+                best, worst = g[k], float(excess[k])
+        return best
+
+    def _shift(self, ctrl, k: int, p, n) -> None:
+        """Back finger ``k`` off to its pre-grasp posture moved ``shift`` along the surface the
+        way its normal must turn (towards the plan's force: on a convex object the outward
+        normal turns the way the contact moves), and let it approach again."""
+        from handctl.scenarios import retract
+
+        g = next(g for g in self.groups if k in g)
+        d = p[list(g)].mean(axis=0) - p[k]
+        d /= max(np.linalg.norm(d), 1e-12)
+        nk = n[k] / max(np.linalg.norm(n[k]), 1e-12)
+        t = -d - (-d @ nk) * nk  # the tangential part of the wanted outward normal
+        finger = self.fingers[k]
+        joints = self.hand.finger_joint_indices(finger)
+        q_open = self.q_open
+        if np.linalg.norm(t) > 1e-9:
+            t /= np.linalg.norm(t)
+            q_open = retract(self.hand, self.q_open, (finger,), t[None, :], self.params.shift)
+        q = ctrl.q_cmd.copy()
+        q[joints] = q_open[joints]
+        ctrl.q_cmd = self.hand.clamp(q)
+        if self.n_planned is not None:
+            ctrl.set_approach(finger, self.n_planned[k])
+        self.settled_for = 0.0
+        self.adjustments += 1
+        self._shifted = (k, 0.0)
+        _log.info(
+            "closing grasp: %s leans %.0f deg past the plan, backs off and approaches %.0f mm over",
+            finger,
+            np.rad2deg(max(self.lean_excesses)),
+            1e3 * self.params.shift,
+        )
+
+    def _revert(self, ctrl, k: int) -> None:
+        """The shifted finger ``k`` found no contact to press at: back to its first approach."""
+        finger = self.fingers[k]
+        joints = self.hand.finger_joint_indices(finger)
+        q = ctrl.q_cmd.copy()
+        q[joints] = self.q_open[joints]
+        ctrl.q_cmd = self.hand.clamp(q)
+        if self.n_planned is not None:
+            ctrl.set_approach(finger, self.n_planned[k])
+        self._shifted = None
+        self.reverted = True
+        self.settled_for = 0.0
+        _log.info("closing grasp: %s pressed nowhere after its shift, back to its first place", finger)
 
     def give_up(self) -> None:
         """The grasp phase ran out of time: release the grasp as it is."""

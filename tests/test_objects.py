@@ -91,6 +91,7 @@ class _FakeEstimator:
         self.p_world = p
         self.valid = np.ones(len(p), dtype=bool)
         self.force = force
+        self.n_world = np.full((len(p), 3), np.nan)  # no normals measured unless a test sets them
 
 
 class _FakeController:
@@ -158,6 +159,51 @@ def test_closing_grasp_waits_until_every_finger_presses_as_planned(mounted):
     accepted = [closing.update(0.005, ctrl) for _ in range(30)]
     assert accepted[-1] and closing.reason == "stable"
     assert not accepted[0]  # it must press through the settle window first
+
+
+def test_closing_grasp_moves_the_finger_whose_normal_leans_off_the_plan(mounted):
+    # the synthesised contacts found, with their synthesised normals but ff's leaning 0.42 rad further
+    # (a fingertip on a rounded edge): ff alone backs off, its pre-grasp posture moved along the
+    # surface (its pad 15 mm away, tangent to its normal); the same grasp with the synthesised
+    # normals is accepted at once
+    from handctl.closing import leans
+
+    hand, grasp = mounted
+    rows = hand.finger_indices(GRASP)
+    p = np.zeros((len(hand.finger_names), 3))
+    p[rows] = grasp.p_world_contact
+    n_plan = grasp.n_world_contact
+    assert leans(grasp.p_world_contact, n_plan).max() < np.pi / 2
+    good = _FakeController(hand, p)
+    good.estimator.n_world[rows] = n_plan
+    q_open = hand.clamp(hand.neutral() + 0.2)
+    args = (hand, GRASP, grasp.p_world_contact, grasp.radius, (GRASP,), q_open)
+    closing = ClosingGrasp(*args, n_world_planned=n_plan)
+    assert closing.params.lean_excess == pytest.approx(0.32)
+    assert any(closing.update(0.005, good) for _ in range(30)) and closing.adjustments == 0
+
+    k = GRASP.index("ff")
+    d = grasp.p_world_contact.mean(axis=0) - grasp.p_world_contact[k]  # the plan's force there
+    axis = np.cross(-d, n_plan[k])  # turning n about it leans it further off -d
+    axis /= np.linalg.norm(axis)
+    import pinocchio as pin
+
+    bad = _FakeController(hand, p)
+    bad.estimator.n_world[rows] = n_plan
+    bad.estimator.n_world[rows[k]] = pin.exp3(0.42 * axis) @ n_plan[k]
+    closing = ClosingGrasp(*args, n_world_planned=n_plan)
+    q_before = bad.q_cmd.copy()
+    assert not any(closing.update(0.005, bad) for _ in range(30))
+    assert closing.adjustments == 1 and set(bad.approach) == {"ff"}
+    ff = hand.finger_joint_indices("ff")
+    others = np.setdiff1d(np.arange(hand.nq), ff)
+    np.testing.assert_array_equal(bad.q_cmd[others], q_before[others])
+    cfg = hand.configuration(bad.q_cmd)
+    moved = cfg.tip_positions()[hand.finger_index("ff")] - hand.configuration(q_open).tip_positions()[
+        hand.finger_index("ff")
+    ]
+    assert np.linalg.norm(moved) == pytest.approx(0.015, abs=2e-3)
+    assert abs(moved @ bad.estimator.n_world[rows[k]]) < 3e-3  # along the surface
 
 
 def test_closing_params_are_checked():
@@ -270,3 +316,19 @@ def test_superquadric_in_mujoco_rests_on_its_analytic_surface(mounted):
     assert truth.in_contact[rows].all()
     d, _, _ = surface_query(spec, (truth.p_world_contact[rows] - T[:3, 3]) @ T[:3, :3])
     assert np.abs(d).max() < 1e-3  # the mesh's contacts on the analytic surface within 1 mm
+
+
+def test_the_force_slew_limit_is_raised_only_while_a_contact_slips(mounted):
+    hand, grasp = mounted
+    params = ControlParams(slip=SlipParams(enabled=True, force_rate=10.0))
+    ctrl = LocalManipulationController(hand, 0.005, params, q_rest=grasp.q)
+    ctrl.reset(grasp.q)
+    assert ctrl._slip_gains()[0] == pytest.approx(params.max_force_rate * 0.005)
+    ctrl.slip.slipping[1] = True
+    assert ctrl._slip_gains()[0] == pytest.approx(10.0 * 0.005)
+    assert ctrl._control_gains()[0] == pytest.approx(params.max_force_rate * 0.005)  # kept
+    plain = LocalManipulationController(hand, 0.005, ControlParams(), q_rest=grasp.q)
+    plain.slip.slipping[1] = True  # slip off: never raised
+    assert plain._slip_gains()[0] == pytest.approx(params.max_force_rate * 0.005)
+    with pytest.raises(Exception, match="force_rate"):
+        SlipParams(force_rate=0.0)
