@@ -176,7 +176,7 @@ def test_closing_grasp_moves_the_finger_whose_normal_leans_off_the_plan(mounted)
     assert leans(grasp.p_world_contact, n_plan).max() < np.pi / 2
     good = _FakeController(hand, p)
     good.estimator.n_world[rows] = n_plan
-    q_open = hand.clamp(hand.neutral() + 0.2)
+    q_open = retract(hand, grasp.q, grasp.fingers, n_plan, 0.003)  # the pre-grasp posture
     args = (hand, GRASP, grasp.p_world_contact, grasp.radius, (GRASP,), q_open)
     closing = ClosingGrasp(*args, n_world_planned=n_plan)
     assert closing.params.lean_excess == pytest.approx(0.32)
