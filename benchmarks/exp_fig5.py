@@ -1,11 +1,12 @@
 """Paper Fig. 5: grasp, release, relax the ring finger, rotate the sphere with three fingers.
 
-``handctl experiment fig5 --seed S --out DIR [--degrees 5] [--axis x] [--noise paper|none|K]
-[--object sphere|ellipsoid|cylinder|superquadric] [--diameter 0.05] [--length 0.06]
-[--long-axis x|y|z] [--tilt 0] [--mass 0.05] [--mu 1.0]``
+``handctl experiment fig5 --seed S --out DIR [--hand shadow|allegro] [--degrees 5] [--axis x]
+[--noise paper|none|K] [--object sphere|ellipsoid|cylinder|superquadric] [--diameter 0.05]
+[--length 0.06] [--long-axis x|y|z] [--tilt 0] [--mass 0.05] [--mu 1.0]``
 
 The object (shape, size, mass, friction) is the plant's: the controller is given only a rough
-size (the bounding sphere, as a camera gives) to synthesise the grasp it closes from.
+size (the bounding sphere, as a camera gives) to synthesise the grasp it closes from. The
+diameter's default is the hand's (``SimHandSpec.object_diameter``: Shadow 5 cm, Allegro 6 cm).
 
 Writes the run folder (DESIGN.md): ``summary.json``, ``fig5a_forces.png``, ``fig5b_pose.png``,
 ``log.npz``. The errors are truth against target in phase 3 (the relaxing finger's handoff, the
@@ -19,7 +20,15 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from handctl.benchmarks.harness import COUPLED_HELP, OBJECTS, Setup, build
+from handctl.benchmarks.harness import (
+    COUPLED_HELP,
+    HANDS,
+    OBJECTS,
+    Setup,
+    build,
+    fig5_params,
+    hand_setup,
+)
 from handctl.benchmarks.plots import plot_fig5
 from handctl.cliargs import integer, noise, number, run_dir, seed, standalone
 from handctl.closing import ClosingGrasp
@@ -48,12 +57,17 @@ def run_fig5(
     setup: Setup | None = None,
     params: Fig5Params | None = None,
     out=None,
+    **changes,
 ) -> dict:
-    """Run the experiment; returns the summary (and writes the run folder if ``out``)."""
+    """Run the experiment; returns the summary (and writes the run folder if ``out``).
+
+    params: the schedule; None: :func:`handctl.benchmarks.harness.fig5_params` of the hand
+        with ``changes`` (e.g. ``angle``, ``axis``).
+    """
     setup = setup or Setup()
-    params = params or Fig5Params()
     wall0 = time.perf_counter()
     hand, grasp, plant, ctrl = build(setup, seed)
+    params = params or fig5_params(hand, **changes)
     schedule = fig5_schedule(hand, grasp, plant, ctrl, setup, params)
     episode = Episode(plant, ctrl, schedule)
     log = episode.run(params.duration)
@@ -111,6 +125,7 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
         rotation = float(rotation_about(T[-1:], T[rot_phase[0]], schedule.axis_world)[0])
     return {
         "seed": seed,
+        "hand": setup.hand,
         "object": {"shape": setup.shape, "diameter_m": setup.diameter, "mass_kg": setup.mass},
         "rotation_rad": rotation,
         "noise": setup.noise,
@@ -152,6 +167,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise")
     parser.add_argument("--out", type=run_dir, default="runs/fig5", help="run folder to write")
     parser.add_argument(
+        "--hand",
+        default="shadow",
+        choices=HANDS,
+        help="the hand, with its object (Shadow 5 cm, Allegro 6 cm sphere; sim/scene.py)",
+    )
+    parser.add_argument(
         "--degrees", type=number(0, 30, "deg", True), default=5.0, help="rotation [deg]"
     )
     parser.add_argument(
@@ -169,8 +190,9 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--diameter",
         type=number(0.03, 0.08, "m"),
-        default=0.05,
-        help="sphere diameter, ellipsoid's short axes, cylinder's diameter, cube's edge [m]",
+        default=None,
+        help="sphere diameter, ellipsoid's short axes, cylinder's diameter, cube's edge [m] "
+        "(default: the hand's, 0.05 Shadow, 0.06 Allegro)",
     )
     parser.add_argument(
         "--length",
@@ -211,23 +233,25 @@ def run(argv: list[str] | None = None):
 
 
 def main(args):
-    params = Fig5Params(angle=np.deg2rad(args.degrees), axis=args.axis)
-    setup = Setup(
+    options = {"diameter": args.diameter}
+    setup = hand_setup(
+        args.hand,
         noise=args.noise,
         shape=args.object,
-        diameter=args.diameter,
         length=args.length,
         mass=args.mass,
         friction=args.mu,
         long_axis=args.long_axis,
         object_rotation=(float(np.deg2rad(args.tilt)), 0.0, 0.0),
         coupled=args.coupled,
+        **{k: v for k, v in options.items() if v is not None},
     )
     rows = []
     for k in range(args.seeds):
         seed = args.seed + k
         out = args.out if args.seeds == 1 else f"{args.out}/seed{seed}"
-        s = run_fig5(seed, setup, params, out)
+        # the schedule's fingers by role: the hand's ring finger relaxes (fig5_params)
+        s = run_fig5(seed, setup, None, out, angle=np.deg2rad(args.degrees), axis=args.axis)
         rows.append(s)
         print(
             f"seed {seed}: position error max {s['position_error_max_m'] * 1e3:.3f} mm, "

@@ -14,8 +14,8 @@ import numpy as np
 from handctl.closing import ClosingParams
 from handctl.control import ControlParams, LocalManipulationController
 from handctl.errors import ExperimentError
-from handctl.hand import HandModel
-from handctl.scenarios import retract
+from handctl.hand import HandModel, R_base_hand, fingers_by_role
+from handctl.scenarios import Fig5Params, retract
 from handctl.slip import SlipParams
 from handctl.synthesis import GraspSynthesisParams, SphereGrasp, synthesize_sphere_grasp
 
@@ -44,7 +44,8 @@ class Setup:
     mount: ``"palm-down"`` (gravity pulls the object away from the palm) or ``"fingers-down"``
         (the hand hangs, fingers pointing down: the object rests in the fingertips' cup with the
         thumb on top, so the thumb can let go).
-    noise: ``"paper"``, ``"none"``, or a factor on the paper's noise.
+    noise: ``"paper"``, ``"none"``, or a factor on the paper's noise (the hand's
+        ``SimHandSpec.noise``: the paper's figures on both shipped hands).
     faults: keyword arguments of ``handctl.sim.sensing.SensingFaults``.
     control: controller parameters (:data:`FIG5_CONTROL`: the defaults with the slip answer).
     grasp_radius: the radius the initial grasp is synthesised for [m]; None: the rough size a
@@ -61,6 +62,10 @@ class Setup:
         palm.
     exponent: a superquadric's exponent [-] (``shape="superquadric"``: a rounded cube of edge
         ``diameter``; 2 is a sphere, larger is squarer).
+    hand: a shipped hand (``handctl.sim.scene.SIM_HANDS``); :func:`hand_setup` gives its
+        defaults (object size, grasp margin).
+    grasp_margin, grasp_starts: the initial grasp's ``limit_margin`` and ``starts``
+        (:class:`handctl.synthesis.GraspSynthesisParams`).
     coupled: the Shadow Hand as it is built (J1 follows J2 in F, M, R, L: 18 actuated finger
         joints, :func:`handctl.hand.shadow_couplings`), in the controller and the plant; False
         (default): 22 independent joints, as the paper's simulation has them.
@@ -77,6 +82,8 @@ class Setup:
     link_scale_error: float = 0.0
     mount: str = "palm-down"
     grasp_margin: float = 0.05
+    hand: str = "shadow"
+    grasp_starts: int = GraspSynthesisParams.starts
     grasp_radius: float | None = None
     long_axis: str = "x"
     closing: ClosingParams | None = field(default_factory=ClosingParams)
@@ -84,6 +91,35 @@ class Setup:
     exponent: float = 4.0
     object_rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
     coupled: bool = False
+
+
+HANDS = ("shadow", "allegro")
+#: the paper's grasp: thumb, index, middle and ring finger (by role, whatever a hand calls them)
+GRASP_ROLES = ("thumb", "index", "middle", "ring")
+
+
+def grasp_fingers(hand: HandModel) -> tuple[str, ...]:
+    """The names of the hand's thumb, index, middle and ring fingers."""
+    return fingers_by_role(hand.description, GRASP_ROLES)
+
+
+def fig5_params(hand: HandModel, **changes) -> Fig5Params:
+    """Fig. 5's schedule on ``hand``: its ring finger relaxes, its four grasp fingers hold."""
+    (ring,) = fingers_by_role(hand.description, ("ring",))
+    changes.setdefault("relax_finger", ring)
+    changes.setdefault("grasp_fingers", grasp_fingers(hand))
+    return Fig5Params(**changes)
+
+
+def hand_setup(hand: str = "shadow", **changes) -> Setup:
+    """The Setup of a shipped hand: its ``SimHandSpec``'s object diameter and grasp margin
+    unless ``changes`` say otherwise (``hand_setup("shadow") == Setup()``)."""
+    from handctl.sim.scene import sim_hand_spec
+
+    spec = sim_hand_spec(hand)
+    changes.setdefault("diameter", spec.object_diameter)
+    changes.setdefault("grasp_margin", spec.grasp_margin)
+    return Setup(hand=hand, **changes)
 
 
 def object_spec(setup: Setup):
@@ -103,18 +139,24 @@ def object_spec(setup: Setup):
     return ObjectSpec(shape=setup.shape, size=size, mass=setup.mass, friction=setup.friction)
 
 
-def sensor_noise(noise: str | float):
+def sensor_noise(noise: str | float, hand: str = "shadow"):
+    """The plant's sensor noise: ``"paper"`` is the hand's (``SimHandSpec.noise``), a factor
+    scales it, ``"none"`` turns it off."""
+    import dataclasses
+
+    from handctl.sim.scene import sim_hand_spec
     from handctl.sim.sensing import SensorNoise
 
+    base = sim_hand_spec(hand).noise
     if noise == "paper":
-        return SensorNoise()
+        return base
     if noise == "none":
         return SensorNoise.off()
     try:
         scale = float(noise)
     except (TypeError, ValueError):
         raise ExperimentError(f"noise must be 'paper', 'none' or a factor, got {noise!r}") from None
-    return SensorNoise(scale=scale)
+    return dataclasses.replace(base, scale=scale)
 
 
 #: the smallest sphere the initial grasp is synthesised on [m]: below it the synthesis packs F,
@@ -147,15 +189,17 @@ def initial_grasp(hand: HandModel, setup: Setup) -> SphereGrasp:
     with its long axis along ``setup.long_axis``, and the fingers close onto it from their
     pre-grasp gap along the synthesised directions (:mod:`handctl.closing`).
     """
-    params = GraspSynthesisParams(limit_margin=setup.grasp_margin)
-    return synthesize_sphere_grasp(hand, grasp_radius(setup), params=params)
+    params = GraspSynthesisParams(limit_margin=setup.grasp_margin, starts=setup.grasp_starts)
+    return synthesize_sphere_grasp(hand, grasp_radius(setup), grasp_fingers(hand), params=params)
 
 
 def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray:
     T = grasp.T_world_object()
     if setup.shape not in ("sphere", "superquadric"):
-        # long axis (object z) along the hand's lateral axis (base x), across the fingers
-        axis_base = hand.T_world_base.rotation[:, "xyz".index(setup.long_axis)]
+        # long axis (object z) along the hand axis long_axis (x: across the fingers)
+        # the hand frame's axis (handctl.hand.R_base_hand: x across the fingers on every hand)
+        R_world_hand = hand.T_world_base.rotation @ R_base_hand(hand.description)
+        axis_base = R_world_hand[:, "xyz".index(setup.long_axis)]
         z = axis_base / np.linalg.norm(axis_base)
         a = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
         x = np.cross(a, z)
@@ -164,7 +208,7 @@ def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray
     if any(setup.object_rotation):
         import pinocchio as pin
 
-        R_base = hand.T_world_base.rotation
+        R_base = hand.T_world_base.rotation @ R_base_hand(hand.description)  # the hand frame
         turn = R_base @ pin.exp3(np.asarray(setup.object_rotation, dtype=float)) @ R_base.T
         T[:3, :3] = turn @ T[:3, :3]
     return T
@@ -172,12 +216,17 @@ def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray
 
 def build(setup: Setup, seed: int, control_dt: float = 0.005):
     """(hand, grasp, plant, controller) for an experiment, reset and ready to run."""
+    import inspect
+
+    from handctl.hand import HANDS as BUILDERS
     from handctl.sim.mujoco_plant import MujocoPlant
     from handctl.sim.scene import mounted_hand
     from handctl.sim.sensing import SensingFaults
 
     kwargs = {"coupled": True} if setup.coupled else {}
-    hand = mounted_hand("shadow", T_world_base=hand_mount(setup.mount), **kwargs)
+    if setup.coupled and "coupled" not in inspect.signature(BUILDERS[setup.hand]).parameters:
+        raise ExperimentError(f"the {setup.hand} hand has no coupled mode")
+    hand = mounted_hand(setup.hand, T_world_base=hand_mount(setup.mount, setup.hand), **kwargs)
     grasp = initial_grasp(hand, setup)
     T_object = object_pose(hand, grasp, setup)
     plant_hand = hand
@@ -186,7 +235,7 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
     plant = MujocoPlant(
         plant_hand,
         object_spec(setup),
-        noise=sensor_noise(setup.noise),
+        noise=sensor_noise(setup.noise, setup.hand),
         faults=SensingFaults(**setup.faults),
         control_dt=control_dt,
         T_world_object=T_object,
@@ -203,11 +252,11 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
 MOUNTS = ("palm-down", "fingers-down", "palm-up")
 
 
-def hand_mount(name: str) -> np.ndarray:
-    """``T_world_base`` (4, 4) of a named mount (see :class:`Setup`)."""
+def hand_mount(name: str, hand: str = "shadow") -> np.ndarray:
+    """``T_world_base`` (4, 4) of a named mount (see :class:`Setup`) of a shipped hand."""
     from handctl.sim.scene import default_mount
 
-    T = default_mount("shadow")
+    T = default_mount(hand)
     if name == "palm-down":
         return T
     turns = {
