@@ -127,7 +127,15 @@ class ClosingGrasp:
     """
 
     def __init__(
-        self, hand, fingers, p_world_planned, length, groups, q_open, params=None, n_world_planned=None
+        self,
+        hand,
+        fingers,
+        p_world_planned,
+        length,
+        groups,
+        q_open,
+        params=None,
+        n_world_planned=None,
     ):
         self.hand = hand
         self.params = params or ClosingParams()
@@ -202,7 +210,12 @@ class ClosingGrasp:
         """The finger (index into ``fingers``) whose measured normal leans off its group's plan
         more than ``lean_excess`` beyond the synthesised grasp's (the most such), or None."""
         limit = self.params.lean_excess
-        if limit is None or self.reverted or self.lean_reference is None or not np.all(np.isfinite(n)):
+        if (
+            limit is None
+            or self.reverted
+            or self.lean_reference is None
+            or not np.all(np.isfinite(n))
+        ):
             return None
         best, worst = None, limit
         self.lean_excesses = []
@@ -260,7 +273,9 @@ class ClosingGrasp:
         self._shifted = None
         self.reverted = True
         self.settled_for = 0.0
-        _log.info("closing grasp: %s pressed nowhere after its shift, back to its first place", finger)
+        _log.info(
+            "closing grasp: %s pressed nowhere after its shift, back to its first place", finger
+        )
 
     def give_up(self) -> None:
         """The grasp phase ran out of time: release the grasp as it is."""

@@ -162,10 +162,10 @@ def test_closing_grasp_waits_until_every_finger_presses_as_planned(mounted):
 
 
 def test_closing_grasp_moves_the_finger_whose_normal_leans_off_the_plan(mounted):
-    # the synthesised contacts found, with their synthesised normals but ff's leaning 0.42 rad further
-    # (a fingertip on a rounded edge): ff alone backs off, its pre-grasp posture moved along the
-    # surface (its pad 15 mm away, tangent to its normal); the same grasp with the synthesised
-    # normals is accepted at once
+    # the synthesised contacts found, with their synthesised normals but ff's leaning 0.42 rad
+    # further (a fingertip on a rounded edge): ff alone backs off, its pre-grasp posture moved
+    # along the surface (its pad 15 mm away, tangent to its normal); the same grasp with the
+    # synthesised normals is accepted at once
     from handctl.closing import leans
 
     hand, grasp = mounted
@@ -199,9 +199,10 @@ def test_closing_grasp_moves_the_finger_whose_normal_leans_off_the_plan(mounted)
     others = np.setdiff1d(np.arange(hand.nq), ff)
     np.testing.assert_array_equal(bad.q_cmd[others], q_before[others])
     cfg = hand.configuration(bad.q_cmd)
-    moved = cfg.tip_positions()[hand.finger_index("ff")] - hand.configuration(q_open).tip_positions()[
-        hand.finger_index("ff")
-    ]
+    moved = (
+        cfg.tip_positions()[hand.finger_index("ff")]
+        - hand.configuration(q_open).tip_positions()[hand.finger_index("ff")]
+    )
     assert np.linalg.norm(moved) == pytest.approx(0.015, abs=2e-3)
     assert abs(moved @ bad.estimator.n_world[rows[k]]) < 3e-3  # along the surface
 
