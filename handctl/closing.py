@@ -7,13 +7,19 @@ controller's approach of a contact it lacks, ``ControlParams.approach_speed``). 
 stays frozen (the paper's phase 1) until the grasp is accepted:
 
 - every grasping finger is believed in contact (the tactile estimate) and presses with at least
-  ``min_force`` for ``settle``;
+  ``min_force``, and at least ``tracking`` times the controller's force set-point (the grip is
+  established), for ``settle``;
 - the measured contacts make a stable enough grasp: the paper's eq. 2,
   ``sqrt(det(G G^T))``, over the contacts actually found, for every group of fingers that will
   hold (all grasping fingers, and the ones left when the relaxing finger lets go), is at least
   ``stability_ratio`` times its value over the synthesised contacts (torques scaled by each
   configuration's own spread, so the ratio judges the contacts' arrangement, not the units or
   the object's size).
+
+- no measured normal leans off the force the centroid plan puts at its contact more than
+  ``lean_excess`` beyond the synthesised grasp's (a fingertip on a rounded edge): otherwise
+  that finger backs off and approaches again ``shift`` along the surface, the way its normal
+  must turn (back to its first place if it presses nowhere within ``retry_time``).
 
 Otherwise the fingers adjust before the object is released: the finger whose measured contact
 costs the failing group most (the group's eq. 2 with that finger's planned contact instead of
