@@ -91,11 +91,13 @@ class _FakeEstimator:
         self.p_world = p
         self.valid = np.ones(len(p), dtype=bool)
         self.force = force
+        self.n_world = np.full((len(p), 3), np.nan)  # no normals measured unless a test sets them
 
 
 class _FakeController:
     def __init__(self, hand, p):
         self.estimator = _FakeEstimator(p, np.full(len(p), 1.0))
+        self.f_desired = np.full(len(p), 1.0)  # the set-points the measured forces track
         self.q_cmd = hand.neutral() + 0.1
         self.T_object = np.eye(4)
         self.approach = {}
@@ -134,6 +136,75 @@ def test_closing_grasp_refuses_a_degenerate_grasp_and_adjusts_the_finger_that_co
     for _ in range(int(ok.params.settle / 0.005) + 2):
         accepted = ok.update(0.005, good)
     assert accepted and ok.adjustments == 0
+
+
+def test_closing_grasp_waits_until_every_finger_presses_as_planned(mounted):
+    # the planned contacts found exactly (eq. 2 ratio 1), but one finger reads less than
+    # ClosingParams.tracking of its set-point: not accepted, however long; once it tracks, it is
+    hand, grasp = mounted
+    rows = hand.finger_indices(GRASP)
+    measured = np.zeros((len(hand.finger_names), 3))
+    measured[rows] = grasp.p_world_contact
+    ctrl = _FakeController(hand, measured)
+    ctrl.f_desired[rows] = 1.5
+    ctrl.f_desired[rows[2]] = 2.5  # reads 1.0 < 0.5 x 2.5
+    closing = ClosingGrasp(
+        hand, GRASP, grasp.p_world_contact, grasp.radius, (GRASP,), hand.neutral()
+    )
+    assert closing.params.tracking == 0.5
+    for _ in range(100):
+        assert not closing.update(0.005, ctrl)
+    assert closing.adjustments == 0
+    ctrl.f_desired[rows[2]] = 1.9  # 1.0 >= 0.5 x 1.9
+    accepted = [closing.update(0.005, ctrl) for _ in range(30)]
+    assert accepted[-1] and closing.reason == "stable"
+    assert not accepted[0]  # it must press through the settle window first
+
+
+def test_closing_grasp_moves_the_finger_whose_normal_leans_off_the_plan(mounted):
+    # the synthesised contacts found, with their synthesised normals but ff's leaning 0.42 rad
+    # further (a fingertip on a rounded edge): ff alone backs off, its pre-grasp posture moved
+    # along the surface (its pad 15 mm away, tangent to its normal); the same grasp with the
+    # synthesised normals is accepted at once
+    from handctl.closing import leans
+
+    hand, grasp = mounted
+    rows = hand.finger_indices(GRASP)
+    p = np.zeros((len(hand.finger_names), 3))
+    p[rows] = grasp.p_world_contact
+    n_plan = grasp.n_world_contact
+    assert leans(grasp.p_world_contact, n_plan).max() < np.pi / 2
+    good = _FakeController(hand, p)
+    good.estimator.n_world[rows] = n_plan
+    q_open = retract(hand, grasp.q, grasp.fingers, n_plan, 0.003)  # the pre-grasp posture
+    args = (hand, GRASP, grasp.p_world_contact, grasp.radius, (GRASP,), q_open)
+    closing = ClosingGrasp(*args, n_world_planned=n_plan)
+    assert closing.params.lean_excess == pytest.approx(0.32)
+    assert any(closing.update(0.005, good) for _ in range(30)) and closing.adjustments == 0
+
+    k = GRASP.index("ff")
+    d = grasp.p_world_contact.mean(axis=0) - grasp.p_world_contact[k]  # the plan's force there
+    axis = np.cross(-d, n_plan[k])  # turning n about it leans it further off -d
+    axis /= np.linalg.norm(axis)
+    import pinocchio as pin
+
+    bad = _FakeController(hand, p)
+    bad.estimator.n_world[rows] = n_plan
+    bad.estimator.n_world[rows[k]] = pin.exp3(0.42 * axis) @ n_plan[k]
+    closing = ClosingGrasp(*args, n_world_planned=n_plan)
+    q_before = bad.q_cmd.copy()
+    assert not any(closing.update(0.005, bad) for _ in range(30))
+    assert closing.adjustments == 1 and set(bad.approach) == {"ff"}
+    ff = hand.finger_joint_indices("ff")
+    others = np.setdiff1d(np.arange(hand.nq), ff)
+    np.testing.assert_array_equal(bad.q_cmd[others], q_before[others])
+    cfg = hand.configuration(bad.q_cmd)
+    moved = (
+        cfg.tip_positions()[hand.finger_index("ff")]
+        - hand.configuration(q_open).tip_positions()[hand.finger_index("ff")]
+    )
+    assert np.linalg.norm(moved) == pytest.approx(0.015, abs=2e-3)
+    assert abs(moved @ bad.estimator.n_world[rows[k]]) < 3e-3  # along the surface
 
 
 def test_closing_params_are_checked():
@@ -266,3 +337,19 @@ def test_superquadric_in_mujoco_rests_on_its_analytic_surface(mounted):
     assert truth.in_contact[rows].all()
     d, _, _ = surface_query(spec, (truth.p_world_contact[rows] - T[:3, 3]) @ T[:3, :3])
     assert np.abs(d).max() < 1e-3  # the mesh's contacts on the analytic surface within 1 mm
+
+
+def test_the_force_slew_limit_is_raised_only_while_a_contact_slips(mounted):
+    hand, grasp = mounted
+    params = ControlParams(slip=SlipParams(enabled=True, force_rate=10.0))
+    ctrl = LocalManipulationController(hand, 0.005, params, q_rest=grasp.q)
+    ctrl.reset(grasp.q)
+    assert ctrl._slip_gains()[0] == pytest.approx(params.max_force_rate * 0.005)
+    ctrl.slip.slipping[1] = True
+    assert ctrl._slip_gains()[0] == pytest.approx(10.0 * 0.005)
+    assert ctrl._control_gains()[0] == pytest.approx(params.max_force_rate * 0.005)  # kept
+    plain = LocalManipulationController(hand, 0.005, ControlParams(), q_rest=grasp.q)
+    plain.slip.slipping[1] = True  # slip off: never raised
+    assert plain._slip_gains()[0] == pytest.approx(params.max_force_rate * 0.005)
+    with pytest.raises(Exception, match="force_rate"):
+        SlipParams(force_rate=0.0)
