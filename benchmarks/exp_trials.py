@@ -69,6 +69,8 @@ OPTIONS: dict[str, dict] = {
         "slope_point": "pad",
         "epsilon": 0.0,
         "return_to_best": True,
+        "return_cycles": 190,
+        "return_gain": 10.0,
         "estimator_options": {"shrink": 2.0},
     },
 }
