@@ -59,7 +59,8 @@ EXPLORE_FORCE = 0.3
 #: restricts the motion to the finger's reach (``limit_aware``), takes its slopes over the pad
 #: centre (``slope_point="pad"``), slows down where its gradient is not significant
 #: (``shrink``), runs its N_max cycles (ε = 0) and ends at the best point it found
-#: (``return_to_best``)
+#: (``return_to_best``: until within 0.2 mm of it, at most 190 cycles at 10 /s; the phase has
+#: room for 200 after N_max)
 OPTIONS: dict[str, dict] = {
     "algorithm1": {},
     "algorithm1-corrected": {},
