@@ -28,8 +28,8 @@ from handctl.benchmarks.harness import (
     GRASP_ROLES,
     HANDS,
     MOUNTS,
-    OBJECTS,
     Setup,
+    add_object_options,
     build,
     hand_setup,
 )
@@ -481,22 +481,7 @@ def add_arguments(
             default=45.0,
             help="goal rotation [deg] (up to 10 turns)",
         )
-    ap.add_argument(
-        "--object", default="sphere", choices=OBJECTS, help="the object (unknown to the controller)"
-    )
-    ap.add_argument(
-        "--diameter",
-        type=number(0.03, 0.08, "m"),
-        default=None,
-        help="sphere diameter, ellipsoid's short axes, cylinder's diameter [m] (default: the "
-        "hand's, 0.05 Shadow, 0.06 Allegro)",
-    )
-    ap.add_argument(
-        "--length",
-        type=number(0.03, 0.12, "m"),
-        default=0.06,
-        help="ellipsoid's long axis / cylinder's length [m]",
-    )
+    add_object_options(ap)
     ap.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise and the gait")
     ap.add_argument(
         "--noise",

@@ -23,8 +23,8 @@ import pinocchio as pin
 from handctl.benchmarks.harness import (
     COUPLED_HELP,
     HANDS,
-    OBJECTS,
     Setup,
+    add_object_options,
     build,
     fig5_params,
     hand_setup,
@@ -184,22 +184,7 @@ def add_arguments(parser) -> None:
         default="paper",
         help="sensor noise: paper, none or a factor on the paper's",
     )
-    parser.add_argument(
-        "--object", default="sphere", choices=OBJECTS, help="the object (unknown to the controller)"
-    )
-    parser.add_argument(
-        "--diameter",
-        type=number(0.03, 0.08, "m"),
-        default=None,
-        help="sphere diameter, ellipsoid's short axes, cylinder's diameter, cube's edge [m] "
-        "(default: the hand's, 0.05 Shadow, 0.06 Allegro)",
-    )
-    parser.add_argument(
-        "--length",
-        type=number(0.03, 0.12, "m"),
-        default=0.06,
-        help="ellipsoid's long axis / cylinder's length [m]",
-    )
+    add_object_options(parser)
     parser.add_argument(
         "--long-axis",
         default="x",

@@ -122,6 +122,29 @@ def hand_setup(hand: str = "shadow", **changes) -> Setup:
     return Setup(hand=hand, **changes)
 
 
+def add_object_options(parser) -> None:
+    """The object options ``--object``, ``--diameter`` and ``--length`` (``handctl demo`` and
+    ``handctl experiment fig5``); ``--diameter`` defaults to None: the hand's sphere."""
+    from handctl.cliargs import number
+
+    parser.add_argument(
+        "--object", default="sphere", choices=OBJECTS, help="the object (unknown to the controller)"
+    )
+    parser.add_argument(
+        "--diameter",
+        type=number(0.03, 0.08, "m"),
+        default=None,
+        help="sphere diameter, ellipsoid's short axes, cylinder's diameter, cube's edge [m] "
+        "(default: the hand's, 0.05 Shadow, 0.06 Allegro)",
+    )
+    parser.add_argument(
+        "--length",
+        type=number(0.03, 0.12, "m"),
+        default=0.06,
+        help="ellipsoid's long axis / cylinder's length [m]",
+    )
+
+
 def object_spec(setup: Setup):
     from handctl.sim.objects import ObjectSpec
 
