@@ -72,6 +72,54 @@ def _track_contacts(T, P, held, age, s, history, k, a, dt, judge_after, span, sp
     return n
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def _monitor_step(
+    T, P, held, age, s, history, k, a, dt, span, speed, total, slipping, load, scalars, state
+):  # pragma: no cover - compiled
+    """One cycle of :meth:`SlipMonitor.update` (the per-contact pass, then the judgement), in
+    place. ``scalars``: (speed, common_speed or -1, judge_after, load_rate, load_max,
+    grip_rate, grip_max); ``state``: (grip, common_speed, max_common_speed, max_speed,
+    events), read and written."""
+    n = _track_contacts(T, P, held, age, s, history, k, a, dt, scalars[2], span, speed, total)
+    any_slip = False
+    for i in range(speed.shape[0]):
+        slipping[i] = speed[i] > scalars[0]
+        any_slip = any_slip or slipping[i]
+    common = 0.0
+    if n >= 2:
+        common = math.sqrt(total[0] * total[0] + total[1] * total[1] + total[2] * total[2]) / n
+    state[1] = common
+    if common > state[2]:
+        state[2] = common
+    if scalars[1] >= 0.0 and common > scalars[1]:
+        # the object sliding through the grip moves every contact the same way over it
+        # (rolling and the noise do not): their mean motion, on at least two contacts
+        for i in range(speed.shape[0]):
+            if age[i] >= scalars[2]:
+                slipping[i] = True
+                any_slip = True
+        if scalars[3] > 0.0:
+            # the contacts move over the object one way: the object slides the other
+            slide = np.empty(3)
+            for r in range(3):
+                slide[r] = -(T[r, 0] * total[0] + T[r, 1] * total[1] + T[r, 2] * total[2])
+            norm = math.sqrt(slide[0] * slide[0] + slide[1] * slide[1] + slide[2] * slide[2])
+            for r in range(3):
+                load[r] += scalars[3] * dt * slide[r] / norm
+            size = math.sqrt(load[0] * load[0] + load[1] * load[1] + load[2] * load[2])
+            if size > scalars[4]:
+                for r in range(3):
+                    load[r] *= scalars[4] / size
+    if any_slip:
+        state[4] += 1.0
+        state[0] = min(state[0] + scalars[5] * dt, scalars[6])
+    top = 0.0
+    for i in range(speed.shape[0]):
+        top = max(top, speed[i])
+    if top > state[3]:
+        state[3] = top
+
+
 @dataclass(frozen=True)
 class SlipParams:
     """Slip detection and the grip's answer.
@@ -182,9 +230,59 @@ class SlipMonitor:
         self._history = np.full((self.n_window + 1, nf, 3), np.nan)
         self._k = 0
         self._total = np.zeros(3)  # the judged contacts' summed motion [m/s]
+        self._state = np.zeros(5)  # the compiled update's scalars (see _monitor_step)
+        p = self.params
+        self._scalars = np.array(
+            [
+                p.speed,
+                -1.0 if p.common_speed is None else p.common_speed,
+                p.settle + p.window,
+                p.load_rate,
+                p.load_max,
+                p.grip_rate,
+                p.grip_max,
+            ]
+        )
 
     def update(self, T_world_object: np.ndarray, p_world_contact: np.ndarray, held: np.ndarray):
-        """One cycle: ``held`` (nf,) marks the passive contacts believed; returns the grip."""
+        """One cycle: ``held`` (nf,) marks the passive contacts believed; returns the grip.
+
+        One compiled call (:func:`_monitor_step`); :meth:`update_python` is its reference."""
+        self._k = (self._k + 1) % (self.n_window + 1)
+        state = self._state
+        state[:] = (
+            self.grip,
+            self.common_speed,
+            self.max_common_speed,
+            self.max_speed,
+            self.events,
+        )
+        _monitor_step(
+            np.ascontiguousarray(T_world_object, dtype=float),
+            np.ascontiguousarray(p_world_contact, dtype=float),
+            np.ascontiguousarray(held, dtype=np.bool_),
+            self._age,
+            self._s,
+            self._history,
+            self._k,
+            self._a,
+            self.dt,
+            self.n_window * self.dt,
+            self.speed,
+            self._total,
+            self.slipping,
+            self.load,
+            self._scalars,
+            state,
+        )
+        self.grip, self.common_speed, self.max_common_speed, self.max_speed = state[:4].tolist()
+        self.events = int(state[4])
+        return self.grip
+
+    def update_python(
+        self, T_world_object: np.ndarray, p_world_contact: np.ndarray, held: np.ndarray
+    ):
+        """:meth:`update` in numpy around the per-contact kernel (the tests' reference)."""
         p = self.params
         self._k = (self._k + 1) % (self.n_window + 1)
         T = np.ascontiguousarray(T_world_object, dtype=float)
@@ -211,17 +309,14 @@ class SlipMonitor:
         if common > self.max_common_speed:
             self.max_common_speed = common
         if p.common_speed is not None and common > p.common_speed:
-            # the object sliding through the grip moves every contact the same way over it
-            # (rolling and the noise do not): their mean motion, on at least two contacts
             slipping |= self._age >= p.settle + p.window
             if p.load_rate > 0:
-                # the contacts move over the object one way: the object slides the other
                 slide = -(T[:3, :3] @ total)
-                self.load = self.load + p.load_rate * self.dt * slide / math.sqrt(slide @ slide)
+                self.load[:] = self.load + p.load_rate * self.dt * slide / math.sqrt(slide @ slide)
                 size = math.sqrt(self.load @ self.load)
                 if size > p.load_max:
                     self.load *= p.load_max / size
-        self.slipping = slipping
+        self.slipping[:] = slipping
         if slipping.any():
             self.events += 1
             self.grip = min(self.grip + p.grip_rate * self.dt, p.grip_max)

@@ -256,6 +256,34 @@ def test_raise_grip_adds_internal_force_only_and_respects_the_force_limit():
     assert g.max() == pytest.approx(3.0) and np.all(g[passive] >= f[passive])
 
 
+def test_slip_monitor_compiled_update_equals_its_numpy_reference():
+    """SlipMonitor.update (one compiled call) against update_python, step by step through
+    holds, releases, noise and a common slide that moves the load: every output the same."""
+    rng = np.random.default_rng(3)
+    dt = 0.005
+    a, b = (
+        SlipMonitor(5, dt, SlipParams(enabled=True)),
+        SlipMonitor(5, dt, SlipParams(enabled=True)),
+    )
+    p = rng.uniform(-0.03, 0.03, size=(5, 3))
+    T = np.eye(4)
+    for k in range(600):
+        held = rng.random(5) < (0.998 if k % 300 > 10 else 0.2)
+        held[4] = False  # the active finger
+        if 200 <= k < 320:
+            T[2, 3] -= 0.01 * dt  # the object slides through the grip
+        if 400 <= k < 480:
+            p[1] += 0.02 * dt  # one contact slides over the object
+        noisy = p + rng.normal(scale=2e-4, size=p.shape)
+        ga, gb = a.update(T, noisy, held), b.update_python(T, noisy, held)
+        assert ga == gb
+        np.testing.assert_array_equal(a.slipping, b.slipping)
+        np.testing.assert_array_equal(a.speed, b.speed)
+        np.testing.assert_allclose(a.load, b.load, rtol=0, atol=1e-12)
+        assert (a.events, a.max_speed) == (b.events, b.max_speed)
+        assert a.common_speed == pytest.approx(b.common_speed, rel=1e-12, abs=1e-15)
+    assert a.events > 0 and a.grip > 1.0 and np.linalg.norm(a.load) > 0.0
+
 
 def test_raise_grip_kernel_equals_its_numpy_reference():
     """The compiled raise_grip (Cholesky by hand) against the numpy solve, on random plans:
@@ -275,6 +303,7 @@ def test_raise_grip_kernel_equals_its_numpy_reference():
         raise_grip_python(b, d, passive, grip, 1.0, f_max)
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
         assert np.all(a[passive] <= max(f_max, f[passive].max()) + 1e-12)
+
 
 def test_slip_is_seen_and_answered_on_a_low_friction_mujoco_hold():
     """Friction 0.3 (unknown to the controller): the grip rises where slip is seen and the
