@@ -654,13 +654,15 @@ class LocalManipulationController:
                 q_new,
             )
             self._set_ik_result(q_new)
-        t5 = clock()
-        self.last_record = CycleRecord(obs.t, status)
+        return self._finish(obs.t, status, (t0, t1, t2, t3, t4, clock()))
+
+    def _finish(self, t: float, status, stamps) -> Command:
+        """The end of a cycle, both paths: its record, the phases' times when profiling
+        (``stamps``: the clock at each phase's start and the cycle's end), the command."""
+        self.last_record = CycleRecord(t, status)
         if self.profile:
-            for name, dt_ns in zip(
-                PHASES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4), strict=True
-            ):
-                self.timing_ns[name].append(dt_ns)
+            for name, a, b in zip(PHASES, stamps[:-1], stamps[1:], strict=True):
+                self.timing_ns[name].append(b - a)
         return Command(self.q_cmd.copy())
 
     def _control_gains(self) -> np.ndarray:
@@ -889,14 +891,7 @@ class LocalManipulationController:
         # -- inverse kinematics -------------------------------------------------------------
         if len(held_rows):
             self._ik(held_rows, dp[held_rows], J_held)
-        t5 = clock()
-        self.last_record = CycleRecord(obs.t, status)
-        if self.profile:
-            for name, dt_ns in zip(
-                PHASES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4), strict=True
-            ):
-                self.timing_ns[name].append(dt_ns)
-        return Command(self.q_cmd.copy())
+        return self._finish(obs.t, status, (t0, t1, t2, t3, t4, clock()))
 
     def set_handoff(self, finger: str | None, weight: float = 0.0) -> None:
         """Blend an active finger's force between holding and released.
