@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit
 
 from handctl import validation as check
+from handctl.errors import ParameterError
 from handctl.resources import numba_cache_to_user_folder
 
 _restore_numba_cache = numba_cache_to_user_folder()
@@ -182,8 +183,6 @@ class SlipParams:
         check.number(owner, "load_rate", self.load_rate)
         check.number(owner, "load_max", self.load_max)
         if self.normals_meet > 1.0:
-            from handctl.errors import ParameterError
-
             raise ParameterError(
                 f"SlipParams.normals_meet must be in [0, 1], got {self.normals_meet!r}"
             )
@@ -194,8 +193,6 @@ class SlipParams:
         if self.f_limit is not None:
             check.number(owner, "f_limit", self.f_limit, strict=True)
         if self.grip_max < 1.0:
-            from handctl.errors import ParameterError
-
             raise ParameterError(f"SlipParams.grip_max must be >= 1, got {self.grip_max!r}")
 
 
