@@ -17,7 +17,7 @@ from importlib import resources
 BENCHMARKS = ("kinematics", "forces", "sim", "cycle")
 
 #: ``handctl experiment NAME [options]``: modules ``exp_NAME``
-EXPERIMENTS = ("fig5", "fig6", "trials", "fig7")
+EXPERIMENTS = ("fig5", "fig6", "trials", "fig7", "grasps")
 
 
 @functools.cache

@@ -31,6 +31,7 @@ from handctl.benchmarks.harness import (
     Setup,
     add_object_options,
     build,
+    grasp_record,
     hand_setup,
 )
 from handctl.cliargs import finger_list, gif_path, noise, number, run_dir, seed, standalone
@@ -137,6 +138,7 @@ def run_demo(
     log = _run_until_done(episode, gait, duration, hooks)
     hooks.close()
     summary = summarise(log, episode, gait, setup, seed, degrees)
+    summary["grasp"] = grasp_record(grasp, setup)
     summary["wall_time_s"] = time.perf_counter() - wall0
     summary["realtime_factor"] = summary["sim_time_s"] / max(episode.wall_time_s, 1e-9)
     if out is not None:

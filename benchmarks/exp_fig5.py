@@ -27,6 +27,7 @@ from handctl.benchmarks.harness import (
     add_object_options,
     build,
     fig5_params,
+    grasp_record,
     hand_setup,
 )
 from handctl.benchmarks.plots import plot_fig5
@@ -75,6 +76,7 @@ def run_fig5(
         log = episode.run(schedule.extension)  # the phases after the grasp ran that much later
     wall = time.perf_counter() - wall0
     summary = summarise(log, episode, ctrl, schedule, setup, seed)
+    summary["grasp"] = grasp_record(grasp, setup)
     summary["wall_time_s"] = wall
     summary["realtime_factor"] = summary["sim_time_s"] / episode.wall_time_s
     if out is not None:

@@ -17,7 +17,13 @@ from handctl.errors import ExperimentError
 from handctl.hand import HandModel, R_base_hand, fingers_by_role
 from handctl.scenarios import Fig5Params, retract
 from handctl.slip import SlipParams
-from handctl.synthesis import GraspSynthesisParams, SphereGrasp, synthesize_sphere_grasp
+from handctl.synthesis import (
+    GraspSynthesisParams,
+    SphereGrasp,
+    grasp_optima,
+    perturbed_grasp,
+    synthesize_sphere_grasp,
+)
 
 #: the Fig. 5 experiments' controller: the defaults, with slip seen and answered (issue 16), the
 #: force set-points slewing at 10 N/s (twice the default) while a contact slips
@@ -69,6 +75,12 @@ class Setup:
     coupled: the Shadow Hand as it is built (J1 follows J2 in F, M, R, L: 18 actuated finger
         joints, :func:`handctl.hand.shadow_couplings`), in the controller and the plant; False
         (default): 22 independent joints, as the paper's simulation has them.
+    grasp_optimum: start from the K-th local optimum of the grasp search
+        (:func:`handctl.synthesis.grasp_optima`; 0 is the chosen one) instead of the chosen
+        grasp; None: the chosen grasp (shipped for the experiments' searches).
+    grasp_perturbation: move the initial grasp's joints by Gaussian noise of this size [rad],
+        seeded by the run's seed, and project it back onto the pads-on-the-sphere constraints
+        (:func:`handctl.synthesis.perturbed_grasp`); 0: none.
     """
 
     shape: str = "sphere"
@@ -91,6 +103,8 @@ class Setup:
     exponent: float = 4.0
     object_rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
     coupled: bool = False
+    grasp_optimum: int | None = None
+    grasp_perturbation: float = 0.0
 
 
 HANDS = ("shadow", "allegro")
@@ -205,15 +219,44 @@ def grasp_radius(setup: Setup) -> float:
     return float(max(MIN_GRASP_RADIUS, rough))
 
 
-def initial_grasp(hand: HandModel, setup: Setup) -> SphereGrasp:
-    """The grasp the experiment starts from: synthesised on a sphere of :func:`grasp_radius`.
+def initial_grasp(hand: HandModel, setup: Setup, seed: int = 0) -> SphereGrasp:
+    """The grasp the experiment starts from: synthesised on a sphere of :func:`grasp_radius`
+    (``setup.grasp_optimum`` and ``setup.grasp_perturbation`` choose another; ``seed`` seeds
+    the perturbation).
 
     The sphere is placed where the object's centre will be; a non-spherical object is oriented
     with its long axis along ``setup.long_axis``, and the fingers close onto it from their
     pre-grasp gap along the synthesised directions (:mod:`handctl.closing`).
     """
     params = GraspSynthesisParams(limit_margin=setup.grasp_margin, starts=setup.grasp_starts)
-    return synthesize_sphere_grasp(hand, grasp_radius(setup), grasp_fingers(hand), params=params)
+    radius, fingers = grasp_radius(setup), grasp_fingers(hand)
+    if setup.grasp_optimum is None:
+        grasp = synthesize_sphere_grasp(hand, radius, fingers, params=params)
+    else:
+        optima = grasp_optima(hand, radius, fingers, params=params)
+        if not 0 <= setup.grasp_optimum < len(optima):
+            raise ExperimentError(
+                f"grasp_optimum must be in 0..{len(optima) - 1} (the search found "
+                f"{len(optima)} local optima), got {setup.grasp_optimum!r}"
+            )
+        grasp = optima[setup.grasp_optimum]
+    if setup.grasp_perturbation:
+        grasp = perturbed_grasp(hand, grasp, setup.grasp_perturbation, seed, params)
+    return grasp
+
+
+def grasp_record(grasp: SphereGrasp, setup: Setup) -> dict:
+    """Where a run's initial grasp came from, for its ``summary.json``."""
+    return {
+        "source": grasp.source,
+        "search": grasp.key,
+        "optimum": setup.grasp_optimum,
+        "perturbation_rad": setup.grasp_perturbation,
+        "radius_m": grasp.radius,
+        "limit_margin": grasp.limit_margin,
+        "centroid_offset_m": grasp.centroid_offset,
+        "q": grasp.q,
+    }
 
 
 def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray:
@@ -250,7 +293,7 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
     if setup.coupled and "coupled" not in inspect.signature(BUILDERS[setup.hand]).parameters:
         raise ExperimentError(f"the {setup.hand} hand has no coupled mode")
     hand = mounted_hand(setup.hand, T_world_base=hand_mount(setup.mount, setup.hand), **kwargs)
-    grasp = initial_grasp(hand, setup)
+    grasp = initial_grasp(hand, setup, seed)
     T_object = object_pose(hand, grasp, setup)
     plant_hand = hand
     if setup.link_scale_error:

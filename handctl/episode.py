@@ -185,6 +185,11 @@ def check_run_folder(out: str | Path) -> Path:
 
 
 def write_summary(folder: Path, summary: dict) -> Path:
+    """``folder/summary.json``: ``summary`` and, under ``provenance``, what the run needs to be
+    reproduced (:func:`handctl.provenance.numerical_stack`: versions, BLAS kernel, CPU)."""
+    from handctl.provenance import numerical_stack
+
+    summary = {**summary, "provenance": numerical_stack()}
     path = folder / "summary.json"
     path.write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
     return path

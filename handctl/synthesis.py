@@ -20,7 +20,9 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import itertools
+import json
 import logging
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,6 +48,13 @@ class GraspSynthesisParams:
     max_iter: SLSQP iterations per start.
     feasibility_tol: largest contact-constraint violation accepted [m].
     clearance: smallest gap kept between the object and every hand link but the pads [m].
+    polish_ftol, polish_iter: each feasible answer is solved again from itself to this SLSQP
+        tolerance [m^2] in at most this many iterations (its answer then no longer hinges on
+        where the first solve stopped).
+    same_optimum: answers within this distance (largest coordinate difference, [rad] and [m])
+        are one local optimum.
+    choice_band: optima within this fraction of the best objective count as equally good; the
+        one with the largest joint-limit margin among them is chosen [-].
     """
 
     pad_cone: float = np.deg2rad(35.0)
@@ -55,6 +64,10 @@ class GraspSynthesisParams:
     max_iter: int = 200
     feasibility_tol: float = 1e-5
     clearance: float = 0.002
+    polish_ftol: float = 1e-15
+    polish_iter: int = 500
+    same_optimum: float = 1e-3
+    choice_band: float = 0.02
 
     def __post_init__(self):
         for name, low, high in (
@@ -63,6 +76,9 @@ class GraspSynthesisParams:
             ("limit_margin", 0.0, 0.5),
             ("feasibility_tol", 0.0, np.inf),
             ("clearance", 0.0, np.inf),
+            ("polish_ftol", 0.0, np.inf),
+            ("same_optimum", 0.0, np.inf),
+            ("choice_band", 0.0, np.inf),
         ):
             value = getattr(self, name)
             if not (_is_real(value) and np.isfinite(value) and low <= value < high):
@@ -70,7 +86,7 @@ class GraspSynthesisParams:
                     f"GraspSynthesisParams.{name} must be a finite number in [{low}, {high}), "
                     f"got {value!r}"
                 )
-        for name in ("starts", "max_iter"):
+        for name in ("starts", "max_iter", "polish_iter"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise InputError(
@@ -94,6 +110,9 @@ class SphereGrasp:
     n_world_contact: contact normals (nf, 3), object to finger.
     centroid_offset: distance of the contacts' centroid from the centre [m].
     limit_margin: smallest distance of a grasping joint to its limit, fraction of its range [-].
+    source: where it came from: ``"shipped"`` (handctl's table), ``"cache"`` or ``"search"``.
+    key: the name of the search that made it (:func:`synthesize_sphere_grasp`).
+    objective: the search's objective at it (NaN when not searched in this process) [m^2].
     """
 
     q: np.ndarray
@@ -104,6 +123,9 @@ class SphereGrasp:
     n_world_contact: np.ndarray
     centroid_offset: float
     limit_margin: float
+    source: str = "search"
+    key: str = ""
+    objective: float = float("nan")
 
     def T_world_object(self) -> np.ndarray:
         """The object's start pose (4, 4): at the centre, axes aligned with the world."""
@@ -112,17 +134,52 @@ class SphereGrasp:
         return T
 
 
-def _cache_path(hand: HandModel, key: str) -> Path:
+def grasp_search_key(
+    hand: HandModel, radius, fingers, params=None, q_rest=None, seed: int = 0
+) -> str:
+    """The name of a search: a digest of everything its answer depends on (the arguments of
+    :func:`synthesize_sphere_grasp`; ``params`` None: the defaults).
+
+    The URDF by its content, not by where it is installed (one name for every install); the
+    mount and ``q_rest`` rounded to 1e-9 so that the last bits of how a caller computed them
+    (another BLAS kernel) do not change the name.
+    """
+    params = GraspSynthesisParams() if params is None else params
     digest = hashlib.sha256()
     digest.update(Path(hand.description.urdf_path).read_bytes())
-    # the URDF by its content (above), not by where it is installed: one cache for every install
     described = dataclasses.replace(
         hand.description, urdf_path=Path(hand.description.urdf_path).name
     )
     digest.update(repr(described).encode())
-    digest.update(hand.T_world_base.homogeneous.tobytes())
-    digest.update(key.encode())
-    return cache_dir("grasps", f"{hand.name}-{digest.hexdigest()[:20]}.npz")
+    digest.update(repr(_rounded(hand.T_world_base.homogeneous)).encode())
+    q_key = None if q_rest is None else _rounded(hand.check_q(q_rest, "q_rest"))
+    digest.update(repr((float(radius), tuple(fingers), q_key, params, seed)).encode())
+    return f"{hand.name}-{digest.hexdigest()[:20]}"
+
+
+def _rounded(a: np.ndarray) -> list:
+    return (np.round(np.asarray(a, dtype=float), 9) + 0.0).tolist()  # + 0.0: no -0.0
+
+
+def _cache_path(key: str) -> Path:
+    return cache_dir("grasps", f"{key}.npz")
+
+
+def _shipped() -> dict:
+    """The shipped grasp table (``handctl/data/grasps.json``, :mod:`handctl.benchmarks.grasp_table`
+    writes it): search name -> entry with ``q`` and ``c``."""
+    global _SHIPPED
+    if _SHIPPED is None:
+        from importlib import resources
+
+        text = resources.files("handctl").joinpath("data", SHIPPED_GRASPS).read_text()
+        _SHIPPED = json.loads(text)["grasps"]
+    return _SHIPPED
+
+
+#: the file of the shipped grasp table in ``handctl/data``
+SHIPPED_GRASPS = "grasps.json"
+_SHIPPED: dict | None = None
 
 
 def synthesize_sphere_grasp(
@@ -133,14 +190,43 @@ def synthesize_sphere_grasp(
     params: GraspSynthesisParams | None = None,
     seed: int = 0,
     cache: bool = True,
+    shipped: bool = True,
 ) -> SphereGrasp:
     """Find a configuration with the pads of ``fingers`` on a sphere of ``radius`` [m].
+
+    The answer is the first of :func:`grasp_optima` (the search). The grasps of the shipped
+    hands' experiments are shipped with handctl, made by that search (``shipped``: take a
+    shipped grasp when the search's arguments name one): a search's local optimum depends on
+    the floating-point order of the machine it runs on (SLSQP from random starts), and every
+    figure starts from its grasp, so the figures would be properties of one CPU otherwise.
 
     q_rest: posture (nq,) of the joints that do not grasp (default: the neutral posture).
     cache: reuse a solution computed before for the same URDF, hand, mount and arguments
         (kept in the user cache folder of :func:`handctl.resources.cache_dir`); the search
         takes seconds.
+    The grasp's ``source`` says where it came from: ``"shipped"``, ``"cache"`` or ``"search"``.
     """
+    params = _check_arguments(hand, radius, fingers, q_rest, params, seed)
+    key = grasp_search_key(hand, radius, fingers, params, q_rest, seed)
+    radius, fingers = float(radius), tuple(fingers)
+    if shipped and key in _shipped():
+        _log.info("initial grasp %s shipped with handctl", key)
+        entry = _shipped()[key]
+        q, c = np.array(entry["q"], dtype=float), np.array(entry["c"], dtype=float)
+        return _grasp_from(hand, q, c, radius, fingers, source="shipped", key=key)
+    path = _cache_path(key)
+    if cache and path.is_file():
+        _log.info("initial grasp from the cache %s", path)
+        with np.load(path) as data:
+            return _grasp_from(hand, data["q"], data["c"], radius, fingers, "cache", key)
+    grasp = grasp_optima(hand, radius, fingers, q_rest, params, seed, cache, shipped=False)[0]
+    if cache:
+        _log.info("initial grasp searched, cached in %s", path)
+        _save(path, q=grasp.q, c=grasp.center_world)
+    return grasp
+
+
+def _check_arguments(hand, radius, fingers, q_rest, params, seed) -> GraspSynthesisParams:
     params = GraspSynthesisParams() if params is None else params
     if not isinstance(params, GraspSynthesisParams):
         raise InputError(f"params must be a GraspSynthesisParams, got {type(params).__name__}")
@@ -153,125 +239,249 @@ def synthesize_sphere_grasp(
         raise InputError(f"fingers must be at least 3 distinct fingers, got {fingers!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise InputError(f"seed must be an integer >= 0, got {seed!r}")
-    q_key = None if q_rest is None else hand.check_q(q_rest, "q_rest").round(12).tolist()
-    path = _cache_path(hand, repr((float(radius), tuple(fingers), q_key, params, seed)))
+    if q_rest is not None:
+        hand.check_q(q_rest, "q_rest")
+    return params
+
+
+def grasp_optima(
+    hand: HandModel,
+    radius: float,
+    fingers: tuple[str, ...] = ("th", "ff", "mf", "rf"),
+    q_rest: np.ndarray | None = None,
+    params: GraspSynthesisParams | None = None,
+    seed: int = 0,
+    cache: bool = True,
+    shipped: bool = True,
+) -> list[SphereGrasp]:
+    """The distinct feasible local optima of the grasp search, the chosen one first.
+
+    SLSQP from ``params.starts`` seeded random starts; each feasible answer is polished (SLSQP
+    again from it, to ``params.polish_ftol``) and answers within ``params.same_optimum`` of
+    each other are one optimum. The choice is margin-aware: among the optima whose objective is
+    within ``params.choice_band`` (relative) of the best, the one with the largest joint-limit
+    margin; the others follow by objective. Which optima a start ends in depends on the
+    machine's round-off (:mod:`handctl.benchmarks.grasp_table`); ``shipped``: the optima of a
+    search in the shipped table are the table's, the same on every machine. ``cache``: a search
+    run before on this machine is read from the user cache folder.
+    Raises InputError when no start gives a feasible grasp.
+    """
+    params = _check_arguments(hand, radius, fingers, q_rest, params, seed)
+    key = grasp_search_key(hand, radius, fingers, params, q_rest, seed)
+    radius, fingers = float(radius), tuple(fingers)
+    if shipped and "optima" in _shipped().get(key, {}):
+        return [
+            dataclasses.replace(
+                _grasp_from(
+                    hand, np.array(o["q"]), np.array(o["c"]), radius, fingers, "shipped", key
+                ),
+                objective=float(o["objective"]),
+            )
+            for o in _shipped()[key]["optima"]
+        ]
+    path = cache_dir("grasps", f"{key}-optima.npz")
     if cache and path.is_file():
-        _log.info("initial grasp from the cache %s", path)
         with np.load(path) as data:
-            return _grasp_from(hand, data["q"], data["c"], float(radius), tuple(fingers))
-    grasp = _search(hand, float(radius), tuple(fingers), q_rest, params, seed)
-    if cache:
-        _log.info("initial grasp searched, cached in %s", path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez(tmp, q=grasp.q, c=grasp.center_world)
-        tmp.replace(path)
-    return grasp
-
-
-def _search(hand, radius, fingers, q_rest, params, seed) -> SphereGrasp:
-    rows = hand.finger_indices(fingers)
-    pads = [np.asarray(hand.fingers[i].pad_normal, dtype=float) for i in rows]
-    q_base = hand.neutral() if q_rest is None else hand.check_q(q_rest, "q_rest").copy()
-    # the search runs over the actuated coordinates (the joints themselves without couplings)
-    joints = np.concatenate([hand.finger_actuated_indices(f) for f in fingers])
-    if hand.coupled:
-        q_base = hand.actuated_q(hand.coupled_clamp(q_base))
-        lo, hi = hand.lower_a[joints], hand.upper_a[joints]
-    else:
-        lo, hi = hand.lower[joints], hand.upper[joints]
-    span = hi - lo
-    cfg = hand.configuration(hand.full_q(q_base) if hand.coupled else q_base)
-    r_tip = hand.tip_radii[rows]
-    subsets = [rows_ for rows_ in itertools.combinations(range(len(rows)), 3)]
-    cos_cone = np.cos(params.pad_cone)
-
-    def unpack(x):
-        q = q_base.copy()
-        q[joints] = x[:-3]
-        return (hand.full_q(q) if hand.coupled else q), x[-3:]
-
-    def geometry(x):
-        q, c = unpack(x)
-        cfg.update(q)
-        tips = cfg.tip_positions()[rows]
-        return q, c, tips
-
-    def contacts(c, tips):
-        u = c - tips
-        dist = np.linalg.norm(u, axis=1)
-        return tips + (u / dist[:, None]) * r_tip[:, None], dist
-
-    def objective(x):
-        q, c, tips = geometry(x)
-        p, _ = contacts(c, tips)
-        cost = np.sum((p.mean(axis=0) - c) ** 2)
-        cost += sum(np.sum((p[list(s)].mean(axis=0) - c) ** 2) for s in subsets) / len(subsets)
-        z = (x[:-3] - 0.5 * (lo + hi)) / (0.5 * span)
-        return cost + params.limit_weight * np.mean(z**8) * radius**2
-
-    clearance = _Clearance(hand, rows, radius, params.clearance)
-
-    def clearance_constraints(x):
-        _, c, _ = geometry(x)
-        return clearance(cfg, c)
-
-    def eq_constraints(x):
-        _, c, tips = geometry(x)
-        return np.linalg.norm(c - tips, axis=1) - (radius + r_tip)
-
-    def pad_constraints(x):
-        q, c, tips = geometry(x)
-        cfg._frames()
-        out = []
-        for k, i in enumerate(rows):
-            R = cfg.data.oMf[int(hand.tip_frame_ids[i])].rotation
-            u = R.T @ (c - tips[k])
-            out.append(u @ pads[k] / np.linalg.norm(u) - cos_cone)
-        return np.array(out)
-
+            return [
+                dataclasses.replace(
+                    _grasp_from(hand, q, c, radius, fingers, "cache", key), objective=float(f)
+                )
+                for q, c, f in zip(data["q"], data["c"], data["f"], strict=True)
+            ]
+    problem = _GraspProblem(hand, radius, fingers, q_rest, params)
     rng = np.random.default_rng(seed)
-    margin = params.limit_margin * span
-    bounds = list(zip(lo + margin, hi - margin, strict=True)) + [(None, None)] * 3
-    best = None
+    found: list[tuple[float, np.ndarray]] = []
     for _ in range(params.starts):
-        x0_q = rng.uniform(lo + margin, hi - margin)
-        q0 = q_base.copy()
-        q0[joints] = x0_q
-        cfg.update(hand.full_q(q0) if hand.coupled else q0)
-        tips = cfg.tip_positions()[rows]
-        x0 = np.concatenate([x0_q, tips.mean(axis=0)])
+        x = problem.solve(problem.start(rng), params.max_iter, 1e-12)
+        if problem.violation(x) > params.feasibility_tol:
+            continue
+        x = problem.solve(x, params.polish_iter, params.polish_ftol)
+        if problem.violation(x) > params.feasibility_tol:
+            continue
+        found.append((float(problem.objective(x)), x))
+    if not found:
+        raise InputError(
+            f"no grasp of a sphere of radius {radius} m found for fingers {fingers} on "
+            f"the {hand.name} hand in {params.starts} starts"
+        )
+    optima: list[tuple[float, np.ndarray]] = []
+    for f, x in sorted(found, key=lambda item: item[0]):
+        if all(np.max(np.abs(x - y)) > params.same_optimum for _, y in optima):
+            optima.append((f, x))
+    grasps = []
+    for f, x in optima:
+        q, c = problem.unpack(x)
+        grasp = _grasp_from(hand, q, c, radius, fingers, "search", key)
+        grasps.append(dataclasses.replace(grasp, objective=f))
+    best = grasps[0].objective
+    band = [g for g in grasps if g.objective <= best + params.choice_band * abs(best)]
+    chosen = max(band, key=lambda g: g.limit_margin)
+    grasps = [chosen] + [g for g in grasps if g is not chosen]
+    if cache:
+        _save(
+            path,
+            q=[g.q for g in grasps],
+            c=[g.center_world for g in grasps],
+            f=[g.objective for g in grasps],
+        )
+    return grasps
+
+
+def _save(path: Path, **arrays) -> None:
+    """``np.savez`` to ``path`` by way of a temporary name (a reader never sees half a file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")
+    np.savez(tmp, **arrays)
+    tmp.replace(path)
+
+
+def perturbed_grasp(
+    hand: HandModel,
+    grasp: SphereGrasp,
+    sigma: float,
+    seed: int,
+    params: GraspSynthesisParams | None = None,
+) -> SphereGrasp:
+    """``grasp`` with its grasping joints moved by seeded Gaussian noise of ``sigma`` [rad],
+    then projected back onto the search's constraints (the pads on the sphere, the contacts on
+    the pads, the clearance; within the joint bounds): the feasible grasp nearest the moved
+    joints, the sphere's centre free. Raises InputError if the projection is infeasible."""
+    params = GraspSynthesisParams() if params is None else params
+    if not (_is_real(sigma) and np.isfinite(sigma) and sigma >= 0):
+        raise InputError(f"sigma must be a finite angle >= 0 [rad], got {sigma!r}")
+    problem = _GraspProblem(hand, grasp.radius, grasp.fingers, grasp.q, params)
+    x0 = problem.pack(grasp.q, grasp.center_world)
+    rng = np.random.default_rng(seed)
+    target = x0.copy()
+    target[:-3] = np.clip(x0[:-3] + rng.normal(0.0, sigma, len(x0) - 3), problem.x_lo, problem.x_hi)
+    x = problem.project(target)
+    if problem.violation(x) > params.feasibility_tol:
+        raise InputError(
+            f"no feasible grasp near the perturbed one (sigma {sigma} rad, seed {seed})"
+        )
+    q, c = problem.unpack(x)
+    return _grasp_from(
+        hand, q, c, grasp.radius, grasp.fingers, f"{grasp.source}+perturbed", grasp.key
+    )
+
+
+class _GraspProblem:
+    """The search's decision variables (the grasping fingers' actuated joints and the sphere
+    centre), objective, constraints and SLSQP solve."""
+
+    def __init__(self, hand, radius, fingers, q_rest, params):
+        self.hand, self.radius, self.params = hand, radius, params
+        self.rows = rows = hand.finger_indices(fingers)
+        self.pads = [np.asarray(hand.fingers[i].pad_normal, dtype=float) for i in rows]
+        q_base = hand.neutral() if q_rest is None else hand.check_q(q_rest, "q_rest").copy()
+        # the search runs over the actuated coordinates (the joints themselves without couplings)
+        self.joints = np.concatenate([hand.finger_actuated_indices(f) for f in fingers])
+        if hand.coupled:
+            q_base = hand.actuated_q(hand.coupled_clamp(q_base))
+            lo, hi = hand.lower_a[self.joints], hand.upper_a[self.joints]
+        else:
+            lo, hi = hand.lower[self.joints], hand.upper[self.joints]
+        self.q_base, self.lo, self.hi, self.span = q_base, lo, hi, hi - lo
+        self.cfg = hand.configuration(hand.full_q(q_base) if hand.coupled else q_base)
+        self.r_tip = hand.tip_radii[rows]
+        self.subsets = [list(s) for s in itertools.combinations(range(len(rows)), 3)]
+        self.cos_cone = np.cos(params.pad_cone)
+        self.clearance = _Clearance(hand, rows, radius, params.clearance)
+        margin = params.limit_margin * self.span
+        self.x_lo, self.x_hi = lo + margin, hi - margin
+        self.bounds = list(zip(self.x_lo, self.x_hi, strict=True)) + [(None, None)] * 3
+        self.constraints = [
+            {"type": "eq", "fun": self.contact_gaps},
+            {"type": "ineq", "fun": self.pad_angles},
+            {"type": "ineq", "fun": self.clearances},
+        ]
+
+    def pack(self, q, c) -> np.ndarray:
+        q_a = self.hand.actuated_q(q) if self.hand.coupled else q
+        return np.concatenate([np.asarray(q_a, dtype=float)[self.joints], c])
+
+    def unpack(self, x):
+        q = self.q_base.copy()
+        q[self.joints] = x[:-3]
+        return (self.hand.full_q(q) if self.hand.coupled else q), x[-3:]
+
+    def geometry(self, x):
+        q, c = self.unpack(x)
+        self.cfg.update(q)
+        return q, c, self.cfg.tip_positions()[self.rows]
+
+    def start(self, rng) -> np.ndarray:
+        x0_q = rng.uniform(self.x_lo, self.x_hi)
+        q0 = self.q_base.copy()
+        q0[self.joints] = x0_q
+        self.cfg.update(self.hand.full_q(q0) if self.hand.coupled else q0)
+        return np.concatenate([x0_q, self.cfg.tip_positions()[self.rows].mean(axis=0)])
+
+    def objective(self, x) -> float:
+        _, c, tips = self.geometry(x)
+        u = c - tips
+        p = tips + (u / np.linalg.norm(u, axis=1)[:, None]) * self.r_tip[:, None]
+        cost = np.sum((p.mean(axis=0) - c) ** 2)
+        cost += sum(np.sum((p[s].mean(axis=0) - c) ** 2) for s in self.subsets) / len(self.subsets)
+        z = (x[:-3] - 0.5 * (self.lo + self.hi)) / (0.5 * self.span)
+        return cost + self.params.limit_weight * np.mean(z**8) * self.radius**2
+
+    def contact_gaps(self, x) -> np.ndarray:
+        _, c, tips = self.geometry(x)
+        return np.linalg.norm(c - tips, axis=1) - (self.radius + self.r_tip)
+
+    def pad_angles(self, x) -> np.ndarray:
+        _, c, tips = self.geometry(x)
+        self.cfg._frames()
+        out = np.empty(len(self.rows))
+        for k, i in enumerate(self.rows):
+            R = self.cfg.data.oMf[int(self.hand.tip_frame_ids[i])].rotation
+            u = R.T @ (c - tips[k])
+            out[k] = u @ self.pads[k] / np.linalg.norm(u) - self.cos_cone
+        return out
+
+    def clearances(self, x) -> np.ndarray:
+        _, c, _ = self.geometry(x)
+        return self.clearance(self.cfg, c)
+
+    def violation(self, x) -> float:
+        return max(
+            np.abs(self.contact_gaps(x)).max(),
+            max(0.0, -self.pad_angles(x).min()),
+            max(0.0, -self.clearances(x).min()),
+        )
+
+    def project(self, target) -> np.ndarray:
+        """The feasible point nearest ``target`` (joints in [rad] against the centre in units
+        of the radius)."""
+        scale = np.concatenate([np.ones(len(target) - 3), np.full(3, 1.0 / self.radius)])
+
+        def distance(x):
+            return float(np.sum(((x - target) * scale) ** 2))
+
         res = minimize(
-            objective,
+            distance,
+            target,
+            method="SLSQP",
+            bounds=self.bounds,
+            constraints=self.constraints,
+            options={"maxiter": self.params.max_iter, "ftol": 1e-14},
+        )
+        return res.x
+
+    def solve(self, x0, max_iter: int, ftol: float) -> np.ndarray:
+        res = minimize(
+            self.objective,
             x0,
             method="SLSQP",
-            bounds=bounds,
-            constraints=[
-                {"type": "eq", "fun": eq_constraints},
-                {"type": "ineq", "fun": pad_constraints},
-                {"type": "ineq", "fun": clearance_constraints},
-            ],
-            options={"maxiter": params.max_iter, "ftol": 1e-12},
+            bounds=self.bounds,
+            constraints=self.constraints,
+            options={"maxiter": max_iter, "ftol": ftol},
         )
-        violation = max(
-            np.abs(eq_constraints(res.x)).max(),
-            max(0.0, -pad_constraints(res.x).min()),
-            max(0.0, -clearance_constraints(res.x).min()),
-        )
-        if violation > params.feasibility_tol:
-            continue
-        if best is None or res.fun < best[0]:
-            best = (res.fun, res.x)
-    if best is None:
-        raise InputError(
-            f"no grasp of a sphere of radius {radius} m found for fingers {fingers} on the "
-            f"{hand.name} hand in {params.starts} starts"
-        )
-    q, c = unpack(best[1])
-    return _grasp_from(hand, q, c, radius, fingers)
+        return res.x
 
 
-def _grasp_from(hand, q, c, radius, fingers) -> SphereGrasp:
+def _grasp_from(hand, q, c, radius, fingers, source="search", key="") -> SphereGrasp:
     rows = hand.finger_indices(fingers)
     joints = np.concatenate([hand.finger_joint_indices(f) for f in fingers])
     lo, hi = hand.lower[joints], hand.upper[joints]
@@ -288,6 +498,8 @@ def _grasp_from(hand, q, c, radius, fingers) -> SphereGrasp:
         n_world_contact=n,
         centroid_offset=float(np.linalg.norm(p.mean(axis=0) - c)),
         limit_margin=float(np.min(np.minimum(rel, 1 - rel))),
+        source=source,
+        key=key,
     )
 
 

@@ -11,7 +11,7 @@ import pytest
 from handctl import resources as R
 from handctl.errors import HandModelError
 from handctl.hand import shadow_description, shadow_hand
-from handctl.synthesis import _cache_path
+from handctl.synthesis import _cache_path, grasp_search_key
 
 
 def test_the_shadow_urdf_is_package_data_of_handctl_urdf(monkeypatch):
@@ -48,16 +48,19 @@ def test_the_grasp_cache_is_in_the_cache_folder_and_keyed_by_content_not_locatio
 ):
     monkeypatch.setenv("HANDCTL_CACHE", str(tmp_path / "cache"))
     monkeypatch.delenv("HANDCTL_URDF_DIR", raising=False)
-    here = _cache_path(shadow_hand(), "key")
+    def path():
+        return _cache_path(grasp_search_key(shadow_hand(), 0.025, ("th", "ff", "mf", "rf")))
+
+    here = path()
     assert here.parent == tmp_path / "cache" / "grasps"
     # the same URDF installed somewhere else: the same cache entry
     shutil.copy(shadow_description().urdf_path, tmp_path / "shadow_hand.urdf")
     monkeypatch.setenv("HANDCTL_URDF_DIR", str(tmp_path))
-    assert _cache_path(shadow_hand(), "key") == here
+    assert path() == here
     # a different URDF: another entry
     text = (tmp_path / "shadow_hand.urdf").read_text()
     (tmp_path / "shadow_hand.urdf").write_text(text.replace("</robot>", "<!-- x --></robot>"))
-    assert _cache_path(shadow_hand(), "key") != here
+    assert path() != here
 
 
 def test_the_mismatched_hand_urdf_goes_to_the_cache_folder_once(tmp_path, monkeypatch):

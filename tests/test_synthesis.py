@@ -1,0 +1,132 @@
+"""The initial grasp: the search's optima, the shipped table, perturbations, the search's name."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from handctl.benchmarks import grasp_table
+from handctl.errors import InputError
+from handctl.hand import shadow_hand
+from handctl.sim.scene import mounted_hand
+from handctl.synthesis import (
+    GraspSynthesisParams,
+    _GraspProblem,
+    _shipped,
+    grasp_optima,
+    grasp_search_key,
+    perturbed_grasp,
+    synthesize_sphere_grasp,
+)
+
+RADIUS = 0.025
+
+
+def test_every_experiment_grasp_is_shipped():
+    # a search an experiment, a grid condition or the demo runs that is not in the table would
+    # start that figure from whatever local optimum this machine's round-off gives
+    missing = {
+        key: names for key, (names, _) in grasp_table.searches().items() if key not in _shipped()
+    }
+    assert not missing, (
+        f"searches missing from handctl/data/grasps.json (python -m "
+        f"handctl.benchmarks.grasp_table adds them): {missing}"
+    )
+
+
+@pytest.mark.parametrize("name", ["shadow/fig5", "shadow/demo", "allegro/fig5", "allegro/demo"])
+def test_a_shipped_grasp_is_feasible_here_and_read_exactly(name):
+    hand, radius, fingers, params = grasp_table.search_of(grasp_table.setups()[name])
+    grasp = synthesize_sphere_grasp(hand, radius, fingers, params=params)
+    entry = _shipped()[grasp.key]
+    assert grasp.source == "shipped"
+    np.testing.assert_array_equal(grasp.q, entry["q"])  # the same bits on every machine
+    np.testing.assert_array_equal(grasp.center_world, entry["c"])
+    # feasible on this machine's arithmetic: the pads on the sphere (to 1e-9 m), the contacts
+    # on the pads, the clearance kept
+    problem = _GraspProblem(hand, radius, fingers, None, params)
+    assert problem.violation(problem.pack(grasp.q, grasp.center_world)) < 1e-9
+    tips = hand.configuration(grasp.q).tip_positions()[hand.finger_indices(fingers)]
+    gaps = np.linalg.norm(tips - grasp.center_world, axis=1) - radius
+    np.testing.assert_allclose(gaps, hand.tip_radii[hand.finger_indices(fingers)], atol=1e-9)
+    # the chosen grasp is the table's first optimum, and every optimum is feasible
+    optima = grasp_optima(hand, radius, fingers, params=params)
+    np.testing.assert_array_equal(optima[0].q, grasp.q)
+    for g in optima:
+        assert problem.violation(problem.pack(g.q, g.center_world)) < 1e-9
+
+
+def test_the_search_name_ignores_the_last_bits_of_the_mount_and_names_the_rest():
+    hand = mounted_hand("shadow")
+    key = grasp_search_key(hand, RADIUS, ("th", "ff", "mf", "rf"))
+    T = hand.T_world_base.homogeneous.copy()
+    T[:3, 3] += 1e-13  # another BLAS kernel's mount
+    nudged = mounted_hand("shadow", T_world_base=T)
+    assert grasp_search_key(nudged, RADIUS, ("th", "ff", "mf", "rf")) == key
+    T[0, 3] += 1e-6
+    moved = mounted_hand("shadow", T_world_base=T)
+    assert grasp_search_key(moved, RADIUS, ("th", "ff", "mf", "rf")) != key
+    assert grasp_search_key(hand, 0.03, ("th", "ff", "mf", "rf")) != key
+    wider = GraspSynthesisParams(limit_margin=0.1)
+    assert grasp_search_key(hand, RADIUS, ("th", "ff", "mf", "rf"), wider) != key
+
+
+def test_the_search_returns_distinct_feasible_optima_chosen_by_the_rule(tmp_path, monkeypatch):
+    monkeypatch.setenv("HANDCTL_CACHE", str(tmp_path))
+    hand = shadow_hand()
+    params = GraspSynthesisParams(starts=3, max_iter=60, polish_iter=60)
+    fingers = ("th", "ff", "mf", "rf")
+    optima = grasp_optima(hand, RADIUS, fingers, params=params, shipped=False)
+    assert optima and all(g.source == "search" for g in optima)
+    problem = _GraspProblem(hand, RADIUS, fingers, None, params)
+    for g in optima:
+        assert problem.violation(problem.pack(g.q, g.center_world)) <= params.feasibility_tol
+        assert g.objective == pytest.approx(problem.objective(problem.pack(g.q, g.center_world)))
+    for i, a in enumerate(optima):  # distinct: apart by more than same_optimum
+        for b in optima[i + 1 :]:
+            apart = max(np.abs(a.q - b.q).max(), np.abs(a.center_world - b.center_world).max())
+            assert apart > params.same_optimum
+    best = min(g.objective for g in optima)
+    band = [g for g in optima if g.objective <= best * (1 + params.choice_band)]
+    assert optima[0].limit_margin == max(g.limit_margin for g in band)
+    rest = [g.objective for g in optima[1:]]
+    assert rest == sorted(rest)
+    # the second call reads the cache: the same optima
+    again = grasp_optima(hand, RADIUS, fingers, params=params, shipped=False)
+    assert [g.source for g in again] == ["cache"] * len(optima)
+    for a, b in zip(optima, again, strict=True):
+        np.testing.assert_array_equal(a.q, b.q)
+
+
+def test_a_perturbed_grasp_is_feasible_and_near_the_chosen_one():
+    hand = mounted_hand("shadow")
+    grasp = synthesize_sphere_grasp(hand, RADIUS)
+    sigma = 0.05
+    moved = perturbed_grasp(hand, grasp, sigma, seed=3)
+    again = perturbed_grasp(hand, grasp, sigma, seed=3)
+    np.testing.assert_array_equal(moved.q, again.q)  # seeded
+    problem = _GraspProblem(hand, RADIUS, grasp.fingers, grasp.q, GraspSynthesisParams())
+    assert problem.violation(problem.pack(moved.q, moved.center_world)) < 1e-5
+    change = np.abs(moved.q - grasp.q)
+    assert 0 < change.max() < 6 * sigma
+    assert moved.source == "shipped+perturbed"
+    unchanged = perturbed_grasp(hand, grasp, 0.0, seed=3)
+    np.testing.assert_allclose(unchanged.q, grasp.q, atol=1e-6)
+    with pytest.raises(InputError, match="sigma"):
+        perturbed_grasp(hand, grasp, -1.0, seed=0)
+
+
+def test_a_search_is_cached_and_shipped_grasps_are_not_searched(tmp_path, monkeypatch):
+    monkeypatch.setenv("HANDCTL_CACHE", str(tmp_path))
+    hand = mounted_hand("shadow")
+    grasp = synthesize_sphere_grasp(hand, RADIUS)
+    assert grasp.source == "shipped"
+    assert not (tmp_path / "grasps").exists()  # nothing searched, nothing cached
+    params = dataclasses.replace(GraspSynthesisParams(), starts=1, max_iter=40, polish_iter=40)
+    searched = synthesize_sphere_grasp(hand, RADIUS, params=params)
+    assert searched.source == "search"
+    cached = synthesize_sphere_grasp(hand, RADIUS, params=params)
+    assert cached.source == "cache"
+    np.testing.assert_array_equal(cached.q, searched.q)
