@@ -923,9 +923,15 @@ def _primed(hand, grasped, params=None):
 OBS_FIELDS = ("t", "q", "dq", "p_world_contact", "n_world_contact", "f_normal", "T_world_object")
 
 
-@st.composite
-def poisoned_observations(draw, obs: Observation):
-    """``obs`` with one reading (of a finger in contact, for contact arrays) NaN or +-inf."""
+# The two observation fuzzers below draw from ``st.data()`` rather than being ``@st.composite``:
+# a composite's ``draw`` takes no ``label`` on newer hypothesis (6.177 rejects it), and the
+# labels are what makes a falsifying example readable (which field, which kind of value).
+
+
+def draw_poisoned_observation(data, obs: Observation):
+    """``obs`` with one reading (of a finger in contact, for contact arrays) NaN or +-inf, drawn
+    with ``data`` (``st.data()``): (the field, the observation)."""
+    draw = data.draw
     field = draw(st.sampled_from(OBS_FIELDS), label="field")
     bad = draw(bad_float, label="value")
     if field == "t":
@@ -953,7 +959,7 @@ def assert_rejected(ctrl, obs, q_prev):
 @FAST
 @given(data=st.data())
 def test_controller_rejects_non_finite_observations(sim_hand, grasped, data):
-    field, bad_obs = data.draw(poisoned_observations(grasped[1]))
+    field, bad_obs = draw_poisoned_observation(data, grasped[1])
     ctrl, q_prev = _primed(sim_hand, grasped)
     assert_rejected(ctrl, bad_obs, q_prev)
     # and carries on with the next good observation
@@ -1021,10 +1027,11 @@ def test_controller_rejects_malformed_observations(sim_hand, grasped, field):
         assert str(exc).strip()
 
 
-@st.composite
-def absurd_observations(draw, obs: Observation):
+def draw_absurd_observation(data, obs: Observation):
     """``obs`` with finite but absurd readings: huge numbers, a non-rigid pose, zero normals,
-    negative forces, contact flags flipped (where the readings exist)."""
+    negative forces, contact flags flipped (where the readings exist), drawn with ``data``
+    (``st.data()``, see draw_poisoned_observation)."""
+    draw = data.draw
     out = {}
     nf = len(obs.fingers)
     fields = OBS_FIELDS[1:-1]  # T_world_object: see test_non_rigid_object_poses_...
@@ -1064,7 +1071,7 @@ _ABSURD_BUG = (
 def test_finite_but_absurd_observations_give_safe_commands(sim_hand, grasped, data):
     ctrl, _ = _primed(sim_hand, grasped)
     for _ in range(3):
-        assert_safe(sim_hand, ctrl.step(data.draw(absurd_observations(grasped[1]))))
+        assert_safe(sim_hand, ctrl.step(draw_absurd_observation(data, grasped[1])))
     assert_safe(sim_hand, ctrl.step(grasped[1]))
 
 
