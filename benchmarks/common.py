@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from handctl.outputs import writing
+
 
 @dataclass(frozen=True)
 class Timing:
@@ -74,12 +76,14 @@ def report(benchmark: str, results: list[Timing], ratios: dict[str, float], **ex
 
 
 def write_json(data: dict, path: str | os.PathLike) -> Path:
-    """Write ``data`` to ``path`` atomically (temporary name, then rename)."""
+    """Write ``data`` to ``path`` atomically (temporary name, then rename); a failed write is an
+    OutputError naming ``path``."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    tmp.replace(path)
+    with writing(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(json.dumps(data, indent=2) + "\n")
+        tmp.replace(path)
     return path
 
 

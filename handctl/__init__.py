@@ -47,6 +47,7 @@ from handctl.errors import (
     HandctlError,
     HandModelError,
     InputError,
+    OutputError,
     ParameterError,
     PlantError,
 )
@@ -129,6 +130,7 @@ __all__ = [
     "HandModelError",
     "HandctlError",
     "InputError",
+    "OutputError",
     "ParameterError",
     "PlantError",
     "__version__",

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 
 #: largest seed the commands accept (numpy, MuJoCo and the sweep records all take it)
@@ -145,48 +146,60 @@ def path(text: str) -> str:
     return text
 
 
-def file_path(text: str) -> str:
-    """A type: a file to write (not an existing folder, not below an existing file)."""
-    from pathlib import Path
+def _output(check, text: str, **kwargs) -> str:
+    """``text`` if ``check`` (of :mod:`handctl.outputs`) finds it writable, else the parser's
+    error with what ``check`` found."""
+    from handctl.errors import OutputError
 
     path(text)
-    target = Path(text)
-    if target.is_dir() or text.endswith(("/", "\\")):
-        raise argparse.ArgumentTypeError(f"must be a file name, not a folder, got {text!r}")
-    for parent in target.parents:
-        if parent.exists() and not parent.is_dir():
-            raise argparse.ArgumentTypeError(f"{str(parent)!r} is a file, not a folder: {text!r}")
-    return text
-
-
-def dir_path(text: str) -> str:
-    """A type: a folder to write into (new or existing; not a file, not below a file)."""
-    from pathlib import Path
-
-    path(text)
-    for p in (Path(text), *Path(text).parents):
-        if p.exists() and not p.is_dir():
-            raise argparse.ArgumentTypeError(f"{str(p)!r} is a file, not a folder: {text!r}")
-    return text
-
-
-def run_dir(text: str) -> str:
-    """A type: a folder a run may be written to (new, empty, or a run folder it replaces)."""
-    from handctl.episode import check_run_folder
-    from handctl.errors import HandctlError
-
-    dir_path(text)
     try:
-        check_run_folder(text)
-    except HandctlError as exc:
+        check(text, **kwargs)
+    except OutputError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
 
 
+def file_path(text: str) -> str:
+    """A type: a file to write (new, or a regular file it replaces) in an existing folder that
+    takes new files (:func:`handctl.outputs.check_file`)."""
+    from handctl.outputs import check_file
+
+    return _output(check_file, text)
+
+
+def dir_path(text: str) -> str:
+    """A type: a folder to write into (new or existing; not a file, not below a file or a missing
+    folder; :func:`handctl.outputs.check_folder`)."""
+    from handctl.outputs import check_folder
+
+    return _output(check_folder, text)
+
+
+def run_dir(text: str) -> str:
+    """A type: a folder a run may be written to (new, empty, or a run folder it replaces), written
+    beside itself and renamed (:func:`handctl.episode.run_folder`)."""
+    from handctl.episode import check_run_folder
+    from handctl.errors import HandctlError
+    from handctl.outputs import check_folder
+
+    path(text)
+    try:
+        check_run_folder(text)
+    except HandctlError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return _output(check_folder, text, written_beside=True)
+
+
 def gif_path(text: str) -> str:
-    """A type: a path ending in ``.gif``."""
+    """A type: a file name ending in ``.gif``, written into the run folder (so no folder part:
+    the run folder is where it goes)."""
     if not text.lower().endswith(".gif") or "\0" in text or len(text) <= 4:
         raise argparse.ArgumentTypeError(f"must be a file name ending in .gif, got {text!r}")
+    if os.path.basename(text) != text:
+        raise argparse.ArgumentTypeError(
+            f"must be a file name ending in .gif, without a folder (it is written into the run "
+            f"folder, --out), got {text!r}"
+        )
     return text
 
 

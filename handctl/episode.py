@@ -22,6 +22,7 @@ import numpy as np
 
 from handctl.control import LocalManipulationController
 from handctl.errors import ExperimentError
+from handctl.outputs import writing
 from handctl.plant import Observation, Plant
 
 _log = logging.getLogger(__name__)
@@ -146,19 +147,21 @@ def run_folder(out: str | Path) -> Iterator[Path]:
     """Yield a temporary folder next to ``out``; rename it to ``out`` when the block completes.
 
     An existing ``out`` is replaced only by a completed run, and only if it is a run folder
-    (:func:`check_run_folder`).
+    (:func:`check_run_folder`). A write that fails, in the block or in the rename, is an
+    OutputError naming ``out``.
     """
     out = check_run_folder(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".partial")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    yield tmp
-    if out.exists():
-        _log.info("replacing the run folder %s", out)
-        shutil.rmtree(out)
-    tmp.rename(out)
+    with writing(out):
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir()
+        yield tmp
+        if out.exists():
+            _log.info("replacing the run folder %s", out)
+            shutil.rmtree(out)
+        tmp.rename(out)
     _log.info("wrote the run folder %s", out)
 
 

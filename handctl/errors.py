@@ -43,3 +43,8 @@ class ControlError(HandctlError):
 
 class ExperimentError(HandctlError):
     """An experiment, benchmark or sweep was asked for something it cannot do."""
+
+
+class OutputError(ExperimentError):
+    """A path a command is to write cannot be written, or writing it failed (the message names
+    the path and says why)."""

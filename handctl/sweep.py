@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from handctl.errors import ExperimentError
+from handctl.outputs import writing
 
 _log = logging.getLogger(__name__)
 
@@ -374,13 +375,15 @@ class _ResultsWriter:
 
     def __init__(self, path: Path):
         self.path = path
-        self._f = open(path, "a", encoding="utf-8")  # noqa: SIM115 - closed in close()
+        with writing(path):
+            self._f = open(path, "a", encoding="utf-8")  # noqa: SIM115 - closed in close()
 
     def write(self, record: dict) -> None:
         line = json.dumps(record, sort_keys=True) + "\n"
-        self._f.write(line)
-        self._f.flush()
-        os.fsync(self._f.fileno())
+        with writing(self.path):
+            self._f.write(line)
+            self._f.flush()
+            os.fsync(self._f.fileno())
 
     def close(self) -> None:
         self._f.close()
@@ -394,7 +397,10 @@ def _exclusive(out_dir: Path) -> Iterator[None]:
     except ImportError:  # pragma: no cover - not POSIX: no lock
         yield
         return
-    with open(out_dir / ".sweep.lock", "w") as lock:
+    lock_path = out_dir / ".sweep.lock"
+    with writing(lock_path):
+        lock = open(lock_path, "w")  # noqa: SIM115 - closed by the with below
+    with lock:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -449,7 +455,8 @@ def run_sweep(
             f"trial must be a 'module:function' path or a callable, got {trial!r}"
         )
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    with writing(out):
+        out.mkdir(parents=True, exist_ok=True)
     path = out / RESULTS_FILE
     with _exclusive(out):
         records = load_results(path, repair=True)
@@ -789,8 +796,9 @@ def plot_success(summary: dict, path: str | Path) -> Path:
     ax.set_title("success rate per condition (95 % Wilson interval)", fontsize=9)
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=120)
-    tmp.replace(path)
+    with writing(path):
+        fig.savefig(tmp, dpi=120)
+        tmp.replace(path)
     return path
 
 
@@ -814,8 +822,9 @@ def _jsonable(x):
 
 def _write_text(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    with writing(path):
+        tmp.write_text(text)
+        tmp.replace(path)
 
 
 def _write_json(path: Path, data: dict) -> None:
