@@ -12,13 +12,14 @@ import argparse
 import contextlib
 import importlib
 import io
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from handctl import cli
+from handctl import cli, cliargs
 from handctl.cliargs import MAX_SEED
 
 PACKAGE = cli.PACKAGE
@@ -286,3 +287,156 @@ def test_missing_or_unknown_commands_and_options_are_clean_errors(argv, says):
     assert status == 2 and out == ""
     last = err.strip().splitlines()[-1]
     assert last.startswith("handctl: error: ") and says in last, last
+
+
+# -- the paths a command writes (issue 25, "Bad paths lose results silently") ------------------
+
+#: the output types of handctl.cliargs, by what they name: a file, a folder, a file name in the
+#: run folder (--video)
+OUTPUT_KINDS = {
+    cliargs.file_path: "file",
+    cliargs.dir_path: "folder",
+    cliargs.run_dir: "folder",
+    cliargs.gif_path: "name",
+}
+OUTPUTS = [(cmd, o, OUTPUT_KINDS[a.type]) for cmd, o, a in VALUED if a.type in OUTPUT_KINDS]
+OUTPUT_IDS = [f"{' '.join(c)} {o}" for c, o, _ in OUTPUTS]
+
+
+def test_every_option_that_names_something_to_write_has_an_output_type():
+    expected = {
+        (("demo",), "--out"),
+        (("demo",), "--video"),
+        *((("experiment", n), "--out") for n in ("fig5", "fig6", "trials", "fig7")),
+        (("experiment", "fig7"), "--video"),
+        *((("bench", n), "--json") for n in ("kinematics", "forces", "sim", "cycle")),
+        (("sweep",), "--out"),
+    }
+    pathlike = {
+        (cmd, o)
+        for cmd, o, a in VALUED
+        if a.dest in ("out", "json", "video", "save") or a.metavar in ("FILE", "DIR", "FILE.gif")
+    }
+    assert pathlike <= {(c, o) for c, o, _ in OUTPUTS} == expected
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    """A folder holding a regular file and a folder, and no folder named 'missing'; the
+    commands run in it (so their default run folders, runs/NAME, would go there)."""
+    root = tmp_path_factory.mktemp("world")
+    (root / "a_file").write_text("x")
+    (root / "a_folder").mkdir()
+    return root
+
+
+@contextlib.contextmanager
+def no_work(cwd):
+    """Every command's work replaced by a recorder, run in ``cwd``: yields the list of the
+    commands whose work was started (parsing done, an experiment's or benchmark's ``main`` or
+    the sweep's ``run_sweep`` called)."""
+    started = []
+
+    def recorder(cmd):
+        def work(*args, **kwargs):
+            started.append(cmd)
+            return {"total": {"missing": 0}}  # what _sweep reads of a summary
+
+        return work
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(cwd)
+        for cmd in COMMANDS:
+            if cmd == ("sweep",):
+                mp.setattr("handctl.sweep.run_sweep", recorder(cmd))
+            else:
+                kind = "bench" if cmd[0] == "bench" else "exp"
+                module = importlib.import_module(f"{PACKAGE}.{kind}_{cmd[-1]}")
+                mp.setattr(module, "main", recorder(cmd))
+        yield started
+
+
+NAMES = st.from_regex(r"[a-z0-9][a-z0-9_-]{0,11}", fullmatch=True)
+
+
+def bad_paths(world, kind: str):
+    """(why, path): paths a command cannot write, as root too (who passes every permission
+    bit): the kernel's /proc and /sys, below a regular file, below a missing folder, a folder
+    for a file, a file for a folder, an existing file or folder in /proc or /sys."""
+    suffix = {"file": ".json", "folder": "", "name": ".gif"}[kind]
+
+    def named(why, where):
+        return NAMES.map(lambda n: (why, f"{where}/{n}{suffix}"))
+
+    cases = [
+        named("not writable, even by root", "/proc"),
+        named("below a regular file", world / "a_file"),
+        named("below a missing folder", world / "missing"),
+        named("below missing folders", world / "missing" / "deeper"),
+        named("below a missing folder in runs/", "runs/missing"),
+    ]
+    if Path("/sys/kernel").is_dir():
+        cases.append(named("not writable, even by root", "/sys/kernel"))
+    if kind == "file":
+        cases.append(st.just(("a folder given for a file", str(world / "a_folder"))))
+        cases.append(st.just(("an existing file root cannot write", "/proc/version")))
+    if kind == "folder":
+        cases.append(st.just(("a file given for a folder", str(world / "a_file"))))
+        cases.append(st.just(("an existing folder root cannot write", "/proc/self")))
+    return st.one_of(cases)
+
+
+def assert_one_error_line(err: str, option: str, path: str) -> None:
+    lines = err.strip().splitlines()
+    assert "Traceback" not in err, err
+    assert [x for x in lines if x.startswith("handctl: error: ")] == lines[-1:], err
+    assert f"argument {option}: " in lines[-1] and path in lines[-1], lines[-1]
+
+
+@pytest.mark.parametrize("cmd, option, kind", OUTPUTS, ids=OUTPUT_IDS)
+@settings(
+    max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(data=st.data())
+def test_a_path_that_cannot_be_written_is_refused_before_any_work(cmd, option, kind, world, data):
+    why, path = data.draw(bad_paths(world, kind), label="path")
+    before = sorted(world.rglob("*"))
+    with no_work(world) as started:
+        status, out, err = run_main([*cmd, option, path])
+    assert status == 2, (why, path, status, err)
+    assert started == [], f"{why}: the work started with {option} {path}"
+    assert_one_error_line(err, option, path)
+    assert sorted(world.rglob("*")) == before, "the check left something behind"
+
+
+@pytest.mark.parametrize("cmd, option, kind", OUTPUTS, ids=OUTPUT_IDS)
+def test_a_path_that_can_be_written_goes_through_to_the_work(cmd, option, kind, world):
+    """The other half of the test above: with a good path the work does start, so 'refused
+    before any work' there is the check's doing, not the recorder's."""
+    path = {"file": str(world / "report.json"), "folder": "runs/new", "name": "demo.gif"}[kind]
+    with no_work(world) as started:
+        status, out, err = run_main([*cmd, option, path])
+    assert (status, started, err) == (0, [cmd], "")
+    assert not (world / "runs").exists(), "runs/ is made by the run, not by the check"
+
+
+def test_a_write_that_fails_after_the_work_is_an_error_not_a_success(tmp_path, monkeypatch):
+    """bench kinematics runs; its report's folder turns into a file before the report is
+    written: the command ends in one error line naming the file, not in status 0."""
+    monkeypatch.chdir(tmp_path)
+    reports = tmp_path / "reports"
+    reports.mkdir()
+    target = str(reports / "kinematics.json")
+    module = importlib.import_module(f"{PACKAGE}.bench_kinematics")
+    print_table = module.print_table
+
+    def print_table_then_lose_the_folder(*args, **kwargs):
+        print_table(*args, **kwargs)
+        reports.rmdir()
+        reports.write_text("a file now")
+
+    monkeypatch.setattr(module, "print_table", print_table_then_lose_the_folder)
+    status, out, err = run_main(["bench", "kinematics", "--n", "1", "--json", target])
+    assert status == 2 and "| row" in out  # the work ran, then the write failed
+    assert err.strip().startswith(f"handctl: error: writing {target!r} failed: "), err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
