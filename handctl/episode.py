@@ -175,10 +175,13 @@ def check_run_folder(out: str | Path) -> Path:
     if out.exists():
         if not out.is_dir():
             raise ExperimentError(f"{str(out)!r} exists and is not a folder")
-        entries = list(out.iterdir())
-        ours = (out / "summary.json").is_file() or any(
-            (e / "summary.json").is_file() for e in entries if e.is_dir()
-        )
+        try:
+            entries = list(out.iterdir())
+            ours = (out / "summary.json").is_file() or any(
+                (e / "summary.json").is_file() for e in entries if e.is_dir()
+            )
+        except OSError as exc:  # a folder we may not look into (in /proc, say)
+            raise ExperimentError(f"{str(out)!r} cannot be read ({exc.strerror})") from None
         if entries and not ours:
             raise ExperimentError(
                 f"{str(out)!r} is a folder of other things (no summary.json): a run replaces "
