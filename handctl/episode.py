@@ -22,6 +22,7 @@ import numpy as np
 
 from handctl.control import LocalManipulationController
 from handctl.errors import ExperimentError
+from handctl.outputs import writing
 from handctl.plant import Observation, Plant
 
 _log = logging.getLogger(__name__)
@@ -146,19 +147,21 @@ def run_folder(out: str | Path) -> Iterator[Path]:
     """Yield a temporary folder next to ``out``; rename it to ``out`` when the block completes.
 
     An existing ``out`` is replaced only by a completed run, and only if it is a run folder
-    (:func:`check_run_folder`).
+    (:func:`check_run_folder`). A write that fails, in the block or in the rename, is an
+    OutputError naming ``out``.
     """
     out = check_run_folder(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".partial")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    yield tmp
-    if out.exists():
-        _log.info("replacing the run folder %s", out)
-        shutil.rmtree(out)
-    tmp.rename(out)
+    with writing(out):
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir()
+        yield tmp
+        if out.exists():
+            _log.info("replacing the run folder %s", out)
+            shutil.rmtree(out)
+        tmp.rename(out)
     _log.info("wrote the run folder %s", out)
 
 
@@ -172,10 +175,13 @@ def check_run_folder(out: str | Path) -> Path:
     if out.exists():
         if not out.is_dir():
             raise ExperimentError(f"{str(out)!r} exists and is not a folder")
-        entries = list(out.iterdir())
-        ours = (out / "summary.json").is_file() or any(
-            (e / "summary.json").is_file() for e in entries if e.is_dir()
-        )
+        try:
+            entries = list(out.iterdir())
+            ours = (out / "summary.json").is_file() or any(
+                (e / "summary.json").is_file() for e in entries if e.is_dir()
+            )
+        except OSError as exc:  # a folder we may not look into (in /proc, say)
+            raise ExperimentError(f"{str(out)!r} cannot be read ({exc.strerror})") from None
         if entries and not ours:
             raise ExperimentError(
                 f"{str(out)!r} is a folder of other things (no summary.json): a run replaces "
