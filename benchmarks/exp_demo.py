@@ -34,7 +34,16 @@ from handctl.benchmarks.harness import (
     grasp_record,
     hand_setup,
 )
-from handctl.cliargs import finger_list, gif_path, noise, number, run_dir, seed, standalone
+from handctl.cliargs import (
+    add_rerun,
+    finger_list,
+    gif_path,
+    noise,
+    number,
+    run_dir,
+    seed,
+    standalone,
+)
 from handctl.control import ControlParams
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.errors import ExperimentError
@@ -521,6 +530,7 @@ def add_arguments(
         metavar="FILE.gif",
         help="render offscreen to FILE.gif in the run folder (MUJOCO_GL=egl or osmesa)",
     )
+    add_rerun(ap)
 
 
 def setup_of(args: argparse.Namespace, make_setup=demo_setup) -> tuple[Setup, GaitParams]:
@@ -549,6 +559,10 @@ def run(argv: list[str] | None = None) -> dict:
 def main(args: argparse.Namespace) -> dict:
     setup, gp = setup_of(args)
     s = run_demo(args.seed, args.degrees, setup, gp, args.out, True, args.video, args.viewer)
+    if args.rerun:
+        from handctl.replay import save_into
+
+        save_into(args.out)
     fit = s["shape_fit"]
     print(
         f"rotation {np.rad2deg(s['rotation_rad']):.1f} deg of {args.degrees:.0f} "

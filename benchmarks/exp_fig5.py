@@ -31,7 +31,7 @@ from handctl.benchmarks.harness import (
     hand_setup,
 )
 from handctl.benchmarks.plots import plot_fig5
-from handctl.cliargs import integer, noise, number, run_dir, seed, standalone
+from handctl.cliargs import add_rerun, integer, noise, number, run_dir, seed, standalone
 from handctl.closing import ClosingGrasp
 from handctl.episode import Episode, run_folder, write_summary
 from handctl.scenarios import Fig5Params, Fig5Schedule, pose_errors
@@ -128,7 +128,12 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
     return {
         "seed": seed,
         "hand": setup.hand,
-        "object": {"shape": setup.shape, "diameter_m": setup.diameter, "mass_kg": setup.mass},
+        "object": {
+            "shape": setup.shape,
+            "diameter_m": setup.diameter,
+            "length_m": setup.length if setup.shape != "sphere" else None,
+            "mass_kg": setup.mass,
+        },
         "rotation_rad": rotation,
         "noise": setup.noise,
         "coupled": setup.coupled,
@@ -212,6 +217,7 @@ def add_arguments(parser) -> None:
         help="run seeds SEED..SEED+N-1 (run folders OUT/seedK)",
     )
     parser.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
+    add_rerun(parser)
 
 
 def run(argv: list[str] | None = None):
@@ -240,6 +246,10 @@ def main(args):
         # the schedule's fingers by role: the hand's ring finger relaxes (fig5_params)
         s = run_fig5(seed, setup, None, out, angle=np.deg2rad(args.degrees), axis=args.axis)
         rows.append(s)
+        if args.rerun:
+            from handctl.replay import save_into
+
+            save_into(out)
         print(
             f"seed {seed}: position error max {s['position_error_max_m'] * 1e3:.3f} mm, "
             f"orientation error max {s['orientation_error_max_rad']:.4f} rad, "

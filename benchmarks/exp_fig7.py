@@ -38,6 +38,10 @@ def main(args) -> dict:
     s = run_demo(
         args.seed, degrees, setup, gp, args.out, True, args.video, args.viewer, turns=len(order)
     )
+    if args.rerun:
+        from handctl.replay import save_into
+
+        save_into(args.out)
     modes = {x["finger"]: x["modes"] for x in s["explorations"]}
     print(
         f"one gait cycle {'-'.join(order)}: rotation {np.rad2deg(s['rotation_rad']):.1f} deg, "

@@ -1,4 +1,4 @@
-"""The ``handctl`` command: ``demo``, ``experiment NAME``, ``bench NAME``, ``sweep``.
+"""The ``handctl`` command: ``demo``, ``experiment NAME``, ``bench NAME``, ``sweep``, ``replay``.
 
 Every option is checked where it is parsed: a bad value ends the command with one line
 ``handctl: error: ...`` saying what is valid, and exit status 2. Quiet by default: results on
@@ -12,7 +12,7 @@ import importlib
 import logging
 import sys
 
-from handctl.cliargs import Parser, add_verbose, dir_path, integer, seed
+from handctl.cliargs import Parser, add_verbose, dir_path, file_path, integer, run_input, seed
 from handctl.errors import HandctlError
 
 PACKAGE = "handctl.benchmarks"  # the experiments and benchmarks (the folder benchmarks/)
@@ -142,6 +142,54 @@ def _add_sweep_parser(sub) -> None:
 
 # -- end of sweep ------------------------------------------------------------------------------
 
+# -- replay (handctl/replay.py) -----------------------------------------------------------------
+
+#: the run folder ``handctl replay`` shows without RUN_DIR: the demo's
+REPLAY_DEFAULT = "runs/demo"
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from handctl import replay
+
+    folder = args.run or REPLAY_DEFAULT
+    if args.save is None:
+        replay.view(folder)
+        return 0
+    path = replay.save(folder, args.save)
+    print(f"wrote {path} (open it with: rerun {path})")
+    return 0
+
+
+def _add_replay_parser(sub) -> None:
+    help_ = "watch a run folder in Rerun: the hand, object, contacts, forces in 3D and in time"
+    p = sub.add_parser(
+        "replay",
+        help=help_,
+        description=f"{help_[0].upper()}{help_[1:]}\n(handctl/replay.py lists what is shown).\n\n"
+        "Needs the optional extra handctl[viz]: pip install 'handctl[viz]'. Headless, write\n"
+        "the recording with --save FILE.rrd and open it where there is a display:\n"
+        "    rerun FILE.rrd",
+    )
+    add_verbose(p)
+    p.add_argument(
+        "run",
+        nargs="?",
+        type=run_input,
+        metavar="RUN_DIR",
+        help=f"a run folder of 'handctl demo' or 'handctl experiment NAME' "
+        f"(default: {REPLAY_DEFAULT})",
+    )
+    p.add_argument(
+        "--save",
+        type=file_path,
+        metavar="FILE.rrd",
+        help="write the recording to this file instead of opening the viewer",
+    )
+    p.set_defaults(func=_replay)
+
+
+# -- end of replay -----------------------------------------------------------------------------
+
 
 def _selected(argv: list[str], command: str) -> str | None:
     """The NAME of ``handctl [-v] COMMAND NAME ...`` in argv, if COMMAND is the command."""
@@ -190,6 +238,7 @@ def build_parser(argv: list[str] | None = None, full: bool = False) -> Parser:
         "time a part of the stack (JSON report with --json FILE)",
     )
     _add_sweep_parser(sub)  # handctl/sweep.py
+    _add_replay_parser(sub)  # handctl/replay.py
     return parser
 
 

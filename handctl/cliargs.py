@@ -203,6 +203,51 @@ def gif_path(text: str) -> str:
     return text
 
 
+def run_input(text: str) -> str:
+    """A type: a run folder to read (it holds ``log.npz`` and ``summary.json``, as every
+    experiment and the demo write; :func:`handctl.replay.check_run`)."""
+    from handctl.errors import HandctlError
+    from handctl.replay import check_run
+
+    path(text)
+    try:
+        check_run(text)
+    except HandctlError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+class RerunFlag(argparse.Action):
+    """``--rerun``: a flag refused where it is parsed when the optional extra ``handctl[viz]``
+    (Rerun) is not installed, so a long run does not end in that error."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        kwargs.setdefault("default", False)
+        super().__init__(option_strings, dest, nargs=0, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from handctl.replay import EXTRA, INSTALL, rerun_available
+
+        if not rerun_available():
+            parser.error(
+                f"argument {option_string}: needs the optional extra handctl[{EXTRA}] "
+                f"(rerun-sdk): {INSTALL}"
+            )
+        setattr(namespace, self.dest, True)
+
+
+def add_rerun(parser: argparse.ArgumentParser) -> None:
+    """``--rerun`` of the demo and the experiments (:func:`handctl.replay.save_into`)."""
+    from handctl.replay import RECORDING
+
+    parser.add_argument(
+        "--rerun",
+        action=RerunFlag,
+        help=f"also write the run's Rerun recording into the run folder, {RECORDING} "
+        f"(open it with 'rerun FILE'; needs the extra handctl[viz])",
+    )
+
+
 def standalone(prog: str, doc: str | None, add_arguments, **defaults) -> Parser:
     """A parser of one command on its own (``python -m ...``, ``run(argv)``)."""
     parser = Parser(prog=prog, description=doc)

@@ -121,6 +121,7 @@ class Episode:
                 valid=ctrl.estimator.valid,
                 roles=ctrl.roles,
                 p_world_contact=ctrl.estimator.p_world,
+                n_world_contact=ctrl.estimator.n_world,
                 T_estimate=ctrl.T_object if ctrl.T_object is not None else np.eye(4),
                 T_target=ctrl.T_target if ctrl.T_target is not None else np.eye(4),
                 T_true=truth.T_world_object,
