@@ -262,7 +262,7 @@ def record(run: Run, rec) -> None:
     rr = require_rerun()
     log, hand = run.log, run_hand(run.summary)
     t = np.asarray(log["t"], dtype=float)
-    time = rr.TimeColumn("time", duration=t)
+    time = _time(rr, t)
     fingers = hand.finger_names
     colors = [FINGER_COLORS[i % len(FINGER_COLORS)] for i in range(len(fingers))]
 
@@ -275,12 +275,19 @@ def record(run: Run, rec) -> None:
     _log_plots(rr, rec, t, hand, log, run.summary, colors)
 
 
+def _time(rr, t: np.ndarray):
+    """The timeline ``time`` at the times ``t`` (k,) [s], in whole nanoseconds (Rerun's unit;
+    rounded, so 0.095 s is 95 ms, not 94.999999 ms)."""
+    ns = np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
+    return rr.TimeColumn("time", duration=ns.astype("timedelta64[ns]"))
+
+
 def _partitioned(rr, rec, entity: str, t: np.ndarray, rows: list, archetype, **fields) -> None:
     """``send_columns`` of a per-cycle batch of 0..n instances (``rows``: one list of instance
     indices per cycle; ``fields``: name -> (N, ...) values of all the instances, in order)."""
     lengths = np.array([len(r) for r in rows])
     cols = archetype.columns(**fields).partition(lengths)
-    rec.send_columns(entity, indexes=[rr.TimeColumn("time", duration=t)], columns=cols)
+    rec.send_columns(entity, indexes=[_time(rr, t)], columns=cols)
 
 
 def _log_hand(rr, rec, time, hand, log, colors) -> None:
@@ -344,7 +351,7 @@ def _log_object(rr, rec, time, log, summary) -> None:
         t = np.asarray(log["t"], dtype=float)[seen]
         rec.send_columns(
             "world/object/tracked",
-            indexes=[rr.TimeColumn("time", duration=t)],
+            indexes=[_time(rr, t)],
             columns=_transforms(rr, log["T_estimate"][seen]),
         )
     rec.log("world/object/target", rr.TransformAxes3D(axis_length=0.03), static=True)
@@ -425,7 +432,7 @@ def _log_status(rr, rec, t, log, fingers) -> None:
         at = changes(values)
         rec.send_columns(
             entity,
-            indexes=[rr.TimeColumn("time", duration=t[at])],
+            indexes=[_time(rr, t[at])],
             columns=rr.TextLog.columns(text=values[at], level=["INFO"] * len(at)),
         )
 
@@ -440,7 +447,7 @@ def _series(rr, rec, entity: str, t: np.ndarray, y: np.ndarray, color, points=Fa
     rec.log(entity, style(colors=color, names=name), static=True)
     rec.send_columns(
         entity,
-        indexes=[rr.TimeColumn("time", duration=t[ok])],
+        indexes=[_time(rr, t[ok])],
         columns=rr.Scalars.columns(scalars=y[ok]),
     )
 

@@ -311,6 +311,7 @@ def test_every_option_that_names_something_to_write_has_an_output_type():
         (("experiment", "fig7"), "--video"),
         *((("bench", n), "--json") for n in ("kinematics", "forces", "sim", "cycle")),
         (("sweep",), "--out"),
+        (("replay",), "--save"),
     }
     pathlike = {
         (cmd, o)
@@ -349,6 +350,8 @@ def no_work(cwd):
         for cmd in COMMANDS:
             if cmd == ("sweep",):
                 mp.setattr("handctl.sweep.run_sweep", recorder(cmd))
+            elif cmd == ("replay",):
+                mp.setattr("handctl.replay.save", recorder(cmd))
             else:
                 kind = "bench" if cmd[0] == "bench" else "exp"
                 module = importlib.import_module(f"{PACKAGE}.{kind}_{cmd[-1]}")
