@@ -38,6 +38,7 @@ imports MuJoCo unless a plant is asked for.
 from __future__ import annotations
 
 import importlib
+from typing import TYPE_CHECKING, Any
 
 from handctl.errors import (
     ControlError,
@@ -52,7 +53,52 @@ from handctl.errors import (
     PlantError,
 )
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
+
+if TYPE_CHECKING:  # what the lazy names below are, for type checkers and editors
+    # (``X as X``: re-exported, the public API)
+    from handctl.closing import ClosingGrasp as ClosingGrasp
+    from handctl.closing import ClosingParams as ClosingParams
+    from handctl.control import ControlParams as ControlParams
+    from handctl.control import LocalManipulationController as LocalManipulationController
+    from handctl.episode import (
+        Episode as Episode,
+    )
+    from handctl.estimation import (
+        EstimatorParams as EstimatorParams,
+    )
+    from handctl.exploration import ExplorationParams as ExplorationParams
+    from handctl.exploration import HierarchicalObjective as HierarchicalObjective
+    from handctl.exploration import ManipulabilityObjective as ManipulabilityObjective
+    from handctl.exploration import StabilityObjective as StabilityObjective
+    from handctl.exploration import SuperpositionObjective as SuperpositionObjective
+    from handctl.exploration import SurfaceExplorer as SurfaceExplorer
+    from handctl.forces import CentroidForcePlanner as CentroidForcePlanner
+    from handctl.forces import CentroidParams as CentroidParams
+    from handctl.forces import ForcePlan as ForcePlan
+    from handctl.forces import FrictionConeParams as FrictionConeParams
+    from handctl.forces import FrictionConePlanner as FrictionConePlanner
+    from handctl.forces import OSQPSettings as OSQPSettings
+    from handctl.gait import FingerGait as FingerGait
+    from handctl.gait import GaitParams as GaitParams
+    from handctl.hand import HandConfiguration as HandConfiguration
+    from handctl.hand import HandModel as HandModel
+    from handctl.hand import load_hand as load_hand
+    from handctl.plant import Command as Command
+    from handctl.plant import Observation as Observation
+    from handctl.plant import Plant as Plant
+    from handctl.sim import (
+        make_plant as make_plant,
+    )
+    from handctl.sim.scene import (
+        mounted_hand as mounted_hand,
+    )
+    from handctl.slip import (
+        SlipParams as SlipParams,
+    )
+    from handctl.synthesis import GraspSynthesisParams as GraspSynthesisParams
+    from handctl.synthesis import SphereGrasp as SphereGrasp
+    from handctl.synthesis import synthesize_sphere_grasp as synthesize_sphere_grasp
 
 
 def _source_checkout_path() -> None:
@@ -138,7 +184,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'handctl' has no attribute {name!r}")

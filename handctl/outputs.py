@@ -31,7 +31,7 @@ from handctl.errors import OutputError
 RUNS = Path("runs")
 
 
-def check_file(path: str | os.PathLike) -> Path:
+def check_file(path: str | os.PathLike[str]) -> Path:
     """``path`` as a Path if a command can write the file there: a new file, or a regular file it
     replaces, in a folder it can write. Else an OutputError."""
     text = _text(path)
@@ -44,7 +44,7 @@ def check_file(path: str | os.PathLike) -> Path:
     return target
 
 
-def check_folder(path: str | os.PathLike, *, written_beside: bool = False) -> Path:
+def check_folder(path: str | os.PathLike[str], *, written_beside: bool = False) -> Path:
     """``path`` as a Path if a command can write into that folder (new or existing). Else an
     OutputError.
 
@@ -63,7 +63,7 @@ def check_folder(path: str | os.PathLike, *, written_beside: bool = False) -> Pa
 
 
 @contextlib.contextmanager
-def writing(path: str | os.PathLike) -> Iterator[None]:
+def writing(path: str | os.PathLike[str]) -> Iterator[None]:
     """Turn an OSError of the block, which writes ``path``, into an OutputError naming it."""
     try:
         yield
@@ -71,7 +71,7 @@ def writing(path: str | os.PathLike) -> Iterator[None]:
         raise OutputError(f"writing {str(path)!r} failed: {exc}") from exc
 
 
-def _text(path: str | os.PathLike) -> str:
+def _text(path: str | os.PathLike[str]) -> str:
     text = os.fspath(path)
     if not text.strip() or "\0" in text:
         raise OutputError(f"an output path must be a non-empty path, got {text!r}")

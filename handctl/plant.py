@@ -15,7 +15,7 @@ Conventions: positions [m], angles [rad], forces [N], time [s], everything in th
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -101,7 +101,7 @@ class GroundTruth:
     f_world_contact: np.ndarray
     other_contacts: int
     dropped: bool
-    extra: dict = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
 
 
 @runtime_checkable
@@ -146,7 +146,9 @@ class Plant(Protocol):
         ...
 
 
-def check_command(command: Command, nq: int, lower: np.ndarray, upper: np.ndarray):
+def check_command(
+    command: Command, nq: int, lower: np.ndarray, upper: np.ndarray
+) -> tuple[np.ndarray, int]:
     """Validate a command at a plant's boundary.
 
     Returns (q_target clamped into [lower, upper] (nq,), number of clamped joints). Raises

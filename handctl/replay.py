@@ -37,16 +37,21 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from handctl.errors import ExperimentError, HandctlError
 from handctl.outputs import writing
+
+if TYPE_CHECKING:
+    from rerun import RecordingStream
+
+    from handctl.hand import HandModel
 
 #: the optional extra that brings Rerun
 EXTRA = "viz"
@@ -61,13 +66,16 @@ QUALITY_EVERY = 5
 #: the file ``--rerun`` writes into a run folder
 RECORDING = "recording.rrd"
 #: the columns of ``log.npz`` a replay needs (:class:`handctl.episode.Episode` writes them)
-REQUIRED = ("t", "phase", "q", "roles", "valid", "p_world_contact", "f_measured", "f_desired")
-REQUIRED += ("T_estimate", "T_target", "T_true", "true_contact_force")
+REQUIRED: tuple[str, ...] = ("t", "phase", "q", "roles", "valid", "p_world_contact")
+REQUIRED += ("f_measured", "f_desired", "T_estimate", "T_target", "T_true", "true_contact_force")
 
 #: roles in the log (:mod:`handctl.control`): free, passive (holds), active (explores)
 PASSIVE, ACTIVE = 1, 2
 #: per-finger colours (RGB), in the hand's finger order
 FINGER_COLORS = ((214, 39, 40), (31, 119, 180), (44, 160, 44), (255, 127, 14), (148, 103, 189))
+
+Color = tuple[int, ...]  # RGB or RGBA, 0..255
+Colors = Sequence[Color]
 
 
 def require_rerun() -> ModuleType:
@@ -150,7 +158,7 @@ def load_run(folder: str | os.PathLike[str]) -> Run:
     return Run(path, RunLog(columns), summary)
 
 
-def run_hand(summary: Mapping[str, Any]):
+def run_hand(summary: Mapping[str, Any]) -> HandModel:
     """The HandModel a run used: the summary's shipped hand (``hand``, default Shadow), on its
     mount (``mount``; Fig. 5 runs are palm down) and coupled if ``coupled``."""
     from handctl.benchmarks.harness import HANDS, hand_mount
@@ -161,13 +169,14 @@ def run_hand(summary: Mapping[str, Any]):
         raise ExperimentError(f"the run's hand {name!r} is not a shipped hand: {', '.join(HANDS)}")
     kwargs = {"coupled": True} if summary.get("coupled") else {}
     T_world_base = hand_mount(summary.get("mount", "palm-down"), name)
-    return mounted_hand(name, T_world_base=T_world_base, **kwargs)
+    hand: HandModel = mounted_hand(name, T_world_base=T_world_base, **kwargs)
+    return hand
 
 
 # -- what is drawn, computed from the log ------------------------------------------------------
 
 
-def finger_chains(hand) -> list[tuple[int, ...]]:
+def finger_chains(hand: HandModel) -> list[tuple[int, ...]]:
     """Per finger, the Pinocchio joint ids that move its tip, root first."""
     model = hand.model
     chains = []
@@ -180,7 +189,7 @@ def finger_chains(hand) -> list[tuple[int, ...]]:
     return chains
 
 
-def link_points(hand, q: np.ndarray) -> np.ndarray:
+def link_points(hand: HandModel, q: np.ndarray) -> np.ndarray:
     """``p_world`` (k, nf, n, 3) [m] of each finger's joint origins, root first, and its pad
     centre last, at every logged q (k, nq) (fingers with fewer joints repeat their root)."""
     import pinocchio as pin
@@ -207,13 +216,15 @@ def contact_normals(log: RunLog) -> np.ndarray:
         return np.asarray(log["n_world_contact"], dtype=float)
     d = log["p_world_contact"] - log["T_estimate"][:, None, :3, 3]
     with np.errstate(invalid="ignore", divide="ignore"):
-        return d / np.linalg.norm(d, axis=2, keepdims=True)
+        n: np.ndarray = d / np.linalg.norm(d, axis=2, keepdims=True)
+    return n
 
 
 def tracked(log: RunLog) -> np.ndarray:
     """(k,) bool: the cycles the controller had an object pose (the log holds the identity
     before it had one)."""
-    return ~np.all(log["T_estimate"] == np.eye(4), axis=(1, 2))
+    identity: np.ndarray = np.all(log["T_estimate"] == np.eye(4), axis=(1, 2))
+    return ~identity
 
 
 def contact_cloud(log: RunLog) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -225,7 +236,7 @@ def contact_cloud(log: RunLog) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return k, i, np.einsum("nji,nj->ni", R, p[k, i] - c)
 
 
-def quality(log: RunLog, hand) -> dict[str, np.ndarray]:
+def quality(log: RunLog, hand: HandModel) -> dict[str, np.ndarray]:
     """Every :data:`QUALITY_EVERY` cycles (NaN between): ``stability`` (k,) of the passive
     grasp, ``manipulability`` (k, nf) at the contacts and ``joint_margin`` (k, nf) [-]."""
     from handctl.benchmarks.exp_demo import quality_per_cycle
@@ -257,7 +268,7 @@ def active_fingers(log: RunLog, fingers: tuple[str, ...]) -> np.ndarray:
 # -- the recording ------------------------------------------------------------------------------
 
 
-def record(run: Run, rec) -> None:
+def record(run: Run, rec: RecordingStream) -> None:
     """Log ``run`` into the Rerun RecordingStream ``rec`` (entities: the module's docstring)."""
     rr = require_rerun()
     log, hand = run.log, run_hand(run.summary)
@@ -275,14 +286,22 @@ def record(run: Run, rec) -> None:
     _log_plots(rr, rec, t, hand, log, run.summary, colors)
 
 
-def _time(rr, t: np.ndarray):
+def _time(rr: ModuleType, t: np.ndarray) -> Any:
     """The timeline ``time`` at the times ``t`` (k,) [s], in whole nanoseconds (Rerun's unit;
     rounded, so 0.095 s is 95 ms, not 94.999999 ms)."""
     ns = np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
     return rr.TimeColumn("time", duration=ns.astype("timedelta64[ns]"))
 
 
-def _partitioned(rr, rec, entity: str, t: np.ndarray, rows: list, archetype, **fields) -> None:
+def _partitioned(
+    rr: ModuleType,
+    rec: RecordingStream,
+    entity: str,
+    t: np.ndarray,
+    rows: list[Any],
+    archetype: Any,
+    **fields: Any,
+) -> None:
     """``send_columns`` of a per-cycle batch of 0..n instances (``rows``: one list of instance
     indices per cycle; ``fields``: name -> (N, ...) values of all the instances, in order)."""
     lengths = np.array([len(r) for r in rows])
@@ -290,7 +309,9 @@ def _partitioned(rr, rec, entity: str, t: np.ndarray, rows: list, archetype, **f
     rec.send_columns(entity, indexes=[_time(rr, t)], columns=cols)
 
 
-def _log_hand(rr, rec, time, hand, log, colors) -> None:
+def _log_hand(
+    rr: ModuleType, rec: RecordingStream, time: Any, hand: HandModel, log: RunLog, colors: Colors
+) -> None:
     pts = link_points(hand, log["q"])  # (k, nf, n, 3)
     k, nf, n, _ = pts.shape
     for i, finger in enumerate(hand.finger_names):
@@ -318,7 +339,7 @@ def _log_hand(rr, rec, time, hand, log, colors) -> None:
     )
 
 
-def _shape(rr, summary: Mapping[str, Any], solid: bool):
+def _shape(rr: ModuleType, summary: Mapping[str, Any], solid: bool) -> Any:
     """The object's shape in its own frame (symmetry axis z) from the summary's ``object``."""
     obj = summary.get("object", {})
     r = float(obj.get("diameter_m", 0.05)) / 2
@@ -334,7 +355,7 @@ def _shape(rr, summary: Mapping[str, Any], solid: bool):
     return rr.Ellipsoids3D(half_sizes=[r, r, c], colors=color, fill_mode=mode)
 
 
-def _transforms(rr, T: np.ndarray):
+def _transforms(rr: ModuleType, T: np.ndarray) -> Any:
     """Transform3D columns of poses (k, 4, 4)."""
     from scipy.spatial.transform import Rotation
 
@@ -342,7 +363,9 @@ def _transforms(rr, T: np.ndarray):
     return rr.Transform3D.columns(translation=T[:, :3, 3], quaternion=quat)
 
 
-def _log_object(rr, rec, time, log, summary) -> None:
+def _log_object(
+    rr: ModuleType, rec: RecordingStream, time: Any, log: RunLog, summary: Mapping[str, Any]
+) -> None:
     rec.log("world/object/true/shape", _shape(rr, summary, solid=True), static=True)
     rec.send_columns("world/object/true", indexes=[time], columns=_transforms(rr, log["T_true"]))
     rec.log("world/object/tracked/shape", _shape(rr, summary, solid=False), static=True)
@@ -360,7 +383,14 @@ def _log_object(rr, rec, time, log, summary) -> None:
     )
 
 
-def _log_contacts(rr, rec, t, hand, log, colors) -> None:
+def _log_contacts(
+    rr: ModuleType,
+    rec: RecordingStream,
+    t: np.ndarray,
+    hand: HandModel,
+    log: RunLog,
+    colors: Colors,
+) -> None:
     n = contact_normals(log)
     p = log["p_world_contact"]
     valid = log["valid"] & np.all(np.isfinite(p), axis=2) & np.all(np.isfinite(n), axis=2)
@@ -402,7 +432,14 @@ def _log_contacts(rr, rec, t, hand, log, colors) -> None:
             )
 
 
-def _log_cloud(rr, rec, t, log, summary, colors) -> None:
+def _log_cloud(
+    rr: ModuleType,
+    rec: RecordingStream,
+    t: np.ndarray,
+    log: RunLog,
+    summary: Mapping[str, Any],
+    colors: Colors,
+) -> None:
     k, i, p_object = contact_cloud(log)
     rec.log("cloud", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log("cloud/shape", _shape(rr, summary, solid=False), static=True)
@@ -424,7 +461,9 @@ def _log_cloud(rr, rec, t, log, summary, colors) -> None:
     )
 
 
-def _log_status(rr, rec, t, log, fingers) -> None:
+def _log_status(
+    rr: ModuleType, rec: RecordingStream, t: np.ndarray, log: RunLog, fingers: tuple[str, ...]
+) -> None:
     for entity, values in (
         ("status/phase", np.asarray(log["phase"]).astype(str)),
         ("status/active_finger", active_fingers(log, fingers)),
@@ -437,7 +476,15 @@ def _log_status(rr, rec, t, log, fingers) -> None:
         )
 
 
-def _series(rr, rec, entity: str, t: np.ndarray, y: np.ndarray, color, points=False) -> None:
+def _series(
+    rr: ModuleType,
+    rec: RecordingStream,
+    entity: str,
+    t: np.ndarray,
+    y: np.ndarray,
+    color: Color,
+    points: bool = False,
+) -> None:
     """A time plot of y (k,) (NaN values are left out)."""
     ok = np.isfinite(y)
     if not ok.any():
@@ -452,7 +499,15 @@ def _series(rr, rec, entity: str, t: np.ndarray, y: np.ndarray, color, points=Fa
     )
 
 
-def _log_plots(rr, rec, t, hand, log, summary, colors) -> None:
+def _log_plots(
+    rr: ModuleType,
+    rec: RecordingStream,
+    t: np.ndarray,
+    hand: HandModel,
+    log: RunLog,
+    summary: Mapping[str, Any],
+    colors: Colors,
+) -> None:
     from handctl.scenarios import pose_errors
 
     n = contact_normals(log)
@@ -485,7 +540,14 @@ def _log_plots(rr, rec, t, hand, log, summary, colors) -> None:
     _log_gait_summary(rr, rec, t, hand, summary, colors)
 
 
-def _log_gait_summary(rr, rec, t, hand, summary, colors) -> None:
+def _log_gait_summary(
+    rr: ModuleType,
+    rec: RecordingStream,
+    t: np.ndarray,
+    hand: HandModel,
+    summary: Mapping[str, Any],
+    colors: Colors,
+) -> None:
     """What a demo's summary adds: φ at each exploration's ends, the margins at each regrasp."""
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     for i, finger in enumerate(hand.finger_names):
@@ -506,7 +568,7 @@ def _log_gait_summary(rr, rec, t, hand, summary, colors) -> None:
             _series(rr, rec, entity, times, margins, colors[i], points=True)
 
 
-def blueprint(run: Run):
+def blueprint(run: Run) -> Any:
     """The viewer's layout: the hand and the object, the contact cloud (everything up to the
     time cursor), the status log and the time plots."""
     rr = require_rerun()
@@ -575,8 +637,8 @@ def view(folder: str | os.PathLike[str]) -> None:
     rec.flush()
 
 
-def _stream(rr, run: Run):
-    rec = rr.RecordingStream("handctl")
+def _stream(rr: ModuleType, run: Run) -> RecordingStream:
+    rec: RecordingStream = rr.RecordingStream("handctl")
     rec.send_recording_name(run.folder.resolve().name)
     return rec
 
