@@ -31,6 +31,12 @@ def on_startup(command: str, dirty: bool) -> None:  # noqa: ARG001 - mkdocs' hoo
         os.symlink(ROOT / folder, STAGE / name)
 
 
+def on_shutdown() -> None:
+    shutil.rmtree(STAGE.parent)  # build/docs-src: nothing of the docs build stays in the tree
+    if STAGE.parent.parent.is_dir() and not any(STAGE.parent.parent.iterdir()):
+        STAGE.parent.parent.rmdir()  # build/ if the docs made it
+
+
 #: a Sphinx role before inline code, as the docstrings write cross-references
 #: (``:class:`HandModel```); the handler shows the code, the role is dropped
 ROLE = re.compile(r":(?:class|func|meth|mod|data|attr|exc|obj):(?=<code>)")
