@@ -13,8 +13,9 @@ started, one frame per control cycle:
     and the target pose of the schedule (axes).
 ``world/contacts/<finger>/{point,normal,measured,planned,true}``
     each estimated contact (larger while the finger is the active one), its normal (object to
-    finger, 1 cm long) and its forces as arrows into the object at :data:`FORCE_SCALE`: the
-    measured and the planned normal force, and the true contact force (the simulator's vector).
+    finger, 1 cm long) and its forces as arrows that end at the contact, pushing the object, at
+    :data:`FORCE_SCALE`: the measured and the planned normal force (along the estimated
+    normal), and the true contact force (the simulator's vector).
 ``cloud/points``
     the contact cloud: every valid contact in the tracked object frame, each at the cycle it was
     seen (the cloud's view shows all points up to the time cursor, so it grows).
@@ -57,8 +58,8 @@ if TYPE_CHECKING:
 EXTRA = "viz"
 #: how to install it
 INSTALL = "pip install 'handctl[viz]'"
-#: force arrows: length per newton [m/N] (1 N is 1 cm)
-FORCE_SCALE = 0.01
+#: force arrows: length per newton [m/N] (1 N is 2 cm: a pad is ~1 cm across)
+FORCE_SCALE = 0.02
 #: length of a contact normal's arrow [m]
 NORMAL_LENGTH = 0.01
 #: the slower quality plots (stability, manipulability, joint margins) every this many cycles
@@ -316,7 +317,7 @@ def _log_hand(
     k, nf, n, _ = pts.shape
     for i, finger in enumerate(hand.finger_names):
         entity = f"world/hand/{finger}"
-        rec.log(entity, rr.LineStrips3D.from_fields(radii=0.004, colors=colors[i]), static=True)
+        rec.log(entity, rr.LineStrips3D.from_fields(radii=0.003, colors=colors[i]), static=True)
         rec.send_columns(
             entity,
             indexes=[time],
@@ -325,7 +326,8 @@ def _log_hand(
         tip = f"{entity}/pad"
         rec.log(
             tip,
-            rr.Points3D.from_fields(radii=float(hand.tip_radii[i]), colors=colors[i]),
+            # see-through: the contact and its arrows are inside the pad's sphere
+            rr.Points3D.from_fields(radii=float(hand.tip_radii[i]), colors=(*colors[i], 70)),
             static=True,
         )
         rec.send_columns(tip, indexes=[time], columns=rr.Points3D.columns(positions=pts[:, i, -1]))
@@ -346,7 +348,7 @@ def _shape(rr: ModuleType, summary: Mapping[str, Any], solid: bool) -> Any:
     half = float(obj.get("length_m") or 2 * r) / 2
     shape = obj.get("shape", "sphere")
     mode = rr.components.FillMode.Solid if solid else rr.components.FillMode.MajorWireframe
-    color = (200, 200, 200, 160) if solid else (255, 200, 0)
+    color = (200, 200, 200, 110) if solid else (255, 200, 0)
     if shape == "cylinder":
         return rr.Cylinders3D(lengths=2 * half, radii=r, colors=color, fill_mode=mode)
     if shape == "superquadric":  # a rounded cube: its box
@@ -396,11 +398,13 @@ def _log_contacts(
     valid = log["valid"] & np.all(np.isfinite(p), axis=2) & np.all(np.isfinite(n), axis=2)
     roles = log["roles"]
     into = -n
+    # (vectors, colour, radius [m], pushing): a force arrow ends at the contact, from outside the
+    # object (it pushes the object there); the normal starts at the contact, outwards
     arrows = {
-        "normal": (n * NORMAL_LENGTH, (128, 128, 128)),
-        "measured": (into * FORCE_SCALE * log["f_measured"][..., None], (0, 90, 255)),
-        "planned": (into * FORCE_SCALE * log["f_desired"][..., None], (255, 60, 0)),
-        "true": (log["true_contact_force"] * FORCE_SCALE, (0, 180, 0)),
+        "normal": (n * NORMAL_LENGTH, (160, 160, 160), 0.0004, False),
+        "measured": (into * FORCE_SCALE * log["f_measured"][..., None], (0, 90, 255), 0.0012, True),
+        "planned": (into * FORCE_SCALE * log["f_desired"][..., None], (255, 60, 0), 0.0008, True),
+        "true": (log["true_contact_force"] * FORCE_SCALE, (0, 180, 0), 0.0008, True),
     }
     for i, finger in enumerate(hand.finger_names):
         rows = [[0] if v else [] for v in valid[:, i]]
@@ -418,17 +422,13 @@ def _log_contacts(
             radii=radii,
             colors=np.tile(colors[i], (int(ok.sum()), 1)),
         )
-        for name, (vectors, color) in arrows.items():
-            rec.log(f"{base}/{name}", rr.Arrows3D.from_fields(colors=color), static=True)
+        for name, (vectors, color, radius, pushing) in arrows.items():
+            v = vectors[ok, i]
+            style = rr.Arrows3D.from_fields(colors=color, radii=radius)
+            rec.log(f"{base}/{name}", style, static=True)
+            origins = p[ok, i] - v if pushing else p[ok, i]
             _partitioned(
-                rr,
-                rec,
-                f"{base}/{name}",
-                t,
-                rows,
-                rr.Arrows3D,
-                origins=p[ok, i],
-                vectors=vectors[ok, i],
+                rr, rec, f"{base}/{name}", t, rows, rr.Arrows3D, origins=origins, vectors=v
             )
 
 
@@ -489,7 +489,8 @@ def _series(
     ok = np.isfinite(y)
     if not ok.any():
         return
-    name = entity.rsplit("/", 1)[-1]
+    parts = entity.split("/")[2:] or entity.split("/")[-1:]  # below plots/GROUP: "ff measured"
+    name = " ".join(parts)
     style = rr.SeriesPoints if points else rr.SeriesLines
     rec.log(entity, style(colors=color, names=name), static=True)
     rec.send_columns(
@@ -589,7 +590,9 @@ def blueprint(run: Run) -> Any:
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial3DView(origin="world", name="hand and object"),
+                rrb.Spatial3DView(
+                    origin="world", name="hand and object", eye_controls=_eye(rrb, run)
+                ),
                 rrb.TextLogView(origin="status", name="phase and active finger"),
                 row_shares=[4, 1],
             ),
@@ -598,8 +601,17 @@ def blueprint(run: Run) -> Any:
                 rrb.Tabs(*plots),
             ),
         ),
-        collapse_panels=False,
     )
+
+
+#: where the 3D view's camera starts: this far from the object [m], from the side and above
+EYE_OFFSET = (0.22, -0.22, 0.12)
+
+
+def _eye(rrb: ModuleType, run: Run) -> Any:
+    """The 3D view's camera at the start: looking at the object's first (true) position."""
+    target = np.asarray(run.log["T_true"][0, :3, 3], dtype=float)
+    return rrb.EyeControls3D(position=target + EYE_OFFSET, look_target=target, eye_up=(0, 0, 1))
 
 
 def save(folder: str | os.PathLike[str], path: str | os.PathLike[str]) -> Path:

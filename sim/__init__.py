@@ -11,6 +11,8 @@ See sim/README.md for the physics settings, the noise model, the mount and bring
 
 from __future__ import annotations
 
+from typing import Any
+
 from handctl.errors import PlantError
 from handctl.hand import HandModel
 
@@ -49,8 +51,8 @@ def make_plant(
     hand: str | HandModel = "shadow",
     object: ObjectSpec | None = None,  # noqa: A002 - the brief's keyword
     noise: SensorNoise | None = None,
-    **kwargs,
-):
+    **kwargs: Any,
+) -> MujocoPlant | GeometricPlant:
     """A plant of the named backend (``"mujoco"`` or ``"geometric"``).
 
     hand: a shipped hand's name (built with :func:`default_mount`) or a mounted HandModel.
