@@ -37,6 +37,27 @@ def on_shutdown() -> None:
         STAGE.parent.parent.rmdir()  # build/ if the docs made it
 
 
+#: the line of docs/api/index.md that the README's library example replaces
+EXAMPLE_SLOT = "README_EXAMPLE"
+
+
+def readme_example() -> str:
+    """The README's library example (the one Python block that starts ``import handctl as hc``,
+    which ``tests/test_readme.py`` runs), fenced."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(import handctl as hc\n.*?)```", text, flags=re.DOTALL)
+    if len(blocks) != 1:
+        raise ValueError(f"README.md has {len(blocks)} library examples, expected one")
+    return f"```python\n{blocks[0]}```"
+
+
+def on_page_markdown(markdown: str, page: object, **kwargs: object) -> str:
+    lines = markdown.splitlines()
+    if EXAMPLE_SLOT not in lines:
+        return markdown
+    return "\n".join(readme_example() if line == EXAMPLE_SLOT else line for line in lines)
+
+
 #: a Sphinx role before inline code, as the docstrings write cross-references
 #: (``:class:`HandModel```); the handler shows the code, the role is dropped
 ROLE = re.compile(r":(?:class|func|meth|mod|data|attr|exc|obj):(?=<code>)")

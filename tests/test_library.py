@@ -40,8 +40,17 @@ def test_type_checkers_see_every_lazy_public_name_where_it_lives():
     assert seen == hc._LAZY
 
 
-def test_the_api_reference_quick_start_is_the_readme_s_example():
+def test_the_api_reference_quick_start_takes_the_readme_s_example():
+    """The docs hook puts the README's example (the one tests/test_readme.py runs) where
+    docs/api/index.md asks for it, so the two cannot drift."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("mkdocs_hooks", ROOT / "docs" / "mkdocs_hooks.py")
+    hooks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hooks)
     from test_readme import library_example
 
     page = (ROOT / "docs" / "api" / "index.md").read_text(encoding="utf-8")
-    assert f"```python\n{library_example()}```" in page
+    assert hooks.EXAMPLE_SLOT in page.splitlines()
+    built = hooks.on_page_markdown(page, page=None)
+    assert f"```python\n{library_example()}```" in built
