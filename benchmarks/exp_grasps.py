@@ -95,6 +95,7 @@ def _demo_run(hand: str, optimum: int, degrees: float) -> dict:
         "seed": 0,
         "goal_deg": degrees,
         "rotation_deg": float(np.rad2deg(s["rotation_rad"])),
+        "regrasps": s["regrasps"],
         "dropped": s["dropped"],
         "gait_end": s.get("gait_end"),
         "limit_margin": s["grasp"]["limit_margin"],
@@ -139,8 +140,8 @@ def main(args):
     for r in (r for r in rows if r["kind"] == "demo"):
         print(
             f"demo optimum {r['optimum']} (margin {r['limit_margin']:.3f}): "
-            f"{r['rotation_deg']:.1f} deg of {r['goal_deg']:.0f}, dropped {r['dropped']}, "
-            f"{r['gait_end']}"
+            f"{r['rotation_deg']:.1f} deg of {r['goal_deg']:.0f} in {r['regrasps']} regrasps, "
+            f"dropped {r['dropped']}, {r['gait_end']}"
         )
     summary = {
         "hand": args.hand,

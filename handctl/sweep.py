@@ -234,6 +234,8 @@ _GRID_NAMES["gait360_coupled"] = (
 #: Fig. 5's accuracy at 5 degrees about x and 10 about x, y, z (``fig5_trial``; not in
 #: ``campaign``)
 _GRID_NAMES["accuracy"] = ("paper", "rot10_x", "rot10_y", "rot10_z")
+#: Fig. 5 as the paper has it alone (5 cm sphere, 5 degrees about x; ``fig5_trial``)
+_GRID_NAMES["fig5"] = ("paper",)
 
 #: named grids: grid name -> {condition name: parameters}. ``campaign`` is every condition;
 #: ``selftest`` drives :func:`_selftest_trial` (for trying the machinery in seconds).
@@ -651,6 +653,8 @@ def _progress_bar(total: int, done: int, enabled: bool):
 
 
 def _manifest(trial, conditions, seeds, n_jobs, backend) -> dict:
+    from handctl.provenance import numerical_stack
+
     if isinstance(trial, str):
         name = trial
     else:
@@ -661,6 +665,7 @@ def _manifest(trial, conditions, seeds, n_jobs, backend) -> dict:
         "seeds": list(seeds),
         "n_jobs": n_jobs,
         "backend": backend,
+        "provenance": numerical_stack(),
         "results": RESULTS_FILE,
         "written_at": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }
