@@ -62,11 +62,12 @@ def test_ik_realises_the_displacement_past_a_joint_limit(mounted):
     hand, grasp = mounted
     aware = _error_past_the_limit(hand, grasp, limits=True)
     clipped = _error_past_the_limit(hand, grasp, limits=False)
-    # the other four joints take it over (measured 0.062 on the native OpenBLAS kernel and
+    # the other four joints take it over (measured 0.077 on the native OpenBLAS kernel and
     # under OPENBLAS_CORETYPE=Prescott, the shipped grasp; the damping keeps a few per cent)
     assert aware < 0.1
-    # clipped at the limit, what THJ3 would have made is lost (measured 0.39 on both kernels):
-    # several times the limit-aware error
+    # clipped at the limit, what THJ3 would have made is lost (measured 0.554 on both kernels;
+    # 0.389 and 0.52 from the grasps two machines' searches gave before the grasp was
+    # shipped): several times the limit-aware error
     assert clipped > 0.25 and clipped > 3 * aware
 
 
