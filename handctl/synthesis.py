@@ -11,8 +11,15 @@ centre to ``c``, in the tip frame, is within ``pad_cone`` of the pad's outward n
 keep the contact centroids close to the object's centre (for all four contacts and for every
 three-finger subset the gait will hold with), which spreads the contacts as widely as the hand
 allows and keeps the centroid planner's force directions close to the contact normals; plus a
-penalty that keeps the joints away from their limits. Multi-start from seeded random q; the best
-feasible solution wins.
+penalty that keeps the joints away from their limits. Multi-start from seeded random q; each
+feasible answer is polished, answers that agree are one local optimum (:func:`grasp_optima`), and
+the choice among the optima is the best objective, the joint margin breaking near-ties.
+
+The search is not well posed across machines: nearly every start ends in a local optimum of its
+own, and which one hinges on the last bits of the arithmetic (another BLAS kernel, another CPU).
+The grasps of the shipped hands' experiments are therefore searched once and shipped
+(``handctl/data/grasps.json``, :mod:`handctl.benchmarks.grasp_table`);
+:func:`synthesize_sphere_grasp` returns a shipped grasp when its arguments name one.
 """
 
 from __future__ import annotations
