@@ -165,7 +165,8 @@ def _add_replay_parser(sub) -> None:
     p = sub.add_parser(
         "replay",
         help=help_,
-        description=f"{help_[0].upper()}{help_[1:]}\n(handctl/replay.py lists what is shown).\n\n"
+        description=f"{help_[0].upper()}{help_[1:]}\n"
+        "(help(handctl.replay) lists what is shown).\n\n"
         "Needs the optional extra handctl[viz]: pip install 'handctl[viz]'. Headless, write\n"
         "the recording with --save FILE.rrd and open it where there is a display:\n"
         "    rerun FILE.rrd",

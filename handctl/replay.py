@@ -70,8 +70,9 @@ RECORDING = "recording.rrd"
 REQUIRED: tuple[str, ...] = ("t", "phase", "q", "roles", "valid", "p_world_contact")
 REQUIRED += ("f_measured", "f_desired", "T_estimate", "T_target", "T_true", "true_contact_force")
 
-#: roles in the log (:mod:`handctl.control`): free, passive (holds), active (explores)
-PASSIVE, ACTIVE = 1, 2
+#: the role of the exploring finger in the log's ``roles`` (0 free, 1 passive: it holds):
+#: ``handctl.control.Role.ACTIVE``, not imported (the controller is not needed to read a log)
+ACTIVE = 2
 #: per-finger colours (RGB), in the hand's finger order
 FINGER_COLORS = ((214, 39, 40), (31, 119, 180), (44, 160, 44), (255, 127, 14), (148, 103, 189))
 
