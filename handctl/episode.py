@@ -17,6 +17,7 @@ import shutil
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -35,10 +36,10 @@ _SCALARS = frozenset((float, int, bool, str, np.float64, np.int64, np.bool_))
 class CycleLog:
     """Per-cycle records, column-wise: ``log.add(name=value, ...)`` each cycle, then arrays()."""
 
-    def __init__(self):
-        self._columns: dict[str, list] = {}
+    def __init__(self) -> None:
+        self._columns: dict[str, list[Any]] = {}
 
-    def add(self, **values) -> None:
+    def add(self, **values: Any) -> None:
         columns = self._columns
         for key, value in values.items():
             column = columns.get(key)
@@ -55,14 +56,15 @@ class CycleLog:
     def __getitem__(self, key: str) -> np.ndarray:
         return np.array(self._columns[key])
 
-    def __contains__(self, key: str) -> bool:
+    def __contains__(self, key: object) -> bool:
         return key in self._columns
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.array(v) for k, v in self._columns.items()}
 
     def save(self, path: Path) -> None:
-        np.savez_compressed(path, **self.arrays())
+        arrays: dict[str, Any] = self.arrays()  # Any: numpy's stub takes a column for a keyword
+        np.savez_compressed(path, **arrays)
 
 
 Schedule = Callable[[float, Observation, LocalManipulationController], str]
@@ -191,7 +193,7 @@ def check_run_folder(out: str | Path) -> Path:
     return out
 
 
-def write_summary(folder: Path, summary: dict) -> Path:
+def write_summary(folder: Path, summary: dict[str, Any]) -> Path:
     """``folder/summary.json``: ``summary`` and, under ``provenance``, what the run needs to be
     reproduced (:func:`handctl.provenance.numerical_stack`: versions, BLAS kernel, CPU)."""
     from handctl.provenance import numerical_stack
@@ -202,7 +204,7 @@ def write_summary(folder: Path, summary: dict) -> Path:
     return path
 
 
-def _jsonable(x):
+def _jsonable(x: Any) -> Any:
     if isinstance(x, dict):
         return {str(k): _jsonable(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
