@@ -91,7 +91,7 @@ def test_the_commands_the_issue_names_exist():
     benchmarks = importlib.import_module(PACKAGE).BENCHMARKS
     assert {("experiment", n) for n in experiments} <= set(COMMANDS)
     assert {("bench", n) for n in benchmarks} <= set(COMMANDS)
-    assert set(experiments) == {"fig5", "fig6", "trials", "fig7"}
+    assert set(experiments) == {"fig5", "fig6", "trials", "fig7", "grasps"}
     assert set(benchmarks) == {"kinematics", "forces", "sim", "cycle"}
 
 
@@ -307,7 +307,7 @@ def test_every_option_that_names_something_to_write_has_an_output_type():
     expected = {
         (("demo",), "--out"),
         (("demo",), "--video"),
-        *((("experiment", n), "--out") for n in ("fig5", "fig6", "trials", "fig7")),
+        *((("experiment", n), "--out") for n in ("fig5", "fig6", "trials", "fig7", "grasps")),
         (("experiment", "fig7"), "--video"),
         *((("bench", n), "--json") for n in ("kinematics", "forces", "sim", "cycle")),
         (("sweep",), "--out"),
