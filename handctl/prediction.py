@@ -82,11 +82,16 @@ class HoldPrediction:
 class HoldPredictor:
     """Predicts a finger's joints while its contact travels to given points.
 
-    The contact's material point is fixed on the distal link at the measured q; each predicted
-    point is reached by ``iterations`` damped least-squares steps over the finger's own joints,
-    so a point out of reach shows as a residual. The joints are not clamped: a hold that would
-    run a joint past its limit shows as a negative margin (the servo would stop there, the
-    contact would be lost or dragged), which tells how far past.
+    The contact's material point is fixed on the distal link at the measured q. The points are
+    taken as a path, in the order given (the contact travelling with the object): each is
+    reached by ``iterations`` damped least-squares steps over the finger's own joints that
+    start from the joints predicted at the point before (the first from the measured q), each
+    step linearised at the joints it changes. This is what the controller's IK does while the
+    finger holds: the joints at a point are reached from where the finger was, which matters
+    for a finger with more joints than the contact has coordinates. A point out of reach shows
+    as a residual. The joints are not clamped: a hold that would run a joint past its limit
+    shows as a negative margin (the servo would stop there, the contact would be lost or
+    dragged), which tells how far past.
 
     hand: the hand model. iterations: IK steps per point (each one kinematics update) [-].
     damping: of the least squares [m].
@@ -108,27 +113,27 @@ class HoldPredictor:
         width: float = 0.02,
     ) -> HoldPrediction:
         """Predicted hold of ``finger`` from joints ``q`` (nq,) and its contact (3,) [m] at each
-        of ``p_world_targets`` (K, 3) [m]; the manipulability is eq. (3), times the smooth
-        joint-range penalty :func:`range_factor` with ``knee`` and ``width`` unless ``knee`` is
-        None."""
+        of ``p_world_targets`` (K, 3) [m], a path in that order; the manipulability is eq.
+        (3), times the smooth joint-range penalty :func:`range_factor` with ``knee`` and
+        ``width`` unless ``knee`` is None."""
         hand, cfg = self.hand, self.cfg
         idx = hand.finger_joint_indices(finger)
         lo, hi = hand.lower[idx], hand.upper[idx]
         # the steps are taken over the actuated coordinates (the joints, without couplings)
         coupled = hand.coupled
         idx_a = hand.finger_actuated_indices(finger) if coupled else idx
-        cfg.update(q)
+        qk = np.array(q, dtype=float)
+        q_a = hand.actuated_q(qk) if coupled else None
+        cfg.update(qk)
         T_tip = cfg.tip_pose(finger)
         p_tip = T_tip[:3, :3].T @ (np.asarray(p_world_contact, float) - T_tip[:3, 3])
         lam2 = self.damping**2
         targets = np.atleast_2d(np.asarray(p_world_targets, float))
         K = targets.shape[0]
-        qs = np.repeat(np.asarray(q, float)[None], K, axis=0)
+        qs = np.empty((K, len(qk)))
         margins, manips, resid = np.empty((K, len(idx))), np.empty(K), np.empty(K)
-        q_a0 = hand.actuated_q(q) if coupled else None
         for k in range(K):
-            qk = qs[k]
-            q_a = None if q_a0 is None else q_a0.copy()
+            # cfg holds the kinematics of qk here: the measured q, or the point before's joints
             for it in range(self.iterations + 1):
                 if it:
                     cfg.update(qk)
@@ -141,9 +146,10 @@ class HoldPredictor:
                 dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(3), e)
                 if coupled:
                     q_a[idx_a] += dq
-                    qk[:] = hand.full_q(q_a)
+                    qk = hand.full_q(q_a)
                 else:
                     qk[idx] += dq
+            qs[k] = qk
             resid[k] = float(np.linalg.norm(e))
             rel = (qk[idx] - lo) / (hi - lo)
             margins[k] = np.minimum(rel, 1.0 - rel)

@@ -157,3 +157,30 @@ def test_anticipating_objective_switches_hierarchically(grasp):
     assert mode == "hold" and value == pytest.approx(1.0 / 1.0)
     ok = AnticipatingObjective(0.0, axis, [0.0], predictor, friction_need=lambda s: 0.2, mu=0.5)
     assert ok.value(state)[1] == "anticipating"
+
+
+def test_each_point_of_a_hold_is_reached_from_the_point_before(grasp):
+    # the gait's hold: 0, 6, 12, 18 deg of rotation, two IK steps a point (the default); each
+    # point's joints must put the contact where it travels and agree with a converged
+    # reference (many steps, 1 deg apart): the steps of a point are linearised at the joints
+    # they change, starting from the point before's
+    hand, g = grasp
+    axis = hand.T_world_base.rotation[:, 0]
+    fast, converged = HoldPredictor(hand), HoldPredictor(hand, iterations=30)
+    T = g.T_world_object()
+    fine = np.deg2rad(np.arange(0.0, 18.5, 1.0))
+    for finger, p in zip(g.fingers, g.p_world_contact, strict=True):
+        pred = fast.predict(
+            finger, g.q, p, travelled_contacts(p, T, axis, np.deg2rad([0, 6, 12, 18]))
+        )
+        ref = converged.predict(finger, g.q, p, travelled_contacts(p, T, axis, fine))
+        assert ref.residual.max() < 1e-6, finger  # the hold is within reach
+        assert pred.residual.max() < 1e-4, (finger, pred.residual)
+        np.testing.assert_allclose(pred.margin, ref.margin[[0, 6, 12, 18]], atol=2e-3)
+    # a prediction does not depend on the one before it (the configuration is its own)
+    p = g.p_world_contact[0]
+    targets = travelled_contacts(p, T, axis, np.deg2rad([6.0, 12.0]))
+    first = fast.predict(g.fingers[0], g.q, p, targets)
+    fast.predict(g.fingers[1], g.q, g.p_world_contact[1], targets[::-1])
+    again = fast.predict(g.fingers[0], g.q, p, targets)
+    np.testing.assert_allclose(again.q, first.q, atol=1e-12)
