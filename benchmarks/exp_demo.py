@@ -8,7 +8,8 @@ steps; a guard enters a state only when its holding group is predicted to hold. 
 MuJoCo, with a progress bar; writes a run folder with ``summary.json`` (explorations, joint
 margins per regrasp, the gait's decisions and events), ``fig7a_contacts.png`` (contact points in
 the object frame, with the fitted shape), ``fig7b_quality.png`` (quality criteria per state),
-``fig7c_rotation.png``, ``fig7d_margins.png`` (joint margins per regrasp) and ``log.npz``.
+``fig7c_rotation.png``, ``fig7d_margins.png`` (joint margins per regrasp),
+``fig7e_cycles.png`` (the periodic invariant per cycle, :mod:`handctl.cycles`) and ``log.npz``.
 
 ``handctl demo --help`` lists the options. ``--video FILE.gif`` renders offscreen
 (``MUJOCO_GL=egl``, Mesa's software EGL, or ``MUJOCO_GL=osmesa``); ``--viewer`` needs a display.
@@ -309,6 +310,8 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         "explorations": gait.explorations,
         "joint_margins_per_regrasp": gait.margins,
         "decisions": gait.decisions,
+        "cycles": gait.cycle_log.records(),
+        "periodic": gait.cycle_log.summary(),
         "events": [e.__dict__ for e in gait.events],
         "shape_fit": shape,
         "sim_time_s": episode.sim_time_s,
@@ -430,6 +433,7 @@ def plot_demo(log, gait, summary, folder) -> None:
     fig.savefig(folder / "fig7c_rotation.png", dpi=110)
     plt.close(fig)
     plot_margins(gait, summary, folder / "fig7d_margins.png")
+    plot_cycles(gait, summary, folder / "fig7e_cycles.png")
 
 
 def plot_margins(gait, summary, path) -> None:
@@ -453,6 +457,48 @@ def plot_margins(gait, summary, path) -> None:
     ax.set_title(
         "smallest distance of each finger's joints to a limit (fraction of the range) "
         f"after each regrasp; rotation {np.rad2deg(summary['rotation_rad']):.0f} deg",
+        fontsize=8,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_cycles(gait, summary, path) -> None:
+    """The periodic invariant per cycle (:mod:`handctl.cycles`): each finger's hand-frame
+    contact drift since the cycle before, its joint margin and each holding group's friction
+    need at the cycle's start. A gait that can go on stays level in all three."""
+    import matplotlib.pyplot as plt
+
+    from handctl.benchmarks.plots import FINGER_LABELS
+
+    rows = summary["cycles"]
+    if len(rows) < 2:
+        return
+    k = np.array([r["cycle"] for r in rows])
+    fig, axes = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True)
+    for name in gait.params.grasp_fingers:
+        drift = [np.nan] + [r["drift_m"].get(name, np.nan) * 1e3 for r in rows[1:]]
+        axes[0].plot(k, drift, ".-", ms=4, lw=0.8, label=FINGER_LABELS[name])
+        axes[1].plot(k, [r["joint_margin"][name] for r in rows], ".-", ms=4, lw=0.8)
+    axes[0].axhline(2.0, color="0.6", lw=0.6, ls="--")
+    axes[0].set_ylabel("contact drift since\nthe cycle before [mm]")
+    axes[0].legend(fontsize=7, ncol=4)
+    axes[1].axhline(gait.params.guard_margin, color="0.6", lw=0.6, ls="--")
+    axes[1].set_ylabel("joint margin at\nthe cycle start [-]")
+    for group in rows[0]["groups"]:
+        need = [r["groups"][group]["friction_need"] for r in rows]
+        axes[2].plot(k, need, ".-", ms=4, lw=0.8, label=group)
+    axes[2].axhline(gait.params.assumed_mu, color="0.6", lw=0.6, ls="--")
+    axes[2].set_ylabel("friction the holding\ngroup needs [-]")
+    axes[2].set_xlabel("cycle (one visit of every S_X)")
+    axes[2].legend(fontsize=7, ncol=4)
+    p = summary["periodic"]
+    med = p["drift_after_first_median_m"]
+    fig.suptitle(
+        f"Fig. 7e: the grasp at each cycle start ({p['cycles_completed']} cycles; median drift "
+        f"after the first {'-' if med is None else f'{med * 1e3:.1f} mm'}; dashed: 2 mm, the "
+        "guard's margin, the assumed mu)",
         fontsize=8,
     )
     fig.tight_layout()

@@ -45,6 +45,7 @@ import pinocchio as pin
 
 from handctl import validation as check
 from handctl.control import LocalManipulationController
+from handctl.cycles import CycleLog, hand_frame_points
 from handctl.errors import ParameterError
 from handctl.exploration import (
     AnticipatingObjective,
@@ -271,6 +272,7 @@ class FingerGait:
         self.explorations: list[dict] = []
         self.margins: list[dict] = []  # joint margins of every finger at each regrasp
         self.decisions: list[dict] = []  # the guard's verdicts that changed the plan
+        self.cycle_log = CycleLog(self.params.order)  # the grasp at each cycle's start
         self.state = "start"
         self.step = ""
         self.finger: str | None = None
@@ -444,6 +446,19 @@ class FingerGait:
         """Every grasp finger's joint margin [-] at the measured joints."""
         return {f: joint_margin(self.hand, f, ctrl.cfg.q) for f in self.params.grasp_fingers}
 
+    def _cycle_start(self, t: float, ctrl) -> None:
+        """Record the grasp at a cycle's start (:mod:`handctl.cycles`), from the estimates."""
+        est, hand = ctrl.estimator, self.hand
+        fingers = self.params.grasp_fingers
+        rows = hand.finger_indices(fingers)
+        p = np.where(est.valid[rows, None], est.p_world[rows], np.nan)
+        p_hand = dict(zip(fingers, hand_frame_points(hand.T_world_base, p), strict=True))
+        groups = {}
+        for x in dict.fromkeys(self.params.order):
+            holding = self._passive(x)
+            groups["".join(self.LETTERS[f] for f in holding)] = self.group_hold(ctrl, holding, x)
+        self.cycle_log.start(t, self.angle, self.turns, p_hand, self.joint_margins(ctrl), groups)
+
     # -- the schedule -----------------------------------------------------------------------
 
     def __call__(self, t: float, obs: Observation, ctrl: LocalManipulationController) -> str:
@@ -470,6 +485,7 @@ class FingerGait:
                 if weakest > 0:
                     self.s_threshold = p.stability_threshold * weakest
                 self.margins.append({"t": t, "finger": None, **self.joint_margins(ctrl)})
+                self._cycle_start(t, ctrl)
                 self._enter(t, "S_none")
         elif self.state == "S_none":
             self._s_none(t, ctrl)
@@ -636,6 +652,8 @@ class FingerGait:
                 ctrl.set_roles(passive=p.grasp_fingers)
                 self.regrasps += 1
                 self.margins.append({"t": t, "finger": finger, **self.joint_margins(ctrl)})
+                if self.cycle_log.visited(finger):
+                    self._cycle_start(t, ctrl)
                 self._enter(t, "S_none")
             elif dt >= p.regrasp_time + p.regrasp_timeout:
                 self._stop(t, ctrl, f"regrasp of {finger} found no contact", failed=True)

@@ -227,3 +227,53 @@ def test_true_rotation_is_unwrapped_past_half_a_turn():
     }
     gait = SimpleNamespace(T_ref=T0, axis_world=axis)
     np.testing.assert_allclose(true_rotation(log, gait), angles, atol=1e-9)
+
+
+def test_the_periodic_invariant_is_measured_every_cycle(mounted):
+    # two cycles (each a visit of R, M, F and T) on the geometric plant, without noise: at each
+    # cycle start the gait records, from its estimates, every finger's contact in the hand
+    # frame, its joint margin and each holding group; the drift it reports between cycle starts
+    # must be the contacts' true displacement (the plant's truth, read here only to judge)
+    from handctl.prediction import joint_margin
+
+    hand, plant, ctrl = scripted(mounted)
+    gait = FingerGait(plant, hand, FAST)
+    truth_at_start = []
+
+    def on_cycle(t):
+        if len(gait.cycle_log.starts) > len(truth_at_start):
+            truth_at_start.append(plant.truth().p_world_contact.copy())
+
+    log = Episode(plant, ctrl, gait).run(5.0, progress=on_cycle)
+    starts = gait.cycle_log.starts
+    assert len(starts) >= 3
+    R, o = hand.T_world_base.rotation, hand.T_world_base.translation
+    rows = hand.finger_indices(FAST.grasp_fingers)
+    for k, c in enumerate(starts):
+        # a cycle visits every finger of the order once (the guard is off here)
+        assert c.turns == k * len(FAST.order)
+        at = int(np.argmin(np.abs(log["t"] - c.t)))
+        assert log["phase"][at] in ("S_none", "stabilise")
+        for f in FAST.grasp_fingers:
+            # the controller's joints at that instant: the observation the cycle before
+            q = log["q"][at - 1]
+            assert c.joint_margin[f] == pytest.approx(joint_margin(hand, f, q), abs=1e-9)
+            assert 0.0 < c.joint_margin[f] <= 0.5
+        true_hand = (truth_at_start[k][rows] - o) @ R
+        for f, p_true in zip(FAST.grasp_fingers, true_hand, strict=True):
+            assert np.linalg.norm(c.p_hand[f] - p_true) < 1e-3, (k, f)
+        # each holding group: positive stability (eq. 2), a friction need in the search's range
+        assert set(c.groups) == {"TFM", "TFR", "TMR", "FMR"}
+        for s, need in c.groups.values():
+            assert s > 0 and 0.0 <= need <= gait.friction_need.mu_max
+    for k in (1, 2):
+        drift = gait.cycle_log.drift(k)
+        p0, p1 = ((truth_at_start[j][rows] - o) @ R for j in (k - 1, k))
+        true_drift = np.linalg.norm(p1 - p0, axis=1)
+        np.testing.assert_allclose([drift[f] for f in FAST.grasp_fingers], true_drift, atol=1e-3)
+    # the exploring fingers moved between cycles: the drift is seen, not zero
+    assert max(gait.cycle_log.drift(1).values()) > 1e-4
+    summary = gait.cycle_log.summary()
+    assert summary["cycles_completed"] == len(starts) - 1
+    records = gait.cycle_log.records()
+    assert records[0]["drift_m"] is None and records[1]["drift_max_m"] > 0
