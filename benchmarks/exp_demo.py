@@ -310,6 +310,8 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         "explorations": gait.explorations,
         "joint_margins_per_regrasp": gait.margins,
         "decisions": gait.decisions,
+        "regrasp_plans": gait.plans,
+        "slides": gait.slides,
         "cycles": gait.cycle_log.records(),
         "periodic": gait.cycle_log.summary(),
         "events": [e.__dict__ for e in gait.events],

@@ -111,6 +111,7 @@ def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
         "drop_detected_at_s",
         "dropped_at_s",
         "explorations_per_finger",
+        "slides",
     )
     periodic = {k: s["periodic"][k] for k in ("cycles_completed", "drift_after_first_median_m")}
     return {"success": bool(ok), "goal_rotation_rad": goal, **{k: s[k] for k in keep}, **periodic}

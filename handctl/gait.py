@@ -120,6 +120,16 @@ class GaitParams:
         only holds still while the finger explores (a repair turn, no joint travels).
     range_stop: the gait ends (``done``) in S_none when a grasp finger's manipulability over
         its joints not at a limit falls below this fraction of its start value [-] (0: off).
+    plan_regrasp: plan the exploring finger's regrasp point over the coming cycle
+        (:class:`handctl.regrasp.RegraspPlanner`, on the surface fitted from the contact
+        cloud, :func:`handctl.surface.fit_local_surface`) when its exploration starts; the
+        exploration then refines the point within ``refine_radius`` of the plan.
+    plan_radius: the candidates' ring around the planned centre [m] (the centre: where the
+        finger's contact was in the hand frame at the gait's start, at the pose of its regrasp).
+    plan_fit_radius: the neighbourhood of the local surface fit [m].
+    refine_radius: beyond this distance from the planned point [m] the finger slides towards
+        it at ``slide_speed`` [m/s] (a feed-forward velocity at the light touch) instead of
+        following the exploration's gradient.
     exploration: parameters of Algorithm 1.
     """
 
@@ -161,6 +171,11 @@ class GaitParams:
     repair: bool = True
     max_repairs: int = 4
     range_stop: float = 0.0
+    plan_regrasp: bool = False
+    plan_radius: float = 0.004
+    plan_fit_radius: float = 0.012
+    refine_radius: float = 0.003
+    slide_speed: float = 0.02
     exploration: ExplorationParams = field(
         default_factory=lambda: ExplorationParams(gain=0.05, max_cycles=200, min_cycles=80)
     )
@@ -217,6 +232,9 @@ class GaitParams:
         check.flag(owner, "overlap", self.overlap)
         check.flag(owner, "guard", self.guard)
         check.flag(owner, "repair", self.repair)
+        check.flag(owner, "plan_regrasp", self.plan_regrasp)
+        for name in ("plan_radius", "plan_fit_radius", "refine_radius", "slide_speed"):
+            check.number(owner, name, getattr(self, name), strict=True)
         if self.overlap and self.explore_time < self.move_time:
             raise ParameterError(
                 "GaitParams.explore_time must be >= move_time with overlap (the exploration "
@@ -273,6 +291,12 @@ class FingerGait:
         self.margins: list[dict] = []  # joint margins of every finger at each regrasp
         self.decisions: list[dict] = []  # the guard's verdicts that changed the plan
         self.cycle_log = CycleLog(self.params.order)  # the grasp at each cycle's start
+        self.plans: list[dict] = []  # the regrasp plans (plan_regrasp)
+        self.slides = 0  # turns whose finger slid to its planned point
+        self._plan: tuple[str, np.ndarray] | None = None  # (finger, planned point, object)
+        self._sliding = False
+        self._explored = False  # the turn under way reached its exploration
+        self._planner = None
         self.state = "start"
         self.step = ""
         self.finger: str | None = None
@@ -548,6 +572,7 @@ class FingerGait:
                 ctrl.active_force = self.touch_force(ctrl, finger)
                 ctrl.set_roles(passive=self._passive(finger), active=finger)
                 ctrl.set_handoff(finger, 0.0)
+                self._explored = False
                 self._enter(t, "S_X", "release", finger, "repair (no move)" if still else "")
                 return
         tried = [d["reason"] for d in self.decisions[-n * len(passes) :]]
@@ -587,6 +612,9 @@ class FingerGait:
             )
         self.explorer = SurfaceExplorer(objective, p.exploration, p.estimator, self.rng)
         self._t_explore = t
+        self._explored = True
+        self._plan = self._plan_regrasp(t, finger, ctrl) if p.plan_regrasp else None
+        self._sliding = False
 
     def _s_x(self, t: float, ctrl: LocalManipulationController) -> None:
         p = self.params
@@ -642,7 +670,7 @@ class FingerGait:
                 self._enter(t, "S_X", "explore", finger)
         elif self.step == "explore":
             self._explore_step(ctrl, finger, paused)
-            if self.explorer.done or t - self._t_explore >= p.explore_time:
+            if (self.explorer.done and not self._sliding) or t - self._t_explore >= p.explore_time:
                 self._end_exploration(t, ctrl, self.explorer.reason or "time")
         elif self.step == "regrasp":
             ctrl.set_handoff(finger, 1.0 - min_jerk(dt / p.regrasp_time))
@@ -652,7 +680,7 @@ class FingerGait:
                 ctrl.set_roles(passive=p.grasp_fingers)
                 self.regrasps += 1
                 self.margins.append({"t": t, "finger": finger, **self.joint_margins(ctrl)})
-                if self.cycle_log.visited(finger):
+                if self._explored and self.cycle_log.visited(finger):
                     self._cycle_start(t, ctrl)
                 self._enter(t, "S_none")
             elif dt >= p.regrasp_time + p.regrasp_timeout:
@@ -663,7 +691,91 @@ class FingerGait:
             ctrl.set_tangent_velocity(finger, np.zeros(3))
             return
         v = self.explorer.step(self._state_for(ctrl, finger, self._next_active))
+        if self._plan is not None:
+            v = self._towards_plan(ctrl, finger, v)
         ctrl.set_tangent_velocity(finger, v)
+
+    def _towards_plan(self, ctrl, finger: str, v: np.ndarray) -> np.ndarray:
+        """The exploring velocity (3,) [m/s] bounded to the plan: within ``refine_radius`` of
+        the planned point the exploration's own; beyond it a slide towards the point at
+        ``slide_speed`` (tangential, at the light touch)."""
+        p = self.params
+        i = self.hand.finger_index(finger)
+        T = ctrl.T_object
+        c, n = ctrl.estimator.p_world[i], ctrl.estimator.n_world[i]
+        if T is None or not (np.all(np.isfinite(c)) and np.all(np.isfinite(n))):
+            return v
+        d = T[:3, :3] @ self._plan[1] + T[:3, 3] - c
+        d -= (d @ n) * n  # in the tangent plane
+        dist = float(np.linalg.norm(d))
+        if dist <= p.refine_radius:
+            self._sliding = False
+            return v
+        if not self._sliding:
+            self.slides += 1
+        self._sliding = True
+        return p.slide_speed * d / dist
+
+    def _plan_regrasp(self, t, finger: str, ctrl) -> tuple[str, np.ndarray] | None:
+        """Plan ``finger``'s regrasp point (object frame) for the coming cycle, from the
+        contact cloud's local surface (:mod:`handctl.regrasp`); None without a tracked pose or
+        enough cloud around the contact."""
+        from handctl.errors import InputError
+        from handctl.regrasp import CycleSchedule, GraspState, RegraspPlanner, candidate_points
+        from handctl.surface import fit_local_surface
+
+        p, hand, est = self.params, self.hand, ctrl.estimator
+        T = ctrl.T_object
+        fingers = [p.order[(self.k + j) % len(p.order)] for j in range(len(p.order))]
+        fingers = list(dict.fromkeys(fingers))
+        rows = hand.finger_indices(p.grasp_fingers)
+        if T is None or self.home is None or not np.all(est.valid[rows]):
+            return None
+        steps = [self._turn_step(finger)] + [self._step_of(f) for f in fingers[1:]]
+        schedule = CycleSchedule(tuple(fingers), tuple(steps))
+        R, o = T[:3, :3], T[:3, 3]
+        i = hand.finger_index(finger)
+        cloud, _ = self.contact_cloud()
+        p_now = R.T @ (est.p_world[i] - o)
+        try:
+            patch = fit_local_surface(
+                cloud[-4000:], p_now, p.plan_fit_radius, outward=R.T @ est.n_world[i]
+            )
+        except InputError:
+            return None
+        # the periodic centre: the finger's contact of the gait's start, in the hand frame,
+        # at the object's pose when the finger regrasps (after its state's step)
+        R_regrasp = rotation_about(T, self.axis_world, steps[0])[:3, :3]
+        centre = R_regrasp.T @ (self.home[i] - o)
+        candidates = {finger: [(p_now, R.T @ est.n_world[i])]}
+        candidates[finger] += candidate_points(patch, centre, p.plan_radius)
+        for f in fingers[1:]:
+            j = hand.finger_index(f)
+            candidates[f] = [(R.T @ (est.p_world[j] - o), R.T @ est.n_world[j])]
+        state = GraspState(
+            ctrl.cfg.q.copy(),
+            T.copy(),
+            {f: est.p_world[hand.finger_index(f)] for f in fingers},
+            {f: est.n_world[hand.finger_index(f)] for f in fingers},
+        )
+        if self._planner is None:
+            touch = {f: self.touch_force(ctrl, f) for f in p.grasp_fingers}
+            self._planner = RegraspPlanner(
+                hand, self.axis_world, self._load_world(ctrl), touch, mu=p.assumed_mu
+            )
+        plan = self._planner.plan(state, schedule, candidates)
+        self.plans.append(
+            {
+                "t": t,
+                "finger": finger,
+                "index": plan.index[finger],
+                "score": plan.score,
+                "terms": plan.terms,
+                "distance_m": float(np.linalg.norm(plan.p_object[finger] - p_now)),
+                "needs": plan.needs,
+            }
+        )
+        return finger, plan.p_object[finger]
 
     def _end_exploration(self, t, ctrl, why: str) -> None:
         finger = self.finger

@@ -208,14 +208,22 @@ class RegraspPlanner:
             [self.margin_term(state, schedule, j, p) for p, _ in candidates[f]]
             for j, f in enumerate(fingers)
         ]
+        # a term no choice changes (a finger with one candidate; a group whose members before
+        # it have one each) is left out of the score: it would only cap it, and tie choices
+        # that differ in the terms the plan does change (reported in ``terms`` all the same);
+        # with no choice at all every term counts
+        free = [len(candidates[f]) > 1 for f in fingers]
+        if not any(free):
+            free = [True] * len(fingers)
         combos = sorted(
             itertools.product(*(range(len(candidates[f])) for f in fingers)),
-            key=lambda c: -min(margins[j][i] for j, i in enumerate(c)),
+            key=lambda c: -min((margins[j][i] for j, i in enumerate(c) if free[j]), default=np.inf),
         )
         cache: dict = {}
         best, best_terms, best_combo, evaluated = -np.inf, None, None, 0
         for combo in combos:
-            bound = min(margins[j][i] for j, i in enumerate(combo))
+            scored = [margins[j][i] for j, i in enumerate(combo) if free[j]]
+            bound = min(scored, default=np.inf)
             if bound <= best:
                 break  # sorted: no later combination can do better
             terms = {
@@ -231,16 +239,13 @@ class RegraspPlanner:
                     cache[key] = self.group_terms(state, schedule, k, pts)
                 slack = min(cache[key])
                 terms[f"friction state {fingers[k]}"] = slack
-                score = min(score, slack)
+                if any(free[:k]):
+                    score = min(score, slack)
                 if score <= best:
                     break
             evaluated += 1
             if score > best:
                 best, best_terms, best_combo = score, terms, combo
-        if best_combo is None:  # every combination is out of reach: the first is as good
-            best_combo = combos[0]
-            best_terms = {"margin": min(margins[j][i] for j, i in enumerate(best_combo))}
-            best = best_terms["margin"]
         chosen = {f: candidates[f][i] for f, i in zip(fingers, best_combo, strict=True)}
         return RegraspPlan(
             {f: np.asarray(c[0], float) for f, c in chosen.items()},

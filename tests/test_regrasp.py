@@ -137,3 +137,25 @@ def test_candidates_lie_on_the_fitted_surface(setup):
         assert n @ (p / np.linalg.norm(p)) > 0.999
     d = [np.linalg.norm(p - cands[0][0]) for p, _ in cands[1:]]
     np.testing.assert_allclose(d, 0.005, rtol=0.05)
+
+
+def test_a_term_no_choice_changes_does_not_cap_the_plan(setup):
+    # the other fingers fixed (one candidate each, as the gait plans the exploring finger):
+    # their terms are reported but the choice is the best of the exploring finger's own terms
+    hand, g, state, planner = setup
+    s = CycleSchedule(("rf", "mf", "ff", "th"), tuple(np.deg2rad([6.0, 6.0, 6.0, 0.0])))
+    x = np.array([1.0, 0.0, 0.0])
+    candidates = {"rf": _sphere_candidates(state, "rf", (0.0, -8.0, 8.0, -16.0), x)}
+    for f in ("mf", "ff", "th"):
+        candidates[f] = _sphere_candidates(state, f, (0.0,), x)
+    plan = planner.plan(state, s, candidates)
+    own = []
+    for i in range(4):
+        pts = {"rf": candidates["rf"][i]}
+        terms = [planner.margin_term(state, s, 0, candidates["rf"][i][0])]
+        for k in range(1, 4):
+            terms += planner.group_terms(state, s, k, pts)
+        own.append(min(terms))
+    assert plan.index["rf"] == int(np.argmax(own))
+    assert plan.score == pytest.approx(max(own), abs=1e-12)
+    assert {"margin mf", "margin ff", "margin th"} <= set(plan.terms)
