@@ -120,6 +120,11 @@ class GaitParams:
         only holds still while the finger explores (a repair turn, no joint travels).
     range_stop: the gait ends (``done``) in S_none when a grasp finger's manipulability over
         its joints not at a limit falls below this fraction of its start value [-] (0: off).
+    adaptive_step: each state's rotation is the largest of ``step_fractions`` times
+        ``step_angle`` (tried in that order, largest first) for which the guard's predicted
+        joint margins pass (the guard's other predictions do not depend on the step); off, the
+        whole ``step_angle`` or no state.
+    step_fractions: the fractions of ``step_angle`` tried [-], descending, each in (0, 1].
     plan_regrasp: plan the exploring finger's regrasp point over the coming cycle
         (:class:`handctl.regrasp.RegraspPlanner`, on the surface fitted from the contact
         cloud, :func:`handctl.surface.fit_local_surface`) when its exploration starts; the
@@ -171,6 +176,8 @@ class GaitParams:
     repair: bool = True
     max_repairs: int = 4
     range_stop: float = 0.0
+    adaptive_step: bool = False
+    step_fractions: tuple[float, ...] = (1.0, 0.75, 0.5, 0.25)
     plan_regrasp: bool = False
     plan_radius: float = 0.004
     plan_fit_radius: float = 0.012
@@ -233,6 +240,17 @@ class GaitParams:
         check.flag(owner, "guard", self.guard)
         check.flag(owner, "repair", self.repair)
         check.flag(owner, "plan_regrasp", self.plan_regrasp)
+        check.flag(owner, "adaptive_step", self.adaptive_step)
+        fr = self.step_fractions
+        if (
+            not isinstance(fr, tuple)
+            or not fr
+            or any(not (0.0 < f <= 1.0) for f in fr)
+            or list(fr) != sorted(fr, reverse=True)
+        ):
+            raise ParameterError(
+                f"GaitParams.step_fractions must be a descending tuple in (0, 1], got {fr!r}"
+            )
         for name in ("plan_radius", "plan_fit_radius", "refine_radius", "slide_speed"):
             check.number(owner, name, getattr(self, name), strict=True)
         if self.overlap and self.explore_time < self.move_time:
@@ -257,7 +275,7 @@ class GaitEvent:
 class GuardVerdict:
     """The guard's prediction for one state S_X: ``ok``, why not, and what it predicted
     (holding group's stability, the friction it needs [-], worst predicted joint margin [-] per
-    finger)."""
+    finger) and the step it passes with [rad]."""
 
     finger: str
     ok: bool
@@ -265,6 +283,7 @@ class GuardVerdict:
     stability: float
     friction_need: float
     joint_margins: dict
+    step: float = 0.0  # the rotation [rad] the state may command (``adaptive_step``)
 
 
 class FingerGait:
@@ -297,6 +316,7 @@ class FingerGait:
         self._sliding = False
         self._explored = False  # the turn under way reached its exploration
         self._planner = None
+        self._step_now: float | None = None  # the step of the state being visited [rad]
         self.state = "start"
         self.step = ""
         self.finger: str | None = None
@@ -377,7 +397,9 @@ class FingerGait:
 
     def _turn_step(self, finger: str) -> float:
         """The rotation [rad] of the state being visited (0 for a repair turn)."""
-        return 0.0 if self._still_turn else self._step_of(finger)
+        if self._still_turn:
+            return 0.0
+        return self._step_of(finger) if self._step_now is None else self._step_now
 
     def _hold_angles(self) -> list[float]:
         """The rotations [rad] a finger that regrasps now holds through: 0 and the cumulated
@@ -452,7 +474,14 @@ class FingerGait:
         p = self.params
         holding = self._passive(finger)
         s, need = self.group_hold(ctrl, holding, toucher=finger)
-        joints = self.predicted_margins(ctrl, holding, 0.0 if still else self._step_of(finger))
+        full = 0.0 if still else self._step_of(finger)
+        # the largest step (of the fractions tried) whose predicted joint margins pass
+        fractions = p.step_fractions if (p.adaptive_step and full != 0.0) else (1.0,)
+        for fraction in fractions:
+            step = fraction * full
+            joints = self.predicted_margins(ctrl, holding, step)
+            if min(joints.values()) >= p.guard_margin:
+                break
         threshold = self.s_threshold or 0.0
         group = "".join(self.LETTERS[f] for f in holding)
         if s < threshold:
@@ -464,7 +493,7 @@ class FingerGait:
             reason = f"{worst} joint margin {joints[worst]:.3f} < {p.guard_margin} after the step"
         else:
             reason = ""
-        return GuardVerdict(finger, not reason, reason, s, need, joints)
+        return GuardVerdict(finger, not reason, reason, s, need, joints, step)
 
     def joint_margins(self, ctrl) -> dict[str, float]:
         """Every grasp finger's joint margin [-] at the measured joints."""
@@ -559,6 +588,7 @@ class FingerGait:
                             "stability": verdict.stability,
                             "friction_need": verdict.friction_need,
                             "joint_margins": verdict.joint_margins,
+                            "step": verdict.step,
                         }
                     )
                     if not verdict.ok:
@@ -568,6 +598,7 @@ class FingerGait:
                 self.k += j
                 self.turns += 1
                 self._still_turn = still
+                self._step_now = verdict.step if p.guard else self._step_of(finger)
                 self._repairs = self._repairs + 1 if still else 0
                 ctrl.active_force = self.touch_force(ctrl, finger)
                 ctrl.set_roles(passive=self._passive(finger), active=finger)
@@ -780,6 +811,12 @@ class FingerGait:
     def _end_exploration(self, t, ctrl, why: str) -> None:
         finger = self.finger
         ctrl.set_tangent_velocity(finger, np.zeros(3))
+        if self._plan is not None and self.plans and ctrl.T_object is not None:
+            # how far from its planned point the finger ends its exploration [m]
+            T, i = ctrl.T_object, self.hand.finger_index(finger)
+            off = T[:3, :3] @ self._plan[1] + T[:3, 3] - ctrl.estimator.p_world[i]
+            self.plans[-1]["end_distance_m"] = float(np.linalg.norm(off))
+            self._plan = None
         if self.explorer is not None and self.step in ("move", "explore"):
             hist = self.explorer.history
             modes = [m for _, m in hist]

@@ -277,3 +277,31 @@ def test_the_periodic_invariant_is_measured_every_cycle(mounted):
     assert summary["cycles_completed"] == len(starts) - 1
     records = gait.cycle_log.records()
     assert records[0]["drift_m"] is None and records[1]["drift_max_m"] > 0
+
+
+def test_the_step_is_the_largest_for_which_the_predicted_margins_pass(mounted):
+    # after the grasp, S_R's guard at a 12 deg step: with the guard's margin set between the
+    # holding fingers' predicted margins after a quarter step and after the whole step, the
+    # whole step is refused and the adaptive guard passes with a smaller one, whose predicted
+    # margins pass
+    params = dataclasses.replace(FAST, guard=True, step_angle=float(np.deg2rad(12.0)))
+    hand, plant, ctrl = scripted(mounted)
+    gait = FingerGait(plant, hand, params)
+    Episode(plant, ctrl, gait).run(params.grasp_time + params.stabilise_time + 0.02)
+    holding = gait._passive("rf")
+    full = min(gait.predicted_margins(ctrl, holding, params.step_angle).values())
+    quarter = min(gait.predicted_margins(ctrl, holding, 0.25 * params.step_angle).values())
+    assert quarter > full  # the rotation walks a holding finger towards a limit
+    margin = 0.5 * (full + quarter)
+    gait.params = dataclasses.replace(params, guard_margin=margin, assumed_mu=10.0)
+    gait.s_threshold = 0.0
+    fixed = gait.guard(ctrl, "rf")
+    assert not fixed.ok and "joint margin" in fixed.reason
+    gait.params = dataclasses.replace(gait.params, adaptive_step=True)
+    adaptive = gait.guard(ctrl, "rf")
+    assert adaptive.ok and 0.0 < adaptive.step < params.step_angle
+    assert min(adaptive.joint_margins.values()) >= margin
+    # it is the largest fraction that passes
+    fractions = [f for f in params.step_fractions if f * params.step_angle > adaptive.step]
+    for f in fractions:
+        assert min(gait.predicted_margins(ctrl, holding, f * params.step_angle).values()) < margin
