@@ -114,7 +114,7 @@ def step_time(gp: GaitParams) -> float:
 
 def run_demo(
     seed: int = 0,
-    degrees: float = 45.0,
+    degrees: float = 360.0,
     setup: Setup | None = None,
     gait_params: GaitParams | None = None,
     out=None,
@@ -294,6 +294,7 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         "dropped_at_s": episode.dropped_at,
         "gait_end": gait.state,
         "gait_failure": gait.failure,
+        "gait_end_reason": _end_reason(gait, episode),
         "regrasps": gait.regrasps,
         "order": list(gait.params.order),
         "position_error_max_m": float(np.nanmax(dp)),
@@ -318,6 +319,17 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         "shape_fit": shape,
         "sim_time_s": episode.sim_time_s,
     }
+
+
+def _end_reason(gait, episode) -> str:
+    """Why the gait ended where it did, in a few words (the note of the event that entered its
+    last state; the simulator's drop where that ended the run)."""
+    if episode.dropped_at is not None and gait.state not in ("failed", "stopped", "done"):
+        return f"the object dropped at {episode.dropped_at:.2f} s (simulator truth)"
+    ends = [e for e in gait.events if e.state == gait.state and e.step == ""]
+    if gait.state in ("done", "stopped", "failed") and ends:
+        return ends[-1].note
+    return f"the run's time ran out in {gait.state}"
 
 
 def quality_per_cycle(log, hand) -> tuple[np.ndarray, np.ndarray]:
@@ -526,8 +538,8 @@ def add_arguments(
         ap.add_argument(
             "--degrees",
             type=number(0, 3600, "deg", True),
-            default=45.0,
-            help="goal rotation [deg] (up to 10 turns)",
+            default=360.0,
+            help="goal rotation [deg] (up to 10 turns; the mission is continuous rotation)",
         )
     add_object_options(ap)
     ap.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise and the gait")
@@ -609,6 +621,15 @@ def main(args: argparse.Namespace) -> dict:
         print(
             f"shape: sphere fit r = {fit['sphere_radius_m'] * 1e3:.1f} mm "
             f"(error {fit['radius_error_m'] * 1e3:+.1f} mm) from {fit['points']} contact samples"
+        )
+    turned = np.rad2deg(s["rotation_rad"])
+    dropped = " The object was dropped." if s["dropped"] else ""
+    if s["gait_end"] == "done" and not s["dropped"]:
+        print(f"Turned {turned:.1f} deg of {args.degrees:.0f}: the goal was reached.")
+    else:
+        print(
+            f"Turned {turned:.1f} deg of {args.degrees:.0f}; it stopped: "
+            f"{s['gait_end_reason']}.{dropped}"
         )
     print(f"-> {args.out}")
     return s

@@ -109,7 +109,9 @@ class GaitParams:
     abort_angle, abort_distance: in S_X, a tracked pose this far off its target [rad], [m] ends
         the turn at once (the active finger regrasps): the holding group is losing the object.
     reanchor_angle, reanchor_distance: in S_none, a tracked pose this far off its target [rad],
-        [m] restarts the target from the object's pose (after a slip; 0: never).
+        [m] restarts the target from the object's pose (after a slip; 0: never). Half the
+        turn's abort thresholds: a pose left between the two would abort every turn at once
+        (with 0.15 rad / 5 mm the gait went on aborting turns until the guard stopped it).
     drop_wait: fewer than two holding contacts for this long is a drop [s] (a contact's
         reading may drop out for a moment).
     touch_forces: per finger, the normal force of its exploration [N] where it is not the
@@ -131,6 +133,11 @@ class GaitParams:
         exploration then refines the point within ``refine_radius`` of the plan.
     plan_radius: the candidates' ring around the planned centre [m] (the centre: where the
         finger's contact was in the hand frame at the gait's start, at the pose of its regrasp).
+    plan_phase: when the planned centre is at the finger's contact of the gait's start (hand
+        frame): ``"regrasp"``, at the regrasp; ``"turn"``, when the finger's next turn begins
+        (a cycle on: the periodic grasp).
+    plan_others: the other fingers' points in the plan: ``"contact"``, where they are;
+        ``"centre"``, their periodic centres (where they are expected to regrasp).
     plan_fit_radius: the neighbourhood of the local surface fit [m].
     refine_radius: beyond this distance from the planned point [m] the finger slides towards
         it at ``slide_speed`` [m/s] (a feed-forward velocity at the light touch) instead of
@@ -169,8 +176,8 @@ class GaitParams:
     drop_wait: float = 0.1
     abort_angle: float = 0.04
     abort_distance: float = 0.002
-    reanchor_angle: float = 0.15
-    reanchor_distance: float = 0.005
+    reanchor_angle: float = 0.02
+    reanchor_distance: float = 0.001
     touch_forces: tuple[tuple[str, float], ...] = (("th", 0.3),)
     still: tuple[str, ...] = ("th",)
     repair: bool = True
@@ -178,8 +185,10 @@ class GaitParams:
     range_stop: float = 0.0
     adaptive_step: bool = False
     step_fractions: tuple[float, ...] = (1.0, 0.75, 0.5, 0.25)
-    plan_regrasp: bool = False
+    plan_regrasp: bool = True
     plan_radius: float = 0.004
+    plan_phase: str = "regrasp"
+    plan_others: str = "contact"
     plan_fit_radius: float = 0.012
     refine_radius: float = 0.003
     slide_speed: float = 0.02
@@ -240,6 +249,14 @@ class GaitParams:
         check.flag(owner, "guard", self.guard)
         check.flag(owner, "repair", self.repair)
         check.flag(owner, "plan_regrasp", self.plan_regrasp)
+        if self.plan_others not in ("contact", "centre"):
+            raise ParameterError(
+                f"GaitParams.plan_others must be 'contact' or 'centre', got {self.plan_others!r}"
+            )
+        if self.plan_phase not in ("regrasp", "turn"):
+            raise ParameterError(
+                f"GaitParams.plan_phase must be 'regrasp' or 'turn', got {self.plan_phase!r}"
+            )
         check.flag(owner, "adaptive_step", self.adaptive_step)
         fr = self.step_fractions
         if (
@@ -765,24 +782,32 @@ class FingerGait:
         steps = [self._turn_step(finger)] + [self._step_of(f) for f in fingers[1:]]
         schedule = CycleSchedule(tuple(fingers), tuple(steps))
         R, o = T[:3, :3], T[:3, 3]
-        i = hand.finger_index(finger)
-        cloud, _ = self.contact_cloud()
-        p_now = R.T @ (est.p_world[i] - o)
-        try:
-            patch = fit_local_surface(
-                cloud[-4000:], p_now, p.plan_fit_radius, outward=R.T @ est.n_world[i]
-            )
-        except InputError:
-            return None
-        # the periodic centre: the finger's contact of the gait's start, in the hand frame,
-        # at the object's pose when the finger regrasps (after its state's step)
-        R_regrasp = rotation_about(T, self.axis_world, steps[0])[:3, :3]
-        centre = R_regrasp.T @ (self.home[i] - o)
-        candidates = {finger: [(p_now, R.T @ est.n_world[i])]}
-        candidates[finger] += candidate_points(patch, centre, p.plan_radius)
-        for f in fingers[1:]:
-            j = hand.finger_index(f)
-            candidates[f] = [(R.T @ (est.p_world[j] - o), R.T @ est.n_world[j])]
+        cloud = self.contact_cloud()[0][-4000:]
+        A = schedule.angles
+        candidates = {}
+        for j, f in enumerate(fingers):
+            i = hand.finger_index(f)
+            now = (R.T @ (est.p_world[i] - o), R.T @ est.n_world[i])
+            if j and p.plan_others == "contact":
+                candidates[f] = [now]
+                continue
+            try:
+                patch = fit_local_surface(cloud, now[0], p.plan_fit_radius, outward=now[1])
+            except InputError:
+                if not j:
+                    return None
+                candidates[f] = [now]
+                continue
+            # the periodic centre: the object point at the finger's hand-frame contact of
+            # the gait's start when the finger regrasps (``plan_phase="regrasp"``) or when its
+            # next turn begins (``"turn"``: the grasp comes back every cycle)
+            ahead = A[j + 1] if p.plan_phase == "regrasp" else A[-1] + A[j]
+            R_then = rotation_about(T, self.axis_world, ahead)[:3, :3]
+            centre = R_then.T @ (self.home[i] - o)
+            if j:  # another finger: where it is expected to regrasp (its own plan comes later)
+                candidates[f] = candidate_points(patch, centre, p.plan_radius, ring=0)
+            else:
+                candidates[f] = [now] + candidate_points(patch, centre, p.plan_radius)
         state = GraspState(
             ctrl.cfg.q.copy(),
             T.copy(),
@@ -802,7 +827,9 @@ class FingerGait:
                 "index": plan.index[finger],
                 "score": plan.score,
                 "terms": plan.terms,
-                "distance_m": float(np.linalg.norm(plan.p_object[finger] - p_now)),
+                "distance_m": float(
+                    np.linalg.norm(plan.p_object[finger] - candidates[finger][0][0])
+                ),
                 "needs": plan.needs,
             }
         )
