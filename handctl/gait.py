@@ -122,6 +122,8 @@ class GaitParams:
         only holds still while the finger explores (a repair turn, no joint travels).
     range_stop: the gait ends (``done``) in S_none when a grasp finger's manipulability over
         its joints not at a limit falls below this fraction of its start value [-] (0: off).
+    max_aborts: the gait stops (holding) after this many turns in a row were aborted (the
+        tracked pose left its target: the holding groups are losing the object; 0: never).
     adaptive_step: each state's rotation is the largest of ``step_fractions`` times
         ``step_angle`` (tried in that order, largest first) for which the guard's predicted
         joint margins pass (the guard's other predictions do not depend on the step); off, the
@@ -183,6 +185,7 @@ class GaitParams:
     repair: bool = True
     max_repairs: int = 4
     range_stop: float = 0.0
+    max_aborts: int = 3
     adaptive_step: bool = False
     step_fractions: tuple[float, ...] = (1.0, 0.75, 0.5, 0.25)
     plan_regrasp: bool = True
@@ -245,6 +248,7 @@ class GaitParams:
         check.number(owner, "step_angle", abs(self.step_angle))
         check.integer(owner, "hold_steps", self.hold_steps)
         check.integer(owner, "max_repairs", self.max_repairs)
+        check.integer(owner, "max_aborts", self.max_aborts)
         check.flag(owner, "overlap", self.overlap)
         check.flag(owner, "guard", self.guard)
         check.flag(owner, "repair", self.repair)
@@ -333,6 +337,8 @@ class FingerGait:
         self._sliding = False
         self._explored = False  # the turn under way reached its exploration
         self._planner = None
+        self._aborted_turn = False  # the turn under way was aborted
+        self._aborts_in_row = 0  # consecutive aborted turns
         self._step_now: float | None = None  # the step of the state being visited [rad]
         self.state = "start"
         self.step = ""
@@ -580,6 +586,9 @@ class FingerGait:
             finger, ratio = worst
             self._enter(t, "done", "", None, f"joint range exhausted: {finger} at {ratio:.2f}")
             return
+        if p.max_aborts and self._aborts_in_row >= p.max_aborts:
+            self._stop(t, ctrl, f"{self._aborts_in_row} turns in a row aborted (the object slips)")
+            return
         self._reanchor(t, ctrl)
         if t - self.t_state < p.hold_time or not self._all_held(ctrl):
             return
@@ -691,6 +700,7 @@ class FingerGait:
             d, a = off
             if d > p.abort_distance or a > p.abort_angle:
                 self.aborts += 1
+                self._aborted_turn = True
                 self._end_exploration(
                     t, ctrl, f"aborted: tracked pose {d * 1000:.1f} mm / {a:.3f} rad off"
                 )
@@ -727,6 +737,8 @@ class FingerGait:
                 ctrl.set_handoff(None)
                 ctrl.set_roles(passive=p.grasp_fingers)
                 self.regrasps += 1
+                self._aborts_in_row = self._aborts_in_row + 1 if self._aborted_turn else 0
+                self._aborted_turn = False
                 self.margins.append({"t": t, "finger": finger, **self.joint_margins(ctrl)})
                 if self._explored and self.cycle_log.visited(finger):
                     self._cycle_start(t, ctrl)

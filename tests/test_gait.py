@@ -305,3 +305,20 @@ def test_the_step_is_the_largest_for_which_the_predicted_margins_pass(mounted):
     fractions = [f for f in params.step_fractions if f * params.step_angle > adaptive.step]
     for f in fractions:
         assert min(gait.predicted_margins(ctrl, holding, f * params.step_angle).values()) < margin
+
+
+def test_turns_that_keep_aborting_stop_the_gait_holding(mounted):
+    # the scripted object never turns: a step of 0.1 rad leaves its tracked pose behind the
+    # target and each turn aborts; after max_aborts of them in a row the gait stops, holding
+    params = dataclasses.replace(FAST, step_angle=0.1, max_aborts=3)
+    hand, plant, ctrl = scripted(mounted)
+    gait = FingerGait(plant, hand, params)
+    Episode(plant, ctrl, gait).run(4.0)
+    assert gait.state == "stopped" and gait.failure is None
+    assert gait.aborts == 3 and "3 turns in a row aborted" in gait.events[-1].note
+    assert np.all(ctrl.roles[hand.finger_indices(FAST.grasp_fingers)] == 1)
+    # without the rule the gait goes on aborting
+    hand, plant, ctrl = scripted(mounted)
+    gait = FingerGait(plant, hand, dataclasses.replace(params, max_aborts=0))
+    Episode(plant, ctrl, gait).run(4.0)
+    assert gait.aborts > 3 and gait.state != "stopped"
