@@ -483,6 +483,7 @@ def plot_cycles(gait, summary, path) -> None:
     contact drift since the cycle before, its joint margin and each holding group's friction
     need at the cycle's start. A gait that can go on stays level in all three."""
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     from handctl.benchmarks.plots import FINGER_LABELS
 
@@ -506,6 +507,7 @@ def plot_cycles(gait, summary, path) -> None:
     axes[2].axhline(gait.params.assumed_mu, color="0.6", lw=0.6, ls="--")
     axes[2].set_ylabel("friction the holding\ngroup needs [-]")
     axes[2].set_xlabel("cycle (one visit of every S_X)")
+    axes[2].xaxis.set_major_locator(MaxNLocator(integer=True))
     axes[2].legend(fontsize=7, ncol=4)
     p = summary["periodic"]
     med = p["drift_after_first_median_m"]
