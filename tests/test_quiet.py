@@ -68,8 +68,10 @@ def test_a_short_demo_prints_its_result_and_a_progress_bar_only(tmp_path):
     r = handctl("demo", "--degrees", "3", "--out", "run", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
-    assert len(lines) == 3, lines
+    assert len(lines) == 4, lines
     assert lines[0].startswith("rotation ") and lines[-1] == "-> run"
+    # the line that says how far it turned and, if it stopped, why
+    assert lines[-2].startswith("Turned ") and " deg of 3" in lines[-2]
     # stderr: the tqdm bar only (carriage-return updates of "demo: ...")
     for line in r.stderr.replace("\r", "\n").splitlines():
         assert not line.strip() or line.startswith("demo:"), line
