@@ -8,7 +8,8 @@ steps; a guard enters a state only when its holding group is predicted to hold. 
 MuJoCo, with a progress bar; writes a run folder with ``summary.json`` (explorations, joint
 margins per regrasp, the gait's decisions and events), ``fig7a_contacts.png`` (contact points in
 the object frame, with the fitted shape), ``fig7b_quality.png`` (quality criteria per state),
-``fig7c_rotation.png``, ``fig7d_margins.png`` (joint margins per regrasp) and ``log.npz``.
+``fig7c_rotation.png``, ``fig7d_margins.png`` (joint margins per regrasp),
+``fig7e_cycles.png`` (the periodic invariant per cycle, :mod:`handctl.cycles`) and ``log.npz``.
 
 ``handctl demo --help`` lists the options. ``--video FILE.gif`` renders offscreen
 (``MUJOCO_GL=egl``, Mesa's software EGL, or ``MUJOCO_GL=osmesa``); ``--viewer`` needs a display.
@@ -123,7 +124,7 @@ def step_time(gp: GaitParams) -> float:
 
 def run_demo(
     seed: int = 0,
-    degrees: float = 45.0,
+    degrees: float = 360.0,
     setup: Setup | None = None,
     gait_params: GaitParams | None = None,
     out=None,
@@ -304,6 +305,7 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         "dropped_at_s": episode.dropped_at,
         "gait_end": gait.state,
         "gait_failure": gait.failure,
+        "gait_end_reason": _end_reason(gait, episode),
         "regrasps": gait.regrasps,
         "order": list(gait.params.order),
         "position_error_max_m": float(np.nanmax(dp)),
@@ -320,10 +322,25 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         "explorations": gait.explorations,
         "joint_margins_per_regrasp": gait.margins,
         "decisions": gait.decisions,
+        "regrasp_plans": gait.plans,
+        "slides": gait.slides,
+        "cycles": gait.cycle_log.records(),
+        "periodic": gait.cycle_log.summary(),
         "events": [e.__dict__ for e in gait.events],
         "shape_fit": shape,
         "sim_time_s": episode.sim_time_s,
     }
+
+
+def _end_reason(gait, episode) -> str:
+    """Why the gait ended where it did, in a few words (the note of the event that entered its
+    last state; the simulator's drop where that ended the run)."""
+    if episode.dropped_at is not None and gait.state not in ("failed", "stopped", "done"):
+        return f"the object dropped at {episode.dropped_at:.2f} s (simulator truth)"
+    ends = [e for e in gait.events if e.state == gait.state and e.step == ""]
+    if gait.state in ("done", "stopped", "failed") and ends:
+        return ends[-1].note
+    return f"the run's time ran out in {gait.state}"
 
 
 def quality_per_cycle(log, hand) -> tuple[np.ndarray, np.ndarray]:
@@ -441,6 +458,7 @@ def plot_demo(log, gait, summary, folder) -> None:
     fig.savefig(folder / "fig7c_rotation.png", dpi=110)
     plt.close(fig)
     plot_margins(gait, summary, folder / "fig7d_margins.png")
+    plot_cycles(gait, summary, folder / "fig7e_cycles.png")
 
 
 def plot_margins(gait, summary, path) -> None:
@@ -471,6 +489,50 @@ def plot_margins(gait, summary, path) -> None:
     plt.close(fig)
 
 
+def plot_cycles(gait, summary, path) -> None:
+    """The periodic invariant per cycle (:mod:`handctl.cycles`): each finger's hand-frame
+    contact drift since the cycle before, its joint margin and each holding group's friction
+    need at the cycle's start. A gait that can go on stays level in all three."""
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    from handctl.benchmarks.plots import FINGER_LABELS
+
+    rows = summary["cycles"]
+    if len(rows) < 2:
+        return
+    k = np.array([r["cycle"] for r in rows])
+    fig, axes = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True)
+    for name in gait.params.grasp_fingers:
+        drift = [np.nan] + [r["drift_m"].get(name, np.nan) * 1e3 for r in rows[1:]]
+        axes[0].plot(k, drift, ".-", ms=4, lw=0.8, label=FINGER_LABELS[name])
+        axes[1].plot(k, [r["joint_margin"][name] for r in rows], ".-", ms=4, lw=0.8)
+    axes[0].axhline(2.0, color="0.6", lw=0.6, ls="--")
+    axes[0].set_ylabel("contact drift since\nthe cycle before [mm]")
+    axes[0].legend(fontsize=7, ncol=4)
+    axes[1].axhline(gait.params.guard_margin, color="0.6", lw=0.6, ls="--")
+    axes[1].set_ylabel("joint margin at\nthe cycle start [-]")
+    for group in rows[0]["groups"]:
+        need = [r["groups"][group]["friction_need"] for r in rows]
+        axes[2].plot(k, need, ".-", ms=4, lw=0.8, label=group)
+    axes[2].axhline(gait.params.assumed_mu, color="0.6", lw=0.6, ls="--")
+    axes[2].set_ylabel("friction the holding\ngroup needs [-]")
+    axes[2].set_xlabel("cycle (one visit of every S_X)")
+    axes[2].xaxis.set_major_locator(MaxNLocator(integer=True))
+    axes[2].legend(fontsize=7, ncol=4)
+    p = summary["periodic"]
+    med = p["drift_after_first_median_m"]
+    fig.suptitle(
+        f"Fig. 7e: the grasp at each cycle start ({p['cycles_completed']} cycles; median drift "
+        f"after the first {'-' if med is None else f'{med * 1e3:.1f} mm'}; dashed: 2 mm, the "
+        "guard's margin, the assumed mu)",
+        fontsize=8,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def add_arguments(
     ap: argparse.ArgumentParser, order=None, mount=None, out="runs/demo", degrees=True
 ):
@@ -489,8 +551,8 @@ def add_arguments(
         ap.add_argument(
             "--degrees",
             type=number(0, 3600, "deg", True),
-            default=45.0,
-            help="goal rotation [deg] (up to 10 turns)",
+            default=360.0,
+            help="goal rotation [deg] (up to 10 turns; the mission is continuous rotation)",
         )
     add_object_options(ap)
     ap.add_argument("--seed", type=seed, default=0, help="seed of the sensor noise and the gait")
@@ -577,6 +639,15 @@ def main(args: argparse.Namespace) -> dict:
         print(
             f"shape: sphere fit r = {fit['sphere_radius_m'] * 1e3:.1f} mm "
             f"(error {fit['radius_error_m'] * 1e3:+.1f} mm) from {fit['points']} contact samples"
+        )
+    turned = np.rad2deg(s["rotation_rad"])
+    dropped = " The object was dropped." if s["dropped"] else ""
+    if s["gait_end"] == "done" and not s["dropped"]:
+        print(f"Turned {turned:.1f} deg of {args.degrees:.0f}: the goal was reached.")
+    else:
+        print(
+            f"Turned {turned:.1f} deg of {args.degrees:.0f}; it stopped: "
+            f"{s['gait_end_reason']}.{dropped}"
         )
     print(f"-> {args.out}")
     return s

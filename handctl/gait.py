@@ -45,6 +45,7 @@ import pinocchio as pin
 
 from handctl import validation as check
 from handctl.control import LocalManipulationController
+from handctl.cycles import CycleLog, hand_frame_points
 from handctl.errors import ParameterError
 from handctl.exploration import (
     AnticipatingObjective,
@@ -108,7 +109,9 @@ class GaitParams:
     abort_angle, abort_distance: in S_X, a tracked pose this far off its target [rad], [m] ends
         the turn at once (the active finger regrasps): the holding group is losing the object.
     reanchor_angle, reanchor_distance: in S_none, a tracked pose this far off its target [rad],
-        [m] restarts the target from the object's pose (after a slip; 0: never).
+        [m] restarts the target from the object's pose (after a slip; 0: never). Half the
+        turn's abort thresholds: a pose left between the two would abort every turn at once
+        (with 0.15 rad / 5 mm the gait went on aborting turns until the guard stopped it).
     drop_wait: fewer than two holding contacts for this long is a drop [s] (a contact's
         reading may drop out for a moment).
     touch_forces: per finger, the normal force of its exploration [N] where it is not the
@@ -119,6 +122,28 @@ class GaitParams:
         only holds still while the finger explores (a repair turn, no joint travels).
     range_stop: the gait ends (``done``) in S_none when a grasp finger's manipulability over
         its joints not at a limit falls below this fraction of its start value [-] (0: off).
+    max_aborts: the gait stops (holding) after this many turns in a row were aborted (the
+        tracked pose left its target: the holding groups are losing the object; 0: never).
+    adaptive_step: each state's rotation is the largest of ``step_fractions`` times
+        ``step_angle`` (tried in that order, largest first) for which the guard's predicted
+        joint margins pass (the guard's other predictions do not depend on the step); off, the
+        whole ``step_angle`` or no state.
+    step_fractions: the fractions of ``step_angle`` tried [-], descending, each in (0, 1].
+    plan_regrasp: plan the exploring finger's regrasp point over the coming cycle
+        (:class:`handctl.regrasp.RegraspPlanner`, on the surface fitted from the contact
+        cloud, :func:`handctl.surface.fit_local_surface`) when its exploration starts; the
+        exploration then refines the point within ``refine_radius`` of the plan.
+    plan_radius: the candidates' ring around the planned centre [m] (the centre: where the
+        finger's contact was in the hand frame at the gait's start, at the pose of its regrasp).
+    plan_phase: when the planned centre is at the finger's contact of the gait's start (hand
+        frame): ``"regrasp"``, at the regrasp; ``"turn"``, when the finger's next turn begins
+        (a cycle on: the periodic grasp).
+    plan_others: the other fingers' points in the plan: ``"contact"``, where they are;
+        ``"centre"``, their periodic centres (where they are expected to regrasp).
+    plan_fit_radius: the neighbourhood of the local surface fit [m].
+    refine_radius: beyond this distance from the planned point [m] the finger slides towards
+        it at ``slide_speed`` [m/s] (a feed-forward velocity at the light touch) instead of
+        following the exploration's gradient.
     exploration: parameters of Algorithm 1.
     """
 
@@ -153,13 +178,23 @@ class GaitParams:
     drop_wait: float = 0.1
     abort_angle: float = 0.04
     abort_distance: float = 0.002
-    reanchor_angle: float = 0.15
-    reanchor_distance: float = 0.005
+    reanchor_angle: float = 0.02
+    reanchor_distance: float = 0.001
     touch_forces: tuple[tuple[str, float], ...] = (("th", 0.3),)
     still: tuple[str, ...] = ("th",)
     repair: bool = True
     max_repairs: int = 4
     range_stop: float = 0.0
+    max_aborts: int = 3
+    adaptive_step: bool = False
+    step_fractions: tuple[float, ...] = (1.0, 0.75, 0.5, 0.25)
+    plan_regrasp: bool = True
+    plan_radius: float = 0.004
+    plan_phase: str = "regrasp"
+    plan_others: str = "contact"
+    plan_fit_radius: float = 0.012
+    refine_radius: float = 0.003
+    slide_speed: float = 0.02
     exploration: ExplorationParams = field(
         default_factory=lambda: ExplorationParams(gain=0.05, max_cycles=200, min_cycles=80)
     )
@@ -213,9 +248,32 @@ class GaitParams:
         check.number(owner, "step_angle", abs(self.step_angle))
         check.integer(owner, "hold_steps", self.hold_steps)
         check.integer(owner, "max_repairs", self.max_repairs)
+        check.integer(owner, "max_aborts", self.max_aborts)
         check.flag(owner, "overlap", self.overlap)
         check.flag(owner, "guard", self.guard)
         check.flag(owner, "repair", self.repair)
+        check.flag(owner, "plan_regrasp", self.plan_regrasp)
+        if self.plan_others not in ("contact", "centre"):
+            raise ParameterError(
+                f"GaitParams.plan_others must be 'contact' or 'centre', got {self.plan_others!r}"
+            )
+        if self.plan_phase not in ("regrasp", "turn"):
+            raise ParameterError(
+                f"GaitParams.plan_phase must be 'regrasp' or 'turn', got {self.plan_phase!r}"
+            )
+        check.flag(owner, "adaptive_step", self.adaptive_step)
+        fr = self.step_fractions
+        if (
+            not isinstance(fr, tuple)
+            or not fr
+            or any(not (0.0 < f <= 1.0) for f in fr)
+            or list(fr) != sorted(fr, reverse=True)
+        ):
+            raise ParameterError(
+                f"GaitParams.step_fractions must be a descending tuple in (0, 1], got {fr!r}"
+            )
+        for name in ("plan_radius", "plan_fit_radius", "refine_radius", "slide_speed"):
+            check.number(owner, name, getattr(self, name), strict=True)
         if self.overlap and self.explore_time < self.move_time:
             raise ParameterError(
                 "GaitParams.explore_time must be >= move_time with overlap (the exploration "
@@ -238,7 +296,7 @@ class GaitEvent:
 class GuardVerdict:
     """The guard's prediction for one state S_X: ``ok``, why not, and what it predicted
     (holding group's stability, the friction it needs [-], worst predicted joint margin [-] per
-    finger)."""
+    finger) and the step it passes with [rad]."""
 
     finger: str
     ok: bool
@@ -246,6 +304,7 @@ class GuardVerdict:
     stability: float
     friction_need: float
     joint_margins: dict
+    step: float = 0.0  # the rotation [rad] the state may command (``adaptive_step``)
 
 
 class FingerGait:
@@ -271,6 +330,16 @@ class FingerGait:
         self.explorations: list[dict] = []
         self.margins: list[dict] = []  # joint margins of every finger at each regrasp
         self.decisions: list[dict] = []  # the guard's verdicts that changed the plan
+        self.cycle_log = CycleLog(self.params.order)  # the grasp at each cycle's start
+        self.plans: list[dict] = []  # the regrasp plans (plan_regrasp)
+        self.slides = 0  # turns whose finger slid to its planned point
+        self._plan: tuple[str, np.ndarray] | None = None  # (finger, planned point, object)
+        self._sliding = False
+        self._explored = False  # the turn under way reached its exploration
+        self._planner = None
+        self._aborted_turn = False  # the turn under way was aborted
+        self._aborts_in_row = 0  # consecutive aborted turns
+        self._step_now: float | None = None  # the step of the state being visited [rad]
         self.state = "start"
         self.step = ""
         self.finger: str | None = None
@@ -351,7 +420,9 @@ class FingerGait:
 
     def _turn_step(self, finger: str) -> float:
         """The rotation [rad] of the state being visited (0 for a repair turn)."""
-        return 0.0 if self._still_turn else self._step_of(finger)
+        if self._still_turn:
+            return 0.0
+        return self._step_of(finger) if self._step_now is None else self._step_now
 
     def _hold_angles(self) -> list[float]:
         """The rotations [rad] a finger that regrasps now holds through: 0 and the cumulated
@@ -426,7 +497,14 @@ class FingerGait:
         p = self.params
         holding = self._passive(finger)
         s, need = self.group_hold(ctrl, holding, toucher=finger)
-        joints = self.predicted_margins(ctrl, holding, 0.0 if still else self._step_of(finger))
+        full = 0.0 if still else self._step_of(finger)
+        # the largest step (of the fractions tried) whose predicted joint margins pass
+        fractions = p.step_fractions if (p.adaptive_step and full != 0.0) else (1.0,)
+        for fraction in fractions:
+            step = fraction * full
+            joints = self.predicted_margins(ctrl, holding, step)
+            if min(joints.values()) >= p.guard_margin:
+                break
         threshold = self.s_threshold or 0.0
         group = "".join(self.LETTERS[f] for f in holding)
         if s < threshold:
@@ -438,11 +516,24 @@ class FingerGait:
             reason = f"{worst} joint margin {joints[worst]:.3f} < {p.guard_margin} after the step"
         else:
             reason = ""
-        return GuardVerdict(finger, not reason, reason, s, need, joints)
+        return GuardVerdict(finger, not reason, reason, s, need, joints, step)
 
     def joint_margins(self, ctrl) -> dict[str, float]:
         """Every grasp finger's joint margin [-] at the measured joints."""
         return {f: joint_margin(self.hand, f, ctrl.cfg.q) for f in self.params.grasp_fingers}
+
+    def _cycle_start(self, t: float, ctrl) -> None:
+        """Record the grasp at a cycle's start (:mod:`handctl.cycles`), from the estimates."""
+        est, hand = ctrl.estimator, self.hand
+        fingers = self.params.grasp_fingers
+        rows = hand.finger_indices(fingers)
+        p = np.where(est.valid[rows, None], est.p_world[rows], np.nan)
+        p_hand = dict(zip(fingers, hand_frame_points(hand.T_world_base, p), strict=True))
+        groups = {}
+        for x in dict.fromkeys(self.params.order):
+            holding = self._passive(x)
+            groups["".join(self.LETTERS[f] for f in holding)] = self.group_hold(ctrl, holding, x)
+        self.cycle_log.start(t, self.angle, self.turns, p_hand, self.joint_margins(ctrl), groups)
 
     # -- the schedule -----------------------------------------------------------------------
 
@@ -470,6 +561,7 @@ class FingerGait:
                 if weakest > 0:
                     self.s_threshold = p.stability_threshold * weakest
                 self.margins.append({"t": t, "finger": None, **self.joint_margins(ctrl)})
+                self._cycle_start(t, ctrl)
                 self._enter(t, "S_none")
         elif self.state == "S_none":
             self._s_none(t, ctrl)
@@ -493,6 +585,9 @@ class FingerGait:
         if (worst := self._range_left(ctrl)) is not None:
             finger, ratio = worst
             self._enter(t, "done", "", None, f"joint range exhausted: {finger} at {ratio:.2f}")
+            return
+        if p.max_aborts and self._aborts_in_row >= p.max_aborts:
+            self._stop(t, ctrl, f"{self._aborts_in_row} turns in a row aborted (the object slips)")
             return
         self._reanchor(t, ctrl)
         if t - self.t_state < p.hold_time or not self._all_held(ctrl):
@@ -519,6 +614,7 @@ class FingerGait:
                             "stability": verdict.stability,
                             "friction_need": verdict.friction_need,
                             "joint_margins": verdict.joint_margins,
+                            "step": verdict.step,
                         }
                     )
                     if not verdict.ok:
@@ -528,10 +624,12 @@ class FingerGait:
                 self.k += j
                 self.turns += 1
                 self._still_turn = still
+                self._step_now = verdict.step if p.guard else self._step_of(finger)
                 self._repairs = self._repairs + 1 if still else 0
                 ctrl.active_force = self.touch_force(ctrl, finger)
                 ctrl.set_roles(passive=self._passive(finger), active=finger)
                 ctrl.set_handoff(finger, 0.0)
+                self._explored = False
                 self._enter(t, "S_X", "release", finger, "repair (no move)" if still else "")
                 return
         tried = [d["reason"] for d in self.decisions[-n * len(passes) :]]
@@ -571,6 +669,9 @@ class FingerGait:
             )
         self.explorer = SurfaceExplorer(objective, p.exploration, p.estimator, self.rng)
         self._t_explore = t
+        self._explored = True
+        self._plan = self._plan_regrasp(t, finger, ctrl) if p.plan_regrasp else None
+        self._sliding = False
 
     def _s_x(self, t: float, ctrl: LocalManipulationController) -> None:
         p = self.params
@@ -599,6 +700,7 @@ class FingerGait:
             d, a = off
             if d > p.abort_distance or a > p.abort_angle:
                 self.aborts += 1
+                self._aborted_turn = True
                 self._end_exploration(
                     t, ctrl, f"aborted: tracked pose {d * 1000:.1f} mm / {a:.3f} rad off"
                 )
@@ -626,7 +728,7 @@ class FingerGait:
                 self._enter(t, "S_X", "explore", finger)
         elif self.step == "explore":
             self._explore_step(ctrl, finger, paused)
-            if self.explorer.done or t - self._t_explore >= p.explore_time:
+            if (self.explorer.done and not self._sliding) or t - self._t_explore >= p.explore_time:
                 self._end_exploration(t, ctrl, self.explorer.reason or "time")
         elif self.step == "regrasp":
             ctrl.set_handoff(finger, 1.0 - min_jerk(dt / p.regrasp_time))
@@ -635,7 +737,11 @@ class FingerGait:
                 ctrl.set_handoff(None)
                 ctrl.set_roles(passive=p.grasp_fingers)
                 self.regrasps += 1
+                self._aborts_in_row = self._aborts_in_row + 1 if self._aborted_turn else 0
+                self._aborted_turn = False
                 self.margins.append({"t": t, "finger": finger, **self.joint_margins(ctrl)})
+                if self._explored and self.cycle_log.visited(finger):
+                    self._cycle_start(t, ctrl)
                 self._enter(t, "S_none")
             elif dt >= p.regrasp_time + p.regrasp_timeout:
                 self._stop(t, ctrl, f"regrasp of {finger} found no contact", failed=True)
@@ -645,11 +751,111 @@ class FingerGait:
             ctrl.set_tangent_velocity(finger, np.zeros(3))
             return
         v = self.explorer.step(self._state_for(ctrl, finger, self._next_active))
+        if self._plan is not None:
+            v = self._towards_plan(ctrl, finger, v)
         ctrl.set_tangent_velocity(finger, v)
+
+    def _towards_plan(self, ctrl, finger: str, v: np.ndarray) -> np.ndarray:
+        """The exploring velocity (3,) [m/s] bounded to the plan: within ``refine_radius`` of
+        the planned point the exploration's own; beyond it a slide towards the point at
+        ``slide_speed`` (tangential, at the light touch)."""
+        p = self.params
+        i = self.hand.finger_index(finger)
+        T = ctrl.T_object
+        c, n = ctrl.estimator.p_world[i], ctrl.estimator.n_world[i]
+        if T is None or not (np.all(np.isfinite(c)) and np.all(np.isfinite(n))):
+            return v
+        d = T[:3, :3] @ self._plan[1] + T[:3, 3] - c
+        d -= (d @ n) * n  # in the tangent plane
+        dist = float(np.linalg.norm(d))
+        if dist <= p.refine_radius:
+            self._sliding = False
+            return v
+        if not self._sliding:
+            self.slides += 1
+        self._sliding = True
+        return p.slide_speed * d / dist
+
+    def _plan_regrasp(self, t, finger: str, ctrl) -> tuple[str, np.ndarray] | None:
+        """Plan ``finger``'s regrasp point (object frame) for the coming cycle, from the
+        contact cloud's local surface (:mod:`handctl.regrasp`); None without a tracked pose or
+        enough cloud around the contact."""
+        from handctl.errors import InputError
+        from handctl.regrasp import CycleSchedule, GraspState, RegraspPlanner, candidate_points
+        from handctl.surface import fit_local_surface
+
+        p, hand, est = self.params, self.hand, ctrl.estimator
+        T = ctrl.T_object
+        fingers = [p.order[(self.k + j) % len(p.order)] for j in range(len(p.order))]
+        fingers = list(dict.fromkeys(fingers))
+        rows = hand.finger_indices(p.grasp_fingers)
+        if T is None or self.home is None or not np.all(est.valid[rows]):
+            return None
+        steps = [self._turn_step(finger)] + [self._step_of(f) for f in fingers[1:]]
+        schedule = CycleSchedule(tuple(fingers), tuple(steps))
+        R, o = T[:3, :3], T[:3, 3]
+        cloud = self.contact_cloud()[0][-4000:]
+        A = schedule.angles
+        candidates = {}
+        for j, f in enumerate(fingers):
+            i = hand.finger_index(f)
+            now = (R.T @ (est.p_world[i] - o), R.T @ est.n_world[i])
+            if j and p.plan_others == "contact":
+                candidates[f] = [now]
+                continue
+            try:
+                patch = fit_local_surface(cloud, now[0], p.plan_fit_radius, outward=now[1])
+            except InputError:
+                if not j:
+                    return None
+                candidates[f] = [now]
+                continue
+            # the periodic centre: the object point at the finger's hand-frame contact of
+            # the gait's start when the finger regrasps (``plan_phase="regrasp"``) or when its
+            # next turn begins (``"turn"``: the grasp comes back every cycle)
+            ahead = A[j + 1] if p.plan_phase == "regrasp" else A[-1] + A[j]
+            R_then = rotation_about(T, self.axis_world, ahead)[:3, :3]
+            centre = R_then.T @ (self.home[i] - o)
+            if j:  # another finger: where it is expected to regrasp (its own plan comes later)
+                candidates[f] = candidate_points(patch, centre, p.plan_radius, ring=0)
+            else:
+                candidates[f] = [now] + candidate_points(patch, centre, p.plan_radius)
+        state = GraspState(
+            ctrl.cfg.q.copy(),
+            T.copy(),
+            {f: est.p_world[hand.finger_index(f)] for f in fingers},
+            {f: est.n_world[hand.finger_index(f)] for f in fingers},
+        )
+        if self._planner is None:
+            touch = {f: self.touch_force(ctrl, f) for f in p.grasp_fingers}
+            self._planner = RegraspPlanner(
+                hand, self.axis_world, self._load_world(ctrl), touch, mu=p.assumed_mu
+            )
+        plan = self._planner.plan(state, schedule, candidates)
+        self.plans.append(
+            {
+                "t": t,
+                "finger": finger,
+                "index": plan.index[finger],
+                "score": plan.score,
+                "terms": plan.terms,
+                "distance_m": float(
+                    np.linalg.norm(plan.p_object[finger] - candidates[finger][0][0])
+                ),
+                "needs": plan.needs,
+            }
+        )
+        return finger, plan.p_object[finger]
 
     def _end_exploration(self, t, ctrl, why: str) -> None:
         finger = self.finger
         ctrl.set_tangent_velocity(finger, np.zeros(3))
+        if self._plan is not None and self.plans and ctrl.T_object is not None:
+            # how far from its planned point the finger ends its exploration [m]
+            T, i = ctrl.T_object, self.hand.finger_index(finger)
+            off = T[:3, :3] @ self._plan[1] + T[:3, 3] - ctrl.estimator.p_world[i]
+            self.plans[-1]["end_distance_m"] = float(np.linalg.norm(off))
+            self._plan = None
         if self.explorer is not None and self.step in ("move", "explore"):
             hist = self.explorer.history
             modes = [m for _, m in hist]

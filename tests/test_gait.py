@@ -227,3 +227,98 @@ def test_true_rotation_is_unwrapped_past_half_a_turn():
     }
     gait = SimpleNamespace(T_ref=T0, axis_world=axis)
     np.testing.assert_allclose(true_rotation(log, gait), angles, atol=1e-9)
+
+
+def test_the_periodic_invariant_is_measured_every_cycle(mounted):
+    # two cycles (each a visit of R, M, F and T) on the geometric plant, without noise: at each
+    # cycle start the gait records, from its estimates, every finger's contact in the hand
+    # frame, its joint margin and each holding group; the drift it reports between cycle starts
+    # must be the contacts' true displacement (the plant's truth, read here only to judge)
+    from handctl.prediction import joint_margin
+
+    hand, plant, ctrl = scripted(mounted)
+    gait = FingerGait(plant, hand, FAST)
+    truth_at_start = []
+
+    def on_cycle(t):
+        if len(gait.cycle_log.starts) > len(truth_at_start):
+            truth_at_start.append(plant.truth().p_world_contact.copy())
+
+    log = Episode(plant, ctrl, gait).run(5.0, progress=on_cycle)
+    starts = gait.cycle_log.starts
+    assert len(starts) >= 3
+    R, o = hand.T_world_base.rotation, hand.T_world_base.translation
+    rows = hand.finger_indices(FAST.grasp_fingers)
+    for k, c in enumerate(starts):
+        # a cycle visits every finger of the order once (the guard is off here)
+        assert c.turns == k * len(FAST.order)
+        at = int(np.argmin(np.abs(log["t"] - c.t)))
+        assert log["phase"][at] in ("S_none", "stabilise")
+        for f in FAST.grasp_fingers:
+            # the controller's joints at that instant: the observation the cycle before
+            q = log["q"][at - 1]
+            assert c.joint_margin[f] == pytest.approx(joint_margin(hand, f, q), abs=1e-9)
+            assert 0.0 < c.joint_margin[f] <= 0.5
+        true_hand = (truth_at_start[k][rows] - o) @ R
+        for f, p_true in zip(FAST.grasp_fingers, true_hand, strict=True):
+            assert np.linalg.norm(c.p_hand[f] - p_true) < 1e-3, (k, f)
+        # each holding group: positive stability (eq. 2), a friction need in the search's range
+        assert set(c.groups) == {"TFM", "TFR", "TMR", "FMR"}
+        for s, need in c.groups.values():
+            assert s > 0 and 0.0 <= need <= gait.friction_need.mu_max
+    for k in (1, 2):
+        drift = gait.cycle_log.drift(k)
+        p0, p1 = ((truth_at_start[j][rows] - o) @ R for j in (k - 1, k))
+        true_drift = np.linalg.norm(p1 - p0, axis=1)
+        np.testing.assert_allclose([drift[f] for f in FAST.grasp_fingers], true_drift, atol=1e-3)
+    # the exploring fingers moved between cycles: the drift is seen, not zero
+    assert max(gait.cycle_log.drift(1).values()) > 1e-4
+    summary = gait.cycle_log.summary()
+    assert summary["cycles_completed"] == len(starts) - 1
+    records = gait.cycle_log.records()
+    assert records[0]["drift_m"] is None and records[1]["drift_max_m"] > 0
+
+
+def test_the_step_is_the_largest_for_which_the_predicted_margins_pass(mounted):
+    # after the grasp, S_R's guard at a 12 deg step: with the guard's margin set between the
+    # holding fingers' predicted margins after a quarter step and after the whole step, the
+    # whole step is refused and the adaptive guard passes with a smaller one, whose predicted
+    # margins pass
+    params = dataclasses.replace(FAST, guard=True, step_angle=float(np.deg2rad(12.0)))
+    hand, plant, ctrl = scripted(mounted)
+    gait = FingerGait(plant, hand, params)
+    Episode(plant, ctrl, gait).run(params.grasp_time + params.stabilise_time + 0.02)
+    holding = gait._passive("rf")
+    full = min(gait.predicted_margins(ctrl, holding, params.step_angle).values())
+    quarter = min(gait.predicted_margins(ctrl, holding, 0.25 * params.step_angle).values())
+    assert quarter > full  # the rotation walks a holding finger towards a limit
+    margin = 0.5 * (full + quarter)
+    gait.params = dataclasses.replace(params, guard_margin=margin, assumed_mu=10.0)
+    gait.s_threshold = 0.0
+    fixed = gait.guard(ctrl, "rf")
+    assert not fixed.ok and "joint margin" in fixed.reason
+    gait.params = dataclasses.replace(gait.params, adaptive_step=True)
+    adaptive = gait.guard(ctrl, "rf")
+    assert adaptive.ok and 0.0 < adaptive.step < params.step_angle
+    assert min(adaptive.joint_margins.values()) >= margin
+    # it is the largest fraction that passes
+    fractions = [f for f in params.step_fractions if f * params.step_angle > adaptive.step]
+    for f in fractions:
+        assert min(gait.predicted_margins(ctrl, holding, f * params.step_angle).values()) < margin
+
+
+def test_turns_that_keep_aborting_stop_the_gait_holding(mounted):
+    # the scripted object never turns: a step of 0.1 rad leaves its tracked pose behind the
+    # target and each turn aborts; after max_aborts of them in a row the gait stops, holding
+    params = dataclasses.replace(FAST, step_angle=0.1, max_aborts=3)
+    hand, plant, ctrl = scripted(mounted)
+    gait = FingerGait(plant, hand, params)
+    Episode(plant, ctrl, gait).run(4.0)
+    assert gait.state == "stopped" and gait.failure is None
+    assert gait.aborts == 3 and "3 turns in a row aborted" in gait.events[-1].note
+    assert np.all(ctrl.roles[hand.finger_indices(FAST.grasp_fingers)] == 1)
+    # without the rule the gait goes on aborting
+    hand, plant, ctrl = scripted(mounted)
+    gait = FingerGait(plant, hand, dataclasses.replace(params, max_aborts=0))
+    Episode(plant, ctrl, gait).run(4.0)
+    assert gait.aborts > 3 and gait.state != "stopped"
