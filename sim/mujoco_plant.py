@@ -126,10 +126,7 @@ class MujocoPlant:
         self.drop_gap = check_length("drop_gap", drop_gap)
         self.sensors = Sensors(self.fingers, noise, faults)
 
-        T_base = hand.T_world_base.homogeneous
-        self.spec, self.index = build_scene(
-            hand, self.object, self.hand_spec, self.settings, T_base
-        )
+        self.spec, self.index = self._build_scene(hand.T_world_base.homogeneous)
         try:
             self.model = self.spec.compile()
         except (ValueError, RuntimeError) as exc:
@@ -144,6 +141,10 @@ class MujocoPlant:
 
     # -- construction ----------------------------------------------------------------------
 
+    def _build_scene(self, T_world_base: np.ndarray):
+        """The scene's MjSpec and name tables (a plant of another hand file overrides it)."""
+        return build_scene(self.hand, self.object, self.hand_spec, self.settings, T_world_base)
+
     def _index_model(self) -> None:
         m = self.model
         jids = [m.joint(n).id for n in self.index.mj_joint_names]
@@ -155,6 +156,14 @@ class MujocoPlant:
         self._coupled = self.hand.coupled
         if m.nu != self.hand.na:
             raise PlantError(f"{m.nu} servos in the scene for {self.hand.na} actuated joints")
+        # the servo of each actuated joint, in HandModel order (a file's own actuators come in
+        # its order; build_scene adds them in ours)
+        servo_of = {int(m.actuator_trnid[a, 0]): a for a in range(m.nu)}
+        actuated = [m.joint(self.hand_spec.mj_joint(j)).id for j in self.hand.actuated_names]
+        ctrl = np.array([servo_of.get(j, -1) for j in actuated], dtype=np.intp)
+        if np.any(ctrl < 0):
+            raise PlantError("an actuated joint has no servo in the scene")
+        self._ctrl = slice(None) if np.array_equal(ctrl, np.arange(m.nu)) else ctrl
         self._obj_body = m.body(OBJECT_BODY).id
         self._obj_geom = m.geom(OBJECT_GEOM).id
         oj = m.joint(OBJECT_JOINT).id
@@ -195,7 +204,7 @@ class MujocoPlant:
         mujoco.mj_resetData(m, d)
         q_servo, residual = self._servo_targets(q)
         d.qpos[self._qadr] = q if not self._coupled else self.hand.full_q(q_servo)
-        d.ctrl[:] = q_servo
+        d.ctrl[self._ctrl] = q_servo
         self._set_object_pose(T)
         d.eq_active[self._weld] = 0
         mujoco.mj_forward(m, d)
@@ -235,7 +244,7 @@ class MujocoPlant:
             self.stats["clamped_commands"] += 1
         q_servo, residual = self._servo_targets(q)
         self._count_uncoupled(residual)
-        self.data.ctrl[:] = q_servo
+        self.data.ctrl[self._ctrl] = q_servo
 
     #: a target further than this off the coupling counts as one the hand cannot follow [rad]
     COUPLING_TOLERANCE = 1e-9
