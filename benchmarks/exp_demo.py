@@ -30,6 +30,7 @@ from handctl.benchmarks.harness import (
     MOUNTS,
     Setup,
     add_object_options,
+    add_plant_option,
     build,
     grasp_record,
     hand_setup,
@@ -286,6 +287,7 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         "mount": setup.mount,
         "noise": setup.noise,
         "coupled": setup.coupled,
+        "plant": setup.plant,
         "uncoupled_targets": int(episode.plant.stats.get("uncoupled_targets", 0)),
         "goal_rotation_rad": float(np.deg2rad(degrees)),
         "commanded_rotation_rad": float(gait.angle),
@@ -513,6 +515,7 @@ def add_arguments(
         help="object rotation per gait state [deg]",
     )
     ap.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
+    add_plant_option(ap)
     ap.add_argument("--out", type=run_dir, default=out, help="run folder to write")
     ap.add_argument("--viewer", action="store_true", help="MuJoCo's viewer (needs a display)")
     ap.add_argument(
@@ -533,6 +536,7 @@ def setup_of(args: argparse.Namespace, make_setup=demo_setup) -> tuple[Setup, Ga
         length=args.length,
         noise=args.noise,
         coupled=args.coupled,
+        plant=args.plant,
         **{k: v for k, v in options.items() if v is not None},
     )
     gait = hand_gait_params(

@@ -25,6 +25,7 @@ from handctl.benchmarks.harness import (
     HANDS,
     Setup,
     add_object_options,
+    add_plant_option,
     build,
     fig5_params,
     grasp_record,
@@ -132,6 +133,7 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
         "rotation_rad": rotation,
         "noise": setup.noise,
         "coupled": setup.coupled,
+        "plant": setup.plant,
         "uncoupled_targets": int(episode.plant.stats.get("uncoupled_targets", 0)),
         "angle_rad": schedule.params.angle,
         "position_error_max_m": float(np.max(dp)),
@@ -212,6 +214,7 @@ def add_arguments(parser) -> None:
         help="run seeds SEED..SEED+N-1 (run folders OUT/seedK)",
     )
     parser.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
+    add_plant_option(parser)
 
 
 def run(argv: list[str] | None = None):
@@ -231,6 +234,7 @@ def main(args):
         long_axis=args.long_axis,
         object_rotation=(float(np.deg2rad(args.tilt)), 0.0, 0.0),
         coupled=args.coupled,
+        plant=args.plant,
         **{k: v for k, v in options.items() if v is not None},
     )
     rows = []

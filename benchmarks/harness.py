@@ -36,6 +36,12 @@ COUPLED_HELP = (
     "the Shadow Hand as it is built: J1 follows J2 in F, M, R, L (18 actuated finger joints) "
     "in the controller and the plant (default: 22 independent joints, as in the paper)"
 )
+#: the commands' ``--plant``: name -> :data:`handctl.sim.BACKENDS` backend
+PLANTS = {"mujoco": "mujoco", "published": "mujoco-published"}
+PLANT_HELP = (
+    "the plant: 'mujoco', our URDF in MuJoCo; 'published', the Shadow Hand MJCF of "
+    "gymnasium-robotics as it ships (needs --coupled and the extra handctl[published])"
+)
 
 
 @dataclass(frozen=True)
@@ -78,6 +84,8 @@ class Setup:
     grasp_optimum: start from the K-th local optimum of the grasp search
         (:func:`handctl.synthesis.grasp_optima`; 0 is the chosen one) instead of the chosen
         grasp; None: the chosen grasp (shipped for the experiments' searches).
+    plant: the plant, a name of :data:`PLANTS` (``"published"``: the published Shadow Hand
+        MJCF, :mod:`handctl.sim.published`; the controller keeps our URDF).
     grasp_perturbation: move the initial grasp's joints by Gaussian noise of this size [rad],
         seeded by the run's seed, and project it back onto the pads-on-the-sphere constraints
         (:func:`handctl.synthesis.perturbed_grasp`); 0: none.
@@ -105,6 +113,7 @@ class Setup:
     coupled: bool = False
     grasp_optimum: int | None = None
     grasp_perturbation: float = 0.0
+    plant: str = "mujoco"
 
 
 HANDS = ("shadow", "allegro")
@@ -157,6 +166,11 @@ def add_object_options(parser) -> None:
         default=0.06,
         help="ellipsoid's long axis / cylinder's length [m]",
     )
+
+
+def add_plant_option(parser) -> None:
+    """``--plant`` (``handctl demo`` and ``handctl experiment fig5``)."""
+    parser.add_argument("--plant", default="mujoco", choices=tuple(PLANTS), help=PLANT_HELP)
 
 
 def object_spec(setup: Setup):
@@ -285,10 +299,16 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
     import inspect
 
     from handctl.hand import HANDS as BUILDERS
-    from handctl.sim.mujoco_plant import MujocoPlant
+    from handctl.sim import make_plant
     from handctl.sim.scene import mounted_hand
     from handctl.sim.sensing import SensingFaults
 
+    if setup.plant not in PLANTS:
+        raise ExperimentError(f"unknown plant {setup.plant!r}; valid: {', '.join(PLANTS)}")
+    if setup.plant == "published":
+        from handctl.sim.published import assets_dir
+
+        assets_dir()  # before the grasp synthesis: without the extra, an error at once
     kwargs = {"coupled": True} if setup.coupled else {}
     if setup.coupled and "coupled" not in inspect.signature(BUILDERS[setup.hand]).parameters:
         raise ExperimentError(f"the {setup.hand} hand has no coupled mode")
@@ -298,7 +318,8 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
     plant_hand = hand
     if setup.link_scale_error:
         plant_hand = _mismatched_hand(hand, setup.link_scale_error)
-    plant = MujocoPlant(
+    plant = make_plant(
+        PLANTS[setup.plant],
         plant_hand,
         object_spec(setup),
         noise=sensor_noise(setup.noise, setup.hand),

@@ -1,9 +1,10 @@
-"""Plants behind the :class:`handctl.plant.Plant` boundary: MuJoCo and a geometric quasi-static one.
+"""Plants behind the :class:`handctl.plant.Plant` boundary: MuJoCo, a geometric quasi-static
+one, and MuJoCo on the published Shadow Hand MJCF (the ``handctl[published]`` extra).
 
 Swap backends with one argument::
 
     from handctl.sim import make_plant
-    plant = make_plant("mujoco", hand="shadow")      # or "geometric"
+    plant = make_plant("mujoco", hand="shadow")      # or "geometric", "mujoco-published"
     plant.reset(q0, seed=1)
 
 See sim/README.md for the physics settings, the noise model, the mount and bringing your own hand.
@@ -18,10 +19,15 @@ from .geometric import GeometricPlant
 from .grasps import Grasp, default_object_pose, find_grasp
 from .mujoco_plant import MujocoPlant
 from .objects import SHAPES, ObjectSpec
+from .published import PublishedShadowPlant
 from .scene import SIM_HANDS, MujocoSettings, SimHandSpec, default_mount, mounted_hand
 from .sensing import Dropout, SensingFaults, SensorNoise
 
-BACKENDS = {"mujoco": MujocoPlant, "geometric": GeometricPlant}
+BACKENDS = {
+    "mujoco": MujocoPlant,
+    "geometric": GeometricPlant,
+    "mujoco-published": PublishedShadowPlant,
+}
 
 __all__ = [
     "BACKENDS",
@@ -33,6 +39,7 @@ __all__ = [
     "MujocoPlant",
     "MujocoSettings",
     "ObjectSpec",
+    "PublishedShadowPlant",
     "SensingFaults",
     "SensorNoise",
     "SimHandSpec",
@@ -51,15 +58,17 @@ def make_plant(
     noise: SensorNoise | None = None,
     **kwargs,
 ):
-    """A plant of the named backend (``"mujoco"`` or ``"geometric"``).
+    """A plant of the named backend (``"mujoco"``, ``"geometric"`` or ``"mujoco-published"``).
 
-    hand: a shipped hand's name (built with :func:`default_mount`) or a mounted HandModel.
+    hand: a shipped hand's name (built with :func:`default_mount`; coupled for
+        ``"mujoco-published"``, whose hand couples J1 to J2) or a mounted HandModel.
     object: the object (the 5 cm sphere by default). noise: the sensor noise (the paper's by
     default). Other keyword arguments go to the backend's constructor (``faults``,
     ``control_dt``, ``settings`` / ``stiffness``, ...).
     """
     if backend not in BACKENDS:
         raise PlantError(f"unknown plant backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    cls = BACKENDS[backend]
     if isinstance(hand, str):
-        hand = mounted_hand(hand)
-    return BACKENDS[backend](hand, object, noise=noise, **kwargs)
+        hand = mounted_hand(hand, **getattr(cls, "HAND_OPTIONS", {}))
+    return cls(hand, object, noise=noise, **kwargs)

@@ -265,7 +265,11 @@ class PublishedShadowPlant(MujocoPlant):
     be the coupled Shadow HandModel, ``hand_spec`` is the published one); ``settings`` gives
     the scene's options and the object's contact figures only."""
 
+    #: how :func:`handctl.sim.make_plant` builds a shipped hand named by a string for it
+    HAND_OPTIONS = {"coupled": True}
+
     def __init__(self, hand: HandModel, obj: ObjectSpec | None = None, **kwargs):
+        assets_dir()  # first: without the extra, the error names it
         if not isinstance(hand, HandModel):
             raise PlantError(f"hand must be a HandModel, got {type(hand).__name__}")
         if hand.name != "shadow" or not hand.coupled:
