@@ -180,12 +180,24 @@ def build_published_scene(
 
 def _lock_wrist(spec: mujoco.MjSpec, hand: HandModel, hand_spec: SimHandSpec) -> None:
     """Lock the joints the HandModel locks (the wrist), with what drives or limits them: their
-    actuators, their tendons and their joint sensors."""
+    actuators, their tendons and their joint sensors.
+
+    A body that loses its joint is welded to the world, and MuJoCo's parent filter (no
+    contacts between a body and its parent) does not apply to world-welded bodies: the
+    published thumb base's 1 mm box, which lies inside the palm box and collides with
+    everything (class ``robot0:asset_class``), would press on the palm. An exclude per
+    parent-child pair of the bodies that lost their joints keeps the file's filtering.
+    """
     for name, value in hand.description.locked_joints.items():
         mj_name = hand_spec.mj_joint(name)
         joint = spec.joint(mj_name)
         if joint is None:
             raise PlantError(f"the published model has no joint {mj_name!r} to lock ({name})")
+        body = joint.parent
+        for child in body.bodies:
+            spec.add_exclude(bodyname1=body.name, bodyname2=child.name)
+        if body.parent is not None and body.parent.name != "world":
+            spec.add_exclude(bodyname1=body.parent.name, bodyname2=body.name)
         for act in [a for a in spec.actuators if a.target == mj_name]:
             spec.delete(act)
         for tendon in list(spec.tendons):

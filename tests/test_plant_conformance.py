@@ -1,0 +1,176 @@
+"""One conformance suite over every plant behind :class:`handctl.plant.Plant`.
+
+Each backend of :data:`handctl.sim.BACKENDS` ("mujoco", "geometric", and "mujoco-published",
+skipped without the ``handctl[published]`` extra) is held to the same contract, on the coupled
+Shadow Hand (the published hand couples J1 to J2; the other plants support it too):
+
+- the observation's contract: shapes, time in control periods, contact readings NaN exactly
+  where a finger is not in contact, unit normals pointing from the object to the finger,
+  contact points on the object's surface in metres, forces in newtons;
+- fingertips against Pinocchio at known configurations (zero, the actuated limits, seeded
+  random postures on the coupling) within :data:`TIP_TOLERANCE`;
+- a closed-loop hold: the Fig. 5 experiment's grasp, closed by the controller, holds the
+  released sphere for 1 s (MuJoCo plants: the frictionless geometric plant cannot hold).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+from handctl.errors import PlantError
+from handctl.plant import Command, Plant
+from handctl.sim import BACKENDS, SensorNoise, make_plant, mounted_hand
+
+HAS_PUBLISHED = importlib.util.find_spec("gymnasium_robotics") is not None
+NEEDS_EXTRA = pytest.mark.skipif(
+    not HAS_PUBLISHED, reason="needs the handctl[published] extra (gymnasium-robotics)"
+)
+
+
+def backend_param(name: str):
+    marks = [NEEDS_EXTRA] if name == "mujoco-published" else []
+    return pytest.param(name, marks=marks, id=name)
+
+
+ALL = [backend_param(b) for b in BACKENDS]
+#: the plants with dynamics and friction (the geometric plant is frictionless)
+HOLDING = [backend_param(b) for b in ("mujoco", "mujoco-published")]
+#: [m] MuJoCo's pad centres against Pinocchio's: our URDF in MuJoCo is the same file; the
+#: published MJCF is the file our URDF was transcribed from (urdf/README.md: ~2e-14 m)
+TIP_TOLERANCE = 1e-9
+
+
+@pytest.fixture(scope="module")
+def coupled_hand():
+    return mounted_hand("shadow", coupled=True)
+
+
+@pytest.fixture(scope="module")
+def fig5_grasp(coupled_hand):
+    """The Fig. 5 experiment's initial grasp on the coupled hand (shipped or cached)."""
+    from handctl.benchmarks.harness import hand_setup, initial_grasp
+
+    return initial_grasp(coupled_hand, hand_setup("shadow", coupled=True))
+
+
+def test_every_backend_is_covered():
+    assert set(BACKENDS) == {"mujoco", "geometric", "mujoco-published"}
+
+
+@pytest.mark.parametrize("backend", ALL)
+def test_observation_contract(backend, coupled_hand, fig5_grasp):
+    from handctl.scenarios import retract
+
+    hand = coupled_hand
+    T = fig5_grasp.T_world_object()
+    plant = make_plant(backend, hand=hand, noise=SensorNoise.off(), T_world_object=T)
+    assert isinstance(plant, Plant)
+    assert plant.joint_names == hand.joint_names and plant.fingers == hand.finger_names
+    # the grasp's pads pressed 1 mm into the frozen sphere; the little finger stays off it
+    fingers = fig5_grasp.fingers
+    q = retract(hand, fig5_grasp.q, fingers, fig5_grasp.n_world_contact, -0.001)
+    plant.reset(q, seed=0)
+    nq, nf = len(hand.joint_names), len(hand.finger_names)
+    for k in range(40):
+        plant.step(Command(q))
+        obs = plant.observe()
+        assert obs.t == pytest.approx((k + 1) * plant.control_dt)
+    assert obs.q.shape == (nq,) and obs.dq.shape == (nq,)
+    assert obs.in_contact.shape == (nf,) and obs.in_contact.dtype == bool
+    assert obs.p_world_contact.shape == (nf, 3) and obs.n_world_contact.shape == (nf, 3)
+    assert obs.f_normal.shape == (nf,) and obs.T_world_object.shape == (4, 4)
+    assert obs.is_finite()
+    c = obs.in_contact
+    touching = [hand.finger_names.index(f) for f in fingers]
+    assert c[touching].all(), f"{backend}: fingers in contact {c}"
+    assert not c[hand.finger_names.index("lf")]
+    # NaN exactly where not in contact, and no force there
+    assert np.isnan(obs.p_world_contact[~c]).all() and np.isnan(obs.n_world_contact[~c]).all()
+    assert np.isfinite(obs.p_world_contact[c]).all() and np.isfinite(obs.n_world_contact[c]).all()
+    assert np.all(obs.f_normal[~c] == 0.0)
+    # forces in newtons: a 1 mm squeeze of a few N m/rad servos gives tenths to tens of N
+    assert np.all((obs.f_normal[c] > 0.05) & (obs.f_normal[c] < 50.0)), obs.f_normal
+    # unit normals from the object to the finger: along the outward radius of the sphere
+    n = obs.n_world_contact[c]
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-9)
+    centre, radius = obs.T_world_object[:3, 3], plant.object.size[0]
+    radial = obs.p_world_contact[c] - centre
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    assert np.all(np.sum(n * radial, axis=1) > np.cos(np.deg2rad(2.0)))
+    # contact points on the surface, in metres (MuJoCo's lie mid-penetration)
+    dist = np.linalg.norm(obs.p_world_contact[c] - centre, axis=1)
+    np.testing.assert_allclose(dist, radius, atol=1e-3)
+
+
+@pytest.mark.parametrize("backend", ALL)
+def test_fingertips_equal_pinocchio_at_known_configurations(backend, coupled_hand):
+    hand = coupled_hand
+    plant = make_plant(backend, hand=hand, noise=SensorNoise.off())
+    rng = np.random.default_rng(20261222)
+    postures = [np.zeros(hand.na), hand.lower_a, hand.upper_a]
+    postures += [rng.uniform(hand.lower_a, hand.upper_a) for _ in range(10)]
+    for q_a in postures:
+        q = hand.full_q(np.clip(q_a, hand.lower_a, hand.upper_a))
+        plant.reset(q)  # the protocol's way to put the hand at q (kinematics at once)
+        expected = hand.configuration(q).tip_positions()
+        np.testing.assert_allclose(plant.tip_positions(), expected, rtol=0, atol=TIP_TOLERANCE)
+
+
+@pytest.mark.parametrize("backend", HOLDING)
+def test_closed_loop_holds_the_released_sphere_for_one_second(backend):
+    from handctl.benchmarks.exp_fig5 import fig5_schedule
+    from handctl.benchmarks.harness import build, fig5_params, hand_setup
+    from handctl.episode import Episode
+
+    plant_name = {"mujoco": "mujoco", "mujoco-published": "published"}[backend]
+    setup = hand_setup("shadow", coupled=True, plant=plant_name)
+    hand, grasp, plant, ctrl = build(setup, seed=0)
+    params = fig5_params(hand, stabilise_time=1.0)
+    schedule = fig5_schedule(hand, grasp, plant, ctrl, setup, params)
+    episode = Episode(plant, ctrl, schedule)
+    episode.run(params.grasp_time)
+    if schedule.extension > 0 or schedule.phase == "grasp":
+        episode.run(schedule.closing.params.timeout)  # until the closing grasp is accepted
+    released_at = None
+    z0 = None
+    while plant.truth().t < 60.0:  # the stabilise phase: released, four fingers hold
+        episode.run(plant.control_dt)
+        if schedule.phase == "stabilise" and released_at is None:
+            released_at, z0 = plant.truth().t, plant.truth().T_world_object[:3, 3].copy()
+        if released_at is not None and plant.truth().t - released_at >= 1.0:
+            break
+    assert released_at is not None, "the closing grasp never released the object"
+    truth = plant.truth()
+    assert not truth.dropped and episode.dropped_at is None
+    moved = np.linalg.norm(truth.T_world_object[:3, 3] - z0)
+    assert moved < 0.005, f"{backend}: the object moved {moved * 1e3:.2f} mm in 1 s"
+    assert truth.in_contact[[hand.finger_names.index(f) for f in grasp.fingers]].all()
+    assert plant.stats["mujoco_warnings"] == 0
+
+
+def test_published_without_the_extra_is_one_error_naming_it(monkeypatch, capsys):
+    from handctl import cli
+    from handctl.sim import published
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == published.PACKAGE else real(name, *a),
+    )
+    with pytest.raises(PlantError, match=r"handctl\[published\]"):
+        make_plant("mujoco-published")
+    status = cli.main(["experiment", "fig5", "--plant", "published", "--coupled", "--out", "x"])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err.count("\n") == 1 and err.startswith("handctl: error: ")
+    assert "pip install 'handctl[published]'" in err
+
+
+@NEEDS_EXTRA
+def test_published_needs_the_coupled_hand():
+    with pytest.raises(PlantError, match="coupled"):
+        make_plant("mujoco-published", hand=mounted_hand("shadow"))
