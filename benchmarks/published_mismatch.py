@@ -5,10 +5,10 @@ prints, for our MuJoCo plant and the published one side by side, both with the c
 
 - kinematics: the largest distance [m] between MuJoCo's pad centres and Pinocchio's over 20
   configurations (zero and 19 seeded random ones on the coupling);
-- at the grasp: the Fig. 5 experiment's initial grasp, held at constant joint targets on the
-  frozen sphere for 1 s (noise off): per finger, the distance [mm] of MuJoCo's pad centre from
-  Pinocchio's at the *commanded* q (what the controller predicts), the largest joint error
-  [mrad] and J1's distance from the coupling line [mrad];
+- at the grasp: the Fig. 5 experiment's initial grasp (and optimum 2 of its search), held at
+  constant joint targets on the frozen sphere for 1 s (noise off): per finger, the distance
+  [mm] of MuJoCo's pad centre from Pinocchio's at the *commanded* q (what the controller
+  predicts), the largest joint error [mrad] and J1's distance from the coupling line [mrad];
 - actuator lag: a free index finger (object far away), the J2 target stepped 0.05 -> 0.5 rad:
   the time [ms] to 90 % of the step and the error [mrad] left after 1 s.
 
@@ -39,10 +39,13 @@ def kinematic_offset(backend: str, n: int = 20) -> float:
     return worst
 
 
-def at_the_grasp(plant_name: str, seconds: float = 1.0) -> dict:
+def at_the_grasp(plant_name: str, optimum: int | None = None, seconds: float = 1.0) -> dict:
     """Pad offsets [m], joint errors and J1 off its coupling [rad] after ``seconds`` of constant
-    targets at the initial grasp of Fig. 5 (object frozen, noise off)."""
-    setup = hand_setup("shadow", coupled=True, plant=plant_name, noise="none")
+    targets at the initial grasp of Fig. 5 (``optimum``: another local optimum of its search,
+    :class:`handctl.benchmarks.harness.Setup` ``grasp_optimum``; object frozen, noise off)."""
+    setup = hand_setup(
+        "shadow", coupled=True, plant=plant_name, noise="none", grasp_optimum=optimum
+    )
     hand, grasp, plant, _ = build(setup, seed=0)
     q = hand.full_q(hand.actuated_q(grasp.q))
     plant.reset(q, seed=0)  # at the grasp, on the experiment's object pose
@@ -95,14 +98,17 @@ def main() -> None:
     for name, backend in backends.items():
         print(f"  {name:10s} {kinematic_offset(backend):.2e} m")
     print("at the Fig. 5 grasp (constant targets, frozen sphere, 1 s): pad centre - Pinocchio's")
-    for name in backends:
-        r = at_the_grasp(name)
+    print("  (the chosen grasp puts M and R through each other; optimum 2 keeps them apart)")
+    for name, optimum in [(n, k) for k in (None, 2) for n in backends]:
+        r = at_the_grasp(name, optimum)
         pads = ", ".join(
             f"{f} {d * 1e3:.2f}" for f, d in zip(r["fingers"], r["pad_offset_m"], strict=True)
         )
         forces = ", ".join(f"{f:.2f}" for f in r["f_normal_N"])
+        label = "chosen" if optimum is None else f"opt. {optimum}"
         print(
-            f"  {name:10s} [mm] {pads}; joint error max {r['joint_error_max_rad'] * 1e3:.1f} mrad;"
+            f"  {name:10s} {label} [mm] {pads};"
+            f" joint error max {r['joint_error_max_rad'] * 1e3:.1f} mrad;"
             f" J1 off coupling max {r['j1_off_coupling_max_rad'] * 1e3:.1f} mrad;"
             f" forces [N] {forces}"
         )
