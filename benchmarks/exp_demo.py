@@ -288,6 +288,7 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         "noise": setup.noise,
         "coupled": setup.coupled,
         "plant": setup.plant,
+        "plant_files": getattr(episode.plant, "assets", None),
         "uncoupled_targets": int(episode.plant.stats.get("uncoupled_targets", 0)),
         "goal_rotation_rad": float(np.deg2rad(degrees)),
         "commanded_rotation_rad": float(gait.angle),

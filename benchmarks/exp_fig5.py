@@ -134,6 +134,7 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
         "noise": setup.noise,
         "coupled": setup.coupled,
         "plant": setup.plant,
+        "plant_files": getattr(episode.plant, "assets", None),
         "uncoupled_targets": int(episode.plant.stats.get("uncoupled_targets", 0)),
         "angle_rad": schedule.params.angle,
         "position_error_max_m": float(np.max(dp)),
