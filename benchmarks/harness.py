@@ -309,6 +309,8 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
         from handctl.sim.published import assets_dir
 
         assets_dir()  # before the grasp synthesis: without the extra, an error at once
+        if not setup.coupled:
+            raise ExperimentError("--plant published needs --coupled (its J1 follows J2)")
     kwargs = {"coupled": True} if setup.coupled else {}
     if setup.coupled and "coupled" not in inspect.signature(BUILDERS[setup.hand]).parameters:
         raise ExperimentError(f"the {setup.hand} hand has no coupled mode")

@@ -177,6 +177,10 @@ def test_published_without_the_extra_is_one_error_naming_it(monkeypatch, capsys)
 
 
 @NEEDS_EXTRA
-def test_published_needs_the_coupled_hand():
+def test_published_needs_the_coupled_hand(capsys):
+    from handctl import cli
+
     with pytest.raises(PlantError, match="coupled"):
         make_plant("mujoco-published", hand=mounted_hand("shadow"))
+    assert cli.main(["experiment", "fig5", "--plant", "published", "--out", "x"]) == 2
+    assert "needs --coupled" in capsys.readouterr().err
