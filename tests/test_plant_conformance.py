@@ -9,6 +9,7 @@ Shadow Hand (the published hand couples J1 to J2; the other plants support it to
   contact points on the object's surface in metres, forces in newtons;
 - fingertips against Pinocchio at known configurations (zero, the actuated limits, seeded
   random postures on the coupling) within :data:`TIP_TOLERANCE`;
+- determinism: a seed gives the same observations bit for bit, another seed other noise;
 - a closed-loop hold: a grasp of the Fig. 5 search, closed by the controller, holds the
   released sphere for 1 s (MuJoCo plants: the frictionless geometric plant cannot hold).
 """
@@ -121,6 +122,30 @@ def test_fingertips_equal_pinocchio_at_known_configurations(backend, coupled_han
         plant.reset(q)  # the protocol's way to put the hand at q (kinematics at once)
         expected = hand.configuration(q).tip_positions()
         np.testing.assert_allclose(plant.tip_positions(), expected, rtol=0, atol=TIP_TOLERANCE)
+
+
+@pytest.mark.parametrize("backend", ALL)
+def test_a_seed_gives_the_same_observations_and_another_seed_other_noise(
+    backend, coupled_hand, fig5_grasp
+):
+    from handctl.scenarios import retract
+
+    hand = coupled_hand
+    plant = make_plant(backend, hand=hand, T_world_object=fig5_grasp.T_world_object())
+    q = retract(hand, fig5_grasp.q, fig5_grasp.fingers, fig5_grasp.n_world_contact, -0.003)
+
+    def run(seed):
+        plant.reset(q, seed=seed)
+        out = []
+        for _ in range(20):
+            plant.step(Command(q))
+            obs = plant.observe()
+            out.append(np.concatenate([obs.q, obs.f_normal, obs.T_world_object.ravel()]))
+        return np.array(out)
+
+    first, again, other = run(3), run(3), run(4)
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, other)
 
 
 @pytest.mark.parametrize("backend", HOLDING)
