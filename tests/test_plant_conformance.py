@@ -9,7 +9,8 @@ Shadow Hand (the published hand couples J1 to J2; the other plants support it to
   contact points on the object's surface in metres, forces in newtons;
 - fingertips against Pinocchio at known configurations (zero, the actuated limits, seeded
   random postures on the coupling) within :data:`TIP_TOLERANCE`;
-- determinism: a seed gives the same observations bit for bit, another seed other noise;
+- determinism: a seed gives the same observations bit for bit, another seed other noise; the
+  noise's statistics (the one model of sim/sensing.py) on every plant;
 - a closed-loop hold: a grasp of the Fig. 5 search, closed by the controller, holds the
   released sphere for 1 s (MuJoCo plants: the frictionless geometric plant cannot hold).
 """
@@ -146,6 +147,32 @@ def test_a_seed_gives_the_same_observations_and_another_seed_other_noise(
     first, again, other = run(3), run(3), run(4)
     np.testing.assert_array_equal(first, again)
     assert not np.array_equal(first, other)
+
+
+@pytest.mark.parametrize("backend", ALL)
+def test_the_noise_has_the_stated_statistics(backend, coupled_hand, fig5_grasp):
+    """The one noise model (sim/sensing.py) on every plant: unbiased, the stated sigmas."""
+    from handctl.scenarios import retract
+
+    hand = coupled_hand
+    noise = SensorNoise(contact_position=0.003, normal_force=0.1, scale=2.0)
+    plant = make_plant(backend, hand=hand, noise=noise, T_world_object=fig5_grasp.T_world_object())
+    q = retract(hand, fig5_grasp.q, fig5_grasp.fingers, fig5_grasp.n_world_contact, -0.003)
+    plant.reset(q, seed=5)
+    for _ in range(40):
+        plant.step(Command(q))
+    truth = plant.truth()
+    c = truth.in_contact
+    assert c.sum() >= 2
+    samples = [plant.observe() for _ in range(3000)]  # the state is unchanged: only noise varies
+    dp = np.array([o.p_world_contact[c] for o in samples]) - truth.p_world_contact[c]
+    df = np.array([o.f_normal[c] for o in samples]) - truth.extra["f_normal"][c]
+    assert np.abs(dp.mean(axis=0)).max() < 0.0004
+    assert dp.std(axis=(0, 1)) == pytest.approx([0.006] * 3, rel=0.06)
+    assert np.abs(df.mean(axis=0)).max() < 0.015
+    assert df.std() == pytest.approx(0.2, rel=0.06)
+    pos = np.array([o.T_world_object[:3, 3] for o in samples]) - truth.T_world_object[:3, 3]
+    assert pos.std(axis=0) == pytest.approx([0.001] * 3, rel=0.06)
 
 
 @pytest.mark.parametrize("backend", HOLDING)
