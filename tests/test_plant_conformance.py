@@ -60,6 +60,20 @@ def fig5_grasp(coupled_hand):
     return initial_grasp(coupled_hand, hand_setup("shadow", coupled=True))
 
 
+@pytest.fixture
+def cli_main():
+    """handctl.cli.main, with the ``handctl`` logger restored afterwards (main configures it:
+    its own handler, no propagation, which would hide later tests' records from caplog)."""
+    import logging
+
+    from handctl import cli
+
+    logger = logging.getLogger("handctl")
+    saved = (logger.handlers[:], logger.level, logger.propagate)
+    yield cli.main
+    logger.handlers[:], logger.level, logger.propagate = saved
+
+
 def test_every_backend_is_covered():
     assert set(BACKENDS) == {"mujoco", "geometric", "mujoco-published"}
 
@@ -209,8 +223,7 @@ def test_closed_loop_holds_the_released_sphere_for_one_second(backend):
     assert plant.stats["mujoco_warnings"] == 0
 
 
-def test_published_without_the_extra_is_one_error_naming_it(monkeypatch, capsys):
-    from handctl import cli
+def test_published_without_the_extra_is_one_error_naming_it(monkeypatch, capsys, cli_main):
     from handctl.sim import published
 
     real = importlib.util.find_spec
@@ -221,7 +234,7 @@ def test_published_without_the_extra_is_one_error_naming_it(monkeypatch, capsys)
     )
     with pytest.raises(PlantError, match=r"handctl\[published\]"):
         make_plant("mujoco-published")
-    status = cli.main(["experiment", "fig5", "--plant", "published", "--coupled", "--out", "x"])
+    status = cli_main(["experiment", "fig5", "--plant", "published", "--coupled", "--out", "x"])
     err = capsys.readouterr().err
     assert status == 2
     assert err.count("\n") == 1 and err.startswith("handctl: error: ")
@@ -229,10 +242,8 @@ def test_published_without_the_extra_is_one_error_naming_it(monkeypatch, capsys)
 
 
 @NEEDS_EXTRA
-def test_published_needs_the_coupled_hand(capsys):
-    from handctl import cli
-
+def test_published_needs_the_coupled_hand(capsys, cli_main):
     with pytest.raises(PlantError, match="coupled"):
         make_plant("mujoco-published", hand=mounted_hand("shadow"))
-    assert cli.main(["experiment", "fig5", "--plant", "published", "--out", "x"]) == 2
+    assert cli_main(["experiment", "fig5", "--plant", "published", "--out", "x"]) == 2
     assert "needs --coupled" in capsys.readouterr().err
