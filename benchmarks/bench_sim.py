@@ -11,8 +11,12 @@ Rows (median / p95 per call, in microseconds):
 - ``mujoco/step+observe``: one control cycle's worth of plant;
 - ``mujoco/truth``: the ground truth (for logs); ``truth(after observe)``: the same once
   ``observe()`` has merged this state's contacts (they are cached per physics state);
-- ``geometric/step+observe``: the same cycle on the geometric plant.
-``realtime_factor`` = ``control_dt`` / median(step+observe); target >= 20 on one core.
+- ``geometric/step+observe``: the same cycle on the geometric plant;
+- ``published/step+observe``: the same cycle on the published Shadow Hand MJCF (Shadow only,
+  when the ``handctl[published]`` extra is installed; the coupled hand, the same posture
+  projected onto the coupling).
+``realtime_factor`` = ``control_dt`` / median(step+observe); target >= 20 on one core
+(``realtime_factors``: every backend's).
 
 Run: ``handctl bench sim [--json FILE] [--n N] [--hand shadow|allegro] [--released]``.
 """
@@ -101,6 +105,14 @@ def main(args):
         return geometric.observe()
 
     results.append(time_call("geometric/step+observe", geometric_cycle, n=n, warmup=warmup))
+    published = _published_plant(args.hand, grasp)
+    if published is not None:
+
+        def published_cycle():
+            published.step()
+            return published.observe()
+
+        results.append(time_call("published/step+observe", published_cycle, n=n, warmup=warmup))
     by_name = {r.name: r for r in results}
     cycle_us = by_name["mujoco/step+observe"].median_us
     realtime = plant.control_dt / (cycle_us * 1e-6)
@@ -110,6 +122,15 @@ def main(args):
         "mujoco observe/step": by_name["mujoco/observe"].median_us
         / by_name["mujoco/step"].median_us,
     }
+    realtime_factors = {
+        name.split("/")[0]: plant.control_dt / (r.median_us * 1e-6)
+        for name, r in by_name.items()
+        if name.endswith("step+observe")
+    }
+    if published is not None:
+        ratios["published/mujoco step+observe"] = (
+            by_name["published/step+observe"].median_us / cycle_us
+        )
     data = report(
         "sim",
         results,
@@ -125,6 +146,7 @@ def main(args):
         dropped=bool(truth.dropped),
         mujoco_warnings=int(plant.stats["mujoco_warnings"]),
         realtime_factor=realtime,
+        realtime_factors=realtime_factors,
         control_steps_per_second=1e6 / cycle_us,
         physics_steps_per_second=physics_rate,
         target={"realtime_factor": TARGET_REALTIME_FACTOR},
@@ -136,6 +158,10 @@ def main(args):
         f"{1e6 / cycle_us:.0f} control steps/s, {physics_rate:.0f} physics steps/s; "
         f"{contacts} fingers in contact, {plant.data.ncon} contacts"
     )
+    print(
+        "realtime factors: "
+        + ", ".join(f"{name} {value:.1f}x" for name, value in realtime_factors.items())
+    )
     if args.json:
         write_json(data, args.json)
     return data
@@ -143,3 +169,22 @@ def main(args):
 
 if __name__ == "__main__":
     run()
+
+
+def _published_plant(hand_name: str, grasp):
+    """The published Shadow Hand at ``grasp`` on the frozen sphere, settled; None without the
+    extra or for another hand."""
+    import importlib.util
+
+    from handctl.sim.published import PACKAGE, PublishedShadowPlant
+
+    if hand_name != "shadow" or importlib.util.find_spec(PACKAGE) is None:
+        return None
+    hand = mounted_hand("shadow", coupled=True)
+    plant = PublishedShadowPlant(hand)
+    q = hand.full_q(hand.actuated_q(grasp.q))
+    plant.reset(q, seed=0)
+    plant.apply(Command(q))
+    for _ in range(40):
+        plant.step()
+    return plant
