@@ -247,10 +247,17 @@ def _pad_centres(spec: mujoco.MjSpec, hand: HandModel, hand_spec: SimHandSpec):
     for finger in hand.fingers:
         geom = spec.geom(hand_spec.tip_geoms[finger.name])
         if geom is None or geom.type != mujoco.mjtGeom.mjGEOM_CAPSULE:
-            raise PlantError(f"no pad capsule {hand_spec.tip_geoms[finger.name]!r} for {finger}")
+            raise PlantError(
+                f"no pad capsule {hand_spec.tip_geoms[finger.name]!r} for finger {finger.name!r}"
+            )
+        unrotated = geom.alt.type == mujoco.mjtOrientation.mjORIENTATION_QUAT and np.allclose(
+            geom.quat, (1.0, 0.0, 0.0, 0.0)
+        )
+        if not unrotated or np.all(np.isfinite(geom.fromto)):
+            raise PlantError(f"pad capsule {geom.name!r} is not along its body's z axis")
         distal = geom.parent
         half_length = float(geom.size[1])
-        # the capsule runs along its body's z (no rotation in the file): its far end cap
+        # the capsule runs along its body's z (checked above): the centre of its far end cap
         centre = np.asarray(geom.pos, float) + np.array([0.0, 0.0, half_length])
         name = hand_spec.tip_bodies[finger.name]
         distal.add_body(name=name, pos=centre)
