@@ -283,28 +283,38 @@ def test_the_step_is_the_largest_for_which_the_predicted_margins_pass(mounted):
     # after the grasp, S_R's guard at a 12 deg step: with the guard's margin set between the
     # holding fingers' predicted margins after a quarter step and after the whole step, the
     # whole step is refused and the adaptive guard passes with a smaller one, whose predicted
-    # margins pass
+    # margins pass. The turn's direction is the one that walks a holding finger towards a
+    # limit (the grasp decides which: on the shipped grasp -12 deg, min margin 0.0085 after a
+    # quarter step and -0.115 after the whole one; +12 deg leaves the margins where they are)
     params = dataclasses.replace(FAST, guard=True, step_angle=float(np.deg2rad(12.0)))
     hand, plant, ctrl = scripted(mounted)
     gait = FingerGait(plant, hand, params)
     Episode(plant, ctrl, gait).run(params.grasp_time + params.stabilise_time + 0.02)
     holding = gait._passive("rf")
-    full = min(gait.predicted_margins(ctrl, holding, params.step_angle).values())
-    quarter = min(gait.predicted_margins(ctrl, holding, 0.25 * params.step_angle).values())
-    assert quarter > full  # the rotation walks a holding finger towards a limit
-    margin = 0.5 * (full + quarter)
-    gait.params = dataclasses.replace(params, guard_margin=margin, assumed_mu=10.0)
+
+    def smallest(step):
+        return min(gait.predicted_margins(ctrl, holding, step).values())
+
+    step = max(
+        (sign * params.step_angle for sign in (1.0, -1.0)),
+        key=lambda s: smallest(0.25 * s) - smallest(s),
+    )
+    full, quarter = smallest(step), smallest(0.25 * step)
+    assert quarter > max(full, 0.0)  # the rotation walks a holding finger towards a limit
+    margin = 0.5 * (max(full, 0.0) + quarter)  # a guard margin is >= 0
+    params = dataclasses.replace(params, step_angle=step, guard_margin=margin, assumed_mu=10.0)
+    gait.params = params
     gait.s_threshold = 0.0
     fixed = gait.guard(ctrl, "rf")
     assert not fixed.ok and "joint margin" in fixed.reason
     gait.params = dataclasses.replace(gait.params, adaptive_step=True)
     adaptive = gait.guard(ctrl, "rf")
-    assert adaptive.ok and 0.0 < adaptive.step < params.step_angle
+    assert adaptive.ok and 0.0 < abs(adaptive.step) < abs(step)
     assert min(adaptive.joint_margins.values()) >= margin
     # it is the largest fraction that passes
-    fractions = [f for f in params.step_fractions if f * params.step_angle > adaptive.step]
+    fractions = [f for f in params.step_fractions if f * abs(step) > abs(adaptive.step)]
     for f in fractions:
-        assert min(gait.predicted_margins(ctrl, holding, f * params.step_angle).values()) < margin
+        assert smallest(f * step) < margin
 
 
 def test_turns_that_keep_aborting_stop_the_gait_holding(mounted):

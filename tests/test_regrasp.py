@@ -156,6 +156,9 @@ def test_a_term_no_choice_changes_does_not_cap_the_plan(setup):
         for k in range(1, 4):
             terms += planner.group_terms(state, s, k, pts)
         own.append(min(terms))
-    assert plan.index["rf"] == int(np.argmax(own))
+    # a best of them (ties are the planner's to break: on the shipped grasp all four score
+    # -3.0, a holding group's friction slack (mu - need) / mu with the need at its search's
+    # bound 2.0 and mu 0.5, native kernel and Prescott alike)
+    assert own[plan.index["rf"]] == max(own)
     assert plan.score == pytest.approx(max(own), abs=1e-12)
     assert {"margin mf", "margin ff", "margin th"} <= set(plan.terms)
