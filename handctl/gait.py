@@ -176,10 +176,10 @@ class GaitParams:
     drop_distance: float = 0.015
     drop_angle: float = 0.5
     drop_wait: float = 0.1
-    abort_angle: float = 0.04
-    abort_distance: float = 0.002
-    reanchor_angle: float = 0.02
-    reanchor_distance: float = 0.001
+    abort_angle: float = 0.06
+    abort_distance: float = 0.003
+    reanchor_angle: float = 0.03
+    reanchor_distance: float = 0.0015
     touch_forces: tuple[tuple[str, float], ...] = (("th", 0.3),)
     still: tuple[str, ...] = ("th",)
     repair: bool = True
