@@ -597,6 +597,7 @@ class FingerGait:
         # holding group holds still: no joint travels) so that a finger can reposition
         repair = p.repair and p.guard and self._repairs < p.max_repairs
         passes = (False, True) if repair else (False,)
+        tried = []  # the guard's reasons, in the order judged
         for still in passes:
             for j in range(1, n + 1):
                 finger = p.order[(self.k + j) % n]
@@ -604,6 +605,7 @@ class FingerGait:
                     continue  # its state is still anyway: judged in the first pass
                 if p.guard:
                     verdict = self.guard(ctrl, finger, still)
+                    tried.append(("repair: " if still else "") + verdict.reason)
                     self.decisions.append(
                         {
                             "t": t,
@@ -632,7 +634,6 @@ class FingerGait:
                 self._explored = False
                 self._enter(t, "S_X", "release", finger, "repair (no move)" if still else "")
                 return
-        tried = [d["reason"] for d in self.decisions[-n * len(passes) :]]
         self._stop(t, ctrl, "no state passes the guard: " + "; ".join(tried))
 
     def _all_held(self, ctrl) -> bool:
