@@ -312,6 +312,9 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
         "joint_margins_per_regrasp": gait.margins,
         "decisions": gait.decisions,
         "regrasp_plans": gait.plans,
+        "regrasp_plan_wall_median_s": (
+            float(np.median([p["wall_s"] for p in gait.plans])) if gait.plans else None
+        ),
         "slides": gait.slides,
         "cycles": gait.cycle_log.records(),
         "periodic": gait.cycle_log.summary(),

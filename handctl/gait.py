@@ -38,6 +38,7 @@ the plant's truth; it touches the plant only to freeze and release the object at
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -832,7 +833,9 @@ class FingerGait:
             self._planner = RegraspPlanner(
                 hand, self.axis_world, self._load_world(ctrl), touch, mu=p.assumed_mu
             )
+        wall0 = time.perf_counter()
         plan = self._planner.plan(state, schedule, candidates)
+        wall = time.perf_counter() - wall0
         self.plans.append(
             {
                 "t": t,
@@ -844,6 +847,7 @@ class FingerGait:
                     np.linalg.norm(plan.p_object[finger] - candidates[finger][0][0])
                 ),
                 "needs": plan.needs,
+                "wall_s": wall,  # the plan's cost on this machine [s] (not a control input)
             }
         )
         return finger, plan.p_object[finger]
