@@ -38,6 +38,7 @@ the plant's truth; it touches the plant only to freeze and release the object at
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -176,10 +177,10 @@ class GaitParams:
     drop_distance: float = 0.015
     drop_angle: float = 0.5
     drop_wait: float = 0.1
-    abort_angle: float = 0.04
-    abort_distance: float = 0.002
-    reanchor_angle: float = 0.02
-    reanchor_distance: float = 0.001
+    abort_angle: float = 0.06
+    abort_distance: float = 0.003
+    reanchor_angle: float = 0.03
+    reanchor_distance: float = 0.0015
     touch_forces: tuple[tuple[str, float], ...] = (("th", 0.3),)
     still: tuple[str, ...] = ("th",)
     repair: bool = True
@@ -597,6 +598,7 @@ class FingerGait:
         # holding group holds still: no joint travels) so that a finger can reposition
         repair = p.repair and p.guard and self._repairs < p.max_repairs
         passes = (False, True) if repair else (False,)
+        tried = []  # the guard's reasons, in the order judged
         for still in passes:
             for j in range(1, n + 1):
                 finger = p.order[(self.k + j) % n]
@@ -604,6 +606,7 @@ class FingerGait:
                     continue  # its state is still anyway: judged in the first pass
                 if p.guard:
                     verdict = self.guard(ctrl, finger, still)
+                    tried.append(("repair: " if still else "") + verdict.reason)
                     self.decisions.append(
                         {
                             "t": t,
@@ -632,7 +635,6 @@ class FingerGait:
                 self._explored = False
                 self._enter(t, "S_X", "release", finger, "repair (no move)" if still else "")
                 return
-        tried = [d["reason"] for d in self.decisions[-n * len(passes) :]]
         self._stop(t, ctrl, "no state passes the guard: " + "; ".join(tried))
 
     def _all_held(self, ctrl) -> bool:
@@ -831,7 +833,9 @@ class FingerGait:
             self._planner = RegraspPlanner(
                 hand, self.axis_world, self._load_world(ctrl), touch, mu=p.assumed_mu
             )
+        wall0 = time.perf_counter()
         plan = self._planner.plan(state, schedule, candidates)
+        wall = time.perf_counter() - wall0
         self.plans.append(
             {
                 "t": t,
@@ -843,6 +847,7 @@ class FingerGait:
                     np.linalg.norm(plan.p_object[finger] - candidates[finger][0][0])
                 ),
                 "needs": plan.needs,
+                "wall_s": wall,  # the plan's cost on this machine [s] (not a control input)
             }
         )
         return finger, plan.p_object[finger]
