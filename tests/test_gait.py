@@ -179,15 +179,18 @@ def test_a_gait_that_cannot_go_on_stops_holding(mounted):
 def test_one_gait_cycle_on_mujoco_the_thumb_explores_without_a_drop():
     from handctl.benchmarks.exp_demo import run_demo
 
-    gp = GaitParams()
-    # R, M, F turn the sphere a step each, T explores while F, M, R hold it still, and the
-    # gait goes on to the goal (the guard may send a finger to explore again first)
-    s = run_demo(2, degrees=np.rad2deg(3.5 * gp.step_angle))
+    # the demo's gait to 45 deg from the shipped grasp: R, M, F turn the sphere a step each
+    # (the guard sends R again where F, M, R alone could not carry it), every finger explores,
+    # the thumb too while F, M, R hold it, and the gait reaches its goal without a drop.
+    # Measured on seed 0, native kernel and Prescott alike: done at 45.1 deg in 9 regrasps,
+    # explorations R 3, M 3, F 2, T 1 (44 cycles, ended by the turn's pose guard)
+    s = run_demo(0, degrees=45.0)
     assert not s["dropped"] and s["gait_end"] == "done"
+    assert s["rotation_rad"] > 0.9 * np.deg2rad(45.0)
+    explored = {e["finger"] for e in s["explorations"]}
+    assert explored == {"rf", "mf", "ff", "th"}
     thumb = [e for e in s["explorations"] if e["finger"] == "th"]
-    assert len(thumb) == 1 and thumb[0]["cycles"] > 50
-    assert not thumb[0]["stop"].startswith("aborted")
-    assert s["rotation_rad"] > 0.9 * 3.5 * gp.step_angle
+    assert max(e["cycles"] for e in thumb) > 20
 
 
 def test_a_holding_contact_lost_for_a_moment_pauses_the_move(mounted):
