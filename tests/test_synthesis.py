@@ -130,3 +130,32 @@ def test_a_search_is_cached_and_shipped_grasps_are_not_searched(tmp_path, monkey
     cached = synthesize_sphere_grasp(hand, RADIUS, params=params)
     assert cached.source == "cache"
     np.testing.assert_array_equal(cached.q, searched.q)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the search keeps the object clear of the hand but not the fingers of each other: "
+    "the shipped Shadow grasps put M and R through each other (Fig. 5's 13.6 mm, the demo's "
+    "18.3 mm deep; found by the published model's hand-hand contacts, issue 23)",
+)
+@pytest.mark.parametrize("name", ["shadow/fig5", "shadow/demo"])
+def test_a_shipped_grasp_keeps_the_fingers_apart(name):
+    import pinocchio as pin
+
+    hand, radius, fingers, params = grasp_table.search_of(grasp_table.setups()[name])
+    grasp = synthesize_sphere_grasp(hand, radius, fingers, params=params)
+    geom = hand.collision_model()
+    geom.addAllCollisionPairs()
+    data = pin.GeometryData(geom)
+    pin.updateGeometryPlacements(hand.model, hand.configuration(grasp.q).data, geom, data)
+    pin.computeDistances(geom, data)
+
+    def finger(obj):
+        return next((f for f in hand.finger_names if f"_{f}" in obj.name.lower()), None)
+
+    deepest = 0.0
+    for k, pair in enumerate(geom.collisionPairs):
+        a, b = geom.geometryObjects[pair.first], geom.geometryObjects[pair.second]
+        if finger(a) is not None and finger(b) is not None and finger(a) != finger(b):
+            deepest = min(deepest, data.distanceResults[k].min_distance)
+    assert deepest > -1e-4  # no two fingers' links overlap by more than 0.1 mm
