@@ -22,9 +22,9 @@ import json
 import sys
 from pathlib import Path
 
-from handctl.benchmarks.harness import Setup, grasp_fingers, grasp_radius, hand_mount, hand_setup
+from handctl.benchmarks.harness import Setup, grasp_search, hand_setup, setup_hand
 from handctl.errors import ExperimentError
-from handctl.synthesis import GraspSynthesisParams, grasp_optima, grasp_search_key
+from handctl.synthesis import grasp_optima, grasp_search_key
 
 TABLE = Path(__file__).resolve().parent.parent / "handctl" / "data" / "grasps.json"
 
@@ -53,12 +53,8 @@ def setups() -> dict[str, Setup]:
 
 def search_of(setup: Setup) -> tuple:
     """(hand, radius, fingers, params) of the search :func:`harness.initial_grasp` runs."""
-    from handctl.sim.scene import mounted_hand
-
-    kwargs = {"coupled": True} if setup.coupled else {}
-    hand = mounted_hand(setup.hand, T_world_base=hand_mount(setup.mount, setup.hand), **kwargs)
-    params = GraspSynthesisParams(limit_margin=setup.grasp_margin, starts=setup.grasp_starts)
-    return hand, grasp_radius(setup), grasp_fingers(hand), params
+    hand = setup_hand(setup)
+    return (hand, *grasp_search(hand, setup))
 
 
 def searches() -> dict[str, tuple[list[str], tuple]]:

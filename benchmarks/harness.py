@@ -242,8 +242,7 @@ def initial_grasp(hand: HandModel, setup: Setup, seed: int = 0) -> SphereGrasp:
     with its long axis along ``setup.long_axis``, and the fingers close onto it from their
     pre-grasp gap along the synthesised directions (:mod:`handctl.closing`).
     """
-    params = GraspSynthesisParams(limit_margin=setup.grasp_margin, starts=setup.grasp_starts)
-    radius, fingers = grasp_radius(setup), grasp_fingers(hand)
+    radius, fingers, params = grasp_search(hand, setup)
     if setup.grasp_optimum is None:
         grasp = synthesize_sphere_grasp(hand, radius, fingers, params=params)
     else:
@@ -257,6 +256,27 @@ def initial_grasp(hand: HandModel, setup: Setup, seed: int = 0) -> SphereGrasp:
     if setup.grasp_perturbation:
         grasp = perturbed_grasp(hand, grasp, setup.grasp_perturbation, seed, params)
     return grasp
+
+
+def grasp_search(
+    hand: HandModel, setup: Setup
+) -> tuple[float, tuple[str, ...], GraspSynthesisParams]:
+    """(radius [m], fingers, params) of the initial grasp's search on ``hand`` for ``setup``."""
+    params = GraspSynthesisParams(limit_margin=setup.grasp_margin, starts=setup.grasp_starts)
+    return grasp_radius(setup), grasp_fingers(hand), params
+
+
+def setup_hand(setup: Setup) -> HandModel:
+    """The mounted hand of ``setup`` (its hand, mount and coupled mode)."""
+    import inspect
+
+    from handctl.hand import HANDS as BUILDERS
+    from handctl.sim.scene import mounted_hand
+
+    kwargs = {"coupled": True} if setup.coupled else {}
+    if setup.coupled and "coupled" not in inspect.signature(BUILDERS[setup.hand]).parameters:
+        raise ExperimentError(f"the {setup.hand} hand has no coupled mode")
+    return mounted_hand(setup.hand, T_world_base=hand_mount(setup.mount, setup.hand), **kwargs)
 
 
 def grasp_record(grasp: SphereGrasp, setup: Setup) -> dict:
@@ -296,11 +316,7 @@ def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray
 
 def build(setup: Setup, seed: int, control_dt: float = 0.005):
     """(hand, grasp, plant, controller) for an experiment, reset and ready to run."""
-    import inspect
-
-    from handctl.hand import HANDS as BUILDERS
     from handctl.sim import make_plant
-    from handctl.sim.scene import mounted_hand
     from handctl.sim.sensing import SensingFaults
 
     if setup.plant not in PLANTS:
@@ -311,10 +327,7 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
         assets_dir()  # before the grasp synthesis: without the extra, an error at once
         if not setup.coupled:
             raise ExperimentError("--plant published needs --coupled (its J1 follows J2)")
-    kwargs = {"coupled": True} if setup.coupled else {}
-    if setup.coupled and "coupled" not in inspect.signature(BUILDERS[setup.hand]).parameters:
-        raise ExperimentError(f"the {setup.hand} hand has no coupled mode")
-    hand = mounted_hand(setup.hand, T_world_base=hand_mount(setup.mount, setup.hand), **kwargs)
+    hand = setup_hand(setup)
     grasp = initial_grasp(hand, setup, seed)
     T_object = object_pose(hand, grasp, setup)
     plant_hand = hand

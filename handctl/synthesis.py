@@ -169,7 +169,8 @@ def _rounded(a: np.ndarray) -> list:
 
 
 def _cache_path(key: str) -> Path:
-    return cache_dir("grasps", f"{key}.npz")
+    """The user cache file of a search's optima (:func:`grasp_optima`)."""
+    return cache_dir("grasps", f"{key}-optima.npz")
 
 
 def _shipped() -> dict:
@@ -213,24 +214,7 @@ def synthesize_sphere_grasp(
         takes seconds.
     The grasp's ``source`` says where it came from: ``"shipped"``, ``"cache"`` or ``"search"``.
     """
-    params = _check_arguments(hand, radius, fingers, q_rest, params, seed)
-    key = grasp_search_key(hand, radius, fingers, params, q_rest, seed)
-    radius, fingers = float(radius), tuple(fingers)
-    if shipped and key in _shipped():
-        _log.info("initial grasp %s shipped with handctl", key)
-        entry = _shipped()[key]
-        q, c = np.array(entry["q"], dtype=float), np.array(entry["c"], dtype=float)
-        return _grasp_from(hand, q, c, radius, fingers, source="shipped", key=key)
-    path = _cache_path(key)
-    if cache and path.is_file():
-        _log.info("initial grasp from the cache %s", path)
-        with np.load(path) as data:
-            return _grasp_from(hand, data["q"], data["c"], radius, fingers, "cache", key)
-    grasp = grasp_optima(hand, radius, fingers, q_rest, params, seed, cache, shipped=False)[0]
-    if cache:
-        _log.info("initial grasp searched, cached in %s", path)
-        _save(path, q=grasp.q, c=grasp.center_world)
-    return grasp
+    return grasp_optima(hand, radius, fingers, q_rest, params, seed, cache, shipped)[0]
 
 
 def _check_arguments(hand, radius, fingers, q_rest, params, seed) -> GraspSynthesisParams:
@@ -276,7 +260,8 @@ def grasp_optima(
     params = _check_arguments(hand, radius, fingers, q_rest, params, seed)
     key = grasp_search_key(hand, radius, fingers, params, q_rest, seed)
     radius, fingers = float(radius), tuple(fingers)
-    if shipped and "optima" in _shipped().get(key, {}):
+    if shipped and key in _shipped():
+        _log.info("initial grasp %s shipped with handctl", key)
         return [
             dataclasses.replace(
                 _grasp_from(
@@ -286,8 +271,9 @@ def grasp_optima(
             )
             for o in _shipped()[key]["optima"]
         ]
-    path = cache_dir("grasps", f"{key}-optima.npz")
+    path = _cache_path(key)
     if cache and path.is_file():
+        _log.info("initial grasp from the cache %s", path)
         with np.load(path) as data:
             return [
                 dataclasses.replace(
@@ -325,6 +311,7 @@ def grasp_optima(
     chosen = max(band, key=lambda g: g.limit_margin)
     grasps = [chosen] + [g for g in grasps if g is not chosen]
     if cache:
+        _log.info("initial grasp searched, cached in %s", path)
         _save(
             path,
             q=[g.q for g in grasps],
@@ -466,19 +453,12 @@ class _GraspProblem:
         def distance(x):
             return float(np.sum(((x - target) * scale) ** 2))
 
-        res = minimize(
-            distance,
-            target,
-            method="SLSQP",
-            bounds=self.bounds,
-            constraints=self.constraints,
-            options={"maxiter": self.params.max_iter, "ftol": 1e-14},
-        )
-        return res.x
+        return self.solve(target, self.params.max_iter, 1e-14, distance)
 
-    def solve(self, x0, max_iter: int, ftol: float) -> np.ndarray:
+    def solve(self, x0, max_iter: int, ftol: float, objective=None) -> np.ndarray:
+        """SLSQP from ``x0`` on ``objective`` (default: the search's) under the constraints."""
         res = minimize(
-            self.objective,
+            self.objective if objective is None else objective,
             x0,
             method="SLSQP",
             bounds=self.bounds,
