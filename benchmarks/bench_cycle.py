@@ -25,24 +25,18 @@ Rows (median / p95 per call, in microseconds):
 - ``shadow/closed-loop/cycle``: one whole closed-loop cycle (wall time per control period);
   ``.../plant`` (observe + truth + apply + step), ``.../controller`` (``step`` in place),
   ``.../schedule+logging`` (the rest).
-- ``shadow/closed-loop/controller/float-reference``: the controller in the loop in as many
-  episodes run with the float reference, interleaved with the compiled ones (ratio
-  ``closed-loop realtime factor, float reference``; its commands are checked equal);
-- ``shadow/cycle/4-contacts/float-reference``: the same replay on the float implementation the
-  compiled kernels replaced (``LocalManipulationController(compiled=False)``), interleaved with
-  the compiled replays (its commands are checked equal too);
 - ``kernels/first-step/cold-cache``: the first ``controller.step`` of a fresh process whose numba
   cache is empty (the kernels compile), in a subprocess with its own ``NUMBA_CACHE_DIR``;
   ``kernels/first-step/warm-cache``: the same in a later process (the kernels load from the
   cache) (``.../cpu``: the process's CPU time over the same step, steadier than the wall time
-  on a shared machine), both after a first step of the float reference (Pinocchio's, the
-  planner's and Python's first-time costs are paid there); ``kernels/import``: importing the
+  on a shared machine), both after a first call of Pinocchio's kinematics and of the force
+  planner (their first-time costs are paid there); ``kernels/import``: importing the
   controller (numba included) in that process. Each n = 1 (one process);
   ``kernels/steady-step``: the steps after it on the same synthetic observation (median of
   200).
 Ratios: ``closed-loop realtime factor`` (median over episodes), ``plant share of closed loop``,
 ``controller share of closed loop``, ``plant-only realtime factor``, ``cycle 4-contacts / target``,
-``float reference / compiled (4-contacts)``, ``closed-loop realtime factor, float reference``.
+``cycle 4-contacts / kinematics phase`` (medians).
 Targets: median cycle <= 60 us, closed loop >= 15x real time (issue 12).
 
 Run: ``handctl bench cycle [--json FILE] [--episodes N] [--replays N] [--seed S]
@@ -107,15 +101,12 @@ class _NoPlant:
 def _closed_loop(
     seed: int,
     params: Fig5Params,
-    compiled: bool = True,
     hand_name: str = "shadow",
     coupled: bool = False,
 ) -> dict:
     """One Fig. 5 episode of a hand with its object, instrumented; returns its per-cycle figures
-    and what replay needs (``compiled=False``: the controller runs the float reference;
-    ``coupled``: the coupled hand)."""
+    and what replay needs (``coupled``: the coupled hand)."""
     hand, _, plant, ctrl = build(hand_setup(hand_name, coupled=coupled), seed)
-    ctrl.compiled = ctrl.estimator.compiled = compiled
     pristine = copy.deepcopy(ctrl, memo={id(hand): hand})  # the controller before the episode
     plant_ns: list[int] = []
     ctrl_ns: list[int] = []
@@ -157,12 +148,10 @@ def _closed_loop(
     }
 
 
-def _replay(run: dict, params: Fig5Params, compiled: bool = True) -> dict:
-    """Feed the recorded observations to a copy of the pristine controller, timing each step
-    (``compiled=False``: the copy runs the float reference, ``step_python``)."""
+def _replay(run: dict, params: Fig5Params) -> dict:
+    """Feed the recorded observations to a copy of the pristine controller, timing each step."""
     hand = run["hand"]
     ctrl = copy.deepcopy(run["pristine"], memo={id(hand): hand})
-    ctrl.compiled = ctrl.estimator.compiled = compiled
     ctrl.profile = True
     schedule = Fig5Schedule(_NoPlant(), hand, params)
     clock = time.perf_counter_ns
@@ -191,9 +180,9 @@ def _first_step_probe(import_s: float) -> None:
     observation (four contacts on the pads, three passive, one active being handed off); print
     JSON.
 
-    The float reference's controller steps first, so that what is first-time for Pinocchio,
-    the planner and Python is paid there; the compiled controller's first step then adds the
-    kernels' compilation (or their load from numba's cache) and nothing else.
+    Pinocchio's kinematics and the force planner are called first, so that what is first-time
+    for them is paid there; the controller's first step then adds the kernels' compilation (or
+    their load from numba's cache) and little else.
     """
     from handctl.control import LocalManipulationController
     from handctl.hand import shadow_hand
@@ -221,16 +210,17 @@ def _first_step_probe(import_s: float) -> None:
             T_world_object=T,
         )
 
-    def controller(compiled):
-        ctrl = LocalManipulationController(hand, 0.005, compiled=compiled)
-        ctrl.reset(hand.neutral())
-        ctrl.set_roles(passive=("th", "ff", "mf"), active="rf")
-        ctrl.set_handoff("rf", 0.5)  # every kernel runs: the handoff's too
-        return ctrl
+    ctrl = LocalManipulationController(hand, 0.005)
+    ctrl.reset(hand.neutral())
+    ctrl.set_roles(passive=("th", "ff", "mf"), active="rf")
+    ctrl.set_handoff("rf", 0.5)  # every kernel runs: the handoff's too
+    rows = np.flatnonzero(in_contact)
+    ctrl.cfg.update(hand.neutral())  # Pinocchio's and the planner's first calls
+    ctrl.cfg.contact_jacobians(ctrl.cfg.tip_transforms()[rows, :3, 3], rows)
+    ctrl.planner.plan(p[rows[:3]], ctrl.f_ext, check=False)
+    ctrl._handoff_planner.plan(p[rows], ctrl.f_ext, check=False)
 
     clock = time.perf_counter
-    controller(False).step(observation(0.0))
-    ctrl = controller(True)
     t0, cpu0 = clock(), time.process_time()
     ctrl.set_target(T)
     ctrl.step(observation(0.0))
@@ -323,20 +313,20 @@ def run(argv: list[str] | None = None):
     return main(standalone("handctl bench cycle", __doc__, add_arguments).parse_args(argv))
 
 
+def cat_phase(phase: str, replays: list[dict], mask_of) -> np.ndarray:
+    """One phase's times [ns] over the replays' cycles that ``mask_of`` selects."""
+    return np.concatenate([r["phase_ns"][phase][mask_of(r)] for r in replays])
+
+
 def _hand_rows(name: str, args, params: Fig5Params):
     """The rows, ratios and closed-loop figures of one hand (row names start with ``name/``)."""
-    runs, reference_runs = [], []
-    for _ in range(max(1, args.episodes)):  # interleaved: compiled, float reference, ...
-        runs.append(_closed_loop(args.seed, params, hand_name=name, coupled=args.coupled))
-        reference_runs.append(
-            _closed_loop(args.seed, params, False, hand_name=name, coupled=args.coupled)
-        )
+    runs = [
+        _closed_loop(args.seed, params, hand_name=name, coupled=args.coupled)
+        for _ in range(max(1, args.episodes))
+    ]
     first = runs[0]
-    replays, references = [], []
-    for _ in range(max(1, args.replays)):  # interleaved: compiled, float reference, ...
-        replays.append(_replay(first, params))
-        references.append(_replay(first, params, compiled=False))
-    if not all(r["identical"] for r in replays + references):
+    replays = [_replay(first, params) for _ in range(max(1, args.replays))]
+    if not all(r["identical"] for r in replays):
         print(
             f"warning: a {name} replay's commands differ from the closed loop's (state not "
             "reproduced)"
@@ -356,9 +346,7 @@ def _hand_rows(name: str, args, params: Fig5Params):
         if samples.size:
             results.append(_timing(f"{name}/cycle/fig5/{phase}", samples))
     results.append(_timing(f"{name}/cycle/all", cat("step_ns")))
-    reference = np.concatenate([r["step_ns"][four(r)] for r in references])
-    reference_row = _timing(f"{name}/cycle/4-contacts/float-reference", reference)
-    results.append(reference_row)
+    kinematics_us = float(np.median(cat_phase("kinematics", replays, four))) * 1e-3
 
     cycle = np.concatenate([r["cycle_ns"] for r in runs])
     plant = np.concatenate([r["plant_cycle_ns"] for r in runs])
@@ -369,12 +357,7 @@ def _hand_rows(name: str, args, params: Fig5Params):
         _timing(f"{name}/closed-loop/plant", plant),
         _timing(f"{name}/closed-loop/controller", ctrl),
         _timing(f"{name}/closed-loop/schedule+logging", rest),
-        _timing(
-            f"{name}/closed-loop/controller/float-reference",
-            np.concatenate([r["ctrl_cycle_ns"] for r in reference_runs]),
-        ),
     ]
-    reference_rtf = np.array([r["sim_time_s"] / r["wall_time_s"] for r in reference_runs])
     sim = np.array([r["sim_time_s"] for r in runs])
     wall = np.array([r["wall_time_s"] for r in runs])
     plant_s = np.array([r["plant_cycle_ns"].sum() * 1e-9 for r in runs])
@@ -387,8 +370,7 @@ def _hand_rows(name: str, args, params: Fig5Params):
         "plant share of closed loop": float(np.median(plant_s / wall)),
         "controller share of closed loop": float(np.median(ctrl_s / wall)),
         "cycle 4-contacts / target": median_cycle / TARGET_CYCLE_US,
-        "float reference / compiled (4-contacts)": reference_row.median_us / median_cycle,
-        "closed-loop realtime factor, float reference": float(np.median(reference_rtf)),
+        "cycle 4-contacts / kinematics phase": median_cycle / kinematics_us,
     }
     closed_loop = {
         "control_dt_s": float(first["pristine"].dt),
@@ -399,12 +381,7 @@ def _hand_rows(name: str, args, params: Fig5Params):
         "plant_time_s": plant_s.tolist(),
         "controller_time_s": ctrl_s.tolist(),
         "dropped": [r["dropped"] for r in runs],
-        "replay_identical": all(r["identical"] for r in replays + references),
-        # the float reference's episodes give the same commands, bit for bit
-        "reference_episodes_identical": all(
-            np.array_equal(r["commands"], first["commands"]) for r in reference_runs
-        ),
-        "reference_realtime_factor": reference_rtf.tolist(),
+        "replay_identical": all(r["identical"] for r in replays),
     }
     return results, ratios, closed_loop
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import copy
 import logging
-import math
 import time
 from dataclasses import dataclass, field, replace
 from enum import IntEnum
@@ -46,7 +45,7 @@ from handctl.estimation import (
     PoseFilter,
     make_pose_filter,
 )
-from handctl.hand import HandModel, batched_inv
+from handctl.hand import HandModel
 from handctl.plant import Command, Observation
 from handctl.slip import SlipMonitor, SlipParams, normals_meet_plan, raise_grip
 
@@ -171,7 +170,8 @@ class ControlParams:
         limits = check.vector(owner, "max_pose_error", self.max_pose_error, 2)
         if min(limits) <= 0:
             raise ParameterError(f"ControlParams.max_pose_error must be > 0, got {limits}")
-        for name in ("feedforward", "feedforward_active", "feedforward_retarget", "ik_joint_limits"):
+        flags = ("feedforward", "feedforward_active", "feedforward_retarget", "ik_joint_limits")
+        for name in flags:
             check.flag(owner, name, getattr(self, name))
         if not isinstance(self.estimator, EstimatorParams):
             raise ParameterError(
@@ -196,30 +196,6 @@ class CycleRecord:
 PHASES = ("kinematics", "estimation", "force_plan", "control_law", "inverse_kinematics")
 
 
-def _finite_observation(obs: Observation, nq: int, nf: int) -> bool:
-    """Shapes and types right, every reading that should be a number is one, and the tracked
-    pose is a rigid transform (a singular rotation would make NaN in the pose filter)."""
-    try:
-        q, c, T = obs.q, obs.in_contact, obs.T_world_object
-        if (
-            q.shape != (nq,)
-            or obs.dq.shape != (nq,)
-            or c.shape != (nf,)
-            or obs.p_world_contact.shape != (nf, 3)
-            or obs.n_world_contact.shape != (nf, 3)
-            or obs.f_normal.shape != (nf,)
-            or T.shape != (4, 4)
-        ):
-            return False
-        contacts = np.where(c[:, None], obs.p_world_contact + obs.n_world_contact, 0.0)
-        v = np.concatenate((q, obs.dq, obs.f_normal, contacts.ravel(), T.ravel()))
-        if not math.isfinite(v @ v + float(obs.t)):
-            return False
-        return check.is_rotation(T[:3, :3].tolist())
-    except (TypeError, ValueError, AttributeError):
-        return False
-
-
 _FLOAT = np.dtype(float)
 _BOOL = np.dtype(bool)
 _OBSERVATION_ARRAYS = (
@@ -230,13 +206,29 @@ _OBSERVATION_ARRAYS = (
     "f_normal",
     "T_world_object",
 )
+#: dtype kinds a reading may come in (converted to float64; contact flags to bool): booleans,
+#: integers, floats, and objects that numpy can make floats of. Strings and complex numbers are
+#: no readings.
+_NUMERIC_KINDS = "biufO"
 
 
-def _observation_ok(obs: Observation, nq: int, nf: int) -> int:
-    """:func:`_finite_observation` with the readings checked by a compiled kernel: 0 refused,
-    1 good, 2 good but with arrays of other dtypes than float64 (and bool contact flags), which
-    the float check judged (a kernel would have to compile for them, or could not take them:
-    strings, objects) and which the cycle converts."""
+def _as_float_observation(obs: Observation) -> Observation:
+    """``obs`` with its readings as float64 arrays and bool contact flags (ValueError,
+    TypeError: a reading is not a number)."""
+    arrays = {}
+    for name in (*_OBSERVATION_ARRAYS, "in_contact"):
+        value = getattr(obs, name)
+        if value.dtype.kind not in _NUMERIC_KINDS:
+            raise TypeError(f"{name} of dtype {value.dtype} is no reading")
+        arrays[name] = np.asarray(value, dtype=bool if name == "in_contact" else float)
+    return replace(obs, **arrays)
+
+
+def _checked_observation(obs: Observation, nq: int, nf: int) -> Observation | None:
+    """``obs`` if its shapes are right, every reading that should be a number is one and the
+    tracked pose has a rotation block (:func:`handctl.kernels.observation_ok`: a singular
+    rotation would make NaN in the pose filter); readings of other dtypes than float64 (and bool
+    contact flags) converted first. None: refused."""
     try:
         q, c, T = obs.q, obs.in_contact, obs.T_world_object
         dq, p, n, f = obs.dq, obs.p_world_contact, obs.n_world_contact, obs.f_normal
@@ -249,9 +241,9 @@ def _observation_ok(obs: Observation, nq: int, nf: int) -> int:
             or f.shape != (nf,)
             or T.shape != (4, 4)
         ):
-            return 0
+            return None
         # identity: numpy keeps one instance of each builtin dtype (any other, e.g. a swapped
-        # byte order, takes the float check's way, which is right for every dtype)
+        # byte order, is converted, which is right for every numeric dtype)
         if not (
             q.dtype is _FLOAT
             and dq.dtype is _FLOAT
@@ -261,22 +253,18 @@ def _observation_ok(obs: Observation, nq: int, nf: int) -> int:
             and T.dtype is _FLOAT
             and c.dtype is _BOOL
         ):
-            return 2 if _finite_observation(obs, nq, nf) else 0
-        return int(kernels.observation_ok(float(obs.t), q, dq, f, c, p, n, T))
+            obs = _as_float_observation(obs)
+            q, c, T = obs.q, obs.in_contact, obs.T_world_object
+            dq, p, n, f = obs.dq, obs.p_world_contact, obs.n_world_contact, obs.f_normal
+        if kernels.observation_ok(float(obs.t), q, dq, f, c, p, n, T):
+            return obs
+        return None
     except (TypeError, ValueError, AttributeError):
-        return 0
-
-
-def _as_float_observation(obs: Observation) -> Observation:
-    """``obs`` with its readings as float64 arrays and bool contact flags."""
-    arrays = {name: np.asarray(getattr(obs, name), dtype=float) for name in _OBSERVATION_ARRAYS}
-    return replace(obs, in_contact=np.asarray(obs.in_contact, dtype=bool), **arrays)
+        return None
 
 
 _EYE4 = np.eye(4)
 _NO_DIRECTIONS = np.zeros((0, 3))  # what the kernels read of the plan when no direction is used
-_EYE3 = np.eye(3)
-_ZERO1 = np.zeros(1)
 
 
 def _rigid_inverse(T: np.ndarray) -> np.ndarray:
@@ -298,11 +286,9 @@ class LocalManipulationController:
         planner of :mod:`handctl.forces` (closed form while no bound is active, its persistent
         OSQP workspace otherwise).
     q_rest: rest posture (nq,) [rad] the null space pulls towards (the grasp configuration).
-    compiled: run the cycle's per-finger passes as the compiled kernels of
-        :mod:`handctl.kernels` (the default; the pose filter, the fingertips' motion prediction
-        and the feedforward's lead run as the same numpy code in both); False: the float
-        implementation (:meth:`step_python`, the kernels' reference: the same commands to
-        round-off).
+    The cycle's per-finger passes are the compiled kernels of :mod:`handctl.kernels` (numba):
+    contact estimation, the force set-points, the control law and the inverse kinematics;
+    Pinocchio the kinematics, the planner its plan.
     """
 
     def __init__(
@@ -312,9 +298,7 @@ class LocalManipulationController:
         params: ControlParams | None = None,
         planner=None,
         q_rest: np.ndarray | None = None,
-        compiled: bool = True,
     ):
-        self.compiled = check.flag("LocalManipulationController", "compiled", compiled)
         if (
             isinstance(dt, bool)
             or not isinstance(dt, int | float)
@@ -343,17 +327,14 @@ class LocalManipulationController:
         self.nf = nf
         self.roles = np.zeros(nf, dtype=int)
         self.q_rest = hand.neutral() if q_rest is None else hand.check_q(q_rest, "q_rest").copy()
-        self.estimator = ContactEstimator(
-            hand.tip_radii, self.dt, self.params.estimator, compiled=self.compiled
-        )
-        self.pose_filter = make_pose_filter(self.dt, self.params.estimator, compiled=self.compiled)
+        self.estimator = ContactEstimator(hand.tip_radii, self.dt, self.params.estimator)
+        self.pose_filter = make_pose_filter(self.dt, self.params.estimator)
         self._pose_filter_predicts = not isinstance(self.pose_filter, PoseFilter)
-        self.held_motion = HeldContactMotion(compiled=self.compiled)
+        self.held_motion = HeldContactMotion()
         self.slip = SlipMonitor(nf, self.dt, self.params.slip)
         self.f_ext = self.params.mass_estimate * np.asarray(self.params.gravity_world, float)
         self.f_desired = np.zeros(nf)
         self.f_normal_setpoint = np.zeros(nf)  # what the normal sensor should read [N]
-        self._engaged_prev = np.zeros(nf, dtype=bool)
         self.force_error_prev = np.zeros(nf)
         self.tangent_velocity = np.zeros((nf, 3))
         self.T_target: np.ndarray | None = None
@@ -366,9 +347,6 @@ class LocalManipulationController:
         self.stats = {"rejected_observations": 0, "lost_contacts": 0, "plan_status": {}}
         self.last_record: CycleRecord | None = None
         self._tip_ids = [int(f) for f in hand.tip_frame_ids]
-        self._v_index = hand.finger_v_index
-        self._nv = hand.nv
-        self._eye_w = np.eye(hand.finger_v_index.shape[1])
         # the kernels' buffers (the controller's own: nobody else holds them) and constants
         self._work = {
             "held_rows": np.zeros(nf, dtype=np.int64),
@@ -381,7 +359,6 @@ class LocalManipulationController:
             "dp": np.zeros((nf, 3)),
             "M": np.eye(4),
         }
-        self._lower, self._upper = hand.lower, hand.upper
         # Coupled mode: the IK solves over the actuated coordinates q_a (q = C q_a + q0), with
         # the contact Jacobians through C and the actuated limits (the joint limits on q); the
         # commands stay full q vectors, exactly on the coupling. Without couplings, the full q.
@@ -390,11 +367,9 @@ class LocalManipulationController:
         self._q_a_of: np.ndarray | None = None  # ... and the q_cmd it gave
         if self._coupled:
             self._ik_index = hand.finger_a_index
-            self._ik_nv = hand.na
-            self._ik_eye = np.eye(hand.finger_a_index.shape[1])
             self._ik_lower, self._ik_upper = hand.lower_a, hand.upper_a
         else:
-            self._ik_index, self._ik_nv, self._ik_eye = self._v_index, self._nv, self._eye_w
+            self._ik_index = hand.finger_v_index
             self._ik_lower, self._ik_upper = hand.lower, hand.upper
         self._gains_of = None
         self._control_gains()
@@ -477,17 +452,14 @@ class LocalManipulationController:
         """One control cycle: an observation in, joint targets out."""
         if self.q_cmd is None:
             raise ControlError("call reset(q_cmd) before step()")
-        if not self.compiled:
-            return self.step_python(obs)
         clock = time.perf_counter_ns
         t0 = clock()
-        verdict = _observation_ok(obs, self.hand.nq, self.nf)
-        if not verdict:
+        checked = _checked_observation(obs, self.hand.nq, self.nf)
+        if checked is None:
             self.stats["rejected_observations"] += 1
             log.warning("observation at t=%r rejected (non-finite, wrong shape or type)", obs.t)
             return Command(self.q_cmd.copy())
-        if verdict == 2:  # rare: readings of other dtypes, as the kernels take them
-            obs = _as_float_observation(obs)
+        obs = checked
         p = self.params
         cfg = self.cfg
         cfg.update(obs.q)
@@ -585,8 +557,8 @@ class LocalManipulationController:
         f_desired, setpoint, err = np.empty(nf), np.empty(nf), np.empty(nf)
         dp = buf["dp"]
         T_target, T_prev, T_obj_prev = self.T_target, self.T_target_prev, self._T_obj_prev
-        # the feedforward's lead (the twist's change of the last cycle: state, so only where
-        # the float implementation takes it, when a finger is engaged)
+        # the feedforward's lead (the twist's change of the last cycle: state, so taken only
+        # when a finger is engaged, the cycles whose law reads it)
         F_lead = None
         if n_engaged and p.feedforward and p.feedforward_lead > 0 and T_prev is not None:
             F = np.empty((4, 4))
@@ -637,27 +609,11 @@ class LocalManipulationController:
 
         # -- inverse kinematics --------------------------------------------------------------
         if k:
-            q_ik, rest = (
-                (self._q_cmd_a, self._q_rest_a) if self._coupled else (self.q_cmd, self.q_rest)
-            )
-            q_new = np.empty(q_ik.shape[0])
-            kernels.inverse_kinematics(
-                held_rows,
-                dp,
-                J_held,
-                self._ik_index,
-                q_ik,
-                rest,
-                self._ik_lower,
-                self._ik_upper,
-                self._ik_gains,
-                q_new,
-            )
-            self._set_ik_result(q_new)
+            self._ik(held_rows, dp, J_held)
         return self._finish(obs.t, status, (t0, t1, t2, t3, t4, clock()))
 
     def _finish(self, t: float, status, stamps) -> Command:
-        """The end of a cycle, both paths: its record, the phases' times when profiling
+        """The end of a cycle: its record, the phases' times when profiling
         (``stamps``: the clock at each phase's start and the cycle's end), the command."""
         self.last_record = CycleRecord(t, status)
         if self.profile:
@@ -683,7 +639,6 @@ class LocalManipulationController:
                 "kp_dt": p.kp_position * dt,
                 "kd": p.kd_position,
                 "max_translation": p.max_pose_error[0],
-                # np.cos, as the float implementation takes it
                 "cos_max_rotation": float(np.cos(p.max_pose_error[1])),
                 "feedforward": 1.0 if p.feedforward else 0.0,
                 "feedforward_active": 1.0 if p.feedforward_active else 0.0,
@@ -699,199 +654,6 @@ class LocalManipulationController:
             )
             self._gains_of = p
         return self._gains
-
-    def step_python(self, obs: Observation) -> Command:
-        """:meth:`step` in numpy and plain Python floats: the implementation the compiled kernels
-        replaced, kept as their reference (the tests compare the two)."""
-        if self.q_cmd is None:
-            raise ControlError("call reset(q_cmd) before step()")
-        clock = time.perf_counter_ns
-        t0 = clock()
-        if not _finite_observation(obs, self.hand.nq, self.nf):
-            self.stats["rejected_observations"] += 1
-            log.warning("observation at t=%r rejected (non-finite, wrong shape or type)", obs.t)
-            return Command(self.q_cmd.copy())
-        p = self.params
-        cfg = self.cfg
-        cfg.update(obs.q)
-        H = cfg.tip_transforms()
-        rotations, centres = H[:, :3, :3], H[:, :3, 3]
-        t1 = clock()
-
-        est = self.estimator
-        was_valid = est.valid
-        p_world_prev, n_world_prev = est.p_world, est.n_world
-        est.update(
-            rotations,
-            centres,
-            obs.in_contact,
-            obs.p_world_contact,
-            obs.n_world_contact,
-            obs.f_normal,
-        )
-        roles = self.roles
-        held = roles != FREE
-        self.stats["lost_contacts"] += int(np.count_nonzero(was_valid & ~est.valid & held))
-        self._T_obj_prev = None if self.pose_filter.T is None else self.pose_filter.T.copy()
-        # the object's motion over the last cycle: as the holding fingertips measured it, else
-        # as the feedforward commanded it (the target's)
-        motion = self._object_motion(H, p_world_prev, n_world_prev, obs.in_contact, est.valid)
-        T_obj = self.pose_filter.update(obs.T_world_object, motion)
-        if self.T_target is None:
-            self.T_target = T_obj.copy()
-        # contact Jacobians of every finger that holds or seeks: at the contact, else the pad
-        held_rows = held.nonzero()[0]
-        points = np.where(est.valid[held_rows, None], est.p_world[held_rows], centres[held_rows])
-        J_held = cfg.contact_jacobians(points, held_rows)  # (k, 3, w)
-        if self._coupled:  # over the actuated coordinates (the force gains' compliance, the IK)
-            J_held = self.hand.actuated_blocks(J_held, held_rows)  # (k, 3, wa)
-        t2 = clock()
-
-        # -- force plan over the passive contacts (the active finger gets zero) -----------------
-        engaged = est.valid & held
-        passive = (engaged & (roles == PASSIVE)).nonzero()[0]
-        into = -est.n_world  # unit, into the object (NaN where no contact)
-        directions = into.copy()
-        is_active = roles == ACTIVE
-        f_desired = np.where(engaged & is_active, self.active_force, 0.0)
-        status = "none"
-        if len(passive) >= 2:
-            plan = self.planner.plan(est.p_world[passive], self.f_ext + self.slip.load, check=False)
-            status = plan.status
-            self.stats["plan_status"][status] = self.stats["plan_status"].get(status, 0) + 1
-            f_desired[passive] = plan.magnitudes
-            if p.force_direction == "centroid":
-                directions[passive] = plan.directions
-            if self.handoff is not None and engaged[self.handoff[0]]:
-                self._blend_handoff(passive, est, f_desired, directions)
-        if p.slip.enabled:
-            self._answer_slip(
-                T_obj, est, passive if len(passive) >= 2 else (), f_desired, directions
-            )
-        # slew-rate limit: force set-points change smoothly across role changes
-        step_f = self._slip_gains()[0]
-        # a contact just made starts from what it measures
-        f_prev = np.where(engaged & ~self._engaged_prev, est.force, self.f_desired)
-        self._engaged_prev = engaged
-        f_desired = np.minimum(np.maximum(f_desired, f_prev - step_f), f_prev + step_f)
-        self.f_desired = f_desired
-        t3 = clock()
-
-        # -- effective contact displacement -------------------------------------------------
-        # One pass per finger in floats; the matrix products (the rigid maps of the contact
-        # points, the Jacobian contractions) stay in numpy, and each 3-term dot is summed in the
-        # order numpy's einsum takes it, (x0 + x2) + x1, so the results are the same bits as the
-        # vectorised form's.
-        nf = self.nf
-        eng = engaged.tolist()
-        zero3 = (0.0, 0.0, 0.0)
-        dp_rows = [zero3] * nf
-        if any(eng):
-            # force PI (velocity form) along the planned direction; the error is taken on the
-            # normal reading, which sees the planned force's normal component.
-            dirs = directions.tolist()
-            into_l = into.tolist()
-            f_des = f_desired.tolist()
-            force = est.force.tolist()
-            err_prev = self.force_error_prev.tolist()
-            setpoint = [0.0] * nf
-            err = [0.0] * nf
-            u = [zero3] * nf  # the force direction of each engaged finger, else 0
-            for i in range(nf):
-                if eng[i]:
-                    d0, d1, d2 = di = dirs[i]
-                    n0, n1, n2 = into_l[i]
-                    cos = (d0 * n0 + d2 * n2) + d1 * n1
-                    cos = 0.2 if cos < 0.2 else cos  # = np.minimum(np.maximum(cos, 0.2), 1.0)
-                    cos = 1.0 if cos > 1.0 else cos
-                    f_expected = f_des[i] * cos
-                    setpoint[i] = f_expected
-                    err[i] = f_expected - force[i]
-                    u[i] = di
-            self.f_normal_setpoint = np.array(setpoint)
-            # gains per finger scaled by the finger's compliance along its force direction
-            # (servo stiffness seen through the Jacobian, plus the contact's), so every finger's
-            # force loop has the same bandwidth whatever its lever arms
-            u_arr = np.array(u)
-            JTu = np.einsum("kij,ki->kj", J_held, u_arr[held_rows])
-            compliance = np.empty(nf)
-            compliance.fill(p.contact_compliance)
-            compliance[held_rows] += np.einsum("kj,kj->k", JTu, JTu) / p.servo_stiffness
-            compliance = compliance.tolist()
-            kp_f, ki_dt = p.kp_force, p.ki_force * self.dt
-            self.force_error_prev = np.array(err)
-            # position part, one affine map of the contact points (all terms are rigid motions):
-            #   eq. (1) closed on the tracked pose with P gain:   kp dt (O' O^-1 - I) p
-            #   damping on the velocity error:                    -kd (V - F) p
-            # with V the object's measured motion and F the target's motion over the last cycle;
-            # and, whole (not projected below), the feedforward of the target's motion (F - I) p.
-            A = p.kp_position * self.dt * (self._pose_error(T_obj) - _EYE4)
-            F = None
-            if self.T_target_prev is not None:
-                F = self.T_target @ _rigid_inverse(self.T_target_prev)
-                if p.kd_position > 0 and self._T_obj_prev is not None:
-                    V = T_obj @ _rigid_inverse(self._T_obj_prev)
-                    A -= p.kd_position * (V - F)
-            p_now = np.where(engaged[:, None], est.p_world, 0.0)
-            dp_pos_rows = (p_now @ A[:3, :3].T + A[:3, 3]).tolist()
-            ff = F is not None and p.feedforward
-            if ff:
-                F_ff = self._lead(F) if p.feedforward_lead > 0 else F
-                dp_ff_rows = (p_now @ (F_ff[:3, :3] - _EYE4[:3, :3]).T + F_ff[:3, 3]).tolist()
-            active = is_active.tolist()
-            if any(active):
-                velocity = self.tangent_velocity.tolist()
-            dt = self.dt
-            for i in range(nf):
-                if not eng[i]:
-                    continue
-                # the active finger: the exploration velocity, no object-following
-                if active[i]:
-                    v0, v1, v2 = velocity[i]
-                    x0, x1, x2 = v0 * dt, v1 * dt, v2 * dt
-                else:
-                    x0, x1, x2 = dp_pos_rows[i]
-                # hybrid: position feedback acts only in the plane orthogonal to the force
-                # direction
-                u0, u1, u2 = u[i]
-                s = (x0 * u0 + x2 * u2) + x1 * u1
-                x0, x1, x2 = x0 - u0 * s, x1 - u1 * s, x2 - u2 * s
-                if ff:
-                    if active[i] and not p.feedforward_active:
-                        x0, x1, x2 = x0 + 0.0, x1 + 0.0, x2 + 0.0
-                    else:
-                        f0, f1, f2 = dp_ff_rows[i]
-                        x0, x1, x2 = x0 + f0, x1 + f1, x2 + f2
-                e = err[i]
-                push = compliance[i] * (kp_f * (e - err_prev[i]) + ki_dt * e)
-                dp_rows[i] = (x0 + u0 * push, x1 + u1 * push, x2 + u2 * push)
-        else:
-            self.force_error_prev = np.zeros(nf)
-        # lost or not yet made contacts of engaged roles: approach along the last normal
-        seeking = (held & ~est.valid).tolist()
-        if any(seeking):
-            n_last = est.n_last.tolist()
-            c = p.approach_speed * self.dt
-            for i in range(nf):
-                if seeking[i]:
-                    n0, n1, n2 = n_last[i]
-                    dp_rows[i] = (-n0 * c, -n1 * c, -n2 * c)
-        max_step = p.max_contact_step
-        for i in range(nf):
-            x0, x1, x2 = dp_rows[i]
-            step = math.sqrt((x0 * x0 + x2 * x2) + x1 * x1)
-            step = 1e-15 if step < 1e-15 else step  # NaN stays NaN, as with np.maximum
-            scale = max_step / step
-            scale = 1.0 if scale > 1.0 else scale
-            dp_rows[i] = (x0 * scale, x1 * scale, x2 * scale)
-        dp = np.array(dp_rows)
-        self.T_target_prev = self.T_target.copy()
-        t4 = clock()
-
-        # -- inverse kinematics -------------------------------------------------------------
-        if len(held_rows):
-            self._ik(held_rows, dp[held_rows], J_held)
-        return self._finish(obs.t, status, (t0, t1, t2, t3, t4, clock()))
 
     def set_handoff(self, finger: str | None, weight: float = 0.0) -> None:
         """Blend an active finger's force between holding and released.
@@ -911,23 +673,9 @@ class LocalManipulationController:
             raise ControlError(f"handoff finger {finger!r} must be the active finger")
         self.handoff = (i, float(weight))
 
-    def _blend_handoff(self, passive, est, f_desired, directions) -> None:
-        i, w = self.handoff
-        rows = np.concatenate((passive, [i]))
-        hold = self._handoff_planner.plan(
-            est.p_world[rows], self.f_ext + self.slip.load, check=False
-        )
-        f_desired[passive] = (1.0 - w) * hold.magnitudes[:-1] + w * f_desired[passive]
-        f_desired[i] = (1.0 - w) * hold.magnitudes[-1] + w * self.active_force
-        if self.params.force_direction == "centroid":
-            d = (1.0 - w) * hold.directions + w * directions[rows]
-            # = np.linalg.norm(d, axis=1), without its wrapper
-            directions[rows] = d / np.sqrt(np.add.reduce(d * d, axis=1))[:, None]
-
     def _answer_slip(self, T_obj, est, passive, f_planned, directions) -> None:
         """Watch the passive contacts for slip over the tracked object and raise the grip of
-        the plan (``f_planned`` (nf,), in place) by the factor the monitor asks for (the same
-        numpy code in both paths)."""
+        the plan (``f_planned`` (nf,), in place) by the factor the monitor asks for."""
         held = (self.roles == PASSIVE) & est.valid
         grip = self.slip.update(T_obj, est.p_world, held)
         if grip > 1.0 and len(passive) >= 2:
@@ -974,8 +722,8 @@ class LocalManipulationController:
 
         H: the fingertip transforms now (nf, 4, 4); p_world_prev, n_world_prev: the contact
         estimates of the last cycle (nf, 3); in_contact: this cycle's tactile flags, valid: the
-        contacts' validity after this cycle's estimate (nf,). The numpy code of both paths (the
-        compiled step calls it too; the fit itself is a kernel where ``held_motion`` is).
+        contacts' validity after this cycle's estimate (nf,). (The fingertips' fit is
+        :class:`~handctl.estimation.HeldContactMotion`.)
         """
         touching = in_contact & valid  # reported and believed
         motion = None
@@ -989,21 +737,6 @@ class LocalManipulationController:
                 motion = self.T_target @ _rigid_inverse(self.T_target_prev)
         self._touching_prev = touching
         return motion
-
-    def _pose_error(self, T_obj: np.ndarray) -> np.ndarray:
-        """``O' O^-1`` clipped to ``max_pose_error``: the rigid motion eq. (1) asks for."""
-        M = self.T_target @ _rigid_inverse(T_obj)
-        max_t, max_r = self.params.max_pose_error
-        if (M[0, 0] + M[1, 1] + M[2, 2] - 1.0) * 0.5 < np.cos(max_r):
-            w = pin.log3(M[:3, :3])
-            M[:3, :3] = pin.exp3(w * (max_r / np.linalg.norm(w)))
-        # the translation part of M moves the origin; clip the object's centre displacement
-        c = T_obj[:3, 3]
-        shift = M[:3, :3] @ c + M[:3, 3] - c
-        n = math.sqrt(shift @ shift)  # = np.linalg.norm(shift), without its wrapper
-        if n > max_t:
-            M[:3, 3] -= shift * (1 - max_t / n)
-        return M
 
     @property
     def _q_rest_a(self) -> np.ndarray:
@@ -1030,44 +763,25 @@ class LocalManipulationController:
         else:
             self.q_cmd = q_new
 
-    def _ik_without_blocked(self, idx, q_ext, dp, J, dq, pinv):
-        """Solve again without the joints the step would drive past a limit (the others of
-        the finger take their share of the contact displacement)."""
-        nv = self._ik_nv
-        lower = np.append(self._ik_lower, 0.0)[idx]
-        upper = np.append(self._ik_upper, 0.0)[idx]
-        q_try = q_ext[idx] + dq
-        blocked = ((q_try < lower) | (q_try > upper)) & (idx < nv)
-        if not blocked.any():
-            return J, pinv, dq
-        J = np.where(blocked[:, None, :], 0.0, J)
-        JT = J.transpose(0, 2, 1)
-        A = J @ JT + (self.params.ik_damping**2) * _EYE3
-        pinv = JT @ batched_inv(A)
-        return J, pinv, (pinv @ dp[:, :, None])[..., 0]
-
     def _ik(self, rows: np.ndarray, dp: np.ndarray, J: np.ndarray) -> None:
-        """Joint target steps realising contact displacements ``dp`` (k, 3) of fingers ``rows``.
+        """Joint targets moved by the steps that realise the contact displacements ``dp`` (nf, 3)
+        [m] of the fingers ``rows`` (k,) (:func:`handctl.kernels.inverse_kinematics`).
 
         J: their contact Jacobians (k, 3, w) (layout of ``HandConfiguration.contact_jacobians``;
         in coupled mode through C, (k, 3, wa), and the step is taken over q_a).
         """
-        p = self.params
-        JT = J.transpose(0, 2, 1)
-        A = J @ JT + (p.ik_damping**2) * _EYE3
-        idx = self._ik_index[rows]  # (k, w), padded with nv (na in coupled mode)
-        nv = self._ik_nv
         q_ik, rest = (self._q_cmd_a, self._q_rest_a) if self._coupled else (self.q_cmd, self.q_rest)
-        q_ext = np.concatenate((q_ik, _ZERO1))
-        rest_ext = np.concatenate((rest, _ZERO1))
-        pinv = JT @ batched_inv(A)  # (k, w, 3): damped pseudo-inverse
-        dq = (pinv @ dp[:, :, None])[..., 0]  # (k, w)
-        if p.ik_joint_limits:
-            J, pinv, dq = self._ik_without_blocked(idx, q_ext, dp, J, dq, pinv)
-        # posture in the null space of each finger's contact Jacobian
-        N = self._ik_eye - pinv @ J
-        dq_posture = p.posture_gain * self.dt * (rest_ext[idx] - q_ext[idx])
-        dq += (N @ dq_posture[:, :, None])[..., 0]
-        dq = np.minimum(np.maximum(dq, -p.max_joint_step), p.max_joint_step)
-        q_ext[idx] += np.where(idx < nv, dq, 0.0)
-        self._set_ik_result(np.minimum(np.maximum(q_ext[:nv], self._ik_lower), self._ik_upper))
+        q_new = np.empty(q_ik.shape[0])
+        kernels.inverse_kinematics(
+            rows,
+            dp,
+            J,
+            self._ik_index,
+            q_ik,
+            rest,
+            self._ik_lower,
+            self._ik_upper,
+            self._ik_gains,
+            q_new,
+        )
+        self._set_ik_result(q_new)

@@ -20,7 +20,6 @@ filter :class:`PoseFilter`, the one before the Kalman filter).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -93,7 +92,8 @@ class EstimatorParams:
             "pose_rotation_accel",
         ):
             check.number("EstimatorParams", name, getattr(self, name))
-        for name in ("position_sigma", "normal_sigma", "pose_position_sigma", "pose_rotation_sigma"):
+        sigmas = ("position_sigma", "normal_sigma", "pose_position_sigma", "pose_rotation_sigma")
+        for name in sigmas:
             check.number("EstimatorParams", name, getattr(self, name), strict=True)
         if self.pose_prediction not in POSE_PREDICTIONS:
             raise ParameterError(
@@ -116,8 +116,6 @@ class ContactEstimator:
 
     radii: pad sphere radius per finger (nf,) [m].
     dt: control period [s].
-    compiled: run :meth:`update` as the compiled kernel (:func:`handctl.kernels.update_contacts`);
-        False runs :meth:`update_python`, the float implementation it replaced (the reference).
 
     State per finger: ``valid`` (a contact is believed to exist), ``u_tip`` (unit direction from
     the pad centre to the contact, in the tip frame), ``force`` (filtered normal force [N]) and
@@ -132,10 +130,8 @@ class ContactEstimator:
         radii: np.ndarray,
         dt: float,
         params: EstimatorParams | None = None,
-        compiled: bool = True,
     ):
         self.params = params or EstimatorParams()
-        self.compiled = check.flag("ContactEstimator", "compiled", compiled)
         self.radii = np.asarray(radii, dtype=float)
         self.dt = float(dt)
         nf = len(self.radii)
@@ -150,8 +146,6 @@ class ContactEstimator:
         r_over_sigma = self.radii / self.params.position_sigma
         self._w_position = r_over_sigma**2  # weight of the position-derived direction
         self._w_normal = 1.0 / self.params.normal_sigma**2
-        self._w_position_list = self._w_position.tolist()
-        self._radii_list = self.radii.tolist()
         self._a_contact = _gain(self.dt, self.params.contact_tau)
         self._a_force = _gain(self.dt, self.params.force_tau)
         self._nf = nf
@@ -181,10 +175,13 @@ class ContactEstimator:
         rotations: tip frame orientations (nf, 3, 3) (``R_world_tip``).
         centres: pad sphere centres (nf, 3) [m].
         in_contact, p_meas (nf, 3), n_meas (nf, 3), f_meas (nf,): the tactile readings.
+
+        Per finger seen (:func:`handctl.kernels.update_contacts`): ``d = R^T (p - c)``, the
+        direction ``u = normalise(-w_n R^T n + w_p d / |d|)`` (no direction: no reading);
+        ``u_tip <- u`` (fresh) or ``normalise(u_tip + a (u - u_tip))``; the force low-passed
+        (fresh: the reading); ``p_world = c + r R u_tip``, ``n_world = -R u_tip``. Unseen: the
+        force decays, a short dropout is bridged, a longer one loses the contact.
         """
-        if not self.compiled:
-            self.update_python(rotations, centres, in_contact, p_meas, n_meas, f_meas)
-            return
         self.fold(
             np.asarray(rotations, dtype=float),
             np.asarray(centres, dtype=float),
@@ -228,116 +225,6 @@ class ContactEstimator:
         self.was_valid = self.valid
         self.valid, self.u_tip, self.force, self.missing = valid, u_tip, force, missing
         self.p_world, self.n_world, self.n_last = p_world, n_world, n_last
-
-    def update_python(
-        self,
-        rotations: np.ndarray,
-        centres: np.ndarray,
-        in_contact: np.ndarray,
-        p_meas: np.ndarray,
-        n_meas: np.ndarray,
-        f_meas: np.ndarray,
-    ) -> None:
-        """:meth:`update` in plain Python floats: the implementation the compiled kernel
-        replaced, kept as its reference (the tests compare the two)."""
-        # Plain Python floats per finger: a hand has a handful of fingers, and each numpy call
-        # on a (nf, 3) array costs about as much as a finger's whole arithmetic. The operations
-        # and their order are those of the vectorised form (numpy's einsum adds a contiguous
-        # 3-term reduction as (x0 + x2) + x1, mirrored below), so the results are the same bits:
-        #   d = R^T (p - c), u = -w_n R^T n + w_p d / |d|, u /= |u| (no direction: no reading),
-        #   u_tip <- u (fresh) or normalise(u_tip + a (u - u_tip)), force <- low-pass (fresh: f),
-        #   p_world = c + r R u_tip, n_world = -R u_tip.
-        self.was_valid = self.valid
-        rot = np.asarray(rotations, dtype=float).tolist()
-        cen = np.asarray(centres, dtype=float).tolist()
-        c_in = np.asarray(in_contact, dtype=bool).tolist()
-        p_in = np.asarray(p_meas, dtype=float).tolist()
-        n_in = np.asarray(n_meas, dtype=float).tolist()
-        f_in = np.asarray(f_meas, dtype=float).tolist()
-        was_valid = self.valid.tolist()
-        u_old = self.u_tip.tolist()
-        force_old = self.force.tolist()
-        missing_old = self.missing.tolist()
-        n_last_old = self.n_last.tolist()
-        w_p, radii = self._w_position_list, self._radii_list
-        w_n_neg = -self._w_normal
-        a_c, a_f, dt, grace = self._a_contact, self._a_force, self.dt, self.params.dropout_grace
-        nan = math.nan
-        valid, u_tip, force, missing, p_world, n_world, n_last = [], [], [], [], [], [], []
-        lost = 0
-        for i, (r0, r1, r2) in enumerate(rot):
-            r00, r01, r02 = r0
-            r10, r11, r12 = r1
-            r20, r21, r22 = r2
-            cx, cy, cz = cen[i]
-            was = was_valid[i]
-            ui = u_old[i]
-            fo = force_old[i]
-            seen = c_in[i]
-            if seen:
-                px, py, pz = p_in[i]
-                x, y, z = px - cx, py - cy, pz - cz
-                d0 = r00 * x + r10 * y + r20 * z
-                d1 = r01 * x + r11 * y + r21 * z
-                d2 = r02 * x + r12 * y + r22 * z
-                dn = math.sqrt(d0 * d0 + d2 * d2 + d1 * d1)
-                nx, ny, nz = n_in[i]
-                s = w_p[i] / (1e-9 if dn < 1e-9 else dn)
-                u0 = (r00 * nx + r10 * ny + r20 * nz) * w_n_neg + d0 * s
-                u1 = (r01 * nx + r11 * ny + r21 * nz) * w_n_neg + d1 * s
-                u2 = (r02 * nx + r12 * ny + r22 * nz) * w_n_neg + d2 * s
-                un = math.sqrt(u0 * u0 + u2 * u2 + u1 * u1)
-                seen = un > 1e-12  # a reading that gives no direction is no reading
-            if seen:
-                u0, u1, u2 = u0 / un, u1 / un, u2 / un
-                f = f_in[i]
-                if was:
-                    o0, o1, o2 = ui
-                    v0 = o0 + a_c * (u0 - o0)
-                    v1 = o1 + a_c * (u1 - o1)
-                    v2 = o2 + a_c * (u2 - o2)
-                    vn = math.sqrt(v0 * v0 + v2 * v2 + v1 * v1)
-                    vn = 1e-12 if vn < 1e-12 else vn
-                    ui = [v0 / vn, v1 / vn, v2 / vn]
-                    fo = fo + a_f * (f - fo)
-                else:  # fresh: start from the reading
-                    ui = [u0, u1, u2]
-                    fo = f
-                gone = 0.0
-                now = True
-            else:
-                fo = fo + a_f * (0.0 - fo)
-                # readings missing: bridge short dropouts, then declare the contact lost
-                gone = missing_old[i] + dt if was else 0.0
-                now = was and not gone > grace
-                lost += was and not now
-            valid.append(now)
-            u_tip.append(ui)
-            force.append(fo)
-            missing.append(gone)
-            if now:
-                o0, o1, o2 = ui
-                e0 = r00 * o0 + r02 * o2 + r01 * o1
-                e1 = r10 * o0 + r12 * o2 + r11 * o1
-                e2 = r20 * o0 + r22 * o2 + r21 * o1
-                r = radii[i]
-                p_world.append((cx + r * e0, cy + r * e1, cz + r * e2))
-                normal = (-e0, -e1, -e2)
-                n_world.append(normal)
-                n_last.append(normal)
-            else:
-                p_world.append((nan, nan, nan))
-                n_world.append((nan, nan, nan))
-                n_last.append(n_last_old[i])
-        self.lost_events += lost
-        # new arrays every cycle (callers may hold the previous ones, e.g. the last valid mask)
-        self.valid = np.array(valid, dtype=bool)
-        self.u_tip = np.array(u_tip)
-        self.force = np.array(force)
-        self.missing = np.array(missing)
-        self.p_world = np.array(p_world)
-        self.n_world = np.array(n_world)
-        self.n_last = np.array(n_last)
 
 
 class PoseFilter:
@@ -422,11 +309,10 @@ class PoseKalmanFilter:
     ``w_world`` (3,) [rad/s]: the estimated rates of departure from the commanded motion.
     """
 
-    def __init__(self, dt: float, params: EstimatorParams | None = None, compiled: bool = True):
+    def __init__(self, dt: float, params: EstimatorParams | None = None):
         p = params or EstimatorParams()
         self.dt = float(dt)
         self.params = p
-        self.compiled = check.flag("PoseKalmanFilter", "compiled", compiled)
         self._e_p, self._X = np.empty(3), np.empty((3, 3))
         self._position = _OffsetCovariance(
             self.dt, p.pose_position_sigma, p.pose_position_walk, p.pose_position_accel
@@ -460,13 +346,19 @@ class PoseKalmanFilter:
         """Fold in a tracked pose ``T_meas`` (4, 4); ``motion`` (4, 4): the commanded rigid
         motion of the object over the last period, world frame (None: standing still).
 
-        The arithmetic as compiled kernels (:func:`handctl.kernels.kalman_predict`,
-        :func:`~handctl.kernels.kalman_correct`) around Pinocchio's exp3/log3, unless
-        ``compiled`` is False: :meth:`update_python`, the reference (the same bits)."""
-        if not self.compiled or self.T is None:
-            return self.update_python(T_meas, motion)
-        T, dt, e_p, X = self.T, self.dt, self._e_p, self._X
+        Predict: ``T <- motion T``, then by the departure rates, ``t += dt v``,
+        ``R <- exp(dt w) R``; correct: ``t += k_p0 e_p``, ``R <- exp(k_r0 e_r) R`` with
+        ``e_p = t_meas - t``, ``e_r = log(R_meas R^T)``, then one Newton step of the polar
+        projection, ``R <- R (3 I - R^T R) / 2`` (a commanded motion made from poses that are
+        rotations to round-off would otherwise compound their error); the rates by ``k_p1 e_p``
+        and ``k_r1 e_r``. The arithmetic as compiled kernels
+        (:func:`handctl.kernels.kalman_predict`, :func:`~handctl.kernels.kalman_correct`) around
+        Pinocchio's exp3/log3."""
         T_meas = np.asarray(T_meas, dtype=float)
+        if self.T is None:
+            self.T = T_meas.copy()
+            return self.T
+        T, dt, e_p, X = self.T, self.dt, self._e_p, self._X
         rates = self._rates
         E_rate = pin.exp3(dt * self.w_world) if rates else _EYE3
         kernels.kalman_predict(
@@ -490,40 +382,12 @@ class PoseKalmanFilter:
         )
         return T
 
-    def update_python(self, T_meas: np.ndarray, motion: np.ndarray | None = None) -> np.ndarray:
-        """:meth:`update` in numpy: the implementation the kernels replaced (the reference)."""
-        T_meas = np.asarray(T_meas, dtype=float)
-        if self.T is None:
-            self.T = T_meas.copy()
-            return self.T
-        T, dt = self.T, self.dt
-        if motion is not None:
-            T[:] = motion @ T
-        if self._rates:
-            T[:3, 3] += dt * self.v_world
-            T[:3, :3] = pin.exp3(dt * self.w_world) @ T[:3, :3]
-        kp0, kp1 = self._position.gains()
-        kr0, kr1 = self._rotation.gains()
-        e_p = T_meas[:3, 3] - T[:3, 3]
-        R = T[:3, :3]
-        e_r = pin.log3(T_meas[:3, :3] @ R.T)  # world frame
-        T[:3, 3] += kp0 * e_p
-        R = pin.exp3(kr0 * e_r) @ R
-        # one Newton step of the polar projection keeps R a rotation: a commanded motion made
-        # from poses that are rotations to round-off would otherwise compound their error
-        T[:3, :3] = R @ (1.5 * _EYE3 - 0.5 * (R.T @ R))
-        if self._rates:
-            self.v_world += kp1 * e_p
-            self.w_world += kr1 * e_r
-        return T
 
-
-def make_pose_filter(dt: float, params: EstimatorParams | None = None, compiled: bool = True):
-    """The pose filter ``params.pose_filter`` names, for control period ``dt`` [s]
-    (``compiled``: the Kalman filter's kernels, or its float reference)."""
+def make_pose_filter(dt: float, params: EstimatorParams | None = None):
+    """The pose filter ``params.pose_filter`` names, for control period ``dt`` [s]."""
     p = params or EstimatorParams()
     if p.pose_filter == "kalman":
-        return PoseKalmanFilter(dt, p, compiled=compiled)
+        return PoseKalmanFilter(dt, p)
     return PoseFilter(dt, p.pose_tau)
 
 
@@ -562,9 +426,8 @@ class HeldContactMotion:
         sliding hold), translation [m] and rotation [rad].
     """
 
-    def __init__(self, max_step: tuple[float, float] = (0.005, 0.05), compiled: bool = True):
+    def __init__(self, max_step: tuple[float, float] = (0.005, 0.05)):
         self.max_step = max_step
-        self.compiled = check.flag("HeldContactMotion", "compiled", compiled)
         self._tips_prev: np.ndarray | None = None
 
     def reset(self) -> None:
@@ -577,11 +440,16 @@ class HeldContactMotion:
         n_world_prev: np.ndarray,
         held: np.ndarray,
     ):
-        """:meth:`update_python` with the normal equations and the motion as compiled kernels
-        (:func:`handctl.kernels.held_contact_system`, :func:`~handctl.kernels.held_contact_finish`)
-        around numpy's solve: the same bits. ``compiled`` False: the reference itself."""
-        if not self.compiled:
-            return self.update_python(tips, p_world_prev, n_world_prev, held)
+        """The motion (4, 4) over the last period, or None (fewer than 3 holding contacts, or
+        no plausible rigid motion fits them).
+
+        tips: fingertip transforms now (nf, 4, 4) (``T_world_tip``).
+        p_world_prev, n_world_prev: the contact estimates of the last period (nf, 3) [m], unit.
+        held: (nf,) bool, the fingers that held the object over the whole period.
+
+        The normal equations of the tangent-plane least squares and the motion of their solution
+        are compiled kernels (:func:`handctl.kernels.held_contact_system`,
+        :func:`~handctl.kernels.held_contact_finish`), numpy's solve between them."""
         tips_prev, self._tips_prev = self._tips_prev, np.array(tips, dtype=float)
         rows = np.flatnonzero(held)
         if tips_prev is None or len(rows) < 3:
@@ -604,57 +472,4 @@ class HeldContactMotion:
         M = np.empty((4, 4))
         if not kernels.held_contact_finish(x, c, np.asarray(self.max_step, dtype=float), M):
             return None
-        return M
-
-    def update_python(
-        self,
-        tips: np.ndarray,
-        p_world_prev: np.ndarray,
-        n_world_prev: np.ndarray,
-        held: np.ndarray,
-    ):
-        """The motion (4, 4) over the last period, or None (fewer than 3 holding contacts, or
-        no plausible rigid motion fits them).
-
-        tips: fingertip transforms now (nf, 4, 4) (``T_world_tip``).
-        p_world_prev, n_world_prev: the contact estimates of the last period (nf, 3) [m], unit.
-        held: (nf,) bool, the fingers that held the object over the whole period.
-        """
-        tips_prev, self._tips_prev = self._tips_prev, np.array(tips, dtype=float)
-        rows = np.flatnonzero(held)
-        if tips_prev is None or len(rows) < 3:
-            return None
-        P, n = p_world_prev[rows], n_world_prev[rows]
-        A, B = tips_prev[rows], self._tips_prev[rows]
-        # R_now R_prev^T (p - c_prev) + c_now, per finger
-        carry = B[:, :3, :3] @ A[:, :3, :3].transpose(0, 2, 1)
-        Q = (carry @ (P - A[:, :3, 3])[:, :, None])[..., 0] + B[:, :3, 3]
-        c = np.add.reduce(P, axis=0) / len(rows)
-        s = (P - c) + (Q - c)
-        d = Q - P
-        # rows of d = [I, -[s]x] (w, g), weighted by the tangent projector I - n n^T
-        k = len(rows)
-        E = np.zeros((k, 3, 6))
-        E[:, 0, 0] = E[:, 1, 1] = E[:, 2, 2] = 1.0
-        E[:, 0, 4], E[:, 0, 5] = s[:, 2], -s[:, 1]
-        E[:, 1, 3], E[:, 1, 5] = -s[:, 2], s[:, 0]
-        E[:, 2, 3], E[:, 2, 4] = s[:, 1], -s[:, 0]
-        T = _EYE3 - n[:, :, None] * n[:, None, :]
-        ET = E.transpose(0, 2, 1) @ T  # (k, 6, 3)
-        try:
-            x = np.linalg.solve(np.add.reduce(ET @ E, axis=0), np.add.reduce(ET @ d[:, :, None], 0))
-        except np.linalg.LinAlgError:
-            return None
-        w, g = x[:3, 0], x[3:, 0]
-        if not (np.all(np.isfinite(x)) and g @ g < (0.5 * self.max_step[1]) ** 2):
-            return None
-        G = np.array([[0.0, -g[2], g[1]], [g[2], 0.0, -g[0]], [-g[1], g[0], 0.0]])
-        inv = np.linalg.inv(_EYE3 - G)
-        R = inv @ (_EYE3 + G)
-        u = inv @ w  # where the centroid goes, relative to it
-        if u @ u > self.max_step[0] ** 2:
-            return None
-        M = np.eye(4)
-        M[:3, :3] = R
-        M[:3, 3] = c + u - R @ c
         return M

@@ -244,7 +244,10 @@ class SlipMonitor:
     def update(self, T_world_object: np.ndarray, p_world_contact: np.ndarray, held: np.ndarray):
         """One cycle: ``held`` (nf,) marks the passive contacts believed; returns the grip.
 
-        One compiled call (:func:`_monitor_step`); :meth:`update_python` is its reference."""
+        One compiled call (:func:`_monitor_step`): each held contact's position in the object
+        frame, ``s <- s + a (R^T (p - t) - s)``, its speed over the window, ``|s - s_old| /
+        window``; a contact slips faster than ``speed``, all judged ones when their mean motion
+        exceeds ``common_speed``; while any slips the grip rises by ``grip_rate dt``."""
         self._k = (self._k + 1) % (self.n_window + 1)
         state = self._state
         state[:] = (
@@ -276,52 +279,6 @@ class SlipMonitor:
         self.events = int(state[4])
         return self.grip
 
-    def update_python(
-        self, T_world_object: np.ndarray, p_world_contact: np.ndarray, held: np.ndarray
-    ):
-        """:meth:`update` in numpy around the per-contact kernel (the tests' reference)."""
-        p = self.params
-        self._k = (self._k + 1) % (self.n_window + 1)
-        T = np.ascontiguousarray(T_world_object, dtype=float)
-        n_judged = _track_contacts(
-            T,
-            np.ascontiguousarray(p_world_contact, dtype=float),
-            np.ascontiguousarray(held, dtype=np.bool_),
-            self._age,
-            self._s,
-            self._history,
-            self._k,
-            self._a,
-            self.dt,
-            p.settle + p.window,
-            self.n_window * self.dt,
-            self.speed,
-            self._total,
-        )
-        speed = self.speed
-        slipping = speed > p.speed
-        total = self._total
-        common = math.sqrt(total @ total) / n_judged if n_judged >= 2 else 0.0
-        self.common_speed = common
-        if common > self.max_common_speed:
-            self.max_common_speed = common
-        if p.common_speed is not None and common > p.common_speed:
-            slipping |= self._age >= p.settle + p.window
-            if p.load_rate > 0:
-                slide = -(T[:3, :3] @ total)
-                self.load[:] = self.load + p.load_rate * self.dt * slide / math.sqrt(slide @ slide)
-                size = math.sqrt(self.load @ self.load)
-                if size > p.load_max:
-                    self.load *= p.load_max / size
-        self.slipping[:] = slipping
-        if slipping.any():
-            self.events += 1
-            self.grip = min(self.grip + p.grip_rate * self.dt, p.grip_max)
-        top = float(speed.max())
-        if top > self.max_speed:
-            self.max_speed = top
-        return self.grip
-
 
 def raise_grip(
     f_planned: np.ndarray,
@@ -341,7 +298,7 @@ def raise_grip(
     handoff). Its amount is lowered so that no contact exceeds ``f_max``.
 
     A compiled kernel (:func:`_raise_grip`, the (m, m) system by Cholesky: it runs every cycle
-    the grip is raised, 25 us a call in numpy); :func:`raise_grip_python` is its reference.
+    the grip is raised, 25 us a call in numpy).
     """
     if grip <= 1.0 or len(passive) < 2:
         return
@@ -400,31 +357,6 @@ def _raise_grip(f_planned, directions, passive, grip, f_nominal, f_max):  # prag
     amount = max(0.0, amount)
     for a in range(m):
         f_planned[passive[a]] += amount * w[a]
-
-
-def raise_grip_python(
-    f_planned: np.ndarray,
-    directions: np.ndarray,
-    passive: np.ndarray,
-    grip: float,
-    f_nominal: float,
-    f_max: float,
-) -> None:
-    """The numpy reference of :func:`raise_grip` (the tests compare the two)."""
-    if grip <= 1.0 or len(passive) < 2:
-        return
-    D = directions[passive].T  # (3, m)
-    m = len(passive)
-    w = np.linalg.solve(D.T @ D + 1e-3 * np.eye(m), np.ones(m))
-    w = np.maximum(w, 0.0)
-    if not np.all(np.isfinite(w)) or w.sum() <= 1e-12:
-        return
-    w *= m / w.sum()
-    amount = (grip - 1.0) * f_nominal
-    f = f_planned[passive]
-    room = np.where(w > 1e-9, (f_max - f) / np.where(w > 1e-9, w, 1.0), np.inf)
-    amount = max(0.0, min(amount, float(room.min())))
-    f_planned[passive] = f + amount * w
 
 
 def normals_meet_plan(

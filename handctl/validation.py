@@ -45,39 +45,12 @@ def flag(owner: str, name: str, value) -> bool:
     return bool(value)
 
 
-def is_rotation(R: list, tol: float = 1e-3) -> bool:
-    """True if the rows R (3 lists of 3 finite floats) are orthonormal with det +1 (floats: a
-    handful of numbers, where numpy's calls would cost ~10x more)."""
-    (a, b, c), (d, e, f), (g, h, i) = R
-    gram = (
-        a * a + b * b + c * c - 1.0,
-        d * d + e * e + f * f - 1.0,
-        g * g + h * h + i * i - 1.0,
-        a * d + b * e + c * f,
-        a * g + b * h + c * i,
-        d * g + e * h + f * i,
-    )
-    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-    return max(abs(x) for x in gram) < tol and det > 0
-
-
 def is_rigid(T: np.ndarray, tol: float = 1e-3) -> bool:
     """True if T (4, 4) is a finite rigid transform (rotation block orthonormal, det +1).
 
-    The hot path (every ``set_target``): one compiled check (:func:`handctl.kernels.rigid_ok`);
-    :func:`is_rigid_python` is the float implementation it replaced (the tests' reference)."""
+    The hot path (every ``set_target``): one compiled check (:func:`handctl.kernels.rigid_ok`):
+    every entry finite, ``|R R^T - I| < tol`` entry by entry, ``det R > 0``, the last row
+    ``0 0 0 1`` within ``tol``."""
     if T.shape != (4, 4):
         return False
     return bool(kernels.rigid_ok(np.asarray(T, dtype=float), float(tol)))
-
-
-def is_rigid_python(T: np.ndarray, tol: float = 1e-3) -> bool:
-    """:func:`is_rigid` in numpy and Python floats (the reference of the compiled check)."""
-    if T.shape != (4, 4) or not np.isfinite(T).all():
-        return False
-    rows = T.tolist()
-    x, y, z, w = rows[3]
-    return (
-        is_rotation([r[:3] for r in rows[:3]], tol)
-        and max(abs(x), abs(y), abs(z), abs(w - 1.0)) < tol
-    )

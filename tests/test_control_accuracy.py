@@ -52,7 +52,9 @@ def _error_past_the_limit(hand, grasp, limits: bool) -> float:
     col = list(hand.finger_v_index[th]).index(j3)
     # a displacement the unconstrained solution makes mostly with THJ3, downwards
     dp = -J[0][:, col] / np.linalg.norm(J[0][:, col]) * 2e-4
-    ctrl._ik(rows, dp[None, :], J)
+    dp_fingers = np.zeros((len(hand.finger_names), 3))
+    dp_fingers[th] = dp
+    ctrl._ik(rows, dp_fingers, J)
     got = _realised(ctrl, hand, rows, q0, points)[0]
     assert ctrl.q_cmd[j3] == hand.lower[j3]  # the limit holds either way
     return float(np.linalg.norm(got - dp) / np.linalg.norm(dp))

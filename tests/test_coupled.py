@@ -1,7 +1,7 @@
 """Coupled mode (issue 17): the Shadow Hand as it is built, J1 following J2 in F, M, R and L.
 
 The map q = C q_a + q0 of the hand description, the actuated Jacobians J_a = J C against finite
-differences through C, the controller's IK over q_a (compiled and float) keeping its commands on
+differences through C, the controller's IK over q_a keeping its commands on
 the coupling, and a MuJoCo plant that cannot follow a target off the coupling and says so.
 """
 
@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 from test_control import GRASP
 
-from handctl import kernels
 from handctl.control import ControlParams, LocalManipulationController
 from handctl.errors import HandModelError
 from handctl.hand import (
@@ -142,64 +141,50 @@ def test_manipulability_is_over_the_actuated_coordinates(coupled, shadow, rng):
         assert abs(m_c[i] - m_u[i]) > 1e-3 * m_u[i]
 
 
-def test_coupled_ik_respects_the_coupling_and_the_kernel_equals_the_float_one(coupled, rng):
-    """The IK over q_a, compiled and float, from random targets and steps: the same q_a to 1e-12,
-    commands on the coupling to 1e-9 rad and within the joint limits, the step realising the
-    contact displacement as J_a predicts."""
+def test_coupled_ik_respects_the_coupling_and_is_damped_least_squares(coupled, rng):
+    """The IK over q_a from random targets and steps: commands on the coupling to 1e-9 rad and
+    within the joint limits, the step the damped least squares over the finger's actuated
+    coordinates plus the posture pull in its null space (its equation in numpy, 1e-9)."""
     params = ControlParams()
-    ref = LocalManipulationController(coupled, 0.005, params, compiled=False)
+    ctrl = LocalManipulationController(coupled, 0.005, params)
     nf = len(coupled.finger_names)
-    gains = np.array([params.ik_damping**2, params.posture_gain * 0.005, 0.02, 1.0])
+    damping_sq, posture = params.ik_damping**2, params.posture_gain * 0.005
     checked = 0
     for trial in range(40):
-        ref.q_rest = coupled.full_q(random_q_a(coupled, rng))
+        ctrl.q_rest = coupled.full_q(random_q_a(coupled, rng))
         if trial % 2:
-            ref.reset(coupled.random_q(rng))  # off the coupling: reset projects it
-            assert coupled.coupling_residual(ref.q_cmd) < 1e-9
+            ctrl.reset(coupled.random_q(rng))  # off the coupling: reset projects it
+            assert coupled.coupling_residual(ctrl.q_cmd) < 1e-9
         else:  # targets replaced from outside, off the coupling: the IK starts from the nearest
-            ref.q_cmd = coupled.random_q(rng)
+            ctrl.q_cmd = coupled.random_q(rng)
         cfg = coupled.configuration(coupled.full_q(random_q_a(coupled, rng)))
         rows = np.sort(rng.choice(nf, size=rng.integers(1, nf + 1), replace=False))
         J = coupled.actuated_blocks(cfg.contact_jacobians(None, rows), rows)
         dp = rng.normal(scale=10.0 ** rng.uniform(-5, -2), size=(nf, 3))
-        q_a = ref._q_cmd_a.copy()
-        fast = np.full(coupled.na, np.nan)
-        kernels.inverse_kinematics(
-            rows,
-            dp,
-            J,
-            coupled.finger_a_index,
-            q_a,
-            ref._q_rest_a,
-            coupled.lower_a,
-            coupled.upper_a,
-            gains,
-            fast,
-        )
-        ref._ik(rows, dp[rows], J)
-        np.testing.assert_allclose(fast, ref._q_a, rtol=0, atol=1e-12, err_msg=f"trial {trial}")
-        assert coupled.coupling_residual(ref.q_cmd) < 1e-9
-        assert coupled.within_limits(ref.q_cmd, tol=0.0)
+        q_a = ctrl._q_cmd_a.copy()
+        ctrl._ik(rows, dp, J)
+        assert coupled.coupling_residual(ctrl.q_cmd) < 1e-9
+        assert coupled.within_limits(ctrl.q_cmd, tol=0.0)
         # known answer where nothing is blocked or clipped: the damped least-squares step over
         # the finger's actuated coordinates, plus the posture pull in its null space
         for k, row in enumerate(rows):
             idx = coupled.finger_a_index[row]
             idx = idx[idx < coupled.na]
             Jk = J[k][:, : len(idx)]
-            pinv = Jk.T @ np.linalg.inv(Jk @ Jk.T + gains[0] * np.eye(3))
+            pinv = Jk.T @ np.linalg.inv(Jk @ Jk.T + damping_sq * np.eye(3))
             step = pinv @ dp[row]
-            step += (np.eye(len(idx)) - pinv @ Jk) @ (gains[1] * (ref._q_rest_a - q_a)[idx])
+            step += (np.eye(len(idx)) - pinv @ Jk) @ (posture * (ctrl._q_rest_a - q_a)[idx])
             inside = np.all(q_a[idx] + pinv @ dp[row] > coupled.lower_a[idx])
             inside &= np.all(q_a[idx] + pinv @ dp[row] < coupled.upper_a[idx])
             if inside and np.abs(step).max() < 0.02:
-                np.testing.assert_allclose(ref._q_a[idx] - q_a[idx], step, rtol=0, atol=1e-12)
+                np.testing.assert_allclose(ctrl._q_a[idx] - q_a[idx], step, rtol=0, atol=1e-9)
                 checked += 1
     assert checked > 20
 
 
 def test_coupled_controller_in_the_loop_stays_on_the_coupling(coupled_mounted):
-    """The coupled controller, compiled and float, holding and exploring on the geometric
-    plant: every command on the coupling to 1e-9 rad, the two paths the same to 1e-12."""
+    """The coupled controller holding and exploring on the geometric plant: every command on
+    the coupling to 1e-9 rad; the fingers close and keep their contacts."""
     from handctl.benchmarks.harness import PREGRASP_GAP
     from handctl.sim.geometric import GeometricPlant
     from handctl.sim.sensing import SensorNoise
@@ -210,27 +195,21 @@ def test_coupled_controller_in_the_loop_stays_on_the_coupling(coupled_mounted):
     q_pre = retract(hand, grasp.q, grasp.fingers, grasp.n_world_contact, PREGRASP_GAP)
     assert hand.coupling_residual(q_pre) < 1e-12
     plant.reset(q_pre, grasp.T_world_object())
-    twins = [
-        LocalManipulationController(hand, plant.control_dt, q_rest=grasp.q, compiled=c)
-        for c in (True, False)
-    ]
-    for ctrl in twins:
-        ctrl.reset(q_pre)
-        for finger, n in zip(grasp.fingers, grasp.n_world_contact, strict=True):
-            ctrl.set_approach(finger, n)
-        ctrl.set_roles(passive=GRASP)
+    ctrl = LocalManipulationController(hand, plant.control_dt, q_rest=grasp.q)
+    ctrl.reset(q_pre)
+    for finger, n in zip(grasp.fingers, grasp.n_world_contact, strict=True):
+        ctrl.set_approach(finger, n)
+    ctrl.set_roles(passive=GRASP)
     moved = 0.0
     for k in range(200):
         obs = plant.observe()
         if k == 100:
-            for ctrl in twins:
-                ctrl.set_roles(passive=("th", "ff", "mf"), active="rf")
-                ctrl.set_tangent_velocity("rf", np.array([0.002, -0.001, 0.0005]))
-        a, b = (ctrl.step(obs) for ctrl in twins)
-        np.testing.assert_allclose(a.q_target, b.q_target, rtol=0, atol=1e-12, err_msg=f"k={k}")
-        assert hand.coupling_residual(a.q_target) < 1e-9
-        moved = max(moved, float(np.abs(a.q_target - q_pre).max()))
-        plant.step(a)
+            ctrl.set_roles(passive=("th", "ff", "mf"), active="rf")
+            ctrl.set_tangent_velocity("rf", np.array([0.002, -0.001, 0.0005]))
+        cmd = ctrl.step(obs)
+        assert hand.coupling_residual(cmd.q_target) < 1e-9
+        moved = max(moved, float(np.abs(cmd.q_target - q_pre).max()))
+        plant.step(cmd)
     assert moved > 0.01  # the fingers closed and moved [rad]
     assert all(plant.observe().in_contact[hand.finger_indices(GRASP)])
 

@@ -1,10 +1,9 @@
-"""The contact estimator and the pose filter against their vectorised reference forms.
+"""The contact estimator and the pose filter against their equations.
 
-The estimator runs per finger in plain Python floats (the hot path); the reference below is the
-same filter written with numpy on (nf, 3) arrays. Both must agree (to round-off: the fast form
-mirrors the order of numpy's sums and gives the same bits where numpy sums as on x86-64 with
-AVX2) on sequences with contacts made, held, dropped out briefly, lost, and readings that give
-no direction.
+The estimator is a compiled kernel run per finger (:func:`handctl.kernels.update_contacts`);
+the reference below is the filter's equations written with numpy on (nf, 3) arrays. Both agree
+to round-off (1e-9) on sequences with contacts made, held, dropped out briefly, lost, and
+readings that give no direction.
 """
 
 from __future__ import annotations
@@ -20,7 +19,7 @@ DT = 0.005
 
 
 class ReferenceEstimator(ContactEstimator):
-    """The vectorised update (the estimator's specification)."""
+    """The update's equations in numpy (the estimator's specification)."""
 
     def update(self, rotations, centres, in_contact, p_meas, n_meas, f_meas):
         c = np.asarray(in_contact, dtype=bool).copy()
@@ -96,7 +95,7 @@ def test_contact_estimator_matches_reference(seed):
             if a.dtype == bool:
                 assert np.array_equal(a, b), (k, name)
             else:
-                np.testing.assert_allclose(a, b, rtol=0, atol=1e-13, err_msg=f"{k} {name}")
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-9, err_msg=f"{k} {name}")
         assert fast.lost_events == ref.lost_events
         if k == 150:
             fast.reset()

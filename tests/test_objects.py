@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from handctl.closing import ClosingGrasp, ClosingParams, group_stability
@@ -264,17 +265,59 @@ def test_raise_grip_adds_internal_force_only_and_respects_the_force_limit():
     assert g.max() == pytest.approx(3.0) and np.all(g[passive] >= f[passive])
 
 
-def test_slip_monitor_compiled_update_equals_its_numpy_reference():
-    """SlipMonitor.update (one compiled call) against update_python, step by step through
-    holds, releases, noise and a common slide that moves the load: every output the same."""
+class _SlipMath:
+    """The monitor's law in numpy (the test's reference): each held contact's position in the
+    object frame ``x = R^T (p - t)``, low-passed ``s <- s + a (x - s)`` (fresh: ``x``); its
+    velocity over the window ``(s - s[k - n]) / (n dt)``, judged once held ``settle + window``;
+    slipping above ``speed``, or all judged when the mean velocity of >= 2 exceeds
+    ``common_speed`` (the load then grows along ``-R sum v``, bounded); the grip rises while any
+    slips."""
+
+    def __init__(self, nf, dt, p):
+        self.p, self.dt, self.n = p, dt, max(1, round(p.window / dt))
+        self.a = dt / (p.tau + dt)
+        self.s = np.full((nf, 3), np.nan)
+        self.age = np.zeros(nf)
+        self.history = [np.full((nf, 3), np.nan) for _ in range(self.n + 1)]
+        self.grip, self.events, self.load = 1.0, 0, np.zeros(3)
+
+    def update(self, T, P, held):
+        p, dt = self.p, self.dt
+        x = (P - T[:3, 3]) @ T[:3, :3]
+        fresh = held & (self.age <= 0.0)
+        self.s = np.where(fresh[:, None], x, self.s + self.a * (x - self.s))
+        self.s[~held] = np.nan
+        self.age = np.where(held, self.age + dt, 0.0)
+        self.history = [*self.history[1:], self.s.copy()]
+        v = (self.s - self.history[0]) / (self.n * dt)
+        judged = held & (self.age >= p.settle + p.window) & np.isfinite(v).all(axis=1)
+        speed = np.where(judged, np.linalg.norm(np.where(judged[:, None], v, 0.0), axis=1), 0.0)
+        slipping = speed > p.speed
+        total = v[judged].sum(axis=0)
+        common = np.linalg.norm(total) / judged.sum() if judged.sum() >= 2 else 0.0
+        if common > p.common_speed:
+            slipping |= self.age >= p.settle + p.window
+            slide = -(T[:3, :3] @ total)
+            self.load = self.load + p.load_rate * dt * slide / np.linalg.norm(slide)
+            self.load *= min(1.0, p.load_max / np.linalg.norm(self.load))
+        if slipping.any():
+            self.events += 1
+            self.grip = min(self.grip + p.grip_rate * dt, p.grip_max)
+        return self.grip, slipping, speed, common
+
+
+def test_slip_monitor_is_its_law():
+    """SlipMonitor.update (one compiled call) against the law in numpy, step by step through
+    holds, releases, noise, a common slide that moves the load and one contact sliding alone:
+    the same judgement, speeds and load to 1e-9."""
     rng = np.random.default_rng(3)
     dt = 0.005
-    a, b = (
-        SlipMonitor(5, dt, SlipParams(enabled=True)),
-        SlipMonitor(5, dt, SlipParams(enabled=True)),
-    )
+    params = SlipParams(enabled=True)
+    monitor, law = SlipMonitor(5, dt, params), _SlipMath(5, dt, params)
     p = rng.uniform(-0.03, 0.03, size=(5, 3))
     T = np.eye(4)
+    T[:3, :3] = pin.exp3(np.array([0.3, -0.2, 0.5]))
+    alone = 0
     for k in range(600):
         held = rng.random(5) < (0.998 if k % 300 > 10 else 0.2)
         held[4] = False  # the active finger
@@ -283,22 +326,26 @@ def test_slip_monitor_compiled_update_equals_its_numpy_reference():
         if 400 <= k < 480:
             p[1] += 0.02 * dt  # one contact slides over the object
         noisy = p + rng.normal(scale=2e-4, size=p.shape)
-        ga, gb = a.update(T, noisy, held), b.update_python(T, noisy, held)
-        assert ga == gb
-        np.testing.assert_array_equal(a.slipping, b.slipping)
-        np.testing.assert_array_equal(a.speed, b.speed)
-        np.testing.assert_allclose(a.load, b.load, rtol=0, atol=1e-12)
-        assert (a.events, a.max_speed) == (b.events, b.max_speed)
-        assert a.common_speed == pytest.approx(b.common_speed, rel=1e-12, abs=1e-15)
-    assert a.events > 0 and a.grip > 1.0 and np.linalg.norm(a.load) > 0.0
+        grip = monitor.update(T, noisy, held)
+        want_grip, slipping, speed, common = law.update(T, noisy, held)
+        assert grip == pytest.approx(want_grip, abs=1e-9)
+        np.testing.assert_array_equal(monitor.slipping, slipping, err_msg=f"k={k}")
+        np.testing.assert_allclose(monitor.speed, speed, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(monitor.load, law.load, rtol=0, atol=1e-9)
+        assert monitor.common_speed == pytest.approx(common, abs=1e-9)
+        assert monitor.events == law.events
+        alone += bool(slipping[1] and not slipping[0])
+    assert monitor.events > 0 and monitor.grip > 1.0 and np.linalg.norm(monitor.load) > 0.0
+    assert alone > 0  # the lone slide was seen on its own
 
 
-def test_raise_grip_kernel_equals_its_numpy_reference():
-    """The compiled raise_grip (Cholesky by hand) against the numpy solve, on random plans:
-    2-5 passive rows, blended (non-meeting) directions, tight and loose force limits."""
-    from handctl.slip import raise_grip_python
-
+def test_raise_grip_adds_the_least_net_internal_force():
+    """The compiled raise_grip (Cholesky by hand) against its equation in numpy, on random
+    plans (2-5 passive rows, blended directions, tight and loose force limits): the pattern
+    ``w ~ (D^T D + 1e-3 I)^-1 1`` (>= 0, mean 1), the amount ``(grip - 1) f_nominal`` lowered
+    so that no contact exceeds ``f_max``."""
     rng = np.random.default_rng(7)
+    limited = 0
     for _ in range(300):
         m = int(rng.integers(2, 6))
         d = rng.normal(size=(5, 3))
@@ -306,11 +353,19 @@ def test_raise_grip_kernel_equals_its_numpy_reference():
         passive = np.sort(rng.choice(5, size=m, replace=False))
         f = rng.uniform(0.1, 2.5, size=5)
         grip, f_max = float(rng.uniform(1.0, 3.0)), float(rng.uniform(2.5, 4.0))
-        a, b = f.copy(), f.copy()
-        raise_grip(a, d, passive, grip, 1.0, f_max)
-        raise_grip_python(b, d, passive, grip, 1.0, f_max)
-        np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
-        assert np.all(a[passive] <= max(f_max, f[passive].max()) + 1e-12)
+        got = f.copy()
+        raise_grip(got, d, passive, grip, 1.0, f_max)
+        D = d[passive].T
+        w = np.maximum(np.linalg.solve(D.T @ D + 1e-3 * np.eye(m), np.ones(m)), 0.0)
+        w *= m / w.sum()
+        room = [(f_max - f[i]) / wi for i, wi in zip(passive, w, strict=True) if wi > 1e-9]
+        amount = max(0.0, min((grip - 1.0) * 1.0, *room))
+        want = f.copy()
+        want[passive] += amount * w
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+        limited += amount < (grip - 1.0) - 1e-12
+        assert np.all(got[passive] <= max(f_max, f[passive].max()) + 1e-9)
+    assert limited > 0  # some plans met the force limit
 
 
 def test_slip_is_seen_and_answered_on_a_low_friction_mujoco_hold():
