@@ -7,16 +7,12 @@ cached on disk, so only the first run on a machine pays the compilation) and run
 loops at the speed of C. Python only orchestrates: Pinocchio computes the kinematics, the force
 planner its plan, and these kernels the rest of the cycle.
 
-Numerics. No ``fastmath``: the compiled loops keep IEEE semantics and the order of operations
-written here, which is the order of the implementations they replace (those stay in
-:mod:`handctl.estimation` and :mod:`handctl.control` as the tests' reference), so the results are
-the same bits. Where those took a numpy matrix product (OpenBLAS), the sums here are written in
-the order OpenBLAS's small kernels take them, with the fused multiply-adds they use
-(:func:`_fma`); where they took ``np.einsum``, in its order (two accumulators, even and odd
-terms); numpy's 3x3 inverse (LAPACK ``gesv`` on the identity) is written out as OpenBLAS's
-``getf2`` and ``getrs`` take it (:func:`_inverse3`). Those orders were measured on this stack
-(x86-64 with FMA, scipy-openblas 0.3.31): on another BLAS the reference itself rounds
-differently, and the two agree to round-off (the tests' tolerance is 1e-12).
+Numerics. Each kernel is written as the equation it implements (plain loops over the fingers
+and the three axes), and is the one implementation of its computation: the tests check it
+against a numpy expression of the math, finite differences and known answers, to round-off
+(1e-9), not to the bits of one CPU. No ``fastmath``: the compiled loops keep IEEE semantics (NaN
+propagates, sums are taken in the order written), so an outcome never hinges on how a BLAS
+kernel of the day orders its sums.
 
 Clips follow ``np.minimum``/``np.maximum``: a NaN passes through (:func:`_np_max`,
 :func:`_np_min`), so a fault upstream stays visible instead of being clipped into a number.
@@ -31,8 +27,6 @@ import math
 
 import numpy as np
 from numba import njit
-from numba.core import types
-from numba.extending import intrinsic
 
 from handctl.resources import numba_cache_to_user_folder
 
@@ -44,43 +38,10 @@ _restore_numba_cache = numba_cache_to_user_folder()
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
-@intrinsic
-def _fma(typingctx, a, b, c):
-    """``a * b + c`` rounded once (LLVM's ``llvm.fma.f64``: the FMA instruction where the CPU
-    has one, else libm's exact ``fma``)."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(*args)
-
-    return sig, codegen
-
-
 @njit(**_JIT)
 def _dot3(x0, x1, x2, y0, y1, y2):
-    """A 3-term dot as OpenBLAS's gemm and dot kernels take it: ``x0 y0``, then fused ``+ x1 y1``
-    and ``+ x2 y2``."""
-    return _fma(x2, y2, _fma(x1, y1, x0 * y0))
-
-
-@njit(**_JIT)
-def _gemv3(x0, x1, x2, y0, y1, y2):
-    """A 3-term dot as OpenBLAS's gemv (row-major, no transpose) takes it: ``x1 y1``, then
-    fused ``+ x0 y0`` and ``+ x2 y2``."""
-    return _fma(x2, y2, _fma(x0, y0, x1 * y1))
-
-
-@njit(**_JIT)
-def _einsum_sum(p, n):
-    """``p[0] + ... + p[n-1]`` as ``np.einsum`` reduces a contiguous axis: the even and the odd
-    terms in two accumulators, added at the end (for 3 terms: ``(p0 + p2) + p1``)."""
-    even = p[0]
-    odd = p[1] if n > 1 else 0.0
-    for j in range(2, n, 2):
-        even += p[j]
-    for j in range(3, n, 2):
-        odd += p[j]
-    return even + odd if n > 1 else even
+    """``x . y`` of two 3-vectors given by their components."""
+    return x0 * y0 + x1 * y1 + x2 * y2
 
 
 @njit(**_JIT)
@@ -102,7 +63,7 @@ def _np_min(a, b):
 def rotation_ok(T, tol):
     """True if the upper-left 3x3 block of ``T`` is orthonormal with det +1 (within ``tol``).
 
-    The same arithmetic as :func:`handctl.validation.is_rotation` (its reference)."""
+    The rows' Gram matrix ``R R^T`` within ``tol`` of ``I`` entry by entry, and ``det R > 0``."""
     a, b, c = T[0, 0], T[0, 1], T[0, 2]
     d, e, f = T[1, 0], T[1, 1], T[1, 2]
     g, h, i = T[2, 0], T[2, 1], T[2, 2]
@@ -213,13 +174,13 @@ def update_contacts(
             d0 = r00 * x + r10 * y + r20 * z
             d1 = r01 * x + r11 * y + r21 * z
             d2 = r02 * x + r12 * y + r22 * z
-            dn = math.sqrt(d0 * d0 + d2 * d2 + d1 * d1)
+            dn = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
             nx, ny, nz = n_meas[i, 0], n_meas[i, 1], n_meas[i, 2]
             s = w_position[i] / (1e-9 if dn < 1e-9 else dn)
             u0 = (r00 * nx + r10 * ny + r20 * nz) * w_n_neg + d0 * s
             u1 = (r01 * nx + r11 * ny + r21 * nz) * w_n_neg + d1 * s
             u2 = (r02 * nx + r12 * ny + r22 * nz) * w_n_neg + d2 * s
-            un = math.sqrt(u0 * u0 + u2 * u2 + u1 * u1)
+            un = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
             seen = un > 1e-12  # a reading that gives no direction is no reading
         if seen:
             u0, u1, u2 = u0 / un, u1 / un, u2 / un
@@ -228,7 +189,7 @@ def update_contacts(
                 v0 = o0 + a_contact * (u0 - o0)
                 v1 = o1 + a_contact * (u1 - o1)
                 v2 = o2 + a_contact * (u2 - o2)
-                vn = math.sqrt(v0 * v0 + v2 * v2 + v1 * v1)
+                vn = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
                 vn = 1e-12 if vn < 1e-12 else vn
                 o0, o1, o2 = v0 / vn, v1 / vn, v2 / vn
                 fo = fo + a_force * (f - fo)
@@ -249,9 +210,9 @@ def update_contacts(
         force[i] = fo
         missing[i] = gone
         if now:
-            e0 = r00 * o0 + r02 * o2 + r01 * o1
-            e1 = r10 * o0 + r12 * o2 + r11 * o1
-            e2 = r20 * o0 + r22 * o2 + r21 * o1
+            e0 = r00 * o0 + r01 * o1 + r02 * o2
+            e1 = r10 * o0 + r11 * o1 + r12 * o2
+            e2 = r20 * o0 + r21 * o1 + r22 * o2
             r = radii[i]
             p_world[i, 0], p_world[i, 1], p_world[i, 2] = cx + r * e0, cy + r * e1, cz + r * e2
             n_world[i, 0], n_world[i, 1], n_world[i, 2] = -e0, -e1, -e2
@@ -381,7 +342,7 @@ def blend_handoff(
             d0 = (1.0 - w) * plan_directions[k, 0] + w * directions[row, 0]
             d1 = (1.0 - w) * plan_directions[k, 1] + w * directions[row, 1]
             d2 = (1.0 - w) * plan_directions[k, 2] + w * directions[row, 2]
-            norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)  # np.add.reduce's order
+            norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
             directions[row, 0], directions[row, 1], directions[row, 2] = (
                 d0 / norm,
                 d1 / norm,
@@ -407,22 +368,19 @@ def _rigid_inverse(T):
 
 @njit(**_JIT)
 def _matmul4(X, Y):
-    """``X @ Y`` of (4, 4) arrays, summed as OpenBLAS's gemm (a fused chain from the first
-    product)."""
+    """``X @ Y`` of (4, 4) arrays."""
     out = np.empty((4, 4))
     for i in range(4):
         for j in range(4):
-            s = X[i, 0] * Y[0, j]
-            s = _fma(X[i, 1], Y[1, j], s)
-            s = _fma(X[i, 2], Y[2, j], s)
-            out[i, j] = _fma(X[i, 3], Y[3, j], s)
+            out[i, j] = (
+                X[i, 0] * Y[0, j] + X[i, 1] * Y[1, j] + X[i, 2] * Y[2, j] + X[i, 3] * Y[3, j]
+            )
     return out
 
 
 @njit(**_JIT)
 def target_motion(T_target, T_target_prev, F):
-    """``F = O'(t) O'(t - dt)^-1`` (4, 4): the target's rigid motion over the last cycle (as
-    numpy's ``T_target @ _rigid_inverse(T_target_prev)``)."""
+    """``F = O'(t) O'(t - dt)^-1`` (4, 4): the target's rigid motion over the last cycle."""
     F[:, :] = _matmul4(T_target, _rigid_inverse(T_target_prev))
 
 
@@ -456,9 +414,9 @@ def _contact_motion(
     term only when both are known and ``kd > 0``), and ``F`` (identity if unknown).
     """
     cx, cy, cz = T_object[0, 3], T_object[1, 3], T_object[2, 3]
-    s0 = _gemv3(M[0, 0], M[0, 1], M[0, 2], cx, cy, cz) + M[0, 3] - cx
-    s1 = _gemv3(M[1, 0], M[1, 1], M[1, 2], cx, cy, cz) + M[1, 3] - cy
-    s2 = _gemv3(M[2, 0], M[2, 1], M[2, 2], cx, cy, cz) + M[2, 3] - cz
+    s0 = _dot3(M[0, 0], M[0, 1], M[0, 2], cx, cy, cz) + M[0, 3] - cx
+    s1 = _dot3(M[1, 0], M[1, 1], M[1, 2], cx, cy, cz) + M[1, 3] - cy
+    s2 = _dot3(M[2, 0], M[2, 1], M[2, 2], cx, cy, cz) + M[2, 3] - cz
     n = math.sqrt(_dot3(s0, s1, s2, s0, s1, s2))
     if n > max_translation:
         shrink = 1 - max_translation / n
@@ -604,7 +562,7 @@ def control_law(
             if engaged[i]:
                 d0, d1, d2 = directions[i, 0], directions[i, 1], directions[i, 2]
                 n0, n1, n2 = -n_world[i, 0], -n_world[i, 1], -n_world[i, 2]  # into the object
-                cos = (d0 * n0 + d2 * n2) + d1 * n1
+                cos = d0 * n0 + d1 * n1 + d2 * n2
                 cos = 0.2 if cos < 0.2 else cos
                 cos = 1.0 if cos > 1.0 else cos
                 f_expected = f_desired[i] * cos
@@ -618,14 +576,15 @@ def control_law(
         compliance = np.empty(nf)
         compliance[:] = contact_compliance
         w = J_held.shape[2]
-        sq = np.empty(w)
         for k in range(held_rows.shape[0]):
             i = held_rows[k]
+            jtu_sq = 0.0  # |J^T u|^2
             for j in range(w):
-                jtu = J_held[k, 0, j] * u[i, 0] + J_held[k, 2, j] * u[i, 2]
-                jtu = jtu + J_held[k, 1, j] * u[i, 1]
-                sq[j] = jtu * jtu
-            compliance[i] += _einsum_sum(sq, w) / servo_stiffness
+                jtu = _dot3(
+                    J_held[k, 0, j], J_held[k, 1, j], J_held[k, 2, j], u[i, 0], u[i, 1], u[i, 2]
+                )
+                jtu_sq += jtu * jtu
+            compliance[i] += jtu_sq / servo_stiffness
         for i in range(nf):
             if not engaged[i]:
                 continue
@@ -640,7 +599,7 @@ def control_law(
                 x2 = _dot3(p0, p1, p2, A[2, 0], A[2, 1], A[2, 2]) + A[2, 3]
             # hybrid: position feedback acts only in the plane orthogonal to the force direction
             u0, u1, u2 = u[i, 0], u[i, 1], u[i, 2]
-            s = (x0 * u0 + x2 * u2) + x1 * u1
+            s = x0 * u0 + x1 * u1 + x2 * u2
             x0, x1, x2 = x0 - u0 * s, x1 - u1 * s, x2 - u2 * s
             if use_ff:
                 if roles[i] == 2 and not ff_active:
@@ -661,7 +620,7 @@ def control_law(
             dp[i, 2] = -n_last[i, 2] * approach_step
     for i in range(nf):
         x0, x1, x2 = dp[i, 0], dp[i, 1], dp[i, 2]
-        step = math.sqrt((x0 * x0 + x2 * x2) + x1 * x1)
+        step = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
         step = 1e-15 if step < 1e-15 else step  # NaN stays NaN, as with np.maximum
         scale = max_step / step
         scale = 1.0 if scale > 1.0 else scale
@@ -673,101 +632,37 @@ def control_law(
 
 
 @njit(**_JIT)
-def _swap_rows(a, i, j, columns):
-    for c in range(columns):
-        a[i, c], a[j, c] = a[j, c], a[i, c]
-
-
-@njit(**_JIT)
 def _inverse3(G):
-    """The inverse of a 3x3 matrix as numpy's ``inv`` computes it (LAPACK ``gesv`` on the
-    identity, OpenBLAS's): LU with partial pivoting, column by column (OpenBLAS's ``getf2``:
-    pivots applied to a column when it is reached, rows below the pivot scaled by its
-    reciprocal), then the two triangular solves of ``getrs`` on the permuted identity (the
-    forward one in a block of rows 0-1 and a product update of row 2, the backward one from row
-    2 up, with the diagonal's reciprocals). NaN if a pivot is zero (singular), as numpy.
-    """
-    a = G.copy()
-    # column 0: pivot, swap, scale
-    p0 = 0
-    for r in range(1, 3):
-        if abs(a[r, 0]) > abs(a[p0, 0]):
-            p0 = r
-    if p0 != 0:
-        _swap_rows(a, 0, p0, 1)
-    if a[0, 0] == 0.0:
+    """The inverse of a 3x3 matrix, ``adj(G) / det(G)`` (the cofactors' transpose); NaN if ``G``
+    is singular (``det = 0``). The IK inverts damped Gram matrices ``J J^T + d^2 I``, whose
+    determinant is at least ``d^6``."""
+    a, b, c = G[0, 0], G[0, 1], G[0, 2]
+    d, e, f = G[1, 0], G[1, 1], G[1, 2]
+    g, h, i = G[2, 0], G[2, 1], G[2, 2]
+    A00, A01, A02 = e * i - f * h, c * h - b * i, b * f - c * e
+    A10, A11, A12 = f * g - d * i, a * i - c * g, c * d - a * f
+    A20, A21, A22 = d * h - e * g, b * g - a * h, a * e - b * d
+    det = a * A00 + b * A10 + c * A20
+    if det == 0.0:
         return np.full((3, 3), np.nan)
-    rcp = 1.0 / a[0, 0]
-    a[1, 0] *= rcp
-    a[2, 0] *= rcp
-    # column 1: the earlier pivot, the update by column 0, pivot, swap (columns 0-1), scale
-    if p0 != 0:
-        a[0, 1], a[p0, 1] = a[p0, 1], a[0, 1]
-    a[1, 1] = a[1, 1] - a[1, 0] * a[0, 1]
-    a[2, 1] = a[2, 1] - a[2, 0] * a[0, 1]
-    p1 = 2 if abs(a[2, 1]) > abs(a[1, 1]) else 1
-    if p1 != 1:
-        _swap_rows(a, 1, 2, 2)
-    if a[1, 1] == 0.0:
-        return np.full((3, 3), np.nan)
-    a[2, 1] *= 1.0 / a[1, 1]
-    # column 2: the earlier pivots, forward substitution, the update by columns 0-1
-    if p0 != 0:
-        a[0, 2], a[p0, 2] = a[p0, 2], a[0, 2]
-    if p1 != 1:
-        a[1, 2], a[2, 2] = a[2, 2], a[1, 2]
-    a[1, 2] = a[1, 2] - a[1, 0] * a[0, 2]
-    a[2, 2] = a[2, 2] - _fma(a[2, 1], a[1, 2], a[2, 0] * a[0, 2])
-    if a[2, 2] == 0.0:
-        return np.full((3, 3), np.nan)
-    # solve L U X = P I, one column of the permuted identity at a time
-    B = np.eye(3)
-    if p0 != 0:
-        _swap_rows(B, 0, p0, 3)
-    if p1 != 1:
-        _swap_rows(B, 1, 2, 3)
-    d0, d1, d2 = 1.0 / a[0, 0], 1.0 / a[1, 1], 1.0 / a[2, 2]
+    s = 1.0 / det
     out = np.empty((3, 3))
-    for c in range(3):
-        x0 = B[0, c]  # forward, unit lower
-        x1 = _fma(-x0, a[1, 0], B[1, c])
-        x2 = B[2, c] - _fma(a[2, 1], x1, a[2, 0] * x0)
-        y2 = x2 * d2  # backward, upper
-        y1 = (x1 - a[1, 2] * y2) * d1
-        y0 = _fma(-y1, a[0, 1], x0 - a[0, 2] * y2) * d0
-        out[0, c], out[1, c], out[2, c] = y0, y1, y2
+    out[0, 0], out[0, 1], out[0, 2] = A00 * s, A01 * s, A02 * s
+    out[1, 0], out[1, 1], out[1, 2] = A10 * s, A11 * s, A12 * s
+    out[2, 0], out[2, 1], out[2, 2] = A20 * s, A21 * s, A22 * s
     return out
 
 
 @njit(**_JIT)
-def _gemv(X, v, n):
-    """Row ``X[:n]`` times ``v[:n]`` as OpenBLAS's gemv (row-major, no transpose) sums it: for 3
-    terms :func:`_gemv3`; from 4 on, four products added pairwise ``(p0 + p2) + (p1 + p3)``,
-    then the rest fused one by one."""
-    if n == 3:
-        return _gemv3(X[0], X[1], X[2], v[0], v[1], v[2])
-    if n < 3:
-        s = X[0] * v[0]
-        for j in range(1, n):
-            s = _fma(X[j], v[j], s)
-        return s
-    s = (X[0] * v[0] + X[2] * v[2]) + (X[1] * v[1] + X[3] * v[3])
-    for j in range(4, n):
-        s = _fma(X[j], v[j], s)
-    return s
-
-
-@njit(**_JIT)
 def _damped_pinv(J, damping_sq, pinv):
-    """``pinv = J^T (J J^T + damping_sq I)^-1`` (w, 3) of a contact Jacobian ``J`` (3, w), as
-    numpy's batched products and ``inv`` compute it."""
+    """``pinv = J^T (J J^T + damping_sq I)^-1`` (w, 3) of a contact Jacobian ``J`` (3, w)."""
     w = J.shape[1]
     G = np.empty((3, 3))
     for a in range(3):
         for b in range(3):
-            s = J[a, 0] * J[b, 0]
-            for j in range(1, w):
-                s = _fma(J[a, j], J[b, j], s)
+            s = 0.0
+            for j in range(w):
+                s += J[a, j] * J[b, j]
             G[a, b] = s + (damping_sq if a == b else 0.0)
     Ginv = _inverse3(G)
     for j in range(w):
@@ -809,7 +704,7 @@ def inverse_kinematics(held_rows, dp, J_held, v_index, q_cmd, q_rest, lower, upp
             for j in range(w):
                 v = v_index[i, j]
                 if v < nv:
-                    x = _gemv3(pinv[j, 0], pinv[j, 1], pinv[j, 2], dp[i, 0], dp[i, 1], dp[i, 2])
+                    x = _dot3(pinv[j, 0], pinv[j, 1], pinv[j, 2], dp[i, 0], dp[i, 1], dp[i, 2])
                     q_try = q_cmd[v] + x
                     if q_try < lower[v] or q_try > upper[v]:
                         blocked[j] = True
@@ -827,9 +722,10 @@ def inverse_kinematics(held_rows, dp, J_held, v_index, q_cmd, q_rest, lower, upp
             v = v_index[i, j]
             post[j] = posture_step * (q_rest[v] - q_cmd[v]) if v < nv else 0.0
         for j in range(w):
-            x = _gemv3(pinv[j, 0], pinv[j, 1], pinv[j, 2], dp[i, 0], dp[i, 1], dp[i, 2])
+            x = _dot3(pinv[j, 0], pinv[j, 1], pinv[j, 2], dp[i, 0], dp[i, 1], dp[i, 2])
             # plus the posture step in the null space of J
-            x += _gemv(N[j], post, w)
+            for m in range(w):
+                x += N[j, m] * post[m]
             dq[j] = _np_min(_np_max(x, -max_joint_step), max_joint_step)
         for j in range(w):
             v = v_index[i, j]
@@ -844,13 +740,11 @@ def inverse_kinematics(held_rows, dp, J_held, v_index, q_cmd, q_rest, lower, upp
 
 @njit(**_JIT)
 def _matmul3(X, Y):
-    """``X @ Y`` of (3, 3) arrays (or views), summed as OpenBLAS's gemm (a fused chain)."""
+    """``X @ Y`` of (3, 3) arrays (or views)."""
     out = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
-            s = X[i, 0] * Y[0, j]
-            s = _fma(X[i, 1], Y[1, j], s)
-            out[i, j] = _fma(X[i, 2], Y[2, j], s)
+            out[i, j] = X[i, 0] * Y[0, j] + X[i, 1] * Y[1, j] + X[i, 2] * Y[2, j]
     return out
 
 
@@ -898,11 +792,12 @@ def held_contact_system(tips_prev, tips, p_world_prev, n_world_prev, rows, N, y,
     """The normal equations of the object's rigid motion over the last period from the fingers
     ``rows`` (k >= 3) that held it: their last contact points carried with the fingertips'
     motion (``tips_prev`` -> ``tips``, (nf, 4, 4)), compared in the contacts' tangent planes
-    (normals ``n_world_prev``), linear in the Cayley parameters (see
-    :class:`handctl.estimation.HeldContactMotion`, the reference, whose products and sums this
-    takes in numpy's order). Writes ``N`` (6, 6), ``y`` (6, 1) and the contacts' centroid ``c``
-    (3,); the caller solves ``N x = y`` with numpy (numba's LAPACK rounds differently) and
-    :func:`held_contact_finish` makes the motion."""
+    (normals ``n_world_prev``), linear in the Cayley parameters ``x = (w, g)`` (see
+    :class:`handctl.estimation.HeldContactMotion`): per contact, the carried point
+    ``q = R_now R_prev^T (p - t_prev) + t_now``, ``d = q - p``, ``s = (p - c) + (q - c)``,
+    ``E = [I, -[s]x]`` (3, 6), the tangent projector ``T = I - n n^T``; ``N = sum E^T T E``,
+    ``y = sum E^T T d``. Writes ``N`` (6, 6), ``y`` (6, 1) and the contacts' centroid ``c``
+    (3,); the caller solves ``N x = y`` and :func:`held_contact_finish` makes the motion."""
     k = rows.shape[0]
     P = np.empty((k, 3))
     Q = np.empty((k, 3))
@@ -912,15 +807,13 @@ def held_contact_system(tips_prev, tips, p_world_prev, n_world_prev, rows, N, y,
         C = np.empty((3, 3))  # R_now R_prev^T
         for a in range(3):
             for b in range(3):
-                s = B[a, 0] * A[b, 0]
-                s = _fma(B[a, 1], A[b, 1], s)
-                C[a, b] = _fma(B[a, 2], A[b, 2], s)
+                C[a, b] = B[a, 0] * A[b, 0] + B[a, 1] * A[b, 1] + B[a, 2] * A[b, 2]
         d0 = p_world_prev[i, 0] - A[0, 3]
         d1 = p_world_prev[i, 1] - A[1, 3]
         d2 = p_world_prev[i, 2] - A[2, 3]
         for a in range(3):
             P[r, a] = p_world_prev[i, a]
-            Q[r, a] = _gemv3(C[a, 0], C[a, 1], C[a, 2], d0, d1, d2) + B[a, 3]
+            Q[r, a] = _dot3(C[a, 0], C[a, 1], C[a, 2], d0, d1, d2) + B[a, 3]
     for a in range(3):
         sc = P[0, a]
         for r in range(1, k):
@@ -947,16 +840,12 @@ def held_contact_system(tips_prev, tips, p_world_prev, n_world_prev, rows, N, y,
                 Tp[a, b] = (1.0 if a == b else 0.0) - nn[a] * nn[b]
         for a in range(6):  # E^T T
             for b in range(3):
-                s = E[0, a] * Tp[0, b]
-                s = _fma(E[1, a], Tp[1, b], s)
-                ET[a, b] = _fma(E[2, a], Tp[2, b], s)
-        for a in range(6):
+                ET[a, b] = E[0, a] * Tp[0, b] + E[1, a] * Tp[1, b] + E[2, a] * Tp[2, b]
+        for a in range(6):  # N += E^T T E, y += E^T T e
             for b in range(6):
-                s = ET[a, 0] * E[0, b]
-                s = _fma(ET[a, 1], E[1, b], s)
-                s = _fma(ET[a, 2], E[2, b], s)
+                s = ET[a, 0] * E[0, b] + ET[a, 1] * E[1, b] + ET[a, 2] * E[2, b]
                 N[a, b] = s if r == 0 else N[a, b] + s
-            s = _gemv3(ET[a, 0], ET[a, 1], ET[a, 2], e0, e1, e2)
+            s = _dot3(ET[a, 0], ET[a, 1], ET[a, 2], e0, e1, e2)
             y[a, 0] = s if r == 0 else y[a, 0] + s
 
 
@@ -982,9 +871,9 @@ def held_contact_finish(x, c, max_step, M):
             Ip[a, b] = e + G[a, b]
     inv = _inverse3(Im)
     R = _matmul3(inv, Ip)
-    u0 = _gemv3(inv[0, 0], inv[0, 1], inv[0, 2], x[0, 0], x[1, 0], x[2, 0])
-    u1 = _gemv3(inv[1, 0], inv[1, 1], inv[1, 2], x[0, 0], x[1, 0], x[2, 0])
-    u2 = _gemv3(inv[2, 0], inv[2, 1], inv[2, 2], x[0, 0], x[1, 0], x[2, 0])
+    u0 = _dot3(inv[0, 0], inv[0, 1], inv[0, 2], x[0, 0], x[1, 0], x[2, 0])
+    u1 = _dot3(inv[1, 0], inv[1, 1], inv[1, 2], x[0, 0], x[1, 0], x[2, 0])
+    u2 = _dot3(inv[2, 0], inv[2, 1], inv[2, 2], x[0, 0], x[1, 0], x[2, 0])
     if _dot3(u0, u1, u2, u0, u1, u2) > max_step[0] * max_step[0]:
         return False
     M[:, :] = 0.0
@@ -993,7 +882,7 @@ def held_contact_finish(x, c, max_step, M):
     for a in range(3):
         for b in range(3):
             M[a, b] = R[a, b]
-        M[a, 3] = c[a] + u[a] - _gemv3(R[a, 0], R[a, 1], R[a, 2], c[0], c[1], c[2])
+        M[a, 3] = c[a] + u[a] - _dot3(R[a, 0], R[a, 1], R[a, 2], c[0], c[1], c[2])
     return True
 
 
