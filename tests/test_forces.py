@@ -166,10 +166,11 @@ def test_centroid_closed_form_solves_bounded_plans_exactly_and_leaves_infeasible
     assert kinds == {"free", "bounded", "relaxed"}
 
 
-def test_centroid_compiled_closed_form_is_the_python_float_one_bit_for_bit():
-    from handctl.forces.centroid_geometry import _centroid_geometry
-    from handctl.forces.closed_form import _centroid_closed_form
-
+def test_centroid_closed_form_is_the_kkt_solution():
+    """Where no bound is active the plan is the QP's KKT solution, written here in numpy:
+    directions ``d_i`` toward the centroid, ``f = f_nom 1 + D^+ (P b - D f_nom 1)`` with ``P``
+    the projection of ``b = -f_ext`` onto span{d_i} (the least change of the nominal grip that
+    balances what the directions can balance)."""
     rng = np.random.default_rng(31)
     planner = F.CentroidForcePlanner(solver="closed-form")
     par = planner.params
@@ -179,16 +180,37 @@ def test_centroid_compiled_closed_form_is_the_python_float_one_bit_for_bit():
             p, _ = random_grasp(rng, nc)
             f_ext = small_load(rng, 0.2)
             plan = planner.plan(p, f_ext)
-            b = tuple((-f_ext).tolist())
-            geo = _centroid_geometry(p.tolist(), b, par.rank_tol, par.min_distance)
-            ref = _centroid_closed_form(geo, par.f_nominal)
-            if ref is None or min(ref) < par.f_min or max(ref) > par.f_max:
-                continue  # a bound is active: no Python closed form to compare with
+            d = p.mean(axis=0) - p
+            d /= np.linalg.norm(d, axis=1)[:, None]
+            D = d.T
+            U, s, _ = np.linalg.svd(D, full_matrices=False)
+            span = U[:, s > 1e-9 * s.max()]
+            nominal = np.full(nc, par.f_nominal)
+            f = nominal + np.linalg.pinv(D, rcond=1e-9) @ (span @ span.T @ -f_ext - D @ nominal)
+            if f.min() < par.f_min or f.max() > par.f_max:
+                continue  # a bound is active: the active set's (test below)
             assert plan.iterations == 0 and plan.solver == "closed-form"
-            np.testing.assert_array_equal(plan.magnitudes, np.array(ref))
-            np.testing.assert_array_equal(plan.directions, np.array(geo.d))
+            np.testing.assert_allclose(plan.directions, d, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(plan.magnitudes, f, rtol=0, atol=1e-9)
             compared += 1
     assert compared > 60
+
+
+def test_centroid_closed_form_on_coplanar_contacts_takes_the_numpy_rank_and_the_active_set():
+    """Contacts in one plane (the directions' rank 2, which the compiled fast test leaves to
+    numpy's): the same compiled active set on that geometry, equal to OSQP's plan."""
+    rng = np.random.default_rng(33)
+    cf, qp = F.CentroidForcePlanner(solver="closed-form"), F.CentroidForcePlanner()
+    for nc in (4, 5):
+        for _ in range(10):
+            az = np.deg2rad(360.0 * np.arange(nc) / nc + rng.uniform(-20, 20, nc))
+            p = 0.025 * np.c_[np.cos(az), np.sin(az), np.zeros(nc)]
+            p[:, 2] += rng.normal(scale=1e-12, size=nc)  # coplanar to round-off
+            f_ext = small_load(rng, 1.0)
+            a, b = cf.plan(p, f_ext), qp.plan(p, f_ext)
+            assert a.solver == "closed-form" and a.status == b.status
+            np.testing.assert_allclose(a.magnitudes, b.magnitudes, atol=1e-6)
+            assert a.magnitudes.min() >= cf.params.f_min - 1e-12
 
 
 def test_centroid_active_set_satisfies_kkt_and_matches_the_reference_solvers():

@@ -11,7 +11,6 @@ import scipy.sparse as sp
 from handctl.errors import ForcePlanError
 from handctl.forces import kernels
 from handctl.forces.centroid_geometry import _centroid_geometry, _CentroidGeometry, _dot
-from handctl.forces.closed_form import _centroid_closed_form
 from handctl.forces.daqp_backend import _DAQPCentroid
 from handctl.forces.osqp_workspace import (
     _OSQP_PRIMAL_INFEASIBLE,
@@ -441,12 +440,24 @@ class CentroidForcePlanner:
         return (x2 if status2 == _OSQP_SOLVED else f1), t, it1 + it2
 
     def _solve_closed_form(self, geo: _CentroidGeometry):
+        """The compiled closed form with its exact active set (the hot path's, on the geometry
+        the numpy rank test found); OSQP where the bounds make the plan infeasible."""
         par = self.params
+        m, r = geo.m, geo.r
+        identity = geo.Q is None
+        Q, Dr, rhs = np.eye(3), np.zeros((3, m)), np.zeros(3)
+        if not identity:
+            Q[:r] = geo.Q
+        Dr[:r], rhs[:r] = geo.Dr, geo.rhs
+        f = np.empty(m)
         t0 = time.perf_counter()
-        f = _centroid_closed_form(geo, par.f_nominal)
+        code, rounds = kernels.active_set(
+            m, r, identity, Q, np.array(geo.d), Dr, rhs, par.f_min, par.f_max, par.f_nominal, f
+        )
         t = time.perf_counter() - t0
-        if f is not None and min(f) >= par.f_min and max(f) <= par.f_max:
-            return f, self._status_ok(geo), t, 0, CLOSED_FORM
+        if code <= kernels.CODE_BOUNDED:
+            iters = 0 if code == kernels.CODE_FREE else rounds
+            return f, self._status_ok(geo), t, iters, CLOSED_FORM
         f, status, t1, iters, used = self._solve_persistent(geo)
         return f, status, t + t1, iters, used
 

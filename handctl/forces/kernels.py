@@ -1,10 +1,11 @@
 """Compiled kernels of the planners' hot paths (numba ``njit(cache=True)``).
 
-Each kernel does in one call what the Python-float code of :mod:`~handctl.forces.centroid_geometry`,
-:mod:`~handctl.forces.closed_form` and :mod:`~handctl.forces.cone_geometry` does in many small
-steps, over arrays the caller preallocates. The float operations are those of the Python code, in
-the same order (numba does not contract ``a * b + c`` into FMA without ``fastmath``), so where
-both compute the same thing they agree bit for bit; the tests hold them to the Python reference.
+Each kernel does in one call, over arrays the caller preallocates, the geometry the Python-float
+code of :mod:`~handctl.forces.centroid_geometry` and :mod:`~handctl.forces.cone_geometry` builds
+for the other backends (OSQP, DAQP, qpsolvers) and for the rare contacts whose rank the fast test
+cannot settle; the centroid QP's closed form and its active set are written only here (the
+Python path calls :func:`active_set` on its geometry). The tests hold the kernels to the QP's
+KKT conditions and to the reference solvers (quadprog), not to one CPU's bits.
 
 The centroid kernel also solves the bounded QP exactly: a small active-set loop over the box
 ``f_min <= f_i <= f_max`` (the closed form on the free contacts, the bounds' multipliers from the
@@ -38,8 +39,8 @@ CODE_SLOW_RANK = 4  # the fast rank test failed: the caller takes the numpy (eig
 @njit(cache=True)
 def _solve_small(r, M, res, y):
     """Solve ``M y = res`` for the symmetric r x r (r <= 3) M given as its upper triangle row by
-    row (6, 3 or 1 entries), by the adjugate as in :func:`_centroid_closed_form`. False if
-    singular (det <= 0)."""
+    row (6, 3 or 1 entries), by the adjugate ``y = adj(M) res / det(M)``. False if singular
+    (det <= 0)."""
     if r == 3:
         a, b, c, e, g, k = M[0], M[1], M[2], M[3], M[4], M[5]
         A00 = e * k - g * g
@@ -233,7 +234,7 @@ def centroid_plan(
             u[a] = rhs[a]
     if not solve:
         return CODE_GEOMETRY_ONLY, r, unreachable, 0.0, 0.0, 0.0, 0
-    code, iters = _active_set(m, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f)
+    code, iters = active_set(m, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f)
     if code == CODE_GEOMETRY_ONLY:
         return code, r, unreachable, 0.0, 0.0, 0.0, iters
     rx = ry = rz = 0.0
@@ -297,7 +298,7 @@ def _solve_state(state, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f, 
     worst_fixed = -1
     worst_fixed_by = tol
     for i in range(m):
-        # unconstrained value f_nom + d_i . g (summed as the Python closed form sums it)
+        # unconstrained value f_nom + d_i . g
         v = f_nominal + gx * d[i, 0] + gy * d[i, 1] + gz * d[i, 2]
         if state[i] == 0:
             f[i] = v
@@ -322,7 +323,7 @@ MAX_ENUMERATED = 6
 
 
 @njit(cache=True)
-def _active_set(m, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f):
+def active_set(m, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f):
     """``min |f - f_nom|^2 s.t. Dr f = rhs, f_min <= f <= f_max`` by an active set over the
     bounds: solve the equality QP on the free contacts in closed form, free the fixed contact
     whose bound multiplier has the wrong sign, or fix the free contact that violates its bound
