@@ -560,9 +560,7 @@ class HandModel:
         :meth:`HandConfiguration.contact_jacobians`) through C: (k, 3, wa), block k's columns
         are ``finger_a_index[rows[k]]`` (zero where padded). Not validated (hot path).
 
-        Laid out as the contact Jacobians are (the transpose of a C-contiguous (k, wa, 3)), so
-        that numpy's products on it take the same ways as on those (the compiled kernels mirror
-        their order of operations)."""
+        Laid out as the contact Jacobians are (the transpose of a C-contiguous (k, wa, 3))."""
         blocks = self.finger_C if rows is None else self.finger_C.take(rows, axis=0)
         return (blocks.transpose(0, 2, 1) @ J.transpose(0, 2, 1)).transpose(0, 2, 1)
 
@@ -779,12 +777,8 @@ try:  # numpy's gufuncs without the wrappers' per-call checks (a third of their 
         """det of a stack of square matrices (k, n, n) -> (k,)."""
         return _ul.det(M, signature="d->d")
 
-    def batched_inv(M: np.ndarray) -> np.ndarray:
-        """Inverse of a stack of invertible matrices (k, n, n)."""
-        return _ul.inv(M, signature="d->d")
-
 except (ImportError, AttributeError):  # pragma: no cover - other numpy layouts
-    batched_det, batched_inv = np.linalg.det, np.linalg.inv
+    batched_det = np.linalg.det
 
 
 def _sqrt_det(M: np.ndarray) -> np.ndarray:

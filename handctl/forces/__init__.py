@@ -59,7 +59,6 @@ Layout (one concept a module; every public name is importable from ``handctl.for
                            :class:`OSQPSettings`
     ``validation``         checks of the public inputs, :data:`MAX_POSITION`
     ``centroid_geometry``  directions toward the centroid, range basis, :func:`centroid_directions`
-    ``closed_form``        the centroid QP's KKT solution while no bound is active
     ``centroid``           :class:`CentroidForcePlanner`, :func:`build_centroid_qp` and its
                            relaxation
     ``cone_geometry``      contact frames and grasp-matrix columns, pyramid rows,
