@@ -516,9 +516,12 @@ def test_pyramid_margins_and_cone_angles():
 # --- compiled kernels and the real-time OSQP path ---------------------------------------------
 
 
-def test_cone_kernel_geometry_is_the_python_float_one_bit_for_bit():
+def test_cone_kernel_geometry_is_the_contact_frames_and_the_grasp_matrix():
+    """The kernel's frames are :func:`handctl.grasp.contact_frames` (rows t1, t2, n: a
+    right-handed orthonormal basis with the normal last), its columns ``[B_i[c]; (p_i - p_ref)
+    x B_i[c]]`` (the grasp matrix in contact-frame variables), to 1e-12 (unit vectors)."""
     from handctl.forces import kernels
-    from handctl.forces.cone_geometry import _cone_geometry
+    from handctl.grasp import contact_frames
 
     rng = np.random.default_rng(41)
     for nc in (2, 3, 4, 5):
@@ -529,15 +532,15 @@ def test_cone_kernel_geometry_is_the_python_float_one_bit_for_bit():
             B, V = np.empty((nc, 3, 3)), np.empty((nc, 3, 6))
             z = np.zeros(6)
             kernels.cone_geometry(p, n, ref, use_ref, z, z, np.zeros(0, np.int64), z, z, B, V)
-            pts = p.tolist()
-            r = (
-                tuple(ref.tolist())
-                if use_ref
-                else tuple(sum(v[k] for v in pts) / nc for k in range(3))
+            np.testing.assert_allclose(B, contact_frames(n), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(
+                B @ B.transpose(0, 2, 1), np.broadcast_to(np.eye(3), B.shape), atol=1e-12
             )
-            vals, frames = _cone_geometry(pts, n.tolist(), r)
-            np.testing.assert_array_equal(V.reshape(-1), np.array(vals))
-            np.testing.assert_array_equal(B, np.array(frames))
+            np.testing.assert_allclose(np.linalg.det(B), 1.0, atol=1e-12)
+            np.testing.assert_array_equal(B[:, 2], n)
+            r = (ref if use_ref else p.mean(axis=0)) - np.zeros(3)
+            torque = np.cross((p - r)[:, None, :], B)
+            np.testing.assert_allclose(V, np.concatenate((B, torque), axis=2), rtol=0, atol=1e-12)
 
 
 def test_plans_built_without_the_dataclass_init_equal_the_dataclass():

@@ -12,7 +12,6 @@ from handctl.errors import ForcePlanError
 from handctl.forces import kernels
 from handctl.forces.cone_geometry import (
     _cone_cost,
-    _cone_geometry,
     _cone_inequalities,
     _ConeGeometry,
 )
@@ -124,8 +123,10 @@ def _cone_geometry_checked(p_world_contact, n_world_contact, w_ext, p_world_ref,
         if p_world_ref is None
         else _check_positions(p_world_ref, "p_world_ref", (3,))
     )
-    vals, frames = _cone_geometry(p.tolist(), n.tolist(), tuple(p_ref.tolist()))
-    return _ConeGeometry(vals, frames, w)
+    m = p.shape[0]
+    B, V = np.empty((m, 3, 3)), np.empty((m, 3, 6))
+    _geometry_only(p, n, p_ref, True, w, B, V)
+    return _ConeGeometry(V.reshape(-1), B, w)
 
 
 def build_friction_cone_qp(
@@ -183,8 +184,8 @@ class _ConeWorkspaces:
 
     def _structure(self, m: int, with_equality: bool, margin: bool):
         """CSC of rows [G_loc (6, if with_equality); normal (m); faces (k m)], the positions of
-        the G_loc entries in its data (18 m, in the order of :func:`_cone_geometry`'s vals), and
-        the bounds."""
+        the G_loc entries in its data (18 m, in the order of the ``V`` of
+        :func:`~handctl.forces.kernels.cone_geometry`), and the bounds."""
         k = int(self.params.n_faces)
         C = self.params.face_coefficients
         off = 6 if with_equality else 0

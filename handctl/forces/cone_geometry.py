@@ -1,9 +1,8 @@
-"""Geometry of the friction-cone planner: contact frames and grasp-matrix columns (Python
-floats), the pyramid's rows and cost, and checks of forces against cones."""
+"""Geometry of the friction-cone planner: the numpy view of the contact frames and grasp-matrix
+columns (computed by the compiled :func:`handctl.forces.kernels.cone_geometry`), the pyramid's
+rows and cost, and checks of forces against cones."""
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
@@ -12,40 +11,7 @@ from handctl.forces.validation import _check_contacts, _check_normals
 from handctl.grasp import _contact_frames_unchecked
 
 # --------------------------------------------------------------------------------------------
-# friction-cone planner: geometry (pure Python on the hot path) and QPs
-
-
-def _cone_geometry(pts: list, normals: list, ref: tuple):
-    """Columns of the contact-frame grasp matrix and the frames, as Python floats.
-
-    Returns ``(vals, frames)``: ``vals`` (18 m floats) = for each contact i and frame axis
-    c in (t1, t2, n): ``[B_i[c]; (p_i - p_ref) x B_i[c]]`` (the column (i, c) of
-    ``G_loc = G blockdiag(B_i^T)``); ``frames``: m tuples (t1, t2, n).
-
-    The tangents are Duff et al.'s branch-free basis (as :func:`handctl.grasp.contact_frames`),
-    written as ``t1 = e_x - x w``, ``t2 = s (e_y - y w)``, ``w = (x k, y k, s)``,
-    ``k = 1 / (1 + s z)``, ``s = sign(z)``.
-    """
-    px, py, pz = ref
-    vals = []
-    frames = []
-    for (x, y, z), (rx, ry, rz) in zip(normals, pts, strict=False):
-        rx -= px
-        ry -= py
-        rz -= pz
-        s = math.copysign(1.0, z)  # as numpy.copysign in grasp.contact_frames (-0.0 -> -1)
-        k = 1.0 / (1.0 + s * z)
-        wx = x * k
-        wy = y * k
-        ax, ay, az = 1.0 - x * wx, -x * wy, -x * s
-        bx, by, bz = -s * y * wx, s * (1.0 - y * wy), -y
-        vals += (
-            ax, ay, az, ry * az - rz * ay, rz * ax - rx * az, rx * ay - ry * ax,
-            bx, by, bz, ry * bz - rz * by, rz * bx - rx * bz, rx * by - ry * bx,
-            x, y, z, ry * z - rz * y, rz * x - rx * z, rx * y - ry * x,
-        )  # fmt: skip
-        frames.append(((ax, ay, az), (bx, by, bz), (x, y, z)))
-    return vals, frames
+# friction-cone planner: geometry and QPs
 
 
 class _ConeGeometry:
