@@ -146,7 +146,7 @@ def _centroid_geometry_checked(p_world_contact, f_ext, params, passive) -> _Cent
         raise ForcePlanInputError(
             f"the centroid QP needs >= 2 passive contacts (nc, 3); got {p.shape[0]}"
         )
-    geo = _centroid_geometry(p.tolist(), tuple((-f).tolist()), params.rank_tol, params.min_distance)
+    geo = _centroid_geometry(p, tuple((-f).tolist()), params.rank_tol, params.min_distance)
     if geo is None:
         raise ForcePlanInputError(
             f"a passive contact lies within min_distance={params.min_distance} m of the centroid"
@@ -294,7 +294,7 @@ class CentroidForcePlanner:
                 return plan
         fx, fy, fz = f_ext.tolist()
         par = self.params
-        geo = _centroid_geometry(p.tolist(), (-fx, -fy, -fz), par.rank_tol, par.min_distance)
+        geo = _centroid_geometry(p, (-fx, -fy, -fz), par.rank_tol, par.min_distance)
         if geo is None:
             resid = math.hypot(fx, fy, fz)
             return _zero_plan(nc, STATUS_DEGENERATE, resid, self.solver, passive, "centroid")
@@ -363,7 +363,7 @@ class CentroidForcePlanner:
             # rare: infeasible, or stopped without a verdict (a borderline-infeasible problem
             # can stall ADMM): the relaxation, on the Python-float geometry, is always feasible
             fx, fy, fz = f_ext.tolist()
-            geo = _centroid_geometry(p.tolist(), (-fx, -fy, -fz), par.rank_tol, par.min_distance)
+            geo = _centroid_geometry(p, (-fx, -fy, -fz), par.rank_tol, par.min_distance)
             x, t1, it1 = self._relax_persistent(geo, ws, l, u)
             status = self._relaxed_status(geo, x, status_val)
             return self._result(nc, passive, geo, x, status, t + t1, iters + it1, PERSISTENT)

@@ -1,6 +1,8 @@
 """Geometry of the centroid planner: directions toward the contact centroid, the range basis
-of the directions and the projected load, in Python floats (a handful of contacts is far
-cheaper in float arithmetic than in numpy calls of ~1 us each)."""
+of the directions and the projected load, as the Python paths (OSQP, DAQP, qpsolvers, the QP
+builders) take them; computed by the compiled kernel of the hot path
+(:func:`handctl.forces.kernels.centroid_geometry`), numpy's eigh where its rank test cannot
+settle the rank."""
 
 from __future__ import annotations
 
@@ -8,11 +10,8 @@ import math
 
 import numpy as np
 
+from handctl.forces import kernels
 from handctl.forces.validation import ForcePlanInputError, _check_positions
-
-# --------------------------------------------------------------------------------------------
-# centroid planner: geometry (pure Python on the hot path: a handful of contacts is far cheaper
-# in float arithmetic than in numpy calls of ~1 us each)
 
 
 class _CentroidGeometry:
@@ -25,11 +24,9 @@ class _CentroidGeometry:
         rhs: r floats, ``Q b`` with ``b = -f_ext``.
         b: ``-f_ext`` (3 floats).
         unreachable: ``|b - Q^T Q b|`` [N], the part of f_ext no magnitudes can balance.
-        M: ``Dr Dr^T`` entries, upper triangle row by row (r = 3: 6, r = 2: 3, r = 1: 1).
-        sd: ``sum_i d_i`` (3 floats).
     """
 
-    __slots__ = ("d", "Q", "Dr", "rhs", "b", "unreachable", "M", "sd")
+    __slots__ = ("d", "Q", "Dr", "rhs", "b", "unreachable")
 
     @property
     def m(self) -> int:
@@ -40,97 +37,43 @@ class _CentroidGeometry:
         return len(self.Dr)
 
 
-def _centroid_geometry(pts: list, b: tuple, rank_tol: float, min_distance: float):
+def _centroid_geometry(pts, b: tuple, rank_tol: float, min_distance: float):
     """Directions, range basis and projected right-hand side; None if a contact is on the
-    centroid. ``pts``: m >= 2 contact positions as (x, y, z) float tuples/lists; ``b = -f_ext``."""
-    m = len(pts)
-    cx = cy = cz = 0.0
-    for x, y, z in pts:
-        cx += x
-        cy += y
-        cz += z
-    inv = 1.0 / m
-    cx *= inv
-    cy *= inv
-    cz *= inv
-    d = []
-    sxx = sxy = sxz = syy = syz = szz = 0.0
-    sdx = sdy = sdz = 0.0
-    for x, y, z in pts:
-        x = cx - x
-        y = cy - y
-        z = cz - z
-        dist = math.sqrt(x * x + y * y + z * z)
-        if dist < min_distance:
-            return None
-        s = 1.0 / dist
-        x *= s
-        y *= s
-        z *= s
-        d.append((x, y, z))
-        sdx += x
-        sdy += y
-        sdz += z
-        sxx += x * x
-        sxy += x * y
-        sxz += x * z
-        syy += y * y
-        syz += y * z
-        szz += z * z
+    centroid. ``pts``: m >= 2 contact positions (m, 3) (an array or (x, y, z) rows);
+    ``b = -f_ext``. The compiled :func:`handctl.forces.kernels.centroid_geometry` (the hot
+    path's own geometry); numpy's eigh where its fast rank test cannot settle the rank."""
+    p = np.ascontiguousarray(pts, dtype=np.float64)
+    b_arr = np.array(b, dtype=np.float64)
+    m = p.shape[0]
+    d, Q, Dr, rhs = np.empty((m, 3)), np.empty((3, 3)), np.empty((3, m)), np.empty(3)
+    code, r, identity, unreachable = kernels.centroid_geometry(
+        p, -b_arr, rank_tol, min_distance, d, Q, Dr, rhs
+    )
+    if code == kernels.CODE_DEGENERATE:
+        return None
+    if code == kernels.CODE_SLOW_RANK:
+        basis = _range_basis_eigh(d, rank_tol)  # (r, 3)
+        r, identity = basis.shape[0], False
+        Q[:r] = basis
+        Dr[:r] = basis @ d.T
+        rhs[:r] = basis @ b_arr
+        rest = float(b_arr @ b_arr - rhs[:r] @ rhs[:r])
+        unreachable = math.sqrt(rest) if rest > 0.0 else 0.0
     geo = _CentroidGeometry()
-    geo.d = d
-    geo.b = b
-    geo.sd = (sdx, sdy, sdz)
-    Q = None
-    if m == 2:  # d_1 = -d_0: the line through both contacts
-        Q = [d[0]]
-    elif m == 3:  # three points are coplanar: Gram-Schmidt in their plane
-        ex, ey, ez = d[0]
-        vx, vy, vz = d[1]
-        c = vx * ex + vy * ey + vz * ez
-        vx -= c * ex
-        vy -= c * ey
-        vz -= c * ez
-        nv = math.sqrt(vx * vx + vy * vy + vz * vz)
-        Q = [d[0], (vx / nv, vy / nv, vz / nv)] if nv > rank_tol else _range_basis_eigh(d, rank_tol)
-    else:
-        det = (
-            sxx * (syy * szz - syz * syz)
-            - sxy * (sxy * szz - syz * sxz)
-            + sxz * (sxy * syz - syy * sxz)
-        )
-        tr3 = (sxx + syy + szz) / 3.0
-        # det / (tr/3)^3 <= 27 s_min^2 / s_max^2: passing proves s_min / s_max > rank_tol
-        if not det > 27.0 * rank_tol * rank_tol * tr3 * tr3 * tr3:
-            Q = _range_basis_eigh(d, rank_tol)
-    bx, by, bz = b
-    geo.Q = Q
-    if Q is None:
-        geo.Dr = [[v[0] for v in d], [v[1] for v in d], [v[2] for v in d]]
-        geo.rhs = [bx, by, bz]
-        geo.unreachable = 0.0
-        geo.M = (sxx, sxy, sxz, syy, syz, szz)
-        return geo
-    Dr = [[qx * x + qy * y + qz * z for x, y, z in d] for qx, qy, qz in Q]
-    geo.Dr = Dr
-    geo.rhs = [qx * bx + qy * by + qz * bz for qx, qy, qz in Q]
-    rest = bx * bx + by * by + bz * bz - _dot(geo.rhs, geo.rhs)
-    geo.unreachable = math.sqrt(rest) if rest > 0.0 else 0.0
-    if len(Dr) == 1:
-        geo.M = (_dot(Dr[0], Dr[0]),)
-    elif len(Dr) == 2:
-        geo.M = (_dot(Dr[0], Dr[0]), _dot(Dr[0], Dr[1]), _dot(Dr[1], Dr[1]))
-    else:  # r = 3 found by the slow path: Q is a rotation
-        geo.M = tuple(_dot(Dr[i], Dr[j]) for i in range(3) for j in range(i, 3))
+    geo.d = [tuple(row) for row in d.tolist()]
+    geo.b = tuple(b_arr.tolist())
+    geo.Q = None if identity else [tuple(row) for row in Q[:r].tolist()]
+    geo.Dr = Dr[:r].tolist()
+    geo.rhs = rhs[:r].tolist()
+    geo.unreachable = float(unreachable)
     return geo
 
 
-def _range_basis_eigh(d: list, rank_tol: float) -> list:
-    """Orthonormal basis (r tuples) of span{d_i} from the eigenvectors of D D^T (slow path)."""
-    D = np.array(d)
-    w, V = np.linalg.eigh(D.T @ D)  # ascending; singular values of D are sqrt(w)
+def _range_basis_eigh(d: np.ndarray, rank_tol: float) -> np.ndarray:
+    """Orthonormal basis (r, 3) of span{d_i} from the eigenvectors of D D^T (slow path)."""
+    w, V = np.linalg.eigh(d.T @ d)  # ascending; singular values of D are sqrt(w)
     keep = w > (rank_tol * rank_tol) * w[-1]
-    return [tuple(v) for v in V[:, keep][:, ::-1].T.tolist()]
+    return np.ascontiguousarray(V[:, keep][:, ::-1].T)
 
 
 def centroid_directions(p_world_contact, min_distance: float = 1e-6) -> np.ndarray:
@@ -143,7 +86,7 @@ def centroid_directions(p_world_contact, min_distance: float = 1e-6) -> np.ndarr
     p = _check_positions(p_world_contact)
     if p.shape[0] < 2:
         raise ForcePlanInputError(f"need >= 2 contacts (nc, 3); got shape {p.shape}")
-    geo = _centroid_geometry(p.tolist(), (0.0, 0.0, 0.0), 1e-9, min_distance)
+    geo = _centroid_geometry(p, (0.0, 0.0, 0.0), 1e-9, min_distance)
     if geo is None:
         raise ForcePlanInputError(f"a contact lies within {min_distance} m of the centroid")
     return np.array(geo.d)

@@ -73,6 +73,120 @@ def _solve_small(r, M, res, y):
 
 
 @njit(cache=True)
+def _geometry(p, f_ext, rank_tol, min_distance, d, Q, Dr, rhs):
+    """The centroid QP's geometry: unit directions ``d`` (m, 3) toward the contacts' centroid,
+    the range basis ``Q`` of span{d_i} (its first r rows; the identity when r = 3), ``Dr = Q D``
+    (first r rows of (3, m)) and ``rhs = Q b`` (first r of (3,)), ``b = -f_ext``. The rank by
+    a fast test: two contacts r = 1; three, Gram-Schmidt (r = 2 unless the first two directions
+    are parallel); four or more, r = 3 where ``det(D D^T) > 27 rank_tol^2 (tr/3)^3`` (which
+    proves ``s_min / s_max > rank_tol``). Returns ``(code, r, identity, unreachable)``: code 0,
+    ``CODE_DEGENERATE`` (a contact on the centroid) or ``CODE_SLOW_RANK`` (the test cannot
+    settle the rank: the caller takes numpy's eigh); ``unreachable = |b - Q^T Q b|`` [N]."""
+    m = p.shape[0]
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    for i in range(m):
+        cx += p[i, 0]
+        cy += p[i, 1]
+        cz += p[i, 2]
+    inv = 1.0 / m
+    cx *= inv
+    cy *= inv
+    cz *= inv
+    sxx = sxy = sxz = syy = syz = szz = 0.0
+    sdx = sdy = sdz = 0.0
+    for i in range(m):
+        x = cx - p[i, 0]
+        y = cy - p[i, 1]
+        z = cz - p[i, 2]
+        dist = math.sqrt(x * x + y * y + z * z)
+        if dist < min_distance:
+            return CODE_DEGENERATE, 0, False, 0.0
+        s = 1.0 / dist
+        x *= s
+        y *= s
+        z *= s
+        d[i, 0] = x
+        d[i, 1] = y
+        d[i, 2] = z
+        sdx += x
+        sdy += y
+        sdz += z
+        sxx += x * x
+        sxy += x * y
+        sxz += x * z
+        syy += y * y
+        syz += y * z
+        szz += z * z
+    # range basis Q (r rows); identity when r = 3
+    identity = False
+    if m == 2:
+        r = 1
+        Q[0, 0] = d[0, 0]
+        Q[0, 1] = d[0, 1]
+        Q[0, 2] = d[0, 2]
+    elif m == 3:
+        ex, ey, ez = d[0, 0], d[0, 1], d[0, 2]
+        vx, vy, vz = d[1, 0], d[1, 1], d[1, 2]
+        c = vx * ex + vy * ey + vz * ez
+        vx -= c * ex
+        vy -= c * ey
+        vz -= c * ez
+        nv = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if not nv > rank_tol:
+            return CODE_SLOW_RANK, 0, False, 0.0
+        r = 2
+        Q[0, 0] = ex
+        Q[0, 1] = ey
+        Q[0, 2] = ez
+        Q[1, 0] = vx / nv
+        Q[1, 1] = vy / nv
+        Q[1, 2] = vz / nv
+    else:
+        det = (
+            sxx * (syy * szz - syz * syz)
+            - sxy * (sxy * szz - syz * sxz)
+            + sxz * (sxy * syz - syy * sxz)
+        )
+        tr3 = (sxx + syy + szz) / 3.0
+        if not det > 27.0 * rank_tol * rank_tol * tr3 * tr3 * tr3:
+            return CODE_SLOW_RANK, 0, False, 0.0
+        r = 3
+        identity = True
+        for a in range(3):
+            for c in range(3):
+                Q[a, c] = 1.0 if a == c else 0.0
+    bx, by, bz = -f_ext[0], -f_ext[1], -f_ext[2]
+    unreachable = 0.0
+    if identity:
+        for i in range(m):
+            Dr[0, i] = d[i, 0]
+            Dr[1, i] = d[i, 1]
+            Dr[2, i] = d[i, 2]
+        rhs[0] = bx
+        rhs[1] = by
+        rhs[2] = bz
+    else:
+        rr = 0.0
+        for a in range(r):
+            qx, qy, qz = Q[a, 0], Q[a, 1], Q[a, 2]
+            for i in range(m):
+                Dr[a, i] = qx * d[i, 0] + qy * d[i, 1] + qz * d[i, 2]
+            rhs[a] = qx * bx + qy * by + qz * bz
+            rr += rhs[a] * rhs[a]
+        rest = bx * bx + by * by + bz * bz - rr
+        unreachable = math.sqrt(rest) if rest > 0.0 else 0.0
+    return 0, r, identity, unreachable
+
+
+@njit(cache=True)
+def centroid_geometry(p, f_ext, rank_tol, min_distance, d, Q, Dr, rhs):
+    """:func:`_geometry` for the Python paths (OSQP, DAQP, qpsolvers; the QP builders)."""
+    return _geometry(p, f_ext, rank_tol, min_distance, d, Q, Dr, rhs)
+
+
+@njit(cache=True)
 def centroid_closed_form(p, f_ext, par, d, f, Dr, rhs):
     """:func:`centroid_plan` solving the QP (the controller's hot path; few arguments, since
     the dispatcher's cost grows with them): ``par`` = (rank_tol, min_distance, f_min, f_max,
@@ -133,98 +247,11 @@ def centroid_plan(
         ``sum f_i d_i - b`` (codes 0 and 1) and the active-set iterations.
     """
     m = p.shape[0]
-    cx = 0.0
-    cy = 0.0
-    cz = 0.0
-    for i in range(m):
-        cx += p[i, 0]
-        cy += p[i, 1]
-        cz += p[i, 2]
-    inv = 1.0 / m
-    cx *= inv
-    cy *= inv
-    cz *= inv
-    sxx = sxy = sxz = syy = syz = szz = 0.0
-    sdx = sdy = sdz = 0.0
-    for i in range(m):
-        x = cx - p[i, 0]
-        y = cy - p[i, 1]
-        z = cz - p[i, 2]
-        dist = math.sqrt(x * x + y * y + z * z)
-        if dist < min_distance:
-            return CODE_DEGENERATE, 0, 0.0, 0.0, 0.0, 0.0, 0
-        s = 1.0 / dist
-        x *= s
-        y *= s
-        z *= s
-        d[i, 0] = x
-        d[i, 1] = y
-        d[i, 2] = z
-        sdx += x
-        sdy += y
-        sdz += z
-        sxx += x * x
-        sxy += x * y
-        sxz += x * z
-        syy += y * y
-        syz += y * z
-        szz += z * z
-    # range basis Q (r rows); identity when r = 3
     Q = np.empty((3, 3))
-    identity = False
-    if m == 2:
-        r = 1
-        Q[0, 0] = d[0, 0]
-        Q[0, 1] = d[0, 1]
-        Q[0, 2] = d[0, 2]
-    elif m == 3:
-        ex, ey, ez = d[0, 0], d[0, 1], d[0, 2]
-        vx, vy, vz = d[1, 0], d[1, 1], d[1, 2]
-        c = vx * ex + vy * ey + vz * ez
-        vx -= c * ex
-        vy -= c * ey
-        vz -= c * ez
-        nv = math.sqrt(vx * vx + vy * vy + vz * vz)
-        if not nv > rank_tol:
-            return CODE_SLOW_RANK, 0, 0.0, 0.0, 0.0, 0.0, 0
-        r = 2
-        Q[0, 0] = ex
-        Q[0, 1] = ey
-        Q[0, 2] = ez
-        Q[1, 0] = vx / nv
-        Q[1, 1] = vy / nv
-        Q[1, 2] = vz / nv
-    else:
-        det = (
-            sxx * (syy * szz - syz * syz)
-            - sxy * (sxy * szz - syz * sxz)
-            + sxz * (sxy * syz - syy * sxz)
-        )
-        tr3 = (sxx + syy + szz) / 3.0
-        if not det > 27.0 * rank_tol * rank_tol * tr3 * tr3 * tr3:
-            return CODE_SLOW_RANK, 0, 0.0, 0.0, 0.0, 0.0, 0
-        r = 3
-        identity = True
+    code, r, identity, unreachable = _geometry(p, f_ext, rank_tol, min_distance, d, Q, Dr, rhs)
+    if code != 0:
+        return code, 0, 0.0, 0.0, 0.0, 0.0, 0
     bx, by, bz = -f_ext[0], -f_ext[1], -f_ext[2]
-    unreachable = 0.0
-    if identity:
-        for i in range(m):
-            Dr[0, i] = d[i, 0]
-            Dr[1, i] = d[i, 1]
-            Dr[2, i] = d[i, 2]
-        rhs[0] = bx
-        rhs[1] = by
-        rhs[2] = bz
-    else:
-        rr = 0.0
-        for a in range(r):
-            qx, qy, qz = Q[a, 0], Q[a, 1], Q[a, 2]
-            for i in range(m):
-                Dr[a, i] = qx * d[i, 0] + qy * d[i, 1] + qz * d[i, 2]
-            rhs[a] = qx * bx + qy * by + qz * bz
-            rr += rhs[a] * rhs[a]
-        rest = bx * bx + by * by + bz * bz - rr
-        unreachable = math.sqrt(rest) if rest > 0.0 else 0.0
     if r == r_ws:
         for i in range(m):
             for a in range(r):
