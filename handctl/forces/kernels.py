@@ -1,10 +1,11 @@
 """Compiled kernels of the planners' hot paths (numba ``njit(cache=True)``).
 
-Each kernel does in one call what the Python-float code of :mod:`~handctl.forces.centroid_geometry`,
-:mod:`~handctl.forces.closed_form` and :mod:`~handctl.forces.cone_geometry` does in many small
-steps, over arrays the caller preallocates. The float operations are those of the Python code, in
-the same order (numba does not contract ``a * b + c`` into FMA without ``fastmath``), so where
-both compute the same thing they agree bit for bit; the tests hold them to the Python reference.
+Each kernel does in one call, over arrays the caller preallocates, the geometry the Python-float
+code of :mod:`~handctl.forces.centroid_geometry` and :mod:`~handctl.forces.cone_geometry` builds
+for the other backends (OSQP, DAQP, qpsolvers) and for the rare contacts whose rank the fast test
+cannot settle; the centroid QP's closed form and its active set are written only here (the
+Python path calls :func:`active_set` on its geometry). The tests hold the kernels to the QP's
+KKT conditions and to the reference solvers (quadprog), not to one CPU's bits.
 
 The centroid kernel also solves the bounded QP exactly: a small active-set loop over the box
 ``f_min <= f_i <= f_max`` (the closed form on the free contacts, the bounds' multipliers from the
@@ -38,8 +39,8 @@ CODE_SLOW_RANK = 4  # the fast rank test failed: the caller takes the numpy (eig
 @njit(cache=True)
 def _solve_small(r, M, res, y):
     """Solve ``M y = res`` for the symmetric r x r (r <= 3) M given as its upper triangle row by
-    row (6, 3 or 1 entries), by the adjugate as in :func:`_centroid_closed_form`. False if
-    singular (det <= 0)."""
+    row (6, 3 or 1 entries), by the adjugate ``y = adj(M) res / det(M)``. False if singular
+    (det <= 0)."""
     if r == 3:
         a, b, c, e, g, k = M[0], M[1], M[2], M[3], M[4], M[5]
         A00 = e * k - g * g
@@ -69,6 +70,120 @@ def _solve_small(r, M, res, y):
         return False
     y[0] = res[0] / M[0]
     return True
+
+
+@njit(cache=True)
+def _geometry(p, f_ext, rank_tol, min_distance, d, Q, Dr, rhs):
+    """The centroid QP's geometry: unit directions ``d`` (m, 3) toward the contacts' centroid,
+    the range basis ``Q`` of span{d_i} (its first r rows; the identity when r = 3), ``Dr = Q D``
+    (first r rows of (3, m)) and ``rhs = Q b`` (first r of (3,)), ``b = -f_ext``. The rank by
+    a fast test: two contacts r = 1; three, Gram-Schmidt (r = 2 unless the first two directions
+    are parallel); four or more, r = 3 where ``det(D D^T) > 27 rank_tol^2 (tr/3)^3`` (which
+    proves ``s_min / s_max > rank_tol``). Returns ``(code, r, identity, unreachable)``: code 0,
+    ``CODE_DEGENERATE`` (a contact on the centroid) or ``CODE_SLOW_RANK`` (the test cannot
+    settle the rank: the caller takes numpy's eigh); ``unreachable = |b - Q^T Q b|`` [N]."""
+    m = p.shape[0]
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    for i in range(m):
+        cx += p[i, 0]
+        cy += p[i, 1]
+        cz += p[i, 2]
+    inv = 1.0 / m
+    cx *= inv
+    cy *= inv
+    cz *= inv
+    sxx = sxy = sxz = syy = syz = szz = 0.0
+    sdx = sdy = sdz = 0.0
+    for i in range(m):
+        x = cx - p[i, 0]
+        y = cy - p[i, 1]
+        z = cz - p[i, 2]
+        dist = math.sqrt(x * x + y * y + z * z)
+        if dist < min_distance:
+            return CODE_DEGENERATE, 0, False, 0.0
+        s = 1.0 / dist
+        x *= s
+        y *= s
+        z *= s
+        d[i, 0] = x
+        d[i, 1] = y
+        d[i, 2] = z
+        sdx += x
+        sdy += y
+        sdz += z
+        sxx += x * x
+        sxy += x * y
+        sxz += x * z
+        syy += y * y
+        syz += y * z
+        szz += z * z
+    # range basis Q (r rows); identity when r = 3
+    identity = False
+    if m == 2:
+        r = 1
+        Q[0, 0] = d[0, 0]
+        Q[0, 1] = d[0, 1]
+        Q[0, 2] = d[0, 2]
+    elif m == 3:
+        ex, ey, ez = d[0, 0], d[0, 1], d[0, 2]
+        vx, vy, vz = d[1, 0], d[1, 1], d[1, 2]
+        c = vx * ex + vy * ey + vz * ez
+        vx -= c * ex
+        vy -= c * ey
+        vz -= c * ez
+        nv = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if not nv > rank_tol:
+            return CODE_SLOW_RANK, 0, False, 0.0
+        r = 2
+        Q[0, 0] = ex
+        Q[0, 1] = ey
+        Q[0, 2] = ez
+        Q[1, 0] = vx / nv
+        Q[1, 1] = vy / nv
+        Q[1, 2] = vz / nv
+    else:
+        det = (
+            sxx * (syy * szz - syz * syz)
+            - sxy * (sxy * szz - syz * sxz)
+            + sxz * (sxy * syz - syy * sxz)
+        )
+        tr3 = (sxx + syy + szz) / 3.0
+        if not det > 27.0 * rank_tol * rank_tol * tr3 * tr3 * tr3:
+            return CODE_SLOW_RANK, 0, False, 0.0
+        r = 3
+        identity = True
+        for a in range(3):
+            for c in range(3):
+                Q[a, c] = 1.0 if a == c else 0.0
+    bx, by, bz = -f_ext[0], -f_ext[1], -f_ext[2]
+    unreachable = 0.0
+    if identity:
+        for i in range(m):
+            Dr[0, i] = d[i, 0]
+            Dr[1, i] = d[i, 1]
+            Dr[2, i] = d[i, 2]
+        rhs[0] = bx
+        rhs[1] = by
+        rhs[2] = bz
+    else:
+        rr = 0.0
+        for a in range(r):
+            qx, qy, qz = Q[a, 0], Q[a, 1], Q[a, 2]
+            for i in range(m):
+                Dr[a, i] = qx * d[i, 0] + qy * d[i, 1] + qz * d[i, 2]
+            rhs[a] = qx * bx + qy * by + qz * bz
+            rr += rhs[a] * rhs[a]
+        rest = bx * bx + by * by + bz * bz - rr
+        unreachable = math.sqrt(rest) if rest > 0.0 else 0.0
+    return 0, r, identity, unreachable
+
+
+@njit(cache=True)
+def centroid_geometry(p, f_ext, rank_tol, min_distance, d, Q, Dr, rhs):
+    """:func:`_geometry` for the Python paths (OSQP, DAQP, qpsolvers; the QP builders)."""
+    return _geometry(p, f_ext, rank_tol, min_distance, d, Q, Dr, rhs)
 
 
 @njit(cache=True)
@@ -132,98 +247,11 @@ def centroid_plan(
         ``sum f_i d_i - b`` (codes 0 and 1) and the active-set iterations.
     """
     m = p.shape[0]
-    cx = 0.0
-    cy = 0.0
-    cz = 0.0
-    for i in range(m):
-        cx += p[i, 0]
-        cy += p[i, 1]
-        cz += p[i, 2]
-    inv = 1.0 / m
-    cx *= inv
-    cy *= inv
-    cz *= inv
-    sxx = sxy = sxz = syy = syz = szz = 0.0
-    sdx = sdy = sdz = 0.0
-    for i in range(m):
-        x = cx - p[i, 0]
-        y = cy - p[i, 1]
-        z = cz - p[i, 2]
-        dist = math.sqrt(x * x + y * y + z * z)
-        if dist < min_distance:
-            return CODE_DEGENERATE, 0, 0.0, 0.0, 0.0, 0.0, 0
-        s = 1.0 / dist
-        x *= s
-        y *= s
-        z *= s
-        d[i, 0] = x
-        d[i, 1] = y
-        d[i, 2] = z
-        sdx += x
-        sdy += y
-        sdz += z
-        sxx += x * x
-        sxy += x * y
-        sxz += x * z
-        syy += y * y
-        syz += y * z
-        szz += z * z
-    # range basis Q (r rows); identity when r = 3
     Q = np.empty((3, 3))
-    identity = False
-    if m == 2:
-        r = 1
-        Q[0, 0] = d[0, 0]
-        Q[0, 1] = d[0, 1]
-        Q[0, 2] = d[0, 2]
-    elif m == 3:
-        ex, ey, ez = d[0, 0], d[0, 1], d[0, 2]
-        vx, vy, vz = d[1, 0], d[1, 1], d[1, 2]
-        c = vx * ex + vy * ey + vz * ez
-        vx -= c * ex
-        vy -= c * ey
-        vz -= c * ez
-        nv = math.sqrt(vx * vx + vy * vy + vz * vz)
-        if not nv > rank_tol:
-            return CODE_SLOW_RANK, 0, 0.0, 0.0, 0.0, 0.0, 0
-        r = 2
-        Q[0, 0] = ex
-        Q[0, 1] = ey
-        Q[0, 2] = ez
-        Q[1, 0] = vx / nv
-        Q[1, 1] = vy / nv
-        Q[1, 2] = vz / nv
-    else:
-        det = (
-            sxx * (syy * szz - syz * syz)
-            - sxy * (sxy * szz - syz * sxz)
-            + sxz * (sxy * syz - syy * sxz)
-        )
-        tr3 = (sxx + syy + szz) / 3.0
-        if not det > 27.0 * rank_tol * rank_tol * tr3 * tr3 * tr3:
-            return CODE_SLOW_RANK, 0, 0.0, 0.0, 0.0, 0.0, 0
-        r = 3
-        identity = True
+    code, r, identity, unreachable = _geometry(p, f_ext, rank_tol, min_distance, d, Q, Dr, rhs)
+    if code != 0:
+        return code, 0, 0.0, 0.0, 0.0, 0.0, 0
     bx, by, bz = -f_ext[0], -f_ext[1], -f_ext[2]
-    unreachable = 0.0
-    if identity:
-        for i in range(m):
-            Dr[0, i] = d[i, 0]
-            Dr[1, i] = d[i, 1]
-            Dr[2, i] = d[i, 2]
-        rhs[0] = bx
-        rhs[1] = by
-        rhs[2] = bz
-    else:
-        rr = 0.0
-        for a in range(r):
-            qx, qy, qz = Q[a, 0], Q[a, 1], Q[a, 2]
-            for i in range(m):
-                Dr[a, i] = qx * d[i, 0] + qy * d[i, 1] + qz * d[i, 2]
-            rhs[a] = qx * bx + qy * by + qz * bz
-            rr += rhs[a] * rhs[a]
-        rest = bx * bx + by * by + bz * bz - rr
-        unreachable = math.sqrt(rest) if rest > 0.0 else 0.0
     if r == r_ws:
         for i in range(m):
             for a in range(r):
@@ -233,7 +261,7 @@ def centroid_plan(
             u[a] = rhs[a]
     if not solve:
         return CODE_GEOMETRY_ONLY, r, unreachable, 0.0, 0.0, 0.0, 0
-    code, iters = _active_set(m, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f)
+    code, iters = active_set(m, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f)
     if code == CODE_GEOMETRY_ONLY:
         return code, r, unreachable, 0.0, 0.0, 0.0, iters
     rx = ry = rz = 0.0
@@ -297,7 +325,7 @@ def _solve_state(state, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f, 
     worst_fixed = -1
     worst_fixed_by = tol
     for i in range(m):
-        # unconstrained value f_nom + d_i . g (summed as the Python closed form sums it)
+        # unconstrained value f_nom + d_i . g
         v = f_nominal + gx * d[i, 0] + gy * d[i, 1] + gz * d[i, 2]
         if state[i] == 0:
             f[i] = v
@@ -322,7 +350,7 @@ MAX_ENUMERATED = 6
 
 
 @njit(cache=True)
-def _active_set(m, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f):
+def active_set(m, r, identity, Q, d, Dr, rhs, f_min, f_max, f_nominal, f):
     """``min |f - f_nom|^2 s.t. Dr f = rhs, f_min <= f <= f_max`` by an active set over the
     bounds: solve the equality QP on the free contacts in closed form, free the fixed contact
     whose bound multiplier has the wrong sign, or fix the free contact that violates its bound
@@ -389,7 +417,11 @@ def centroid_residual(f, d, f_ext):
 
 @njit(cache=True)
 def cone_geometry(p, n, ref, use_ref, w_ext, Ax, g_pos, l, u, B, V):  # noqa: E741
-    """Contact frames and grasp-matrix columns of the cone QP (as :func:`_cone_geometry`).
+    """Contact frames and grasp-matrix columns of the cone QP: per contact i and frame axis c
+    in (t1, t2, n), the column ``[B_i[c]; (p_i - p_ref) x B_i[c]]`` of ``G_loc = G
+    blockdiag(B_i^T)``. The tangents are Duff et al.'s branch-free basis (as
+    :func:`handctl.grasp.contact_frames`): ``t1 = e_x - x w``, ``t2 = s (e_y - y w)``,
+    ``w = (x k, y k, s)``, ``k = 1 / (1 + s z)``, ``s = sign(z)``.
 
     Args:
         p, n: passive contacts (m, 3) [m] and unit inward normals (m, 3).
