@@ -62,6 +62,9 @@ class GraspSynthesisParams:
         are one local optimum.
     choice_band: optima within this fraction of the best objective count as equally good; the
         one with the largest joint-limit margin among them is chosen [-].
+    finger_gap: smallest distance kept between the links of different fingers [m] (Pinocchio's
+        distances between the URDF's collision primitives); None: not constrained, the search
+        of the shipped grasps, which put the Shadow's M and R through each other (issue 23).
     """
 
     pad_cone: float = np.deg2rad(35.0)
@@ -75,6 +78,9 @@ class GraspSynthesisParams:
     polish_iter: int = 500
     same_optimum: float = 1e-3
     choice_band: float = 0.02
+    # not in the repr: a search without it keeps the name it had before the field existed
+    # (:func:`grasp_search_key` adds it when set)
+    finger_gap: float | None = dataclasses.field(default=None, repr=False)
 
     def __post_init__(self):
         for name, low, high in (
@@ -93,6 +99,12 @@ class GraspSynthesisParams:
                     f"GraspSynthesisParams.{name} must be a finite number in [{low}, {high}), "
                     f"got {value!r}"
                 )
+        gap = self.finger_gap
+        if gap is not None and not (_is_real(gap) and np.isfinite(gap) and 0.0 <= gap < 0.05):
+            raise InputError(
+                f"GraspSynthesisParams.finger_gap must be None or a finite number in [0, 0.05) "
+                f"[m], got {gap!r}"
+            )
         for name in ("starts", "max_iter", "polish_iter"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
@@ -161,6 +173,8 @@ def grasp_search_key(
     digest.update(repr(_rounded(hand.T_world_base.homogeneous)).encode())
     q_key = None if q_rest is None else _rounded(hand.check_q(q_rest, "q_rest"))
     digest.update(repr((float(radius), tuple(fingers), q_key, params, seed)).encode())
+    if params.finger_gap is not None:
+        digest.update(repr(("finger_gap", float(params.finger_gap))).encode())
     return f"{hand.name}-{digest.hexdigest()[:20]}"
 
 
@@ -381,6 +395,8 @@ class _GraspProblem:
         self.subsets = [list(s) for s in itertools.combinations(range(len(rows)), 3)]
         self.cos_cone = np.cos(params.pad_cone)
         self.clearance = _Clearance(hand, rows, radius, params.clearance)
+        gap = params.finger_gap
+        self.finger_gaps = None if gap is None else _FingerGaps(hand, gap)
         margin = params.limit_margin * self.span
         self.x_lo, self.x_hi = lo + margin, hi - margin
         self.bounds = list(zip(self.x_lo, self.x_hi, strict=True)) + [(None, None)] * 3
@@ -389,6 +405,8 @@ class _GraspProblem:
             {"type": "ineq", "fun": self.pad_angles},
             {"type": "ineq", "fun": self.clearances},
         ]
+        if self.finger_gaps is not None:
+            self.constraints.append({"type": "ineq", "fun": self.finger_gap_margins})
 
     def pack(self, q, c) -> np.ndarray:
         q_a = self.hand.actuated_q(q) if self.hand.coupled else q
@@ -438,12 +456,19 @@ class _GraspProblem:
         _, c, _ = self.geometry(x)
         return self.clearance(self.cfg, c)
 
+    def finger_gap_margins(self, x) -> np.ndarray:
+        self.geometry(x)
+        return self.finger_gaps(self.cfg)
+
     def violation(self, x) -> float:
-        return max(
+        worst = max(
             np.abs(self.contact_gaps(x)).max(),
             max(0.0, -self.pad_angles(x).min()),
             max(0.0, -self.clearances(x).min()),
         )
+        if self.finger_gaps is not None:
+            worst = max(worst, max(0.0, -self.finger_gap_margins(x).min()))
+        return worst
 
     def project(self, target) -> np.ndarray:
         """The feasible point nearest ``target`` (joints in [rad] against the centre in units
@@ -534,3 +559,51 @@ class _Clearance:
                 gap = np.linalg.norm(outside) if outside.any() else np.max(np.abs(local) - dims[0])
             out[j] = gap - margin
         return out
+
+
+def finger_clearance(hand: HandModel, q) -> float:
+    """The smallest distance [m] between the links of two different fingers of ``hand`` at
+    ``q`` (nq,) (negative: they overlap by that much): what ``GraspSynthesisParams.finger_gap``
+    keeps at least."""
+    gaps = _FingerGaps(hand, 0.0)
+    return float(gaps.distances(hand.configuration(hand.check_q(q, "q"))).min())
+
+
+class _FingerGaps:
+    """Distances [m] between the collision primitives of different fingers, minus the gap.
+
+    Every pair of geometry objects whose parent joints belong to two different fingers of the
+    hand (the palm's and the forearm's are nobody's), from Pinocchio's distance queries on a
+    copy of the hand's collision model.
+    """
+
+    def __init__(self, hand: HandModel, gap: float):
+        self.hand = hand
+        self.gap = float(gap)
+        self.geom = hand.collision_model().copy()
+        owner = {}
+        for finger in hand.finger_names:
+            for iq in hand.finger_joint_indices(finger):
+                owner[int(iq)] = finger
+
+        def finger_of(obj) -> str | None:
+            j = obj.parentJoint
+            return owner.get(int(hand.model.joints[j].idx_q)) if j > 0 else None
+
+        objects = self.geom.geometryObjects
+        for a in range(len(objects)):
+            for b in range(a + 1, len(objects)):
+                fa, fb = finger_of(objects[a]), finger_of(objects[b])
+                if fa is not None and fb is not None and fa != fb:
+                    self.geom.addCollisionPair(pin.CollisionPair(a, b))
+        self.gdata = pin.GeometryData(self.geom)
+        self.pairs = len(self.geom.collisionPairs)
+
+    def distances(self, cfg) -> np.ndarray:
+        """The pairs' distances [m] at ``cfg``'s configuration (negative: penetration)."""
+        pin.updateGeometryPlacements(self.hand.model, cfg.data, self.geom, self.gdata)
+        pin.computeDistances(self.geom, self.gdata)
+        return np.array([r.min_distance for r in self.gdata.distanceResults])
+
+    def __call__(self, cfg) -> np.ndarray:
+        return self.distances(cfg) - self.gap

@@ -15,6 +15,7 @@ from handctl.synthesis import (
     GraspSynthesisParams,
     _GraspProblem,
     _shipped,
+    finger_clearance,
     grasp_optima,
     grasp_search_key,
     perturbed_grasp,
@@ -136,26 +137,42 @@ def test_a_search_is_cached_and_shipped_grasps_are_not_searched(tmp_path, monkey
     strict=True,
     reason="the search keeps the object clear of the hand but not the fingers of each other: "
     "the shipped Shadow grasps put M and R through each other (Fig. 5's 13.6 mm, the demo's "
-    "18.3 mm deep; found by the published model's hand-hand contacts, issue 23)",
+    "18.3 mm deep; found by the published model's hand-hand contacts, issue 23; "
+    "GraspSynthesisParams.finger_gap constrains it, not used by the shipped searches)",
 )
 @pytest.mark.parametrize("name", ["shadow/fig5", "shadow/demo"])
 def test_a_shipped_grasp_keeps_the_fingers_apart(name):
-    import pinocchio as pin
-
     hand, radius, fingers, params = grasp_table.search_of(grasp_table.setups()[name])
     grasp = synthesize_sphere_grasp(hand, radius, fingers, params=params)
-    geom = hand.collision_model()
-    geom.addAllCollisionPairs()
-    data = pin.GeometryData(geom)
-    pin.updateGeometryPlacements(hand.model, hand.configuration(grasp.q).data, geom, data)
-    pin.computeDistances(geom, data)
+    assert finger_clearance(hand, grasp.q) > -1e-4  # no two fingers overlap by > 0.1 mm
 
-    def finger(obj):
-        return next((f for f in hand.finger_names if f"_{f}" in obj.name.lower()), None)
 
-    deepest = 0.0
-    for k, pair in enumerate(geom.collisionPairs):
-        a, b = geom.geometryObjects[pair.first], geom.geometryObjects[pair.second]
-        if finger(a) is not None and finger(b) is not None and finger(a) != finger(b):
-            deepest = min(deepest, data.distanceResults[k].min_distance)
-    assert deepest > -1e-4  # no two fingers' links overlap by more than 0.1 mm
+def test_finger_clearance_measures_the_overlap_of_two_fingers():
+    """The shipped demo grasp puts M and R 18.3 mm through each other (measured); spreading R
+    away from M (its abduction J4 towards its other limit) takes the overlap back."""
+    hand, radius, fingers, params = grasp_table.search_of(grasp_table.setups()["shadow/demo"])
+    grasp = synthesize_sphere_grasp(hand, radius, fingers, params=params)
+    overlap = finger_clearance(hand, grasp.q)
+    assert -0.025 < overlap < -0.010
+    q = grasp.q.copy()
+    j4 = hand.finger_joint_indices("rf")[0]
+    far = hand.lower[j4] if q[j4] - hand.lower[j4] > hand.upper[j4] - q[j4] else hand.upper[j4]
+    q[j4] = far
+    assert finger_clearance(hand, q) > overlap + 0.005
+
+
+def test_a_finger_gap_makes_the_overlapping_grasp_infeasible_for_the_search():
+    """With ``finger_gap`` the search's feasibility counts the fingers' overlap (and names
+    another search); without it, the shipped grasp is feasible and keeps its name."""
+    hand, radius, fingers, params = grasp_table.search_of(grasp_table.setups()["shadow/demo"])
+    grasp = synthesize_sphere_grasp(hand, radius, fingers, params=params)
+    apart = dataclasses.replace(params, finger_gap=0.001)
+    assert grasp_search_key(hand, radius, fingers, params) == grasp.key
+    assert grasp_search_key(hand, radius, fingers, apart) != grasp.key
+    free = _GraspProblem(hand, radius, fingers, None, params)
+    x = free.pack(grasp.q, grasp.center_world)
+    assert free.violation(x) < 1e-4
+    kept = _GraspProblem(hand, radius, fingers, None, apart)
+    assert kept.violation(x) == pytest.approx(0.001 - finger_clearance(hand, grasp.q), abs=1e-9)
+    with pytest.raises(InputError, match="finger_gap"):
+        GraspSynthesisParams(finger_gap=-0.001)
