@@ -15,7 +15,9 @@ RADIUS = 0.025  # [m]
 SOLVERS = sorted(
     set(qpsolvers.available_solvers) & {"osqp", "daqp", "quadprog", "proxqp", "clarabel"}
 )
+HAVE_PROXQP = "proxqp" in qpsolvers.available_solvers
 DIRECT = ["daqp-direct"] if "daqp" in qpsolvers.available_solvers else []
+DIRECT += ["proxqp-direct"] if HAVE_PROXQP else []
 OBJECTIVES = ["min-norm", "max-margin"]
 
 
@@ -357,7 +359,12 @@ def test_max_margin_has_at_least_the_margin_of_min_norm():
 
 @pytest.mark.parametrize("objective", OBJECTIVES)
 @pytest.mark.parametrize("solver", SOLVERS + DIRECT)
-def test_cone_persistent_and_qpsolvers_agree(solver, objective):
+def test_cone_persistent_and_qpsolvers_agree(solver, objective, request):
+    if solver == "proxqp" and objective == "max-margin":
+        # proxsuite 0.8's one-shot dense solve (qpsolvers' path) declares these QPs primal
+        # infeasible after a few iterations, also at its defaults; "proxqp-direct" (init once,
+        # update) solves them
+        request.applymarker(pytest.mark.xfail(strict=True, reason="ProxQP one-shot solve"))
     rng = np.random.default_rng(30)
     params = F.FrictionConeParams(objective=objective)
     persistent = F.FrictionConePlanner(params)
@@ -663,3 +670,106 @@ def test_the_active_set_searches_the_bound_patterns_when_its_rounds_cycle():
     assert plan.iterations > 4 * nc + 3  # the rounds gave up, the pattern search did not
     exact = F.CentroidForcePlanner(solver="quadprog").plan(p, f_ext)
     np.testing.assert_allclose(plan.magnitudes, exact.magnitudes, atol=1e-9)
+
+
+# --- the ProxQP backend (proxsuite's dense solver, warm-started) ----------------------------
+
+needs_proxqp = pytest.mark.skipif(not HAVE_PROXQP, reason="needs proxsuite (handctl[bench])")
+
+
+def _proxqp_tolerance(params=None) -> float:
+    """ProxQP stops once its primal and dual residuals are within eps_abs; the distance of its
+    iterate from the optimum is about that residual over the cost's curvature (1 for the
+    min-norm and centroid costs, max-margin's regularisation eps = 0.01), times the
+    conditioning of the active constraints (hand-like grasps: well below 1e2)."""
+    from handctl.forces.proxqp_backend import EPS_ABS
+
+    curvature = 1.0
+    if params is not None and params.objective == "max-margin":
+        curvature = params.margin_regularisation
+    return 1e2 * EPS_ABS / curvature
+
+
+@needs_proxqp
+@pytest.mark.parametrize("objective", OBJECTIVES)
+def test_proxqp_direct_cone_forces_are_quadprogs_on_random_feasible_grasps(objective):
+    rng = np.random.default_rng(50)
+    params = F.FrictionConeParams(objective=objective)
+    prox = F.FrictionConePlanner(params, solver="proxqp-direct")
+    exact = F.FrictionConePlanner(params, solver="quadprog")
+    tol = _proxqp_tolerance(params)
+    for k in range(40):
+        p, n = random_grasp(rng, (3, 4, 5)[k % 3])
+        w = np.concatenate((small_load(rng), np.zeros(3)))
+        a, b = prox.plan(p, n, w), exact.plan(p, n, w)
+        assert a.status == b.status == "optimal"
+        assert a.solver == "proxqp-direct"
+        np.testing.assert_allclose(a.forces, b.forces, atol=tol)
+        assert_in_cones(a, n, params, tol=tol)
+
+
+@needs_proxqp
+def test_proxqp_direct_centroid_magnitudes_are_quadprogs_on_random_grasps():
+    rng = np.random.default_rng(51)
+    prox = F.CentroidForcePlanner(solver="proxqp-direct")
+    exact = F.CentroidForcePlanner(solver="quadprog")
+    statuses = set()
+    for k in range(60):
+        p, _ = random_grasp(rng, (2, 3, 4, 5)[k % 4])
+        f_ext = small_load(rng, 1.5)  # some plans have active bounds
+        a, b = prox.plan(p, f_ext), exact.plan(p, f_ext)
+        assert a.status == b.status
+        statuses.add(a.status)
+        if a.status != "infeasible-relaxed":
+            assert a.solver == "proxqp-direct"
+            np.testing.assert_allclose(a.magnitudes, b.magnitudes, atol=_proxqp_tolerance())
+    assert {"optimal", "residual"} <= statuses
+
+
+@needs_proxqp
+def test_proxqp_direct_reports_an_infeasible_plan_through_the_relaxed_status():
+    rng = np.random.default_rng(40)
+    p, n = random_grasp(rng, 4)
+    params = F.FrictionConeParams()
+    w = np.array([0.0, 0.0, -40.0, 0.0, 0.0, 0.0])  # > mu * 4 * f_n_max
+    plan = F.FrictionConePlanner(params, solver="proxqp-direct").plan(p, n, w)
+    reference = F.FrictionConePlanner(params, solver="quadprog").plan(p, n, w)
+    assert plan.status == "infeasible-relaxed"
+    assert_in_cones(plan, n, params)
+    assert plan.equilibrium_residual == pytest.approx(reference.equilibrium_residual, abs=1e-4)
+    # the centroid planner: bounds too low for the load
+    centroid = F.CentroidForcePlanner(
+        F.CentroidParams(f_max=0.2, f_nominal=0.15), solver="proxqp-direct"
+    )
+    plan = centroid.plan(p, np.array([0.0, 0.0, -3.0]))
+    assert plan.status == "infeasible-relaxed"
+    assert np.all((plan.magnitudes >= 0.1 - 1e-9) & (plan.magnitudes <= 0.2 + 1e-9))
+
+
+@needs_proxqp
+def test_proxqp_direct_warm_starts_on_a_slowly_moving_grasp():
+    """One dense QP per problem size, updated each call: consecutive close problems take a few
+    ProxQP iterations (warm from the previous solution), fewer than a fresh planner's."""
+    rng = np.random.default_rng(42)
+    planner = F.FrictionConePlanner(solver="proxqp-direct")
+    exact = F.FrictionConePlanner(solver="quadprog")
+    warm, cold = [], []
+    for k, (p, n, f) in enumerate(_slow_drift(rng, 4, 60)):
+        w = np.concatenate((f, np.zeros(3)))
+        a = planner.plan(p, n, w)
+        np.testing.assert_allclose(a.forces, exact.plan(p, n, w).forces, atol=_proxqp_tolerance())
+        if k:
+            warm.append(a.iterations)
+        if k % 10 == 0:
+            cold.append(F.FrictionConePlanner(solver="proxqp-direct").plan(p, n, w).iterations)
+    assert len(planner._proxqp) == 1  # one QP, built once
+    assert np.median(warm) < np.median(cold)
+
+
+def test_proxqp_direct_without_proxsuite_is_a_clean_error(monkeypatch):
+    monkeypatch.setattr(
+        qpsolvers, "available_solvers", [s for s in qpsolvers.available_solvers if s != "proxqp"]
+    )
+    for make in (F.CentroidForcePlanner, F.FrictionConePlanner):
+        with pytest.raises(F.ForcePlanInputError, match="proxsuite"):
+            make(solver="proxqp-direct")

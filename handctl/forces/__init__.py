@@ -44,6 +44,8 @@ Solvers
     geometry, the KKT solution and, when a bound is violated, an exact active set over the force
     bounds; the persistent OSQP path only when the bounds make the plan infeasible.
     ``"daqp-direct"``: dense DAQP on kept arrays with a warm active set.
+    ``"proxqp-direct"``: dense ProxQP (proxsuite, optional) built once per problem size, its
+    matrices updated each call, warm-started from the previous solution (``eps_abs`` 1e-9).
     Any name in ``qpsolvers.available_solvers``: the QP of ``build_*`` solved by
     :func:`solve` (``qpsolvers.solve_problem``), for validation and comparison.
 
@@ -67,6 +69,7 @@ Layout (one concept a module; every public name is importable from ``handctl.for
                            relaxation
     ``osqp_workspace``     the persistent OSQP workspace (fixed sparsity, values pushed per cycle)
     ``daqp_backend``       dense DAQP workspaces with a warm active set
+    ``proxqp_backend``     dense ProxQP workspaces, warm-started from the previous solution
     ``qpsolvers_backend``  any qpsolvers solver on a :class:`QPProblem`: :func:`solve`,
                            :func:`available_solvers`
 """
@@ -97,6 +100,7 @@ from handctl.forces.plan import (
     DAQP_DIRECT,
     OBJECTIVES,
     PERSISTENT,
+    PROXQP_DIRECT,
     STATUS_DEGENERATE,
     STATUS_INACCURATE,
     STATUS_OPTIMAL,
@@ -125,6 +129,7 @@ __all__ = [
     "PERSISTENT",
     "CLOSED_FORM",
     "DAQP_DIRECT",
+    "PROXQP_DIRECT",
     "OBJECTIVES",
     "CentroidParams",
     "FrictionConeParams",

@@ -26,6 +26,7 @@ from handctl.forces.plan import (
     CLOSED_FORM,
     DAQP_DIRECT,
     PERSISTENT,
+    PROXQP_DIRECT,
     STATUS_DEGENERATE,
     STATUS_INACCURATE,
     STATUS_OPTIMAL,
@@ -38,6 +39,7 @@ from handctl.forces.plan import (
     _new_plan,
     _zero_plan,
 )
+from handctl.forces.proxqp_backend import _ProxQPCentroid
 from handctl.forces.qpsolvers_backend import _iterations, solve
 from handctl.forces.validation import (
     ForcePlanInputError,
@@ -197,8 +199,9 @@ class CentroidForcePlanner:
         params: :class:`CentroidParams` (defaults: f_min 0.1 N, f_nominal 1 N, f_max 5 N).
         solver: ``"osqp-persistent"`` (default), ``"closed-form"`` (compiled KKT solution with
             an exact active set over the bounds, the persistent OSQP path only when the bounds
-            make the plan infeasible), ``"daqp-direct"`` (dense DAQP, warm active set) or a
-            qpsolvers name.
+            make the plan infeasible), ``"daqp-direct"`` (dense DAQP, warm active set),
+            ``"proxqp-direct"`` (dense ProxQP, warm-started; needs proxsuite) or a qpsolvers
+            name.
         osqp_settings: settings of the persistent workspaces.
 
     The planner keeps one OSQP workspace per (rank of the directions, number of passive
@@ -217,7 +220,7 @@ class CentroidForcePlanner:
             raise ForcePlanParameterError(
                 f"params must be a CentroidParams; got {type(self.params).__name__}"
             )
-        self.solver = _check_solver(solver, (CLOSED_FORM, DAQP_DIRECT))
+        self.solver = _check_solver(solver, (CLOSED_FORM, DAQP_DIRECT, PROXQP_DIRECT))
         self.osqp_settings = OSQPSettings() if osqp_settings is None else osqp_settings
         kernels.warm_up()  # compile or load the kernels now, not in a control cycle
         self.reset()
@@ -226,6 +229,7 @@ class CentroidForcePlanner:
         """Drop the workspaces (they are rebuilt on the next call)."""
         self._ws = _CentroidWorkspaces(self.params, self.osqp_settings)
         self._daqp: dict[tuple[int, int], _DAQPCentroid] = {}
+        self._proxqp: dict[tuple[int, int], _ProxQPCentroid] = {}
         self._slots: dict[int, list] = {}  # per contact count: the compiled path's state
         self._closed_form = self.solver == CLOSED_FORM
         par = self.params
@@ -304,6 +308,8 @@ class CentroidForcePlanner:
             f, status, t, iters, used = self._solve_closed_form(geo)
         elif self.solver == DAQP_DIRECT:
             f, status, t, iters, used = self._solve_daqp(geo)
+        elif self.solver == PROXQP_DIRECT:
+            f, status, t, iters, used = self._solve_proxqp(geo)
         else:
             f, status, t, iters, used = self._solve_qpsolvers(geo, self.solver)
         return self._result(nc, passive, geo, f, status, t, iters, used)
@@ -474,6 +480,20 @@ class CentroidForcePlanner:
         # infeasible (or a DAQP failure): the relaxation through qpsolvers' DAQP
         f, status, t1, _, _ = self._solve_qpsolvers(geo, "daqp")
         return f, status, t + t1, iters, DAQP_DIRECT
+
+    def _solve_proxqp(self, geo: _CentroidGeometry):
+        key = (geo.r, geo.m)
+        ws = self._proxqp.get(key)
+        if ws is None:
+            ws = self._proxqp[key] = _ProxQPCentroid(geo.r, geo.m, self.params)
+        t0 = time.perf_counter()
+        x, solved, iters = ws.solve(geo)
+        t = time.perf_counter() - t0
+        if solved:
+            return x, self._status_ok(geo), t, iters, PROXQP_DIRECT
+        # infeasible (or stopped): the persistent OSQP path relaxes it (always feasible)
+        f, status, t1, it1, used = self._solve_persistent(geo)
+        return f, status, t + t1, iters + it1, used
 
     def _solve_qpsolvers(self, geo: _CentroidGeometry, solver: str):
         par = self.params

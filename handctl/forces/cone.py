@@ -29,6 +29,7 @@ from handctl.forces.params import ForcePlanParameterError, FrictionConeParams, O
 from handctl.forces.plan import (
     DAQP_DIRECT,
     PERSISTENT,
+    PROXQP_DIRECT,
     STATUS_INACCURATE,
     STATUS_OPTIMAL,
     STATUS_RELAXED,
@@ -39,6 +40,7 @@ from handctl.forces.plan import (
     _new_plan,
     _zero_plan,
 )
+from handctl.forces.proxqp_backend import _ProxQPCone
 from handctl.forces.qpsolvers_backend import _iterations, solve
 from handctl.forces.validation import (
     ForcePlanInputError,
@@ -258,8 +260,9 @@ class FrictionConePlanner:
     Args:
         params: :class:`FrictionConeParams` (defaults: mu 0.5, 8 faces, normal force in
             [0.1, 5] N, objective ``"min-norm"``).
-        solver: ``"osqp-persistent"`` (default), ``"daqp-direct"`` (dense DAQP, warm active set;
-            the fastest measured path) or a qpsolvers solver name.
+        solver: ``"osqp-persistent"`` (default), ``"daqp-direct"`` (dense DAQP, warm active
+            set), ``"proxqp-direct"`` (dense ProxQP, warm-started; needs proxsuite) or a
+            qpsolvers solver name.
         osqp_settings: settings of the persistent workspaces.
 
     One OSQP workspace per number of passive contacts, built on first use and reused.
@@ -276,7 +279,7 @@ class FrictionConePlanner:
             raise ForcePlanParameterError(
                 f"params must be a FrictionConeParams; got {type(self.params).__name__}"
             )
-        self.solver = _check_solver(solver, (DAQP_DIRECT,))
+        self.solver = _check_solver(solver, (DAQP_DIRECT, PROXQP_DIRECT))
         self.osqp_settings = OSQPSettings() if osqp_settings is None else osqp_settings
         kernels.warm_up()  # compile or load the kernels now, not in a control cycle
         C = self.params.face_coefficients
@@ -288,6 +291,7 @@ class FrictionConePlanner:
         """Drop the workspaces (they are rebuilt on the next call)."""
         self._ws = _ConeWorkspaces(self.params, self.osqp_settings)
         self._daqp: dict[int, _DAQPCone] = {}
+        self._proxqp: dict[int, _ProxQPCone] = {}
         self._geometry: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def plan(
@@ -358,6 +362,8 @@ class FrictionConePlanner:
             vals = V.reshape(-1)
             if self.solver == DAQP_DIRECT:
                 x, status, t, iters = self._solve_daqp(m, vals, B, w_ext)
+            elif self.solver == PROXQP_DIRECT:
+                x, status, t, iters = self._solve_proxqp(m, vals, B, w_ext)
             else:
                 geo = _ConeGeometry(vals, B, w_ext)
                 x, status, t, iters = self._solve_qpsolvers(geo, self.solver)
@@ -420,13 +426,30 @@ class FrictionConePlanner:
         try:
             x, status, t1, _ = self._solve_qpsolvers(geo, "daqp")
         except ForcePlanError:
-            entry = self._ws.main(m, vals, -w_ext)
-            ws, Ax, g_pos, l, u = entry  # noqa: E741
-            Ax[g_pos] = vals
-            np.negative(w_ext, out=l[:6])
-            u[:6] = l[:6]
-            V = vals.reshape(m, 3, 6)
-            x, status, t1, _ = self._solve_persistent(entry, V, frames, w_ext)
+            x, status, t1, _ = self._solve_persistent_values(m, vals, frames, w_ext)
+        return x, status, t + t1, iters
+
+    def _solve_persistent_values(self, m: int, vals, frames, w_ext):
+        """The persistent OSQP path on geometry values computed elsewhere (a direct path's
+        fallback): push them into the workspace of m contacts and solve (relaxing if needed)."""
+        entry = self._ws.main(m, vals, -w_ext)
+        ws, Ax, g_pos, l, u = entry  # noqa: E741
+        Ax[g_pos] = vals
+        np.negative(w_ext, out=l[:6])
+        u[:6] = l[:6]
+        return self._solve_persistent(entry, vals.reshape(m, 3, 6), frames, w_ext)
+
+    def _solve_proxqp(self, m: int, vals: np.ndarray, frames: np.ndarray, w_ext: np.ndarray):
+        ws = self._proxqp.get(m)
+        if ws is None:
+            ws = self._proxqp[m] = _ProxQPCone(m, self.params)
+        t0 = time.perf_counter()
+        x, solved, iters = ws.solve(vals, w_ext)
+        t = time.perf_counter() - t0
+        if solved:
+            return x, STATUS_OPTIMAL, t, iters
+        # infeasible (or stopped): the persistent OSQP path relaxes it (always feasible)
+        x, status, t1, _ = self._solve_persistent_values(m, vals, frames, w_ext)
         return x, status, t + t1, iters
 
     def _solve_qpsolvers(self, geo: _ConeGeometry, solver: str):

@@ -27,6 +27,7 @@ STATUSES = (
 PERSISTENT = "osqp-persistent"
 CLOSED_FORM = "closed-form"
 DAQP_DIRECT = "daqp-direct"
+PROXQP_DIRECT = "proxqp-direct"
 OBJECTIVES = ("min-norm", "max-margin")
 
 

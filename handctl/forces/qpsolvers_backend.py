@@ -29,6 +29,8 @@ def _default_solver_kwargs(solver: str) -> dict:
             "max_iter": 20000,
             "raise_error": False,
         }
+    if solver == "proxqp":  # its default eps_abs 1e-5 would not serve as a reference
+        return {"eps_abs": 1e-9, "eps_rel": 0.0}
     return {}
 
 
@@ -39,7 +41,7 @@ def solve(problem: QPProblem, solver: str = "osqp", **solver_kwargs):
         problem: from a ``build_*`` function.
         solver: a name in ``qpsolvers.available_solvers``.
         **solver_kwargs: passed to the solver; defaults for ``"osqp"`` are tolerances 1e-9 with
-            polishing (so it can serve as a reference).
+            polishing, for ``"proxqp"`` ``eps_abs`` 1e-9 (so they can serve as references).
 
     Returns:
         ``qpsolvers.Solution`` (``found``, ``x``, residuals, ``solve_time``...). An infeasible

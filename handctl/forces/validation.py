@@ -8,7 +8,7 @@ import numpy as np
 
 from handctl.errors import ForcePlanError, InputError
 from handctl.forces import kernels
-from handctl.forces.plan import DAQP_DIRECT, PERSISTENT
+from handctl.forces.plan import DAQP_DIRECT, PERSISTENT, PROXQP_DIRECT
 
 
 class ForcePlanInputError(ForcePlanError, InputError):
@@ -116,6 +116,10 @@ def _check_solver(solver: str, extra: tuple[str, ...] = ()) -> str:
     valid = (PERSISTENT, *extra, *qpsolvers.available_solvers)
     if solver == DAQP_DIRECT and "daqp" not in qpsolvers.available_solvers:
         raise ForcePlanInputError("solver 'daqp-direct' needs the daqp package (pip install daqp)")
+    if solver == PROXQP_DIRECT and "proxqp" not in qpsolvers.available_solvers:
+        raise ForcePlanInputError(
+            "solver 'proxqp-direct' needs the proxsuite package (pip install 'handctl[bench]')"
+        )
     if solver not in valid:
         raise ForcePlanInputError(f"solver must be one of {', '.join(valid)}; got {solver!r}")
     return solver
