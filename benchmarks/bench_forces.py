@@ -14,13 +14,18 @@ object centre (wrench about the passive centroid). Rows by passive contact count
 * ``closed-form`` (centroid): the compiled closed form with an exact active set over the force
   bounds, OSQP only where that does not apply;
 * ``daqp-direct``: dense DAQP called directly on kept arrays, warm-started with the last active set;
+* ``proxqp-direct``: proxsuite's dense ProxQP, one ``proxqp.dense.QP`` per problem size built
+  once, the new matrices pushed with ``update`` each call, warm-started from the previous
+  solution (``eps_abs`` 1e-9); skipped, with a note, without proxsuite (``handctl[bench]``);
 * ``qpsolvers-<solver>``: the same QP rebuilt and solved by ``qpsolvers.solve_problem`` each call,
-  for every installed solver among osqp, daqp, quadprog.
+  for every installed solver among osqp, daqp, quadprog, proxqp.
 
 Each call is timed on its own (``perf_counter_ns``) over ``--replays`` replays of the sequence
 after one untimed replay; the report's ``details`` hold per row the iterations per solve (mean,
 p50, p95, max), the OSQP refinements and continuations, the statuses and the largest deviation
-of the forces from ``daqp-direct`` (exact).
+of the forces from quadprog's (``qpsolvers-quadprog``, exact: a dual active-set method) over the
+plans both call optimal or residual, and whether it is within :data:`EQUAL_ACCURACY_N`
+(relaxed plans are left out: their first stage is nearly flat, see docs/forces.md).
 
 Comparison (``--compare N``, on by default): N random hand-like grasps of a 5 cm sphere (thumb
 opposite three fingers in a band about the equator, the whole grasp tilted up to 45 deg against
@@ -52,7 +57,10 @@ from handctl.cliargs import file_path, integer, seed, standalone
 RADIUS = 0.025  # [m] the paper's sphere of 5 cm diameter
 MASS = 0.05  # [kg]
 GRAVITY = np.array([0.0, 0.0, -9.81])  # [m/s^2]
-QP_SOLVERS = [s for s in ("osqp", "daqp", "quadprog") if s in qpsolvers.available_solvers]
+QP_SOLVERS = [s for s in ("osqp", "daqp", "quadprog", "proxqp") if s in qpsolvers.available_solvers]
+#: "equal accuracy" of a row: its largest force deviation from quadprog's [N] (the solvers'
+#: tolerances are 1e-9; OSQP's polished and the active-set answers are exact to ~1e-12)
+EQUAL_ACCURACY_N = 1e-6
 MUS = (0.3, 0.5, 1.0)
 #: the targets of issue 12 (median / p95 [us] on the replayed closed loop)
 TARGETS = {
@@ -152,6 +160,7 @@ def replay(kind: str, solver: str, sequence: list, replays: int, check: bool = F
     iters = np.full((replays, n), -1)
     statuses: list[str] = []
     forces = []
+    first_statuses: list[str] = []
     for r in range(-1, replays):
         gc.collect()
         for k, (tag, p, nrm, f, w) in enumerate(sequence):
@@ -171,7 +180,14 @@ def replay(kind: str, solver: str, sequence: list, replays: int, check: bool = F
             statuses.append(plan.status)
             if r == 0:
                 forces.append(plan.forces)
-    out = {"times_us": times, "iterations": iters, "statuses": statuses, "forces": forces}
+                first_statuses.append(plan.status)
+    out = {
+        "times_us": times,
+        "iterations": iters,
+        "statuses": statuses,
+        "forces": forces,
+        "first_statuses": first_statuses,
+    }
     if solver == F.PERSISTENT or solver == F.CLOSED_FORM:
         wss = [ws for pl in planners.values() for ws in _workspaces(pl)]
         out["refinements"] = int(sum(ws.refinements for ws in wss))
@@ -179,7 +195,19 @@ def replay(kind: str, solver: str, sequence: list, replays: int, check: bool = F
     return out
 
 
-def _details(run: dict, mask: np.ndarray, reference: list | None) -> dict:
+def _deviation(run: dict, reference: dict, idx: np.ndarray) -> tuple[float, int]:
+    """(largest force deviation [N] from ``reference``'s over the plans of ``idx`` that neither
+    relaxed, how many were left out as relaxed)."""
+    dev, left_out = 0.0, 0
+    for k in idx:
+        if F.STATUS_RELAXED in (run["first_statuses"][k], reference["first_statuses"][k]):
+            left_out += 1
+            continue
+        dev = max(dev, float(np.abs(run["forces"][k] - reference["forces"][k]).max()))
+    return dev, left_out
+
+
+def _details(run: dict, mask: np.ndarray, reference: dict | None, exact: dict | None) -> dict:
     its = run["iterations"][:, mask].ravel()
     its = its[its >= 0]
     statuses = np.array(run["statuses"]).reshape(run["times_us"].shape)[:, mask].ravel()
@@ -196,9 +224,14 @@ def _details(run: dict, mask: np.ndarray, reference: list | None) -> dict:
     for key in ("refinements", "continuations"):
         if key in run:
             out[key + "_all_contact_counts"] = run[key]
+    idx = np.flatnonzero(mask)
+    if exact is not None:
+        dev, left_out = _deviation(run, exact, idx)
+        out["max_force_deviation_from_quadprog_N"] = dev
+        out["relaxed_plans_left_out"] = left_out
+        out["equal_accuracy"] = bool(dev <= EQUAL_ACCURACY_N)
     if reference is not None:
-        idx = np.flatnonzero(mask)
-        dev = max(float(np.abs(run["forces"][k] - reference[k]).max()) for k in idx)
+        dev = max(float(np.abs(run["forces"][k] - reference["forces"][k]).max()) for k in idx)
         out["max_force_deviation_from_daqp_N"] = dev
     return out
 
@@ -207,6 +240,12 @@ def timing_rows(sequence: list, replays: int) -> tuple[list[Timing], dict, dict]
     counts = np.array([len(entry[1]) for entry in sequence])
     slow_replays = 1
     have_daqp = "daqp" in qpsolvers.available_solvers
+    have_proxqp = "proxqp" in qpsolvers.available_solvers
+    if not have_proxqp:
+        print(
+            "note: proxsuite is not installed: no proxqp-direct or qpsolvers-proxqp rows "
+            "(pip install 'handctl[bench]')"
+        )
     rows: list[Timing] = []
     details: dict[str, dict] = {}
     for kind in ("centroid", "friction-cone"):
@@ -216,12 +255,15 @@ def timing_rows(sequence: list, replays: int) -> tuple[list[Timing], dict, dict]
         ]
         if kind == "centroid":
             paths.append(("closed-form", F.CLOSED_FORM, False, replays))
+        if have_proxqp:
+            paths.insert(0, ("proxqp-direct", F.PROXQP_DIRECT, False, replays))
         if have_daqp:
             paths.insert(0, ("daqp-direct", F.DAQP_DIRECT, False, replays))
         paths += [(f"qpsolvers-{q}", q, False, slow_replays) for q in QP_SOLVERS]
         runs = {label: replay(kind, solver, sequence, count, check) for label, solver, check,
                 count in paths}  # fmt: skip
-        reference = runs["daqp-direct"]["forces"] if have_daqp else None
+        reference = runs.get("daqp-direct")
+        exact = runs.get("qpsolvers-quadprog")
         for nc in (3, 4):
             mask = counts == nc
             if not mask.any():
@@ -230,7 +272,7 @@ def timing_rows(sequence: list, replays: int) -> tuple[list[Timing], dict, dict]
                 name = f"{kind}/{nc}c/{label}"
                 t = runs[label]["times_us"][:, mask].ravel()
                 rows.append(Timing(name, float(np.median(t)), float(np.percentile(t, 95)), t.size))
-                details[name] = _details(runs[label], mask, reference)
+                details[name] = _details(runs[label], mask, reference, exact)
     return rows, _ratios(rows), details
 
 
@@ -256,28 +298,81 @@ def _ratios(rows: list[Timing]) -> dict[str, float]:
                 ratios[f"{planner}/{nc}c: qpsolvers-osqp / daqp-direct"] = (
                     med[f"{planner}/{nc}c/qpsolvers-osqp"] / direct
                 )
+            prox = med.get(f"{planner}/{nc}c/proxqp-direct")
+            if prox is not None:
+                ratios[f"{planner}/{nc}c: osqp-persistent / proxqp-direct"] = base / prox
+                if direct is not None:
+                    ratios[f"{planner}/{nc}c: proxqp-direct / daqp-direct"] = prox / direct
+    for (planner, nc), (ours, peer, median, p95) in fastest_peers(rows).items():
+        ratios[f"{planner}/{nc}c: {ours} / fastest peer ({peer}), median"] = median
+        ratios[f"{planner}/{nc}c: {ours} / fastest peer ({peer}), p95"] = p95
     return ratios
+
+
+#: the path each planner takes by default: the controller's centroid planner plans with the
+#: closed form, the friction-cone planner's default solver is the persistent OSQP workspace
+DEFAULT_PATH = {"centroid": "closed-form", "friction-cone": "osqp-persistent"}
+#: the other solvers' rows (our own paths and the +checks rows are not peers)
+PEER_PREFIXES = ("daqp-direct", "proxqp-direct", "qpsolvers-")
+
+
+def fastest_peers(rows: list[Timing]) -> dict[tuple[str, int], tuple[str, str, float, float]]:
+    """Per (planner, contacts): (our default path, the peer with the lowest median, our median /
+    its median, our p95 / its p95), all from rows of this run."""
+    by_name = {r.name: r for r in rows}
+    out = {}
+    for planner, ours in DEFAULT_PATH.items():
+        for nc in (3, 4):
+            own = by_name.get(f"{planner}/{nc}c/{ours}")
+            prefix = f"{planner}/{nc}c/"
+            peers = [
+                r for r in rows
+                if r.name.startswith(prefix) and r.name[len(prefix):].startswith(PEER_PREFIXES)
+            ]  # fmt: skip
+            if own is None or not peers:
+                continue
+            best = min(peers, key=lambda r: r.median_us)
+            label = best.name[len(prefix) :]
+            out[(planner, nc)] = (ours, label, own.median_us / best.median_us,
+                                  own.p95_us / best.p95_us)  # fmt: skip
+    return out
 
 
 def print_iterations(details: dict) -> None:
     print()
-    print("| row | iterations mean | p50 | p95 | max | refinements | statuses |")
-    print("|---|--:|--:|--:|--:|--:|---|")
+    print(
+        "| row | iterations mean | p50 | p95 | max | refinements | statuses "
+        f"| max force deviation from quadprog [N] (equal: <= {EQUAL_ACCURACY_N:g}) |"
+    )
+    print("|---|--:|--:|--:|--:|--:|---|--:|")
     for name, d in details.items():
         it = d.get("iterations")
-        if it is None:
-            continue
+        its = (
+            "| | | |"
+            if it is None
+            else f"{it['mean']:.1f} | {it['p50']:.0f} | {it['p95']:.0f} | {it['max']}"
+        )
         status = ", ".join(f"{k} {v}" for k, v in d["status"].items())
         ref = d.get("refinements_all_contact_counts", "")
-        print(
-            f"| {name} | {it['mean']:.1f} | {it['p50']:.0f} | {it['p95']:.0f} | {it['max']} "
-            f"| {ref} | {status} |"
-        )
+        dev = d.get("max_force_deviation_from_quadprog_N")
+        dev_text = ""
+        if dev is not None:
+            dev_text = f"{dev:.1e} ({'equal' if d['equal_accuracy'] else 'NOT equal'})"
+        print(f"| {name} | {its} | {ref} | {status} | {dev_text} |")
 
 
 def check_targets(rows: list[Timing]) -> dict[str, dict]:
     by_name = {r.name: r for r in rows}
     out = {}
+    # issue 24: each planner's default path at least as fast as the fastest peer (median, p95)
+    for (planner, nc), (ours, peer, median, p95) in fastest_peers(rows).items():
+        name = f"{planner}/{nc}c/{ours} <= fastest peer"
+        met = median <= 1.0 and p95 <= 1.0
+        out[name] = {"peer": peer, "median_ratio": median, "p95_ratio": p95, "met": bool(met)}
+        print(
+            f"target {name} ({peer}): median {median:.2f}x, p95 {p95:.2f}x: "
+            f"{'met' if met else 'NOT met'}"
+        )
     for name, (median, p95) in TARGETS.items():
         r = by_name.get(name)
         if r is None:
