@@ -586,7 +586,8 @@ def test_warm_started_osqp_needs_few_iterations_on_a_slowly_moving_grasp(planner
     if planner_kind == "centroid":
         osqp_pl, exact = F.CentroidForcePlanner(), F.CentroidForcePlanner(solver="daqp-direct")
     else:
-        osqp_pl, exact = F.FrictionConePlanner(), F.FrictionConePlanner(solver="daqp-direct")
+        osqp_pl = F.FrictionConePlanner(solver="osqp-persistent")
+        exact = F.FrictionConePlanner(solver="daqp-direct")
     iters, cold = [], []
     for k, (p, n, f) in enumerate(_slow_drift(rng, 4, 120)):
         if planner_kind == "centroid":
@@ -595,7 +596,9 @@ def test_warm_started_osqp_needs_few_iterations_on_a_slowly_moving_grasp(planner
         else:
             w = np.concatenate((f, np.zeros(3)))
             a, b = osqp_pl.plan(p, n, w), exact.plan(p, n, w)
-            c = F.FrictionConePlanner().plan(p, n, w) if k % 20 == 0 else None
+            c = None
+            if k % 20 == 0:
+                c = F.FrictionConePlanner(solver="osqp-persistent").plan(p, n, w)
         assert a.status == b.status == "optimal"
         np.testing.assert_allclose(a.forces, b.forces, atol=1e-7)
         if k:
@@ -611,7 +614,7 @@ def test_a_solve_past_max_iter_continues_to_the_fallback_budget():
     w = np.concatenate((small_load(rng), np.zeros(3)))
     tight = F.OSQPSettings(max_iter=5, max_iter_fallback=4000)
     reference = F.FrictionConePlanner().plan(p, n, w)
-    planner = F.FrictionConePlanner(osqp_settings=tight)
+    planner = F.FrictionConePlanner(solver="osqp-persistent", osqp_settings=tight)
     plan = planner.plan(p, n, w)  # cold: far more than 5 iterations
     assert plan.status == "optimal" and plan.iterations > 5
     np.testing.assert_allclose(plan.forces, reference.forces, atol=1e-7)
@@ -773,3 +776,89 @@ def test_proxqp_direct_without_proxsuite_is_a_clean_error(monkeypatch):
     for make in (F.CentroidForcePlanner, F.FrictionConePlanner):
         with pytest.raises(F.ForcePlanInputError, match="proxsuite"):
             make(solver="proxqp-direct")
+
+
+# --- the cone planner's compiled active set (its default path) ------------------------------
+
+
+def _kkt_reference(p, n, w, params):
+    """The cone QP's optimum by quadprog (a dual active-set method, exact)."""
+    return F.FrictionConePlanner(params, solver="quadprog").plan(p, n, w)
+
+
+@pytest.mark.parametrize("nc", [3, 4, 5])
+def test_cone_active_set_is_the_default_and_exact_on_a_slowly_moving_grasp(nc):
+    """Consecutive close problems: the working set of the last plan is the next one's, one
+    round verifies it (the KKT conditions), the forces are quadprog's to the KKT test's
+    tolerance (1e-10 N on the rows, far inside OSQP's 1e-9)."""
+    rng = np.random.default_rng(60 + nc)
+    params = F.FrictionConeParams()
+    planner = F.FrictionConePlanner(params)
+    assert planner.solver == "active-set"
+    rounds = []
+    for k, (p, n, f) in enumerate(_slow_drift(rng, nc, 80)):
+        w = np.concatenate((f, np.zeros(3)))
+        a, b = planner.plan(p, n, w), _kkt_reference(p, n, w, params)
+        assert a.status == b.status == "optimal"
+        np.testing.assert_allclose(a.forces, b.forces, atol=1e-8)
+        assert_in_cones(a, n, params, tol=1e-9)
+        if k:
+            rounds.append(a.iterations)
+    assert np.median(rounds) == 1
+    assert planner.active_set_fallbacks <= 2
+
+
+def test_cone_active_set_agrees_with_quadprog_on_random_grasps_falling_back_to_osqp():
+    """Unrelated random problems (a cold working set each time): where the rounds settle the
+    answer passed the KKT test; where they do not (dependent rows, too many rounds) the
+    persistent OSQP path answers. Either way the forces are the exact solver's."""
+    rng = np.random.default_rng(61)
+    params = F.FrictionConeParams()
+    planner = F.FrictionConePlanner(params)
+    statuses = []
+    for k in range(60):
+        p, n = random_grasp(rng, (2, 3, 4, 5)[k % 4])
+        w = np.concatenate((small_load(rng), np.zeros(3)))
+        a, b = planner.plan(p, n, w), _kkt_reference(p, n, w, params)
+        assert a.status == b.status
+        statuses.append(a.status)
+        if a.status == "optimal":
+            np.testing.assert_allclose(a.forces, b.forces, atol=1e-6)
+    assert statuses.count("optimal") >= 40
+    assert 0 < planner.active_set_fallbacks < 60  # both ways were taken
+
+
+def test_cone_active_set_reports_an_infeasible_plan_through_the_relaxed_status():
+    rng = np.random.default_rng(40)
+    p, n = random_grasp(rng, 4)
+    params = F.FrictionConeParams()
+    planner = F.FrictionConePlanner(params)
+    w = np.array([0.0, 0.0, -40.0, 0.0, 0.0, 0.0])  # > mu * 4 * f_n_max
+    plan = planner.plan(p, n, w)
+    assert plan.status == "infeasible-relaxed" and planner.active_set_fallbacks == 1
+    assert_in_cones(plan, n, params)
+    reference = _kkt_reference(p, n, w, params)
+    assert plan.equilibrium_residual == pytest.approx(reference.equilibrium_residual, abs=1e-4)
+    # and the next, feasible plan is the exact one again
+    w = np.concatenate((small_load(rng), np.zeros(3)))
+    np.testing.assert_allclose(
+        planner.plan(p, n, w).forces, _kkt_reference(p, n, w, params).forces, atol=1e-8
+    )
+
+
+def test_cone_active_set_kernel_on_a_known_answer():
+    """Three contacts 120 deg apart on the equator, no load: the smallest squeeze, f_n =
+    f_n_min on each, no tangential force; the only active rows are the three normal lower
+    bounds."""
+    from handctl.forces import cone_active_set as CAS
+
+    params = F.FrictionConeParams()
+    planner = F.FrictionConePlanner(params)
+    p, n = on_sphere([0.0, 120.0, 240.0], [0.0, 0.0, 0.0])
+    plan = planner.plan(p, n, np.zeros(6))
+    assert plan.status == "optimal" and plan.iterations >= 1
+    np.testing.assert_allclose(plan.magnitudes, params.f_n_min, atol=1e-12)
+    np.testing.assert_allclose(plan.forces, params.f_n_min * n, atol=1e-12)
+    state = planner._active[3][5]
+    assert (state[:3] == -1).all() and (state[3:] == 0).all()
+    assert CAS.CODE_OPTIMAL == 0

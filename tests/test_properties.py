@@ -431,7 +431,7 @@ def test_empty_contact_sets_raise_grasp_error():
 # forces.py: planners and their parameters
 
 CENTROID_SOLVERS = ["osqp-persistent", "closed-form", "daqp-direct", "quadprog"]
-CONE_SOLVERS = ["osqp-persistent", "daqp-direct", "quadprog"]
+CONE_SOLVERS = ["active-set", "osqp-persistent", "daqp-direct", "quadprog"]
 
 
 @pytest.fixture(scope="module")
@@ -594,7 +594,7 @@ def test_osqp_settings_are_validated(field, value):
         plan = call(planner.plan, p, np.array([0.0, 0.0, -30.0]), errors=ForcePlanError)
         if plan is not None:
             check_plan(plan, 3, (planner.params.f_min, planner.params.f_max))
-    planner = FrictionConePlanner(osqp_settings=settings_)
+    planner = FrictionConePlanner(solver="osqp-persistent", osqp_settings=settings_)
     plan = call(planner.plan, p, n, np.r_[0.0, 0.0, -0.3, 0.0, 0.0, 0.0], errors=ForcePlanError)
     if plan is not None:
         check_plan(plan, 3, None)

@@ -36,8 +36,15 @@ Friction-cone planner (the "conventional" planner the paper contrasts with)
     from cycle to cycle.
 
 Solvers
-    ``"osqp-persistent"`` (default): one OSQP workspace per problem shape (number of passive
-    contacts; for the centroid planner also the rank of the directions), set up once; each cycle
+    ``"active-set"`` (the friction-cone planner's default): one compiled call
+    (:mod:`~handctl.forces.cone_active_set`) solves the QP on the working set of the last plan
+    and accepts the answer only where the KKT conditions hold (rows within bounds, multipliers
+    of the right sign, to 1e-10); otherwise it adds the worst violated row or drops the worst
+    multiplier and solves again. Where it does not settle (dependent rows, an infeasible
+    plan) and for the max-margin objective (a degenerate optimum), the persistent OSQP path.
+    ``"osqp-persistent"`` (the centroid planner's default): one OSQP workspace per problem
+    shape (number of passive contacts; for the centroid planner also the rank of the
+    directions), set up once; each cycle
     only the changing values of ``A`` and ``l``/``u`` are pushed and the solver warm-starts from
     the previous solution (settings for a real-time loop: :class:`OSQPSettings`).
     ``"closed-form"`` (centroid only): one compiled call (:mod:`~handctl.forces.kernels`) for the
@@ -67,6 +74,7 @@ Layout (one concept a module; every public name is importable from ``handctl.for
                            :func:`pyramid_margins`, :func:`cone_angles`
     ``cone``               :class:`FrictionConePlanner`, :func:`build_friction_cone_qp` and its
                            relaxation
+    ``cone_active_set``    the cone QP by a warm-started active set, compiled, KKT-verified
     ``osqp_workspace``     the persistent OSQP workspace (fixed sparsity, values pushed per cycle)
     ``daqp_backend``       dense DAQP workspaces with a warm active set
     ``proxqp_backend``     dense ProxQP workspaces, warm-started from the previous solution
@@ -96,6 +104,7 @@ from handctl.forces.params import (
     OSQPSettings,
 )
 from handctl.forces.plan import (
+    ACTIVE_SET,
     CLOSED_FORM,
     DAQP_DIRECT,
     OBJECTIVES,
@@ -127,6 +136,7 @@ __all__ = [
     "STATUS_TOO_FEW",
     "STATUS_DEGENERATE",
     "PERSISTENT",
+    "ACTIVE_SET",
     "CLOSED_FORM",
     "DAQP_DIRECT",
     "PROXQP_DIRECT",

@@ -9,7 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from handctl.errors import ForcePlanError
-from handctl.forces import kernels
+from handctl.forces import cone_active_set, kernels
 from handctl.forces.cone_geometry import (
     _cone_cost,
     _cone_inequalities,
@@ -27,6 +27,7 @@ from handctl.forces.osqp_workspace import (
 )
 from handctl.forces.params import ForcePlanParameterError, FrictionConeParams, OSQPSettings
 from handctl.forces.plan import (
+    ACTIVE_SET,
     DAQP_DIRECT,
     PERSISTENT,
     PROXQP_DIRECT,
@@ -55,6 +56,9 @@ _NO_REF = np.zeros(3)  # placeholder reference when the centroid is the referenc
 _NO_AX = np.zeros(1)  # placeholder A data when the kernel is not to write it
 _NO_POS = np.zeros(0, dtype=np.int64)
 _STALLED = "stalled"  # internal: relaxed after a solve that stopped without a verdict
+#: the active set's KKT test: rows within their bounds and multipliers of the right sign to
+#: this [N] (forces ~1 N; OSQP's polished answers are exact to ~1e-12, the peers' to ~1e-9)
+_ACTIVE_SET_TOL = 1e-10
 
 
 def _geometry_only(p, n, ref, use_ref, w_ext, B, V) -> None:
@@ -260,18 +264,23 @@ class FrictionConePlanner:
     Args:
         params: :class:`FrictionConeParams` (defaults: mu 0.5, 8 faces, normal force in
             [0.1, 5] N, objective ``"min-norm"``).
-        solver: ``"osqp-persistent"`` (default), ``"daqp-direct"`` (dense DAQP, warm active
-            set), ``"proxqp-direct"`` (dense ProxQP, warm-started; needs proxsuite) or a
-            qpsolvers solver name.
+        solver: ``"active-set"`` (default: the compiled active set of
+            :mod:`~handctl.forces.cone_active_set`, warm-started with the last plan's active
+            rows and accepted only where the KKT conditions hold; the persistent OSQP workspace
+            where it does not settle, for infeasible plans and for the max-margin objective),
+            ``"osqp-persistent"`` (the OSQP workspace alone), ``"daqp-direct"`` (dense DAQP,
+            warm active set), ``"proxqp-direct"`` (dense ProxQP, warm-started; needs
+            proxsuite) or a qpsolvers solver name.
         osqp_settings: settings of the persistent workspaces.
 
-    One OSQP workspace per number of passive contacts, built on first use and reused.
+    One OSQP workspace (and one working set) per number of passive contacts, built on first
+    use and reused.
     """
 
     def __init__(
         self,
         params: FrictionConeParams | None = None,
-        solver: str = PERSISTENT,
+        solver: str = ACTIVE_SET,
         osqp_settings: OSQPSettings | None = None,
     ) -> None:
         self.params = FrictionConeParams() if params is None else params
@@ -279,9 +288,11 @@ class FrictionConePlanner:
             raise ForcePlanParameterError(
                 f"params must be a FrictionConeParams; got {type(self.params).__name__}"
             )
-        self.solver = _check_solver(solver, (DAQP_DIRECT, PROXQP_DIRECT))
+        self.solver = _check_solver(solver, (ACTIVE_SET, DAQP_DIRECT, PROXQP_DIRECT))
         self.osqp_settings = OSQPSettings() if osqp_settings is None else osqp_settings
         kernels.warm_up()  # compile or load the kernels now, not in a control cycle
+        if self.solver == ACTIVE_SET:
+            cone_active_set.warm_up()
         C = self.params.face_coefficients
         self._face_t = np.ascontiguousarray(C[:, :2].T)  # (2, k)
         self._mu_c = -float(C[0, 2])
@@ -292,6 +303,8 @@ class FrictionConePlanner:
         self._ws = _ConeWorkspaces(self.params, self.osqp_settings)
         self._daqp: dict[int, _DAQPCone] = {}
         self._proxqp: dict[int, _ProxQPCone] = {}
+        self._active: dict[int, tuple] = {}
+        self.active_set_fallbacks = 0  # plans the active set left to OSQP (for benchmarks)
         self._geometry: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def plan(
@@ -360,7 +373,9 @@ class FrictionConePlanner:
         else:
             _geometry_only(p, n, ref, use_ref, w_ext, B, V)
             vals = V.reshape(-1)
-            if self.solver == DAQP_DIRECT:
+            if self.solver == ACTIVE_SET:
+                x, status, t, iters = self._solve_active_set(m, V, B, w_ext)
+            elif self.solver == DAQP_DIRECT:
                 x, status, t, iters = self._solve_daqp(m, vals, B, w_ext)
             elif self.solver == PROXQP_DIRECT:
                 x, status, t, iters = self._solve_proxqp(m, vals, B, w_ext)
@@ -438,6 +453,54 @@ class FrictionConePlanner:
         np.negative(w_ext, out=l[:6])
         u[:6] = l[:6]
         return self._solve_persistent(entry, vals.reshape(m, 3, 6), frames, w_ext)
+
+    def _active_data(self, m: int) -> tuple:
+        """The constant data of the active set for m contacts (cost, inequality rows and bounds,
+        a solution buffer) and its working set, kept between calls."""
+        entry = self._active.get(m)
+        if entry is None:
+            margin = self.params.objective == "max-margin"
+            h, q = _cone_cost(m, self.params)
+            R, lo, hi = _cone_inequalities(m, self.params, margin)
+            if margin:  # t >= 0: the margin may not go negative, the cones must hold
+                R = np.concatenate((R, np.eye(1, R.shape[1], R.shape[1] - 1)))
+                lo, hi = np.append(lo, 0.0), np.append(hi, np.inf)
+            R = np.ascontiguousarray(R, dtype=np.float64)
+            lo = np.where(lo <= -_INF, -np.inf, lo).astype(np.float64)
+            hi = np.where(hi >= _INF, np.inf, hi).astype(np.float64)
+            state = np.zeros(R.shape[0], dtype=np.int8)
+            rounds = 2 * R.shape[1] + 8
+            entry = (np.asarray(h, dtype=np.float64), np.asarray(q, dtype=np.float64), R, lo,
+                     hi, state, rounds)  # fmt: skip
+            self._active[m] = entry
+        return entry
+
+    def _solve_active_set(self, m: int, V: np.ndarray, frames: np.ndarray, w_ext: np.ndarray):
+        if self.params.objective == "max-margin":
+            # its optimum is degenerate (the margin evens out over more faces than there are
+            # free variables): the working rows are dependent, OSQP solves it
+            return self._solve_persistent_values(m, V.reshape(-1), frames, w_ext)
+        h, q, R, lo, hi, state, rounds = self._active_data(m)
+        x = np.empty(h.shape[0])
+        t0 = time.perf_counter()
+        code, iters = cone_active_set.cone_active_set(
+            V, h, q, w_ext, R, lo, hi, state, x, rounds, _ACTIVE_SET_TOL
+        )
+        t = time.perf_counter() - t0
+        if code == cone_active_set.CODE_OPTIMAL:
+            return x, STATUS_OPTIMAL, t, iters
+        # not settled, dependent rows (2 contacts, a degenerate optimum) or infeasible: the
+        # persistent OSQP path (it relaxes an infeasible plan); its active set seeds the next
+        self.active_set_fallbacks += 1
+        vals = V.reshape(-1)
+        x, status, t1, it1 = self._solve_persistent_values(m, vals, frames, w_ext)
+        if status == STATUS_OPTIMAL:
+            r = R @ x
+            slack = 1e-7 * (1.0 + np.abs(r))
+            state[:] = np.where(r >= hi - slack, 1, np.where(r <= lo + slack, -1, 0))
+        else:
+            state[:] = 0
+        return x, status, t + t1, iters + it1
 
     def _solve_proxqp(self, m: int, vals: np.ndarray, frames: np.ndarray, w_ext: np.ndarray):
         ws = self._proxqp.get(m)

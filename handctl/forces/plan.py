@@ -25,6 +25,7 @@ STATUSES = (
 )
 
 PERSISTENT = "osqp-persistent"
+ACTIVE_SET = "active-set"
 CLOSED_FORM = "closed-form"
 DAQP_DIRECT = "daqp-direct"
 PROXQP_DIRECT = "proxqp-direct"
