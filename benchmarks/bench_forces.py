@@ -188,7 +188,9 @@ def replay(kind: str, solver: str, sequence: list, replays: int, check: bool = F
         "forces": forces,
         "first_statuses": first_statuses,
     }
-    if solver == F.PERSISTENT or solver == F.CLOSED_FORM:
+    if solver == F.ACTIVE_SET:  # plans the active set left to OSQP, all replays
+        out["osqp_fallbacks"] = int(sum(pl.active_set_fallbacks for pl in planners.values()))
+    if solver in (F.PERSISTENT, F.CLOSED_FORM, F.ACTIVE_SET):
         wss = [ws for pl in planners.values() for ws in _workspaces(pl)]
         out["refinements"] = int(sum(ws.refinements for ws in wss))
         out["continuations"] = int(sum(ws.continuations for ws in wss))
@@ -221,7 +223,7 @@ def _details(run: dict, mask: np.ndarray, reference: dict | None, exact: dict | 
             "p95": float(np.percentile(its, 95)),
             "max": int(its.max()),
         }
-    for key in ("refinements", "continuations"):
+    for key in ("refinements", "continuations", "osqp_fallbacks"):
         if key in run:
             out[key + "_all_contact_counts"] = run[key]
     idx = np.flatnonzero(mask)
@@ -255,6 +257,8 @@ def timing_rows(sequence: list, replays: int) -> tuple[list[Timing], dict, dict]
         ]
         if kind == "centroid":
             paths.append(("closed-form", F.CLOSED_FORM, False, replays))
+        else:
+            paths.append(("active-set", F.ACTIVE_SET, False, replays))
         if have_proxqp:
             paths.insert(0, ("proxqp-direct", F.PROXQP_DIRECT, False, replays))
         if have_daqp:
@@ -310,8 +314,8 @@ def _ratios(rows: list[Timing]) -> dict[str, float]:
 
 
 #: the path each planner takes by default: the controller's centroid planner plans with the
-#: closed form, the friction-cone planner's default solver is the persistent OSQP workspace
-DEFAULT_PATH = {"centroid": "closed-form", "friction-cone": "osqp-persistent"}
+#: closed form, the friction-cone planner's default solver is its compiled active set
+DEFAULT_PATH = {"centroid": "closed-form", "friction-cone": "active-set"}
 #: the other solvers' rows (our own paths and the +checks rows are not peers)
 PEER_PREFIXES = ("daqp-direct", "proxqp-direct", "qpsolvers-")
 
