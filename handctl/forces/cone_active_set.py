@@ -30,6 +30,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from handctl.resources import numba_cache_to_user_folder
+
+# the kernel's numba cache in the user cache folder, not in site-packages (restored below)
+_restore_numba_cache = numba_cache_to_user_folder()
+
 #: the answer was verified (KKT conditions hold to tol)
 CODE_OPTIMAL = 0
 #: the rounds did not settle within max_rounds
@@ -147,6 +152,9 @@ def cone_active_set(V, h, q, w_ext, R, lo, hi, state, x, max_rounds, tol):  # pr
             return CODE_OPTIMAL, rnd
         state[drop] = 0
     return CODE_UNSETTLED, max_rounds
+
+
+_restore_numba_cache()  # the kernel above is decorated: numba's setting back as it was
 
 
 def warm_up() -> None:
