@@ -16,6 +16,7 @@ Known bugs in modules this file does not own are ``xfail(strict=True)`` with the
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 import os
 
@@ -430,8 +431,10 @@ def test_empty_contact_sets_raise_grasp_error():
 # --------------------------------------------------------------------------------------------
 # forces.py: planners and their parameters
 
-CENTROID_SOLVERS = ["osqp-persistent", "closed-form", "daqp-direct", "quadprog"]
-CONE_SOLVERS = ["active-set", "osqp-persistent", "daqp-direct", "quadprog"]
+# proxqp-direct where proxsuite is installed (the handctl[bench] and [test] extras)
+_PROXQP = ["proxqp-direct"] if importlib.util.find_spec("proxsuite") else []
+CENTROID_SOLVERS = ["osqp-persistent", "closed-form", "daqp-direct", "quadprog", *_PROXQP]
+CONE_SOLVERS = ["active-set", "osqp-persistent", "daqp-direct", "quadprog", *_PROXQP]
 
 
 @pytest.fixture(scope="module")

@@ -23,6 +23,10 @@ from handctl.forces.params import CentroidParams, FrictionConeParams
 #: [N] and the multipliers of these well-scaled QPs; the planned forces then agree with an
 #: exact solver's (quadprog) to ~1e-9 N
 EPS_ABS = 1e-9
+#: ProxQP's outer and inner iteration limits a call (warm solves of the replayed loop take 2-9
+#: outer iterations; its defaults are 10000 and 1500)
+MAX_ITER = 1000
+MAX_ITER_IN = 100
 #: ProxQP's bound for an absent side of an inequality (its own is 1e20; our _INF of 1e30 would
 #: do, a smaller one keeps the preconditioner's and the proximal steps' arithmetic tame)
 _PROX_INF = 1e20
@@ -49,6 +53,11 @@ def _new_qp(n: int, n_eq: int, n_in: int):
     s.eps_abs = EPS_ABS
     s.eps_rel = 0.0
     s.verbose = False
+    # bounded work a call: an infeasible or degenerate problem (coincident contacts) stops
+    # here and the OSQP path relaxes it; ProxQP's defaults (10000 outer iterations of up to
+    # 1500 inner ones) let such a call run for minutes (tests/test_properties.py found one)
+    s.max_iter = MAX_ITER
+    s.max_iter_in = MAX_ITER_IN
     # warm start: the previous call's x, y and z (the problem moves little from cycle to cycle)
     s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
     return qp, int(proxqp.QPSolverOutput.PROXQP_SOLVED.value)
