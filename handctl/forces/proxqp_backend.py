@@ -3,7 +3,8 @@ built once, its changing matrices pushed with ``update`` each call and solved wa
 previous solution (primal and dual).
 
 proxsuite is an optional dependency (the ``handctl[bench]`` and ``handctl[test]`` extras): the
-controller never needs it; :func:`proxqp_available` says whether ``"proxqp-direct"`` can run.
+controller never needs it; without it, ``solver="proxqp-direct"`` is refused by the planners'
+solver check (:class:`~handctl.forces.ForcePlanInputError`, naming the extra).
 
 The QPs are those of the DAQP and OSQP paths (same rows, same bounds): ProxQP takes equalities
 ``A x = b`` and two-sided inequalities ``l <= C x <= u`` separately. Its tolerance is absolute
@@ -24,21 +25,12 @@ from handctl.forces.params import CentroidParams, FrictionConeParams
 #: exact solver's (quadprog) to ~1e-9 N
 EPS_ABS = 1e-9
 #: ProxQP's outer and inner iteration limits a call (warm solves of the replayed loop take 2-9
-#: outer iterations; its defaults are 10000 and 1500)
+#: iterations, p50 to p95; its defaults are 10000 and 1500)
 MAX_ITER = 1000
 MAX_ITER_IN = 100
 #: ProxQP's bound for an absent side of an inequality (its own is 1e20; our _INF of 1e30 would
 #: do, a smaller one keeps the preconditioner's and the proximal steps' arithmetic tame)
 _PROX_INF = 1e20
-
-
-def proxqp_available() -> bool:
-    """True when proxsuite (ProxQP) is installed."""
-    try:
-        import proxsuite  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 def _new_qp(n: int, n_eq: int, n_in: int):
