@@ -37,10 +37,11 @@ COUPLED_HELP = (
     "in the controller and the plant (default: 22 independent joints, as in the paper)"
 )
 #: the commands' ``--plant``: name -> :data:`handctl.sim.BACKENDS` backend
-PLANTS = {"mujoco": "mujoco", "published": "mujoco-published"}
+PLANTS = {"mujoco": "mujoco", "published": "mujoco-published", "drake": "drake"}
 PLANT_HELP = (
     "the plant: 'mujoco', our URDF in MuJoCo; 'published', the Shadow Hand MJCF of "
-    "gymnasium-robotics as it ships (needs --coupled and the extra handctl[published])"
+    "gymnasium-robotics as it ships (needs --coupled and the extra handctl[published]); "
+    "'drake', our URDF in Drake (needs the extra handctl[drake])"
 )
 
 
@@ -85,7 +86,8 @@ class Setup:
         (:func:`handctl.synthesis.grasp_optima`; 0 is the chosen one) instead of the chosen
         grasp; None: the chosen grasp (shipped for the experiments' searches).
     plant: the plant, a name of :data:`PLANTS` (``"published"``: the published Shadow Hand
-        MJCF, :mod:`handctl.sim.published`; the controller keeps our URDF).
+        MJCF, :mod:`handctl.sim.published`; the controller keeps our URDF; ``"drake"``: our
+        URDF in Drake, :mod:`handctl.sim.drake_plant`).
     grasp_perturbation: move the initial grasp's joints by Gaussian noise of this size [rad],
         seeded by the run's seed, and project it back onto the pads-on-the-sphere constraints
         (:func:`handctl.synthesis.perturbed_grasp`); 0: none.
@@ -327,6 +329,10 @@ def build(setup: Setup, seed: int, control_dt: float = 0.005):
         assets_dir()  # before the grasp synthesis: without the extra, an error at once
         if not setup.coupled:
             raise ExperimentError("--plant published needs --coupled (its J1 follows J2)")
+    if setup.plant == "drake":
+        from handctl.sim.drake_plant import require_pydrake
+
+        require_pydrake()  # before the grasp synthesis: without the extra, an error at once
     hand = setup_hand(setup)
     grasp = initial_grasp(hand, setup, seed)
     T_object = object_pose(hand, grasp, setup)
