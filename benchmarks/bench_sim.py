@@ -14,7 +14,9 @@ Rows (median / p95 per call, in microseconds):
 - ``geometric/step+observe``: the same cycle on the geometric plant;
 - ``published/step+observe``: the same cycle on the published Shadow Hand MJCF (Shadow only,
   when the ``handctl[published]`` extra is installed; the coupled hand, the same posture
-  projected onto the coupling).
+  projected onto the coupling);
+- ``drake/step+observe``: the same cycle on the Drake plant (our URDF in pydrake, SAP, when the
+  ``handctl[drake]`` extra is installed; the same hand and posture as the MuJoCo rows).
 ``realtime_factor`` = ``control_dt`` / median(step+observe); target >= 20 on one core
 (``realtime_factors``: every backend's).
 
@@ -113,6 +115,18 @@ def main(args):
             return published.observe()
 
         results.append(time_call("published/step+observe", published_cycle, n=n, warmup=warmup))
+    drake = _drake_plant(hand, grasp, args.frozen)
+    if drake is not None:
+
+        def drake_cycle():
+            drake.step()
+            return drake.observe()
+
+        # Drake's cycle is ~10x MuJoCo's: a tenth of the calls (at least 20) keeps the run short
+        n_drake = max(20, n // 10)
+        results.append(
+            time_call("drake/step+observe", drake_cycle, n=n_drake, warmup=min(warmup, n_drake))
+        )
     by_name = {r.name: r for r in results}
     cycle_us = by_name["mujoco/step+observe"].median_us
     realtime = plant.control_dt / (cycle_us * 1e-6)
@@ -131,6 +145,8 @@ def main(args):
         ratios["published/mujoco step+observe"] = (
             by_name["published/step+observe"].median_us / cycle_us
         )
+    if drake is not None:
+        ratios["drake/mujoco step+observe"] = by_name["drake/step+observe"].median_us / cycle_us
     data = report(
         "sim",
         results,
@@ -169,6 +185,20 @@ def main(args):
 
 if __name__ == "__main__":
     run()
+
+
+def _drake_plant(hand, grasp, frozen: bool):
+    """The Drake plant at ``grasp`` on the sphere, settled as the MuJoCo one; None without the
+    extra."""
+    import importlib.util
+
+    if importlib.util.find_spec("pydrake") is None:
+        return None
+    from handctl.sim.drake_plant import DrakePlant
+
+    plant = DrakePlant(hand)
+    _setup(plant, grasp, frozen)
+    return plant
 
 
 def _published_plant(hand_name: str, grasp):

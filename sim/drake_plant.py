@@ -48,7 +48,7 @@ OBJECT_BODY = "object"
 #: Drake's discrete contact approximations (``MultibodyPlantConfig.discrete_contact_approximation``)
 APPROXIMATIONS = ("sap", "similar", "lagged", "tamsi")
 #: contact models of this plant (``MultibodyPlantConfig.contact_model``)
-CONTACT_MODELS = ("point",)
+CONTACT_MODELS = ("point", "hydroelastic_with_fallback")
 
 
 def require_pydrake() -> None:
@@ -67,11 +67,21 @@ class DrakeSettings:
     time_step: discrete step [s] (the MuJoCo plant's 1 ms).
     discrete_contact_approximation: ``"sap"`` (default; the couplings need it) or another of
         :data:`APPROXIMATIONS` for comparison (uncoupled hands only).
-    contact_model: ``"point"`` (one contact point per geometry pair, as MuJoCo's primitives).
-    point_contact_stiffness: [N/m] of every geometry; two in contact act in series, so a pad on
-        the object is half of it: 1e4 N/m, 0.1 mm per 1 N, the MuJoCo plant's contact figure.
+    contact_model: ``"hydroelastic_with_fallback"`` (default: the distal pads compliant, of
+        ``hydroelastic_modulus``, the object rigid: a pressure patch per touch, whose extent
+        resists spinning about the normal as a soft pad does; the rest of the hand in point
+        contact with the object) or ``"point"`` (one contact point per geometry pair, no
+        torsional friction; ~5x faster).
+    point_contact_stiffness: [N/m] of every geometry in point contact; two in contact act in
+        series, so a pad on the object is half of it: 1e4 N/m, 0.1 mm per 1 N, the MuJoCo
+        plant's contact figure.
     relaxation_time: SAP's linear dissipation time scale [s] of every geometry (Kelvin-Voigt
         damping ``relaxation_time * stiffness``); 4 ms, the MuJoCo plant's contact time constant.
+    hydroelastic_modulus: [Pa] of the compliant pads (hydroelastic only): 1e7 Pa squeezes the
+        default grasp to about the point contact's forces (the pads' centroids 0.1 mm inside
+        the sphere).
+    resolution_hint: [m] edge length of the hydroelastic meshes (pads and object): 4 mm, the
+        patches' normals within 0.6 deg of the sphere's radius; 2 mm costs twice the time.
     near_rigid_threshold: SAP's near-rigid regime (``sap_near_rigid_threshold``, Drake's
         default 1): a constraint stiffer than one time step can resolve is made as stiff as
         the step allows (0: the stiffness as given).
@@ -90,9 +100,11 @@ class DrakeSettings:
 
     time_step: float = 0.001
     discrete_contact_approximation: str = "sap"
-    contact_model: str = "point"
+    contact_model: str = "hydroelastic_with_fallback"
     point_contact_stiffness: float = 2.0e4
     relaxation_time: float = 0.004
+    hydroelastic_modulus: float = 1.0e7
+    resolution_hint: float = 0.004
     near_rigid_threshold: float = 1.0
     kp: float = 3.0
     dampratio: float = 1.0
@@ -115,7 +127,14 @@ class DrakeSettings:
             raise PlantError(
                 f"unknown contact_model {self.contact_model!r}; valid: {', '.join(CONTACT_MODELS)}"
             )
-        for name in ("point_contact_stiffness", "relaxation_time", "kp", "force_limit"):
+        for name in (
+            "point_contact_stiffness",
+            "relaxation_time",
+            "hydroelastic_modulus",
+            "resolution_hint",
+            "kp",
+            "force_limit",
+        ):
             value = getattr(self, name)
             if not (is_number(value) and value > 0):
                 raise PlantError(f"{name} must be a positive number, got {value!r}")
@@ -352,6 +371,8 @@ class DrakePlant:
 
     def _build(self) -> None:
         from pydrake.geometry import (
+            AddCompliantHydroelasticProperties,
+            AddRigidHydroelasticProperties,
             Capsule,
             CollisionFilterDeclaration,
             Cylinder,
@@ -451,23 +472,50 @@ class DrakePlant:
         }[obj.shape]()
         friction = CoulombFriction(obj.friction, obj.friction)
 
-        def contact_properties() -> ProximityProperties:
+        hydroelastic = s.contact_model != "point"
+
+        def contact_properties(role: str) -> ProximityProperties:
+            """role: "object" (rigid hydroelastic), "pad" (compliant) or "hand" (point)."""
             props = ProximityProperties()
             props.AddProperty("material", "coulomb_friction", friction)
             props.AddProperty("material", "point_contact_stiffness", s.point_contact_stiffness)
             props.AddProperty("material", "relaxation_time", s.relaxation_time)
+            if hydroelastic and role == "pad":
+                AddCompliantHydroelasticProperties(s.resolution_hint, s.hydroelastic_modulus, props)
+            elif hydroelastic and role == "object":
+                AddRigidHydroelasticProperties(s.resolution_hint, props)
             return props
 
         obj_geom = plant.RegisterCollisionGeometry(
-            body, RigidTransform(), shape, "object_geom", contact_properties()
+            body, RigidTransform(), shape, "object_geom", contact_properties("object")
         )
-        # every hand geometry: the object's friction (Drake combines two coefficients as
-        # 2 a b / (a + b): equal ones give the object's, as MuJoCo's priority does)
+        # Drake combines two friction coefficients as 2 a b / (a + b): the hand's equal to the
+        # object's give the object's, as MuJoCo's priority does
+        # body index -> finger (absent: not a fingertip sensor)
+        self._body_finger: dict[int, int] = {}
+        self._tip_bodies = []
+        for i, finger in enumerate(hand.fingers):
+            tip_name = self.hand_spec.tip_bodies.get(finger.name, finger.tip_frame)
+            if not plant.HasBodyNamed(tip_name, instance):
+                raise PlantError(f"no tip body {tip_name!r} of finger {finger.name!r} in the URDF")
+            tip = plant.GetBodyByName(tip_name, instance)
+            self._tip_bodies.append(tip)
+            self._body_finger[int(tip.index())] = i
+            # the tactile sensor covers the distal phalanx: the tip and the body it is welded to
+            joint = self._inboard_joint(plant, tip)
+            if joint is not None and joint.num_velocities() == 0:
+                self._body_finger[int(joint.parent_body().index())] = i
+        # every hand geometry the object's friction; hydroelastic: the pads compliant (the rest
+        # of the hand, which the object seldom touches, point contact; cheaper)
         hand_geoms = []
         for b in plant.GetBodyIndices(instance):
+            pad = int(b) in self._body_finger
             for g in plant.GetCollisionGeometriesForBody(plant.get_body(b)):
                 scene_graph.AssignRole(
-                    plant.get_source_id(), g, contact_properties(), _replace_role()
+                    plant.get_source_id(),
+                    g,
+                    contact_properties("pad" if pad else "hand"),
+                    _replace_role(),
                 )
                 hand_geoms.append(g)
 
@@ -500,23 +548,14 @@ class DrakePlant:
             for j in plant.GetJointIndices(body.model_instance())
             if plant.get_joint(j).child_body().index() == body.index()
         )
-        # body index -> finger (-1: not a fingertip sensor); hand bodies
-        self._body_finger: dict[int, int] = {}
-        self._tip_bodies = []
-        for i, finger in enumerate(hand.fingers):
-            tip_name = self.hand_spec.tip_bodies.get(finger.name, finger.tip_frame)
-            if not plant.HasBodyNamed(tip_name, instance):
-                raise PlantError(f"no tip body {tip_name!r} of finger {finger.name!r} in the URDF")
-            tip = plant.GetBodyByName(tip_name, instance)
-            self._tip_bodies.append(tip)
-            self._body_finger[int(tip.index())] = i
-            # the tactile sensor covers the distal phalanx: the tip and the body it is welded to
-            joint = self._inboard_joint(tip)
-            if joint is not None and joint.num_velocities() == 0:
-                self._body_finger[int(joint.parent_body().index())] = i
         self._hand_bodies = {int(b) for b in plant.GetBodyIndices(instance)}
         self._tip_radii = np.array([f.tip_radius for f in hand.fingers])
         self._obj_index = int(body.index())
+        inspector = scene_graph.model_inspector()
+        self._geom_body = {
+            g.get_value(): int(plant.GetBodyFromFrameId(inspector.GetFrameId(g)).index())
+            for g in inspector.GetAllGeometryIds()
+        }
         self._RigidTransform, self._RotationMatrix = RigidTransform, RotationMatrix
 
     @staticmethod
@@ -528,8 +567,7 @@ class DrakePlant:
             raise PlantError(f"the URDF must have one root link, has {roots}")
         return roots[0]
 
-    def _inboard_joint(self, body):
-        plant = self._plant
+    def _inboard_joint(self, plant, body):
         for j in plant.GetJointIndices(self._instance):
             joint = plant.get_joint(j)
             if joint.child_body().index() == body.index():
@@ -708,26 +746,14 @@ class DrakePlant:
         plant merges its contacts)."""
         nf = len(self.fingers)
         results = self._plant.get_contact_results_output_port().Eval(self._plant_context)
-        obj = self._obj_index
         other = 0
         fn_sum = np.zeros(nf)
         p_sum = np.zeros((nf, 3))
         n_sum = np.zeros((nf, 3))
         f_obj = np.zeros((nf, 3))
         touched = np.zeros(nf, dtype=bool)
-        n_contacts = results.num_point_pair_contacts()
-        self._ncon = n_contacts
-        for k in range(n_contacts):
-            info = results.point_pair_contact_info(k)
-            a, b = int(info.bodyA_index()), int(info.bodyB_index())
-            nhat = info.point_pair().nhat_BA_W  # from B into A
-            f_B = info.contact_force()  # on B
-            if b == obj:
-                partner, n, f = a, nhat, f_B  # normal from the object (B) towards A
-            elif a == obj:
-                partner, n, f = b, -nhat, -f_B
-            else:
-                continue
+        self._ncon = results.num_point_pair_contacts() + results.num_hydroelastic_contacts()
+        for partner, p, n, f in self._object_contacts(results):
             i = self._body_finger.get(partner, -1)
             if i < 0:
                 other += partner in self._hand_bodies
@@ -735,7 +761,7 @@ class DrakePlant:
             fn = max(0.0, -float(f @ n))  # the finger pushes the object along -n
             touched[i] = True
             fn_sum[i] += fn
-            p_sum[i] += fn * info.contact_point()
+            p_sum[i] += fn * p
             n_sum[i] += fn * n
             f_obj[i] += f
         reading = ContactReading.empty(nf)
@@ -746,6 +772,38 @@ class DrakePlant:
             reading.n_world_contact[i] = n_sum[i] / norm
             reading.f_normal[i] = norm
         return reading, (f_obj, other)
+
+    def _object_contacts(self, results):
+        """(partner body index, point (3,) [m], unit normal object -> partner (3,), force on
+        the object (3,) [N]) of every contact of the object, point pairs and hydroelastic
+        patches alike (a patch: its centroid, its area-weighted mean normal, its total force)."""
+        obj = self._obj_index
+        for k in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(k)
+            a, b = int(info.bodyA_index()), int(info.bodyB_index())
+            nhat = info.point_pair().nhat_BA_W  # from B into A
+            f_B = info.contact_force()  # on B
+            if b == obj:
+                yield a, info.contact_point(), nhat, f_B
+            elif a == obj:
+                yield b, info.contact_point(), -nhat, -f_B
+        for k in range(results.num_hydroelastic_contacts()):
+            info = results.hydroelastic_contact_info(k)
+            surface = info.contact_surface()
+            # the body of geometry M is body A; the faces' normals point out of N into M
+            m = self._geom_body[surface.id_M().get_value()]
+            nb = self._geom_body[surface.id_N().get_value()]
+            if obj not in (m, nb):
+                continue
+            normal = np.zeros(3)
+            for face in range(surface.num_faces()):
+                normal += surface.area(face) * surface.face_normal(face)
+            normal /= np.linalg.norm(normal)
+            f_A = info.F_Ac_W().translational()  # on body A (of M), at the centroid
+            if m == obj:
+                yield nb, surface.centroid(), -normal, f_A
+            else:
+                yield m, surface.centroid(), normal, -f_A
 
     def _dropped(self, T: np.ndarray) -> bool:
         if self.frozen:

@@ -1,8 +1,9 @@
 """One conformance suite over every plant behind :class:`handctl.plant.Plant`.
 
-Each backend of :data:`handctl.sim.BACKENDS` ("mujoco", "geometric", and "mujoco-published",
-skipped without the ``handctl[published]`` extra) is held to the same contract, on the coupled
-Shadow Hand (the published hand couples J1 to J2; the other plants support it too):
+Each backend of :data:`handctl.sim.BACKENDS` ("mujoco", "geometric", "mujoco-published",
+skipped without the ``handctl[published]`` extra, and "drake", skipped without the
+``handctl[drake]`` extra) is held to the same contract, on the coupled Shadow Hand (the
+published hand couples J1 to J2; the other plants support it too):
 
 - the observation's contract: shapes, time in control periods, contact readings NaN exactly
   where a finger is not in contact, unit normals pointing from the object to the finger,
@@ -12,7 +13,10 @@ Shadow Hand (the published hand couples J1 to J2; the other plants support it to
 - determinism: a seed gives the same observations bit for bit, another seed other noise; the
   noise's statistics (the one model of sim/sensing.py) on every plant;
 - a closed-loop hold: a grasp of the Fig. 5 search, closed by the controller, holds the
-  released sphere for 1 s (MuJoCo plants: the frictionless geometric plant cannot hold).
+  released sphere for 1 s (MuJoCo and Drake plants: the frictionless geometric plant cannot
+  hold);
+- a release: the frozen object stays where it is under the fingers' squeeze, and once released
+  with the fingers opened it falls and counts as dropped.
 """
 
 from __future__ import annotations
@@ -30,18 +34,21 @@ HAS_PUBLISHED = importlib.util.find_spec("gymnasium_robotics") is not None
 NEEDS_EXTRA = pytest.mark.skipif(
     not HAS_PUBLISHED, reason="needs the handctl[published] extra (gymnasium-robotics)"
 )
+HAS_DRAKE = importlib.util.find_spec("pydrake") is not None
+NEEDS_DRAKE = pytest.mark.skipif(not HAS_DRAKE, reason="needs the handctl[drake] extra (drake)")
+MARKS = {"mujoco-published": [NEEDS_EXTRA], "drake": [NEEDS_DRAKE]}
 
 
 def backend_param(name: str):
-    marks = [NEEDS_EXTRA] if name == "mujoco-published" else []
-    return pytest.param(name, marks=marks, id=name)
+    return pytest.param(name, marks=MARKS.get(name, []), id=name)
 
 
 ALL = [backend_param(b) for b in BACKENDS]
 #: the plants with dynamics and friction (the geometric plant is frictionless)
-HOLDING = [backend_param(b) for b in ("mujoco", "mujoco-published")]
-#: [m] MuJoCo's pad centres against Pinocchio's: our URDF in MuJoCo is the same file; the
-#: published MJCF is the file our URDF was transcribed from (urdf/README.md: ~2e-14 m)
+HOLDING = [backend_param(b) for b in ("mujoco", "mujoco-published", "drake")]
+#: [m] the plants' pad centres against Pinocchio's: our URDF in MuJoCo and in Drake is the
+#: same file; the published MJCF is the file our URDF was transcribed from (urdf/README.md:
+#: ~2e-14 m)
 TIP_TOLERANCE = 1e-9
 #: the local optimum of the Fig. 5 grasp search the hold starts from (M and R apart)
 HOLD_OPTIMUM = 2
@@ -75,7 +82,7 @@ def cli_main():
 
 
 def test_every_backend_is_covered():
-    assert set(BACKENDS) == {"mujoco", "geometric", "mujoco-published"}
+    assert set(BACKENDS) == {"mujoco", "geometric", "mujoco-published", "drake"}
 
 
 @pytest.mark.parametrize("backend", ALL)
@@ -195,7 +202,7 @@ def test_closed_loop_holds_the_released_sphere_for_one_second(backend):
     from handctl.benchmarks.harness import build, fig5_params, hand_setup
     from handctl.episode import Episode
 
-    plant_name = {"mujoco": "mujoco", "mujoco-published": "published"}[backend]
+    plant_name = {"mujoco": "mujoco", "mujoco-published": "published", "drake": "drake"}[backend]
     # A grasp whose fingers do not cross: the chosen optimum 0 of this search puts M and R
     # through each other (our plant has no hand-hand contacts), which the published hand's
     # contact pairs forbid; it loses M and R there and lets the sphere go (sim/README.md).
@@ -220,7 +227,97 @@ def test_closed_loop_holds_the_released_sphere_for_one_second(backend):
     assert moved < 0.005, f"{backend}: the object moved {moved * 1e3:.2f} mm in 1 s"
     held = truth.in_contact[[hand.finger_names.index(f) for f in grasp.fingers]]
     assert held.sum() >= 3, f"{backend}: fingers in contact {truth.in_contact}"
-    assert plant.stats["mujoco_warnings"] == 0
+    assert plant.stats.get("mujoco_warnings", 0) == 0
+
+
+@pytest.mark.parametrize("backend", HOLDING)
+def test_a_frozen_object_stays_and_a_released_one_falls(backend, coupled_hand, fig5_grasp):
+    """Frozen (the paper's first phase), the squeezed sphere does not move; released with the
+    fingers opened 1 cm off it, it falls under gravity and the plant reports the drop."""
+    from handctl.scenarios import retract
+
+    hand = coupled_hand
+    T = fig5_grasp.T_world_object()
+    plant = make_plant(backend, hand=hand, noise=SensorNoise.off(), T_world_object=T)
+    q = retract(hand, fig5_grasp.q, fig5_grasp.fingers, fig5_grasp.n_world_contact, -0.003)
+    plant.reset(q, seed=0)
+    for _ in range(40):
+        plant.step(Command(q))
+    truth = plant.truth()
+    assert truth.in_contact.sum() >= 2 and truth.extra["frozen"]
+    # MuJoCo's freeze is a soft weld (2 ms): it gives a little under the squeeze
+    np.testing.assert_allclose(truth.T_world_object[:3, 3], T[:3, 3], atol=1e-5)
+    np.testing.assert_allclose(truth.T_world_object[:3, :3], T[:3, :3], atol=2e-3)
+    assert not truth.dropped
+    q_open = retract(hand, fig5_grasp.q, fig5_grasp.fingers, fig5_grasp.n_world_contact, 0.01)
+    for _ in range(40):  # 0.2 s: the fingers open off the still frozen sphere
+        plant.step(Command(q_open))
+    assert not plant.truth().in_contact.any()
+    plant.release_object()
+    z0 = plant.truth().T_world_object[2, 3]
+    for _ in range(40):  # 0.2 s of free fall: 0.196 m
+        plant.step(Command(q_open))
+    truth = plant.truth()
+    assert not truth.extra["frozen"] and truth.dropped
+    fall = z0 - truth.T_world_object[2, 3]
+    assert fall == pytest.approx(0.5 * 9.81 * 0.2**2, rel=0.05), fall
+    assert truth.v_world_object[2] == pytest.approx(-9.81 * 0.2, rel=0.05)
+
+
+def test_drake_without_the_extra_is_one_error_naming_it(monkeypatch, capsys, cli_main):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == "pydrake" else real(name, *a),
+    )
+    with pytest.raises(PlantError, match=r"handctl\[drake\]"):
+        make_plant("drake")
+    status = cli_main(["experiment", "fig5", "--plant", "drake", "--out", "x"])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err.count("\n") == 1 and err.startswith("handctl: error: ")
+    assert "pip install 'handctl[drake]'" in err
+
+
+@NEEDS_DRAKE
+def test_drake_names_the_shapes_it_builds():
+    from handctl.sim import ObjectSpec
+
+    with pytest.raises(PlantError, match="supported shapes: sphere, ellipsoid, cylinder"):
+        make_plant("drake", object=ObjectSpec("superquadric", (0.02, 0.02, 0.02, 4.0)))
+
+
+@NEEDS_DRAKE
+@pytest.mark.parametrize(
+    "obj",
+    [("ellipsoid", (0.03, 0.025, 0.025)), ("cylinder", (0.02, 0.012)), ("capsule", (0.02, 0.01))],
+    ids=lambda o: o[0],
+)
+def test_drake_builds_the_other_shapes_and_senses_them(obj):
+    """A frozen ellipsoid, cylinder or capsule at the default pose, the default hand's fingers
+    found on it (find_grasp): the pads in contact report normals along the smooth shapes' own
+    (a cylinder's rim has none: there, outwards)."""
+    from handctl.sim import ObjectSpec, find_grasp
+    from handctl.sim.objects import surface_query
+
+    spec = ObjectSpec(obj[0], obj[1])
+    plant = make_plant("drake", object=spec, noise=SensorNoise.off())
+    grasp = find_grasp(plant.hand, spec, plant.T_world_object0, squeeze=0.001)
+    plant.reset(grasp.q, seed=0)
+    for _ in range(20):
+        plant.step(Command(grasp.q))
+    obs = plant.observe()
+    c = obs.in_contact
+    assert c.sum() >= 2, c
+    T = obs.T_world_object
+    p_obj = (obs.p_world_contact[c] - T[:3, 3]) @ T[:3, :3]
+    np.testing.assert_allclose(np.linalg.norm(obs.n_world_contact[c], axis=1), 1.0, atol=1e-9)
+    if spec.shape == "cylinder":
+        assert np.all(np.sum(p_obj * (obs.n_world_contact[c] @ T[:3, :3]), axis=1) > 0)
+        return
+    _, _, n_obj = surface_query(spec, p_obj)
+    assert np.all(np.sum((n_obj @ T[:3, :3].T) * obs.n_world_contact[c], axis=1) > 0.99)
 
 
 def test_published_without_the_extra_is_one_error_naming_it(monkeypatch, capsys, cli_main):
