@@ -15,8 +15,9 @@ Rows (median / p95 per call, in microseconds):
 - ``published/step+observe``: the same cycle on the published Shadow Hand MJCF (Shadow only,
   when the ``handctl[published]`` extra is installed; the coupled hand, the same posture
   projected onto the coupling);
-- ``drake/step+observe``: the same cycle on the Drake plant (our URDF in pydrake, SAP, when the
-  ``handctl[drake]`` extra is installed; the same hand and posture as the MuJoCo rows).
+- ``drake/step+observe``: the same cycle on the Drake plant (our URDF in pydrake, SAP,
+  hydroelastic pads, when the ``handctl[drake]`` extra is installed; the same hand and posture
+  as the MuJoCo rows); ``drake-point/step+observe``: the same with its point contact option.
 ``realtime_factor`` = ``control_dt`` / median(step+observe); target >= 20 on one core
 (``realtime_factors``: every backend's).
 
@@ -115,17 +116,21 @@ def main(args):
             return published.observe()
 
         results.append(time_call("published/step+observe", published_cycle, n=n, warmup=warmup))
-    drake = _drake_plant(hand, grasp, args.frozen)
-    if drake is not None:
+    drake = None
+    for label, contact_model in (("drake", None), ("drake-point", "point")):
+        drake_plant = _drake_plant(hand, grasp, args.frozen, contact_model)
+        if drake_plant is None:
+            break
+        drake = drake or drake_plant
 
-        def drake_cycle():
-            drake.step()
-            return drake.observe()
+        def drake_cycle(plant=drake_plant):
+            plant.step()
+            return plant.observe()
 
-        # Drake's cycle is ~10x MuJoCo's: a tenth of the calls (at least 20) keeps the run short
+        # Drake's cycle is 10-100x MuJoCo's: a tenth of the calls (at least 20) keeps it short
         n_drake = max(20, n // 10)
         results.append(
-            time_call("drake/step+observe", drake_cycle, n=n_drake, warmup=min(warmup, n_drake))
+            time_call(f"{label}/step+observe", drake_cycle, n=n_drake, warmup=min(warmup, n_drake))
         )
     by_name = {r.name: r for r in results}
     cycle_us = by_name["mujoco/step+observe"].median_us
@@ -146,7 +151,10 @@ def main(args):
             by_name["published/step+observe"].median_us / cycle_us
         )
     if drake is not None:
-        ratios["drake/mujoco step+observe"] = by_name["drake/step+observe"].median_us / cycle_us
+        for label in ("drake", "drake-point"):
+            ratios[f"{label}/mujoco step+observe"] = (
+                by_name[f"{label}/step+observe"].median_us / cycle_us
+            )
     data = report(
         "sim",
         results,
@@ -187,16 +195,19 @@ if __name__ == "__main__":
     run()
 
 
-def _drake_plant(hand, grasp, frozen: bool):
-    """The Drake plant at ``grasp`` on the sphere, settled as the MuJoCo one; None without the
-    extra."""
+def _drake_plant(hand, grasp, frozen: bool, contact_model: str | None = None):
+    """The Drake plant (its default contact model, or ``contact_model``) at ``grasp`` on the
+    sphere, settled as the MuJoCo one; None without the extra."""
     import importlib.util
 
     if importlib.util.find_spec("pydrake") is None:
         return None
-    from handctl.sim.drake_plant import DrakePlant
+    from handctl.sim.drake_plant import DrakePlant, DrakeSettings
 
-    plant = DrakePlant(hand)
+    settings = (
+        DrakeSettings() if contact_model is None else DrakeSettings(contact_model=contact_model)
+    )
+    plant = DrakePlant(hand, settings=settings)
     _setup(plant, grasp, frozen)
     return plant
 

@@ -190,6 +190,10 @@ class _Hooks:
         self.last = 0
         self.frames = []
         self.renderer = None
+        if (video or viewer) and not hasattr(plant, "data"):
+            raise ExperimentError(
+                "--video and --viewer show MuJoCo scenes: use --plant mujoco or published"
+            )
         if video:
             import mujoco
 
