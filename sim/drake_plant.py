@@ -5,19 +5,22 @@ A second engine behind the same adapter as :class:`handctl.sim.mujoco_plant.Mujo
 the same figures where the engines share a concept (:class:`DrakeSettings`; sim/README.md "The
 Drake plant" says what they are and what differs): a discrete plant of 1 ms steps solved by SAP
 (the convex contact solver Drake recommends for manipulation; it also carries the PD servos, the
-joint limits and the J1-J2 couplings as constraints), point contact between the hand's
-capsules and the object's primitive shape, one implicit PD servo per actuated joint (the MuJoCo
-plant's gain, critically damped on the same reflected inertia), the hand's weight compensated.
+joint limits and the J1-J2 couplings as constraints), hydroelastic contact between compliant
+distal pads and the rigid object (point contact as an option), one implicit PD servo per
+actuated joint (the MuJoCo plant's gain, critically damped on the same reflected inertia), the
+hand's weight compensated.
 
-Sensing: the point contacts between each finger's distal bodies and the object, merged per
-finger as the MuJoCo plant merges them (force-weighted mean position and normal, the merged
-normal force), from Drake's contact results; then the one noise and fault model of
-:mod:`handctl.sim.sensing`. Freezing the object locks its floating joint (Drake's joint
+Sensing: the contacts (pressure patches or points) between each finger's distal bodies and the
+object, merged per finger as the MuJoCo plant merges them (force-weighted mean position and
+normal, the merged normal force), from Drake's contact results; then the one noise and fault
+model of :mod:`handctl.sim.sensing`. Freezing the object locks its floating joint (Drake's joint
 locking: its velocity is held at zero while locked). Nothing in ``handctl/`` imports pydrake.
 
-Drake conventions used here (``PointPairContactInfo``): ``contact_force()`` is the force on body
-B at the contact point, world frame; ``point_pair().nhat_BA_W`` is the unit normal pointing from
-B into A; ``contact_point()`` is the midpoint between the two surfaces' deepest points.
+Drake conventions used here: ``PointPairContactInfo.contact_force()`` is the force on body B at
+the contact point, world frame; ``point_pair().nhat_BA_W`` is the unit normal pointing from B
+into A; ``contact_point()`` is the midpoint between the two surfaces' deepest points.
+``HydroelasticContactInfo.F_Ac_W()`` is the spatial force on the body of the contact surface's
+geometry M at the surface's centroid; the surface's face normals point out of N into M.
 """
 
 from __future__ import annotations
@@ -45,8 +48,10 @@ EXTRA = "handctl[drake]"
 #: the object shapes this plant builds (Drake primitives); a superquadric would need a mesh
 SHAPES = ("sphere", "ellipsoid", "cylinder", "capsule")
 OBJECT_BODY = "object"
-#: Drake's discrete contact approximations (``MultibodyPlantConfig.discrete_contact_approximation``)
-APPROXIMATIONS = ("sap", "similar", "lagged", "tamsi")
+#: Drake's discrete contact approximations of the SAP solver
+#: (``MultibodyPlantConfig.discrete_contact_approximation``); not TAMSI, which has no implicit
+#: PD servos, coupler constraints (and is deprecated in Drake 1.51)
+APPROXIMATIONS = ("sap", "similar", "lagged")
 #: contact models of this plant (``MultibodyPlantConfig.contact_model``)
 CONTACT_MODELS = ("point", "hydroelastic_with_fallback")
 
@@ -65,8 +70,8 @@ class DrakeSettings:
     """Physics figures of the Drake plant, one place. Reasons: sim/README.md "The Drake plant".
 
     time_step: discrete step [s] (the MuJoCo plant's 1 ms).
-    discrete_contact_approximation: ``"sap"`` (default; the couplings need it) or another of
-        :data:`APPROXIMATIONS` for comparison (uncoupled hands only).
+    discrete_contact_approximation: ``"sap"`` (default) or SAP's cheaper approximations
+        ``"similar"`` and ``"lagged"`` (:data:`APPROXIMATIONS`).
     contact_model: ``"hydroelastic_with_fallback"`` (default: the distal pads compliant, of
         ``hydroelastic_modulus``, the object rigid: a pressure patch per touch, whose extent
         resists spinning about the normal as a soft pad does; the rest of the hand in point
@@ -341,11 +346,6 @@ class DrakePlant:
             raise PlantError(
                 f"settings must be a DrakeSettings, got {type(self.settings).__name__}"
             )
-        if hand.coupled and self.settings.discrete_contact_approximation != "sap":
-            raise PlantError(
-                "a coupled hand needs discrete_contact_approximation 'sap' (Drake's coupler "
-                f"constraints are SAP's), got {self.settings.discrete_contact_approximation!r}"
-            )
         self.hand_spec = sim_hand_spec(hand) if hand_spec is None else hand_spec
         self.n_substeps = check_control_dt(control_dt, self.settings.time_step)
         self.control_dt = float(control_dt)
@@ -489,8 +489,6 @@ class DrakePlant:
         obj_geom = plant.RegisterCollisionGeometry(
             body, RigidTransform(), shape, "object_geom", contact_properties("object")
         )
-        # Drake combines two friction coefficients as 2 a b / (a + b): the hand's equal to the
-        # object's give the object's, as MuJoCo's priority does
         # body index -> finger (absent: not a fingertip sensor)
         self._body_finger: dict[int, int] = {}
         self._tip_bodies = []
@@ -505,8 +503,10 @@ class DrakePlant:
             joint = self._inboard_joint(plant, tip)
             if joint is not None and joint.num_velocities() == 0:
                 self._body_finger[int(joint.parent_body().index())] = i
-        # every hand geometry the object's friction; hydroelastic: the pads compliant (the rest
-        # of the hand, which the object seldom touches, point contact; cheaper)
+        # every hand geometry the object's friction (Drake combines two coefficients as
+        # 2 a b / (a + b): equal ones give the object's, as MuJoCo's priority does);
+        # hydroelastic: the pads compliant, the rest of the hand (which the object seldom
+        # touches) in point contact with it, cheaper
         hand_geoms = []
         for b in plant.GetBodyIndices(instance):
             pad = int(b) in self._body_finger
