@@ -280,6 +280,18 @@ def test_drake_without_the_extra_is_one_error_naming_it(monkeypatch, capsys, cli
     assert "pip install 'handctl[drake]'" in err
 
 
+def test_drake_settings_name_the_valid_choices():
+    from handctl.sim import DrakeSettings
+
+    with pytest.raises(PlantError, match="valid: point, hydroelastic_with_fallback"):
+        DrakeSettings(contact_model="mesh")
+    with pytest.raises(PlantError, match="valid: sap, similar, lagged"):
+        DrakeSettings(discrete_contact_approximation="tamsi")
+    for name in ("time_step", "kp", "hydroelastic_modulus", "resolution_hint"):
+        with pytest.raises(PlantError, match=name):
+            DrakeSettings(**{name: 0.0})
+
+
 @NEEDS_DRAKE
 def test_drake_names_the_shapes_it_builds():
     from handctl.sim import ObjectSpec
