@@ -49,8 +49,8 @@ EXTRA = "handctl[drake]"
 SHAPES = ("sphere", "ellipsoid", "cylinder", "capsule")
 OBJECT_BODY = "object"
 #: Drake's discrete contact approximations of the SAP solver
-#: (``MultibodyPlantConfig.discrete_contact_approximation``); not TAMSI, which has no implicit
-#: PD servos, coupler constraints (and is deprecated in Drake 1.51)
+#: (``MultibodyPlantConfig.discrete_contact_approximation``); not TAMSI: Drake's coupler
+#: constraints need SAP, and TAMSI is deprecated in Drake 1.51
 APPROXIMATIONS = ("sap", "similar", "lagged")
 #: contact models of this plant (``MultibodyPlantConfig.contact_model``)
 CONTACT_MODELS = ("point", "hydroelastic_with_fallback")
