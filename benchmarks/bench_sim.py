@@ -15,9 +15,9 @@ Rows (median / p95 per call, in microseconds):
 - ``published/step+observe``: the same cycle on the published Shadow Hand MJCF (Shadow only,
   when the ``handctl[published]`` extra is installed; the coupled hand, the same posture
   projected onto the coupling);
-- ``drake/step+observe``: the same cycle on the Drake plant (our URDF in pydrake, SAP,
-  hydroelastic pads, when the ``handctl[drake]`` extra is installed; the same hand and posture
-  as the MuJoCo rows); ``drake-point/step+observe``: the same with its point contact option.
+- ``drake/step+observe``: the same cycle on the Drake plant (our URDF in pydrake, SAP, point
+  contact, when the ``handctl[drake]`` extra is installed; the same hand and posture as the
+  MuJoCo rows); ``drake-hydroelastic/step+observe``: the same with its hydroelastic pads.
 ``realtime_factor`` = ``control_dt`` / median(step+observe); target >= 20 on one core
 (``realtime_factors``: every backend's).
 
@@ -117,7 +117,10 @@ def main(args):
 
         results.append(time_call("published/step+observe", published_cycle, n=n, warmup=warmup))
     drake = None
-    for label, contact_model in (("drake", None), ("drake-point", "point")):
+    for label, contact_model in (
+        ("drake", None),
+        ("drake-hydroelastic", "hydroelastic_with_fallback"),
+    ):
         drake_plant = _drake_plant(hand, grasp, args.frozen, contact_model)
         if drake_plant is None:
             break
@@ -151,7 +154,7 @@ def main(args):
             by_name["published/step+observe"].median_us / cycle_us
         )
     if drake is not None:
-        for label in ("drake", "drake-point"):
+        for label in ("drake", "drake-hydroelastic"):
             ratios[f"{label}/mujoco step+observe"] = (
                 by_name[f"{label}/step+observe"].median_us / cycle_us
             )

@@ -5,8 +5,8 @@ A second engine behind the same adapter as :class:`handctl.sim.mujoco_plant.Mujo
 the same figures where the engines share a concept (:class:`DrakeSettings`; sim/README.md "The
 Drake plant" says what they are and what differs): a discrete plant of 1 ms steps solved by SAP
 (the convex contact solver Drake recommends for manipulation; it also carries the PD servos, the
-joint limits and the J1-J2 couplings as constraints), hydroelastic contact between compliant
-distal pads and the rigid object (point contact as an option), one implicit PD servo per
+joint limits and the J1-J2 couplings as constraints), point contact between the hand's capsules
+and the object's primitive (hydroelastic pads as an option), one implicit PD servo per
 actuated joint (the MuJoCo plant's gain, critically damped on the same reflected inertia), the
 hand's weight compensated.
 
@@ -72,11 +72,10 @@ class DrakeSettings:
     time_step: discrete step [s] (the MuJoCo plant's 1 ms).
     discrete_contact_approximation: ``"sap"`` (default) or SAP's cheaper approximations
         ``"similar"`` and ``"lagged"`` (:data:`APPROXIMATIONS`).
-    contact_model: ``"hydroelastic_with_fallback"`` (default: the distal pads compliant, of
-        ``hydroelastic_modulus``, the object rigid: a pressure patch per touch, whose extent
-        resists spinning about the normal as a soft pad does; the rest of the hand in point
-        contact with the object) or ``"point"`` (one contact point per geometry pair, no
-        torsional friction; ~5x faster).
+    contact_model: ``"point"`` (default: one contact point per geometry pair, as MuJoCo's
+        primitives) or ``"hydroelastic_with_fallback"`` (the distal pads compliant, of
+        ``hydroelastic_modulus``, the object rigid: a pressure patch per touch; the rest of the
+        hand in point contact; ~7x slower). Measured on both: sim/README.md.
     point_contact_stiffness: [N/m] of every geometry in point contact; two in contact act in
         series, so a pad on the object is half of it: 1e4 N/m, 0.1 mm per 1 N, the MuJoCo
         plant's contact figure.
@@ -105,7 +104,7 @@ class DrakeSettings:
 
     time_step: float = 0.001
     discrete_contact_approximation: str = "sap"
-    contact_model: str = "hydroelastic_with_fallback"
+    contact_model: str = "point"
     point_contact_stiffness: float = 2.0e4
     relaxation_time: float = 0.004
     hydroelastic_modulus: float = 1.0e7
