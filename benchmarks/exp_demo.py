@@ -180,6 +180,10 @@ class _Hooks:
     """Progress bar, viewer and offscreen frames, called once per control cycle."""
 
     def __init__(self, plant, duration, progress, video, viewer):
+        if (video or viewer) and not hasattr(plant, "data"):
+            raise ExperimentError(
+                "--video and --viewer show MuJoCo scenes: use --plant mujoco or published"
+            )
         self.plant = plant
         self.bar = None
         if progress:
@@ -190,10 +194,6 @@ class _Hooks:
         self.last = 0
         self.frames = []
         self.renderer = None
-        if (video or viewer) and not hasattr(plant, "data"):
-            raise ExperimentError(
-                "--video and --viewer show MuJoCo scenes: use --plant mujoco or published"
-            )
         if video:
             import mujoco
 
