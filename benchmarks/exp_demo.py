@@ -180,6 +180,10 @@ class _Hooks:
     """Progress bar, viewer and offscreen frames, called once per control cycle."""
 
     def __init__(self, plant, duration, progress, video, viewer):
+        if (video or viewer) and not hasattr(plant, "data"):
+            raise ExperimentError(
+                "--video and --viewer show MuJoCo scenes: use --plant mujoco or published"
+            )
         self.plant = plant
         self.bar = None
         if progress:
