@@ -1,11 +1,12 @@
 """Control-cycle benchmark: one full controller cycle on realistic observations; the closed loop.
 
 Scene: the MuJoCo Fig. 5 experiment (``handctl.benchmarks.harness.build(Setup(), seed)`` with
-:class:`handctl.scenarios.Fig5Schedule`): the Shadow Hand grasps the frozen 5 cm sphere with T,
+:class:`handctl.run.scenarios.Fig5Schedule`): the Shadow Hand grasps the frozen 5 cm sphere with T,
 F, M and R, releases it, relaxes R to a light touch and rotates the sphere by 5 deg, paper noise on.
 
 1. Closed loop: the whole episode (plant + controller + schedule + logging,
-   :class:`handctl.episode.Episode`) runs ``--episodes`` times. Its real-time factor is simulated
+   :class:`handctl.run.episode.Episode`) runs ``--episodes`` times. Its real-time factor is
+   simulated
    time over wall time; the plant's own calls (observe, truth, apply, step) and the controller's
    are timed in place, which gives the plant-only share. Each episode is the same run (seeded).
 2. Replay: the observations of the first episode are fed again, ``--replays`` times, to a copy
@@ -13,7 +14,7 @@ F, M and R, releases it, relaxes R to a light touch and rotates the sphere by 5 
    function of its inputs, so every replayed cycle sees the state it had in the closed loop
    (checked: the replayed commands equal the closed loop's, bit for bit). Each
    ``controller.step(obs)`` is timed, with ``controller.profile`` on for the per-phase breakdown
-   (``controller.timing_ns``, phases ``handctl.control.PHASES``).
+   (``controller.timing_ns``, phases ``handctl.controller.control.PHASES``).
 
 Rows (median / p95 per call, in microseconds):
 - ``shadow/cycle/4-contacts``: one ``controller.step`` with four engaged contacts (kinematics,
@@ -59,10 +60,10 @@ import numpy as np
 
 from handctl.benchmarks.common import Timing, print_table, report, write_json
 from handctl.benchmarks.harness import COUPLED_HELP, HANDS, build, hand_setup
-from handctl.cliargs import file_path, integer, seed, standalone
-from handctl.control import PHASES
-from handctl.episode import Episode
-from handctl.scenarios import Fig5Params, Fig5Schedule
+from handctl.cli.args import file_path, integer, seed, standalone
+from handctl.controller.control import PHASES
+from handctl.run.episode import Episode
+from handctl.run.scenarios import Fig5Params, Fig5Schedule
 
 TARGET_CYCLE_US = 60.0
 TARGET_REALTIME_FACTOR = 15.0
@@ -184,8 +185,8 @@ def _first_step_probe(import_s: float) -> None:
     for them is paid there; the controller's first step then adds the kernels' compilation (or
     their load from numba's cache) and little else.
     """
-    from handctl.control import LocalManipulationController
-    from handctl.hand import shadow_hand
+    from handctl.controller.control import LocalManipulationController
+    from handctl.model.hand import shadow_hand
     from handctl.plant import Observation
 
     hand = shadow_hand()
@@ -245,7 +246,7 @@ def _first_step_probe(import_s: float) -> None:
 def _probe_in_subprocess(cache_dir: str) -> dict:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
     code = (
-        "import time; t0 = time.perf_counter(); import handctl.control; "
+        "import time; t0 = time.perf_counter(); import handctl.controller.control; "
         "t = time.perf_counter() - t0; "
         f"from {__name__} import _first_step_probe; _first_step_probe(t)"
     )

@@ -2,7 +2,8 @@
 
 Timing (all rows measured in this run, side by side): the centroid and the friction-cone planner
 on a sequence of planner inputs recorded from the MuJoCo Fig. 5 closed loop
-(``handctl.benchmarks.harness.build(Setup(), seed)``, :class:`handctl.scenarios.Fig5Schedule`, paper
+(``handctl.benchmarks.harness.build(Setup(), seed)``, :class:`handctl.run.scenarios.Fig5Schedule`,
+paper
 noise, ~900 plans: grasp, stabilise, relax with the handoff's second plan, rotate), replayed in
 order as the controller plans them (its main planner and its handoff planner, each with its own
 workspace), so that each warm start sees the previous cycle's problem. The cone planner gets the
@@ -52,7 +53,7 @@ import qpsolvers
 from handctl import forces as F
 from handctl.benchmarks.common import Timing, print_table, report, write_json
 from handctl.benchmarks.harness import HANDS
-from handctl.cliargs import file_path, integer, seed, standalone
+from handctl.cli.args import file_path, integer, seed, standalone
 
 RADIUS = 0.025  # [m] the paper's sphere of 5 cm diameter
 MASS = 0.05  # [kg]
@@ -119,8 +120,8 @@ def record_closed_loop(seed: int, hand_name: str = "shadow") -> list[tuple]:
     over), ``w_ext`` the weight estimate at the tracked object centre, about the passive
     centroid."""
     from handctl.benchmarks.harness import build, fig5_params, hand_setup
-    from handctl.episode import Episode
-    from handctl.scenarios import Fig5Schedule
+    from handctl.run.episode import Episode
+    from handctl.run.scenarios import Fig5Schedule
 
     hand, _, plant, ctrl = build(hand_setup(hand_name), seed)
     log: list[tuple] = []

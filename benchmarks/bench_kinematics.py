@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from handctl.benchmarks.common import print_table, report, time_call, write_json
-from handctl.cliargs import file_path, integer, standalone
-from handctl.hand import load_hand
+from handctl.cli.args import file_path, integer, standalone
+from handctl.model.hand import load_hand
 
 CONTACT_FINGERS = ("th", "ff", "mf", "rf")
 

@@ -27,7 +27,7 @@ Run: ``handctl bench sim [--json FILE] [--n N] [--hand shadow|allegro] [--releas
 from __future__ import annotations
 
 from handctl.benchmarks.common import print_table, report, time_call, write_json
-from handctl.cliargs import file_path, integer, standalone
+from handctl.cli.args import file_path, integer, standalone
 from handctl.plant import Command
 from handctl.sim import GeometricPlant, MujocoPlant, find_grasp, mounted_hand
 

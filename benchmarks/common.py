@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from handctl.outputs import writing
+from handctl.run.outputs import writing
 
 
 @dataclass(frozen=True)

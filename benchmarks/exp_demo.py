@@ -1,7 +1,8 @@
 """``handctl demo``: the whole mission in one run, the finger gait rotating the object (Fig. 7).
 
 The Shadow Hand, hanging fingers down, grasps the object while it is frozen, releases it, then
-cycles the paper's finger gait R, M, F, T (:mod:`handctl.gait`): in each state S_X the three
+cycles the paper's finger gait R, M, F, T (:mod:`handctl.planning.gait`): in each state S_X the
+three
 passive fingers rotate the object a step about the hand's x axis (in S_T they hold it still)
 while finger X explores the unknown surface for a regrasp point that anticipates the coming
 steps; a guard enters a state only when its holding group is predicted to hold. Headless on
@@ -9,7 +10,8 @@ MuJoCo, with a progress bar; writes a run folder with ``summary.json`` (explorat
 margins per regrasp, the gait's decisions and events), ``fig7a_contacts.png`` (contact points in
 the object frame, with the fitted shape), ``fig7b_quality.png`` (quality criteria per state),
 ``fig7c_rotation.png``, ``fig7d_margins.png`` (joint margins per regrasp),
-``fig7e_cycles.png`` (the periodic invariant per cycle, :mod:`handctl.cycles`) and ``log.npz``.
+``fig7e_cycles.png`` (the periodic invariant per cycle, :mod:`handctl.planning.cycles`) and
+``log.npz``.
 
 ``handctl demo --help`` lists the options. ``--video FILE.gif`` renders offscreen
 (``MUJOCO_GL=egl``, Mesa's software EGL, or ``MUJOCO_GL=osmesa``); ``--viewer`` needs a display.
@@ -36,7 +38,7 @@ from handctl.benchmarks.harness import (
     grasp_record,
     hand_setup,
 )
-from handctl.cliargs import (
+from handctl.cli.args import (
     add_rerun,
     finger_list,
     gif_path,
@@ -46,20 +48,20 @@ from handctl.cliargs import (
     seed,
     standalone,
 )
-from handctl.control import ControlParams
-from handctl.episode import Episode, run_folder, write_summary
+from handctl.controller.control import ControlParams
+from handctl.controller.estimation import EstimatorParams
+from handctl.controller.slip import SlipParams
 from handctl.errors import ExperimentError
-from handctl.estimation import EstimatorParams
-from handctl.gait import FingerGait, GaitParams
-from handctl.grasp import _grasp_matrix_unchecked, stability
-from handctl.scenarios import pose_errors
-from handctl.shape import fit_quadric, fit_sphere
-from handctl.slip import SlipParams
+from handctl.model.grasp import _grasp_matrix_unchecked, stability
+from handctl.model.shape import fit_quadric, fit_sphere
+from handctl.planning.gait import FingerGait, GaitParams
+from handctl.run.episode import Episode, run_folder, write_summary
+from handctl.run.scenarios import pose_errors
 
 #: the Shadow demo's mount (its ``SimHandSpec.gait_mount``; each hand's is in its spec): the
 #: hand hangs fingers down, so F, M and R can carry the object while the thumb explores (palm
 #: down, no grasp of F, M and R within their reach holds a 5 cm sphere:
-#: :func:`handctl.prediction.hold_margin` of the synthesised grasp; README "Finger gait")
+#: :func:`handctl.planning.prediction.hold_margin` of the synthesised grasp; README "Finger gait")
 DEMO_MOUNT = "fingers-down"
 
 
@@ -106,7 +108,7 @@ def hand_gait_params(hand: str = "shadow", **changes) -> GaitParams:
     """:class:`GaitParams` on a shipped hand, its fingers chosen by role: the thumb, index,
     middle and ring fingers grasp and explore ring first; the thumb's turn holds still and it
     explores with 0.3 N (``GaitParams``' defaults, which name the Shadow's fingers)."""
-    from handctl.hand import fingers_by_role, load_hand
+    from handctl.model.hand import fingers_by_role, load_hand
 
     description = load_hand(hand).description
     thumb, index, middle, ring = fingers_by_role(description, GRASP_ROLES)
@@ -500,7 +502,7 @@ def plot_margins(gait, summary, path) -> None:
 
 
 def plot_cycles(gait, summary, path) -> None:
-    """The periodic invariant per cycle (:mod:`handctl.cycles`): each finger's hand-frame
+    """The periodic invariant per cycle (:mod:`handctl.planning.cycles`): each finger's hand-frame
     contact drift since the cycle before, its joint margin and each holding group's friction
     need at the cycle's start. A gait that can go on stays level in all three."""
     import matplotlib.pyplot as plt
@@ -634,7 +636,7 @@ def main(args: argparse.Namespace) -> dict:
     setup, gp = setup_of(args)
     s = run_demo(args.seed, args.degrees, setup, gp, args.out, True, args.video, args.viewer)
     if args.rerun:
-        from handctl.replay import save_into
+        from handctl.run.replay import save_into
 
         save_into(args.out)
     fit = s["shape_fit"]

@@ -32,10 +32,10 @@ from handctl.benchmarks.harness import (
     hand_setup,
 )
 from handctl.benchmarks.plots import plot_fig5
-from handctl.cliargs import add_rerun, integer, noise, number, run_dir, seed, standalone
-from handctl.closing import ClosingGrasp
-from handctl.episode import Episode, run_folder, write_summary
-from handctl.scenarios import Fig5Params, Fig5Schedule, pose_errors
+from handctl.cli.args import add_rerun, integer, noise, number, run_dir, seed, standalone
+from handctl.planning.closing import ClosingGrasp
+from handctl.run.episode import Episode, run_folder, write_summary
+from handctl.run.scenarios import Fig5Params, Fig5Schedule, pose_errors
 
 PHASE3 = ("relax", "rotate", "hold")
 #: a passive finger counts as having lost its contact (by the simulator's truth) when it has no
@@ -252,7 +252,7 @@ def main(args):
         s = run_fig5(seed, setup, None, out, angle=np.deg2rad(args.degrees), axis=args.axis)
         rows.append(s)
         if args.rerun:
-            from handctl.replay import save_into
+            from handctl.run.replay import save_into
 
             save_into(out)
         print(

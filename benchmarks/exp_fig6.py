@@ -20,9 +20,8 @@ import time
 import numpy as np
 
 from handctl.benchmarks.harness import COUPLED_HELP, HANDS, Setup, build, hand_setup
-from handctl.cliargs import run_dir, seed, standalone
-from handctl.episode import Episode, run_folder, write_summary
-from handctl.exploration import (
+from handctl.cli.args import run_dir, seed, standalone
+from handctl.planning.exploration import (
     ExplorationParams,
     ExplorationState,
     HierarchicalObjective,
@@ -33,7 +32,8 @@ from handctl.exploration import (
     sigma_min_value,
     stability_value,
 )
-from handctl.scenarios import ExploreParams, ExploreSchedule
+from handctl.run.episode import Episode, run_folder, write_summary
+from handctl.run.scenarios import ExploreParams, ExploreSchedule
 
 #: per-estimator gain η [m/s per unit gradient]: Algorithm 1's per-axis slopes overstate the
 #: gradient (by 1/|u_x|, 1/|u_y|, then clipped at ∇max), the least-squares fit does not, so at

@@ -15,7 +15,7 @@ import numpy as np
 
 from handctl.benchmarks.exp_demo import add_arguments as add_demo_arguments
 from handctl.benchmarks.exp_demo import run_demo, setup_of
-from handctl.cliargs import standalone
+from handctl.cli.args import standalone
 
 PAPER_ORDER = ("rf", "mf", "ff", "th")
 
@@ -39,7 +39,7 @@ def main(args) -> dict:
         args.seed, degrees, setup, gp, args.out, True, args.video, args.viewer, turns=len(order)
     )
     if args.rerun:
-        from handctl.replay import save_into
+        from handctl.run.replay import save_into
 
         save_into(args.out)
     modes = {x["finger"]: x["modes"] for x in s["explorations"]}

@@ -1,6 +1,6 @@
 """Margin against the grasp: Fig. 5 and the demo from every local optimum of the grasp search.
 
-The initial grasp is one of many local optima of its search (:func:`handctl.synthesis.
+The initial grasp is one of many local optima of its search (:func:`handctl.model.synthesis.
 grasp_optima`), and which one a search returns hinges on the machine's round-off
 (:mod:`handctl.benchmarks.grasp_table`). A controller that holds from one and drops from another
 has no margin. This experiment runs Fig. 5 (``--seeds`` seeds each) and the finger gait
@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 from handctl.benchmarks.harness import HANDS, hand_setup
-from handctl.cliargs import integer, number, run_dir, seed, standalone
-from handctl.episode import run_folder, write_summary
+from handctl.cli.args import integer, number, run_dir, seed, standalone
+from handctl.run.episode import run_folder, write_summary
 
 #: Fig. 5's figures in the paper (position, orientation error max) [m], [rad]
 PAPER = (0.001, 0.01)
@@ -104,7 +104,7 @@ def _demo_run(hand: str, optimum: int, degrees: float) -> dict:
 
 def _optima_count(setup) -> int:
     from handctl.benchmarks.grasp_table import search_of
-    from handctl.synthesis import grasp_optima
+    from handctl.model.synthesis import grasp_optima
 
     hand, radius, fingers, params = search_of(setup)
     return len(grasp_optima(hand, radius, fingers, params=params))

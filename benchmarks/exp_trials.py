@@ -37,11 +37,11 @@ import numpy as np
 from handctl.benchmarks.exp_fig6 import GAINS, explore_run
 from handctl.benchmarks.harness import HANDS, hand_setup
 from handctl.benchmarks.oracle import ExplorationOracle, OracleParams
-from handctl.cliargs import integer, run_dir, seed, standalone
-from handctl.episode import run_folder, write_summary
+from handctl.cli.args import integer, run_dir, seed, standalone
 from handctl.errors import ExperimentError
-from handctl.exploration import ExplorationParams, ManipulabilityObjective
-from handctl.scenarios import ExploreParams
+from handctl.planning.exploration import ExplorationParams, ManipulabilityObjective
+from handctl.run.episode import run_folder, write_summary
+from handctl.run.scenarios import ExploreParams
 
 ESTIMATORS = ("algorithm1", "algorithm1-corrected", "lsq")
 #: success: the final φ at least this fraction of the way from φ0 to φ*

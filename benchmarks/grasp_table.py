@@ -1,6 +1,6 @@
 """The shipped grasp table (``handctl/data/grasps.json``): the initial grasps of the experiments.
 
-The grasp search (:func:`handctl.synthesis.grasp_optima`: SLSQP from seeded random starts) has
+The grasp search (:func:`handctl.model.synthesis.grasp_optima`: SLSQP from seeded random starts) has
 many local optima, and which one a start ends in depends on the floating-point order of the
 machine: measured on one machine, the native OpenBLAS kernel and ``OPENBLAS_CORETYPE=Prescott``
 found eleven optima each from the same twelve starts of the 5 cm sphere, no two alike. Every
@@ -24,7 +24,7 @@ from pathlib import Path
 
 from handctl.benchmarks.harness import Setup, grasp_search, hand_setup, setup_hand
 from handctl.errors import ExperimentError
-from handctl.synthesis import grasp_optima, grasp_search_key
+from handctl.model.synthesis import grasp_optima, grasp_search_key
 
 TABLE = Path(__file__).resolve().parent.parent / "handctl" / "data" / "grasps.json"
 
@@ -33,8 +33,8 @@ def setups() -> dict[str, Setup]:
     """Every distinct Setup an experiment, a grid condition or the demo builds, by a name."""
     from handctl.benchmarks.exp_demo import demo_setup
     from handctl.benchmarks.trials import setup_of
+    from handctl.run.sweep import CONDITIONS
     from handctl.sim.scene import SIM_HANDS
-    from handctl.sweep import CONDITIONS
 
     out: dict[str, Setup] = {}
     for hand in SIM_HANDS:
@@ -72,7 +72,7 @@ def searches() -> dict[str, tuple[list[str], tuple]]:
 
 def made_with() -> dict:
     """The versions and BLAS kernel a table entry was searched with."""
-    from handctl.provenance import numerical_stack
+    from handctl.run.provenance import numerical_stack
 
     return numerical_stack()
 

@@ -11,19 +11,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from handctl.closing import ClosingParams
-from handctl.control import ControlParams, LocalManipulationController
+from handctl.controller.control import ControlParams, LocalManipulationController
+from handctl.controller.slip import SlipParams
 from handctl.errors import ExperimentError
-from handctl.hand import HandModel, R_base_hand, fingers_by_role
-from handctl.scenarios import Fig5Params, retract
-from handctl.slip import SlipParams
-from handctl.synthesis import (
+from handctl.model.hand import HandModel, R_base_hand, fingers_by_role
+from handctl.model.synthesis import (
     GraspSynthesisParams,
     SphereGrasp,
     grasp_optima,
     perturbed_grasp,
     synthesize_sphere_grasp,
 )
+from handctl.planning.closing import ClosingParams
+from handctl.run.scenarios import Fig5Params, retract
 
 #: the Fig. 5 experiments' controller: the defaults, with slip seen and answered (issue 16), the
 #: force set-points slewing at 10 N/s (twice the default) while a contact slips
@@ -65,7 +65,8 @@ class Setup:
         camera gives, the object's bounding sphere (:func:`grasp_radius`).
     long_axis: the hand axis (``"x"`` lateral, ``"y"`` palm normal, ``"z"`` the fingers'
         direction) a non-spherical object's long axis lies along.
-    closing: when the closing grasp is accepted (:mod:`handctl.closing`; Fig. 5 experiments);
+    closing: when the closing grasp is accepted (:mod:`handctl.planning.closing`; Fig. 5
+    experiments);
         None: the object is released at the end of the scheduled grasp phase.
     rough_size: the grasp is synthesised on the object's bounding sphere (what a camera
         gives); False: on the sphere of its smallest radius (``diameter / 2``, the grasp points
@@ -78,19 +79,19 @@ class Setup:
     hand: a shipped hand (``handctl.sim.scene.SIM_HANDS``); :func:`hand_setup` gives its
         defaults (object size, grasp margin).
     grasp_margin, grasp_starts: the initial grasp's ``limit_margin`` and ``starts``
-        (:class:`handctl.synthesis.GraspSynthesisParams`).
+        (:class:`handctl.model.synthesis.GraspSynthesisParams`).
     coupled: the Shadow Hand as it is built (J1 follows J2 in F, M, R, L: 18 actuated finger
-        joints, :func:`handctl.hand.shadow_couplings`), in the controller and the plant; False
+        joints, :func:`handctl.model.hand.shadow_couplings`), in the controller and the plant; False
         (default): 22 independent joints, as the paper's simulation has them.
     grasp_optimum: start from the K-th local optimum of the grasp search
-        (:func:`handctl.synthesis.grasp_optima`; 0 is the chosen one) instead of the chosen
+        (:func:`handctl.model.synthesis.grasp_optima`; 0 is the chosen one) instead of the chosen
         grasp; None: the chosen grasp (shipped for the experiments' searches).
     plant: the plant, a name of :data:`PLANTS` (``"published"``: the published Shadow Hand
         MJCF, :mod:`handctl.sim.published`; the controller keeps our URDF; ``"drake"``: our
         URDF in Drake, :mod:`handctl.sim.drake_plant`).
     grasp_perturbation: move the initial grasp's joints by Gaussian noise of this size [rad],
         seeded by the run's seed, and project it back onto the pads-on-the-sphere constraints
-        (:func:`handctl.synthesis.perturbed_grasp`); 0: none.
+        (:func:`handctl.model.synthesis.perturbed_grasp`); 0: none.
     """
 
     shape: str = "sphere"
@@ -150,7 +151,7 @@ def hand_setup(hand: str = "shadow", **changes) -> Setup:
 def add_object_options(parser) -> None:
     """The object options ``--object``, ``--diameter`` and ``--length`` (``handctl demo`` and
     ``handctl experiment fig5``); ``--diameter`` defaults to None: the hand's sphere."""
-    from handctl.cliargs import number
+    from handctl.cli.args import number
 
     parser.add_argument(
         "--object", default="sphere", choices=OBJECTS, help="the object (unknown to the controller)"
@@ -242,7 +243,7 @@ def initial_grasp(hand: HandModel, setup: Setup, seed: int = 0) -> SphereGrasp:
 
     The sphere is placed where the object's centre will be; a non-spherical object is oriented
     with its long axis along ``setup.long_axis``, and the fingers close onto it from their
-    pre-grasp gap along the synthesised directions (:mod:`handctl.closing`).
+    pre-grasp gap along the synthesised directions (:mod:`handctl.planning.closing`).
     """
     radius, fingers, params = grasp_search(hand, setup)
     if setup.grasp_optimum is None:
@@ -272,7 +273,7 @@ def setup_hand(setup: Setup) -> HandModel:
     """The mounted hand of ``setup`` (its hand, mount and coupled mode)."""
     import inspect
 
-    from handctl.hand import HANDS as BUILDERS
+    from handctl.model.hand import HANDS as BUILDERS
     from handctl.sim.scene import mounted_hand
 
     kwargs = {"coupled": True} if setup.coupled else {}
@@ -299,7 +300,7 @@ def object_pose(hand: HandModel, grasp: SphereGrasp, setup: Setup) -> np.ndarray
     T = grasp.T_world_object()
     if setup.shape not in ("sphere", "superquadric"):
         # long axis (object z) along the hand axis long_axis (x: across the fingers)
-        # the hand frame's axis (handctl.hand.R_base_hand: x across the fingers on every hand)
+        # the hand frame's axis (handctl.model.hand.R_base_hand: x across the fingers on every hand)
         R_world_hand = hand.T_world_base.rotation @ R_base_hand(hand.description)
         axis_base = R_world_hand[:, "xyz".index(setup.long_axis)]
         z = axis_base / np.linalg.norm(axis_base)
@@ -387,7 +388,7 @@ def _mismatched_hand(hand: HandModel, scale_error: float) -> HandModel:
     import re
     from pathlib import Path
 
-    from handctl.hand import HandDescription
+    from handctl.model.hand import HandDescription
     from handctl.resources import cache_dir
 
     text = Path(hand.description.urdf_path).read_text()

@@ -21,8 +21,8 @@ the truth):
 - All other joints are those measured at the start of the exploration; the other fingers'
   contacts are their true contact points there (where they hold).
 - φ(c) is then ``objective.value(state)`` of the very objective the explorer climbs (e.g.
-  :class:`handctl.exploration.ManipulabilityObjective`, eq. 3 at the contact point), on an
-  :class:`~handctl.exploration.ExplorationState` built from those true quantities.
+  :class:`handctl.planning.exploration.ManipulabilityObjective`, eq. 3 at the contact point), on an
+  :class:`~handctl.planning.exploration.ExplorationState` built from those true quantities.
 
 φ0 is φ at the true start contact, φ_end at the true final contact (expressed in the object
 frame, so that a small drift of the held object does not move the patch), and φ* the maximum
@@ -38,8 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from handctl.exploration import ExplorationState
-from handctl.hand import HandModel
+from handctl.model.hand import HandModel
+from handctl.planning.exploration import ExplorationState
 
 #: The pad of the finger: the contact's direction from the pad centre, in the tip frame, has
 #: ``z >= PAD_MIN_AXIAL`` (the end hemisphere of the distal capsule, whose axis is the tip

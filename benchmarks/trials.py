@@ -1,6 +1,6 @@
-"""Trial functions of the robustness campaign (``handctl sweep``, :mod:`handctl.sweep`).
+"""Trial functions of the robustness campaign (``handctl sweep``, :mod:`handctl.run.sweep`).
 
-A trial takes a condition (the parameters of :data:`handctl.sweep.CONDITIONS`: object shape,
+A trial takes a condition (the parameters of :data:`handctl.run.sweep.CONDITIONS`: object shape,
 size, mass, friction, noise factor, sensing faults, model mismatch) and a seed, runs one
 experiment, and returns its figures with ``success`` = no drop and at least 90 % of the
 commanded rotation, measured on the simulator's truth.
@@ -53,7 +53,7 @@ def setup_of(condition: dict, base: Setup | None = None) -> Setup:
 
 def fig5_trial(condition: dict, seed: int) -> dict:
     from handctl.benchmarks.exp_fig5 import run_fig5
-    from handctl.scenarios import Fig5Params
+    from handctl.run.scenarios import Fig5Params
 
     params = Fig5Params(
         angle=np.deg2rad(float(condition.get("degrees", 5.0))), axis=condition.get("axis", "x")
@@ -82,7 +82,7 @@ def fig5_trial(condition: dict, seed: int) -> dict:
 def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
     """The demo's finger gait; the condition may set ``degrees`` (goal) and ``axis``."""
     from handctl.benchmarks.exp_demo import demo_setup, run_demo
-    from handctl.gait import GaitParams
+    from handctl.planning.gait import GaitParams
 
     condition = dict(condition)
     faults = dict(condition.get("faults") or {})

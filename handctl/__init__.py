@@ -40,6 +40,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+from handctl import _moved  # noqa: F401 - the modules' old names
 from handctl.errors import (
     ControlError,
     ExperimentError,
@@ -57,48 +58,50 @@ __version__ = "0.2.0"
 
 if TYPE_CHECKING:  # what the lazy names below are, for type checkers and editors
     # (``X as X``: re-exported, the public API)
-    from handctl.closing import ClosingGrasp as ClosingGrasp
-    from handctl.closing import ClosingParams as ClosingParams
-    from handctl.control import ControlParams as ControlParams
-    from handctl.control import LocalManipulationController as LocalManipulationController
-    from handctl.episode import (
-        Episode as Episode,
+    from handctl.controller.control import ControlParams as ControlParams
+    from handctl.controller.control import (
+        LocalManipulationController as LocalManipulationController,
     )
-    from handctl.estimation import (
+    from handctl.controller.estimation import (
         EstimatorParams as EstimatorParams,
     )
-    from handctl.exploration import ExplorationParams as ExplorationParams
-    from handctl.exploration import HierarchicalObjective as HierarchicalObjective
-    from handctl.exploration import ManipulabilityObjective as ManipulabilityObjective
-    from handctl.exploration import StabilityObjective as StabilityObjective
-    from handctl.exploration import SuperpositionObjective as SuperpositionObjective
-    from handctl.exploration import SurfaceExplorer as SurfaceExplorer
+    from handctl.controller.slip import (
+        SlipParams as SlipParams,
+    )
     from handctl.forces import CentroidForcePlanner as CentroidForcePlanner
     from handctl.forces import CentroidParams as CentroidParams
     from handctl.forces import ForcePlan as ForcePlan
     from handctl.forces import FrictionConeParams as FrictionConeParams
     from handctl.forces import FrictionConePlanner as FrictionConePlanner
     from handctl.forces import OSQPSettings as OSQPSettings
-    from handctl.gait import FingerGait as FingerGait
-    from handctl.gait import GaitParams as GaitParams
-    from handctl.hand import HandConfiguration as HandConfiguration
-    from handctl.hand import HandModel as HandModel
-    from handctl.hand import load_hand as load_hand
+    from handctl.model.hand import HandConfiguration as HandConfiguration
+    from handctl.model.hand import HandModel as HandModel
+    from handctl.model.hand import load_hand as load_hand
+    from handctl.model.synthesis import GraspSynthesisParams as GraspSynthesisParams
+    from handctl.model.synthesis import SphereGrasp as SphereGrasp
+    from handctl.model.synthesis import synthesize_sphere_grasp as synthesize_sphere_grasp
+    from handctl.planning.closing import ClosingGrasp as ClosingGrasp
+    from handctl.planning.closing import ClosingParams as ClosingParams
+    from handctl.planning.exploration import ExplorationParams as ExplorationParams
+    from handctl.planning.exploration import HierarchicalObjective as HierarchicalObjective
+    from handctl.planning.exploration import ManipulabilityObjective as ManipulabilityObjective
+    from handctl.planning.exploration import StabilityObjective as StabilityObjective
+    from handctl.planning.exploration import SuperpositionObjective as SuperpositionObjective
+    from handctl.planning.exploration import SurfaceExplorer as SurfaceExplorer
+    from handctl.planning.gait import FingerGait as FingerGait
+    from handctl.planning.gait import GaitParams as GaitParams
     from handctl.plant import Command as Command
     from handctl.plant import Observation as Observation
     from handctl.plant import Plant as Plant
+    from handctl.run.episode import (
+        Episode as Episode,
+    )
     from handctl.sim import (
         make_plant as make_plant,
     )
     from handctl.sim.scene import (
         mounted_hand as mounted_hand,
     )
-    from handctl.slip import (
-        SlipParams as SlipParams,
-    )
-    from handctl.synthesis import GraspSynthesisParams as GraspSynthesisParams
-    from handctl.synthesis import SphereGrasp as SphereGrasp
-    from handctl.synthesis import synthesize_sphere_grasp as synthesize_sphere_grasp
 
 
 def _source_checkout_path() -> None:
@@ -129,20 +132,20 @@ _SIM = "handctl.sim"
 #: public name -> module it lives in
 _LAZY = {
     # hands and the initial grasp
-    "HandModel": "handctl.hand",
-    "HandConfiguration": "handctl.hand",
-    "load_hand": "handctl.hand",
+    "HandModel": "handctl.model.hand",
+    "HandConfiguration": "handctl.model.hand",
+    "load_hand": "handctl.model.hand",
     "mounted_hand": f"{_SIM}.scene",
-    "synthesize_sphere_grasp": "handctl.synthesis",
-    "SphereGrasp": "handctl.synthesis",
-    "GraspSynthesisParams": "handctl.synthesis",
+    "synthesize_sphere_grasp": "handctl.model.synthesis",
+    "SphereGrasp": "handctl.model.synthesis",
+    "GraspSynthesisParams": "handctl.model.synthesis",
     # the controller
-    "LocalManipulationController": "handctl.control",
-    "ControlParams": "handctl.control",
-    "EstimatorParams": "handctl.estimation",
-    "SlipParams": "handctl.slip",
-    "ClosingGrasp": "handctl.closing",
-    "ClosingParams": "handctl.closing",
+    "LocalManipulationController": "handctl.controller.control",
+    "ControlParams": "handctl.controller.control",
+    "EstimatorParams": "handctl.controller.estimation",
+    "SlipParams": "handctl.controller.slip",
+    "ClosingGrasp": "handctl.planning.closing",
+    "ClosingParams": "handctl.planning.closing",
     # force planners
     "CentroidForcePlanner": "handctl.forces",
     "FrictionConePlanner": "handctl.forces",
@@ -151,21 +154,21 @@ _LAZY = {
     "OSQPSettings": "handctl.forces",
     "ForcePlan": "handctl.forces",
     # exploration
-    "SurfaceExplorer": "handctl.exploration",
-    "ExplorationParams": "handctl.exploration",
-    "ManipulabilityObjective": "handctl.exploration",
-    "StabilityObjective": "handctl.exploration",
-    "HierarchicalObjective": "handctl.exploration",
-    "SuperpositionObjective": "handctl.exploration",
+    "SurfaceExplorer": "handctl.planning.exploration",
+    "ExplorationParams": "handctl.planning.exploration",
+    "ManipulabilityObjective": "handctl.planning.exploration",
+    "StabilityObjective": "handctl.planning.exploration",
+    "HierarchicalObjective": "handctl.planning.exploration",
+    "SuperpositionObjective": "handctl.planning.exploration",
     # the finger gait
-    "FingerGait": "handctl.gait",
-    "GaitParams": "handctl.gait",
+    "FingerGait": "handctl.planning.gait",
+    "GaitParams": "handctl.planning.gait",
     # plants and the closed loop
     "Plant": "handctl.plant",
     "Observation": "handctl.plant",
     "Command": "handctl.plant",
     "make_plant": _SIM,
-    "Episode": "handctl.episode",
+    "Episode": "handctl.run.episode",
 }
 
 __all__ = [

@@ -7,7 +7,7 @@ from numbers import Integral, Real
 
 import numpy as np
 
-from handctl import kernels
+from handctl.controller import kernels
 from handctl.errors import ParameterError
 
 
@@ -48,7 +48,8 @@ def flag(owner: str, name: str, value) -> bool:
 def is_rigid(T: np.ndarray, tol: float = 1e-3) -> bool:
     """True if T (4, 4) is a finite rigid transform (rotation block orthonormal, det +1).
 
-    The hot path (every ``set_target``): one compiled check (:func:`handctl.kernels.rigid_ok`):
+    The hot path (every ``set_target``): one compiled check
+    (:func:`handctl.controller.kernels.rigid_ok`):
     every entry finite, ``|R R^T - I| < tol`` entry by entry, ``det R > 0``, the last row
     ``0 0 0 1`` within ``tol``."""
     if T.shape != (4, 4):

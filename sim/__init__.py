@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import Any
 
 from handctl.errors import PlantError
-from handctl.hand import HandModel
+from handctl.model.hand import HandModel
 
 from .drake_plant import DrakePlant, DrakeSettings
 from .geometric import GeometricPlant

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from handctl.errors import PlantError
-from handctl.hand import HandModel
+from handctl.model.hand import HandModel
 from handctl.plant import Command, GroundTruth, Observation, check_command
 
 from .grasps import default_object_pose

@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from handctl.errors import PlantError
-from handctl.hand import HandModel
+from handctl.model.hand import HandModel
 from handctl.plant import Command, GroundTruth, Observation, check_command
 
 from .grasps import default_object_pose

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from handctl.errors import PlantError
-from handctl.hand import HandModel
+from handctl.model.hand import HandModel
 
 from .objects import ObjectSpec, surface_query
 from .scene import SimHandSpec, sim_hand_spec

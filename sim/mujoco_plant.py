@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 
 from handctl.errors import PlantError
-from handctl.hand import HandModel
+from handctl.model.hand import HandModel
 from handctl.plant import Command, GroundTruth, Observation, check_command
 
 from .grasps import default_object_pose

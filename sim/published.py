@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 
 from handctl.errors import PlantError
-from handctl.hand import HandModel
+from handctl.model.hand import HandModel
 
 from .mujoco_plant import MujocoPlant
 from .objects import ObjectSpec

@@ -1,6 +1,6 @@
 """The MuJoCo scene: a hand (from the URDF Pinocchio reads, or an MJCF), its mount, the object.
 
-:class:`SimHandSpec` says what MuJoCo needs beyond a :class:`handctl.hand.HandModel`: which
+:class:`SimHandSpec` says what MuJoCo needs beyond a :class:`handctl.model.hand.HandModel`: which
 file to load (the HandModel's URDF by default), how handctl's joint names map to the file's,
 which bodies and geoms are the fingertips, which way the palm faces (for the default mount).
 :data:`SIM_HANDS` ships the Shadow and Allegro hands. :func:`default_mount` gives the palm-down
@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 
 from handctl.errors import PlantError
-from handctl.hand import HandModel, load_hand
+from handctl.model.hand import HandModel, load_hand
 
 from .objects import ObjectSpec, is_number, superquadric_points
 from .sensing import SensorNoise
@@ -59,7 +59,7 @@ class SimHandSpec:
     gait_mount: the mount of the finger gait (``handctl demo``, ``experiment fig7``): a name of
         :data:`handctl.benchmarks.harness.MOUNTS`.
     grasp_margin: the initial grasp's joint-limit margin, a fraction of each range
-        (:class:`handctl.synthesis.GraspSynthesisParams` ``limit_margin``) [-].
+        (:class:`handctl.model.synthesis.GraspSynthesisParams` ``limit_margin``) [-].
     gait_grasp_margin: the same for the finger gait, whose regrasps walk the joints over
         their ranges (None: ``grasp_margin``) [-].
     noise: the sensor noise ``--noise paper`` means on this hand (a factor scales it).
@@ -219,7 +219,7 @@ class MujocoSettings:
     self_collision: let hand geoms collide with each other (off: the controller keeps fingers
         apart and self-contacts would only add contact pairs).
     coupling_solref, coupling_solimp: the joint equality ``q_follower = ratio q_leader +
-        offset`` of a coupled hand (:class:`handctl.hand.JointCoupling`: the follower has no
+        offset`` of a coupled hand (:class:`handctl.model.hand.JointCoupling`: the follower has no
         servo); 2 ms = 2 steps and impedance 0.99..0.999, as the freeze weld: measured, a static
         torque on a Shadow J1 moves it off the coupling by 0.80 urad per 0.01 N m (1.26e4 N m/rad,
         4000 times the servos' 3 N m/rad; the torque goes on to the J2 servo, sim/README.md).

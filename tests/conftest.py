@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handctl.hand import allegro_hand, shadow_hand
+from handctl.model.hand import allegro_hand, shadow_hand
 
 
 @pytest.fixture(scope="session")

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handctl.hand import R_base_hand
+from handctl.model.hand import R_base_hand
 
 
 @pytest.mark.parametrize("name", ["shadow", "allegro"])

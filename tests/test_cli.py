@@ -19,8 +19,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from handctl import cli, cliargs
-from handctl.cliargs import MAX_SEED
+from handctl import cli
+from handctl.cli import args as cliargs
+from handctl.cli.args import MAX_SEED
 
 PACKAGE = cli.PACKAGE
 
@@ -167,7 +168,7 @@ def check_accepted(cmd, args):
         if cmd == ("demo",):
             assert np.isfinite(np.ceil(np.deg2rad(args.degrees) / gait.step_angle))
     elif cmd == ("experiment", "fig5"):
-        from handctl.scenarios import Fig5Params
+        from handctl.run.scenarios import Fig5Params
 
         Fig5Params(angle=np.deg2rad(args.degrees), axis=args.axis)
         importlib.import_module(f"{PACKAGE}.harness").sensor_noise(args.noise)
@@ -291,7 +292,7 @@ def test_missing_or_unknown_commands_and_options_are_clean_errors(argv, says):
 
 # -- the paths a command writes (issue 25, "Bad paths lose results silently") ------------------
 
-#: the output types of handctl.cliargs, by what they name: a file, a folder, a file name in the
+#: the output types of handctl.cli.args, by what they name: a file, a folder, a file name in the
 #: run folder (--video)
 OUTPUT_KINDS = {
     cliargs.file_path: "file",
@@ -349,9 +350,9 @@ def no_work(cwd):
         mp.chdir(cwd)
         for cmd in COMMANDS:
             if cmd == ("sweep",):
-                mp.setattr("handctl.sweep.run_sweep", recorder(cmd))
+                mp.setattr("handctl.run.sweep.run_sweep", recorder(cmd))
             elif cmd == ("replay",):
-                mp.setattr("handctl.replay.save", recorder(cmd))
+                mp.setattr("handctl.run.replay.save", recorder(cmd))
             else:
                 kind = "bench" if cmd[0] == "bench" else "exp"
                 module = importlib.import_module(f"{PACKAGE}.{kind}_{cmd[-1]}")

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from handctl.benchmarks.harness import PREGRASP_GAP
-from handctl.control import ControlParams, LocalManipulationController
+from handctl.controller.control import ControlParams, LocalManipulationController
+from handctl.controller.estimation import EstimatorParams
 from handctl.errors import ControlError, ParameterError
-from handctl.estimation import EstimatorParams
+from handctl.model.synthesis import synthesize_sphere_grasp
 from handctl.plant import Observation
-from handctl.scenarios import retract
-from handctl.synthesis import synthesize_sphere_grasp
+from handctl.run.scenarios import retract
 
 GRASP = ("th", "ff", "mf", "rf")
 

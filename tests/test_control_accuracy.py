@@ -12,8 +12,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from handctl.control import ControlParams, LocalManipulationController
-from handctl.synthesis import synthesize_sphere_grasp
+from handctl.controller.control import ControlParams, LocalManipulationController
+from handctl.model.synthesis import synthesize_sphere_grasp
 
 DT = 0.005
 

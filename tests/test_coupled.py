@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from test_control import GRASP
 
-from handctl.control import ControlParams, LocalManipulationController
+from handctl.controller.control import ControlParams, LocalManipulationController
 from handctl.errors import HandModelError
-from handctl.hand import (
+from handctl.model.hand import (
     SHADOW_J1_J2_RATIO,
     HandDescription,
     HandModel,
@@ -21,9 +21,9 @@ from handctl.hand import (
     shadow_description,
     shadow_hand,
 )
+from handctl.planning.prediction import HoldPredictor
 from handctl.plant import Command
-from handctl.prediction import HoldPredictor
-from handctl.scenarios import retract
+from handctl.run.scenarios import retract
 
 COUPLED = ("FF", "MF", "RF", "LF")
 
@@ -35,8 +35,8 @@ def coupled():
 
 @pytest.fixture(scope="module")
 def coupled_mounted():
+    from handctl.model.synthesis import GraspSynthesisParams, synthesize_sphere_grasp
     from handctl.sim.scene import mounted_hand
-    from handctl.synthesis import GraspSynthesisParams, synthesize_sphere_grasp
 
     hand = mounted_hand("shadow", coupled=True)
     # two starts (the experiments' twelve take ~20 s uncached): a grasp, not the best one

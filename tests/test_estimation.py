@@ -1,6 +1,7 @@
 """The contact estimator and the pose filter against their equations.
 
-The estimator is a compiled kernel run per finger (:func:`handctl.kernels.update_contacts`);
+The estimator is a compiled kernel run per finger
+(:func:`handctl.controller.kernels.update_contacts`);
 the reference below is the filter's equations written with numpy on (nf, 3) arrays. Both agree
 to round-off (1e-9) on sequences with contacts made, held, dropped out briefly, lost, and
 readings that give no direction.
@@ -12,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from handctl.estimation import ContactEstimator, EstimatorParams, PoseFilter
+from handctl.controller.estimation import ContactEstimator, EstimatorParams, PoseFilter
 
 NF = 5
 DT = 0.005

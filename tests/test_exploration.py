@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from handctl.errors import ParameterError
-from handctl.exploration import (
+from handctl.planning.exploration import (
     P_TANGENT,
     Algorithm1,
     ExplorationParams,
@@ -168,7 +168,7 @@ def test_bad_parameters_are_rejected():
 def test_short_exploration_on_mujoco_climbs_the_manipulability():
     """The ring finger explores the real (simulated) sphere under the paper's noise."""
     from handctl.benchmarks.exp_fig6 import explore_run
-    from handctl.exploration import ManipulabilityObjective
+    from handctl.planning.exploration import ManipulabilityObjective
 
     log, schedule, episode, explorer = explore_run(0, ManipulabilityObjective())
     assert episode.dropped_at is None
@@ -184,7 +184,7 @@ def test_short_exploration_on_mujoco_climbs_the_manipulability():
 def test_corrected_line6_returns_the_slope_along_the_motion():
     """For φ linear with gradient g and a displacement Δc, the corrected line 6 returns
     (g·u) u, u = Δc/|Δc|: the part of g the one measured change of φ can tell."""
-    from handctl.exploration import Algorithm1Corrected
+    from handctl.planning.exploration import Algorithm1Corrected
 
     est = Algorithm1Corrected(ExplorationParams(), np.random.default_rng(0))
     g = np.array([0.3, -0.2, 0.0])
@@ -206,7 +206,7 @@ def test_corrected_estimate_converges_to_true_gradient_direction():
 def test_feasible_velocity_keeps_the_contact_on_the_surface_at_a_limit(shadow):
     """With a joint at its limit, the motion is projected onto what the other joints give
     without a normal component; with none at a limit it is unchanged."""
-    from handctl.exploration import feasible_tangent_velocity
+    from handctl.planning.exploration import feasible_tangent_velocity
 
     hand = shadow
     i = hand.finger_index("rf")

@@ -524,11 +524,11 @@ def test_pyramid_margins_and_cone_angles():
 
 
 def test_cone_kernel_geometry_is_the_contact_frames_and_the_grasp_matrix():
-    """The kernel's frames are :func:`handctl.grasp.contact_frames` (rows t1, t2, n: a
+    """The kernel's frames are :func:`handctl.model.grasp.contact_frames` (rows t1, t2, n: a
     right-handed orthonormal basis with the normal last), its columns ``[B_i[c]; (p_i - p_ref)
     x B_i[c]]`` (the grasp matrix in contact-frame variables), to 1e-12 (unit vectors)."""
     from handctl.forces import kernels
-    from handctl.grasp import contact_frames
+    from handctl.model.grasp import contact_frames
 
     rng = np.random.default_rng(41)
     for nc in (2, 3, 4, 5):

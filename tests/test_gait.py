@@ -9,13 +9,13 @@ import pytest
 
 from handctl.benchmarks.exp_demo import GAIT_CONTROL
 from handctl.benchmarks.harness import PREGRASP_GAP
-from handctl.control import LocalManipulationController
-from handctl.episode import Episode
+from handctl.controller.control import LocalManipulationController
 from handctl.errors import ParameterError
-from handctl.exploration import ExplorationParams
-from handctl.gait import FingerGait, GaitParams
-from handctl.scenarios import retract
-from handctl.synthesis import synthesize_sphere_grasp
+from handctl.model.synthesis import synthesize_sphere_grasp
+from handctl.planning.exploration import ExplorationParams
+from handctl.planning.gait import FingerGait, GaitParams
+from handctl.run.episode import Episode
+from handctl.run.scenarios import retract
 
 # the scripted plant's object does not move, so the gait's rotation steps are tiny here: the
 # test is about the state machine, the MuJoCo test below about the rotation
@@ -219,7 +219,7 @@ def test_true_rotation_is_unwrapped_past_half_a_turn():
     from types import SimpleNamespace
 
     from handctl.benchmarks.exp_demo import true_rotation
-    from handctl.scenarios import rotation_about
+    from handctl.run.scenarios import rotation_about
 
     axis = np.array([0.0, 0.0, 1.0])
     T0 = np.eye(4)
@@ -237,7 +237,7 @@ def test_the_periodic_invariant_is_measured_every_cycle(mounted):
     # cycle start the gait records, from its estimates, every finger's contact in the hand
     # frame, its joint margin and each holding group; the drift it reports between cycle starts
     # must be the contacts' true displacement (the plant's truth, read here only to judge)
-    from handctl.prediction import joint_margin
+    from handctl.planning.prediction import joint_margin
 
     hand, plant, ctrl = scripted(mounted)
     gait = FingerGait(plant, hand, FAST)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from handctl import grasp
 from handctl.errors import GraspError, InputError
+from handctl.model import grasp
 
 RADIUS = 0.025  # [m], the paper's 5 cm sphere
 

@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from handctl.errors import HandModelError
-from handctl.hand import FingerSpec, HandDescription, HandModel, shadow_hand
+from handctl.model.hand import FingerSpec, HandDescription, HandModel, shadow_hand
 
 H = 1e-6  # finite-difference step on the manifold [rad]
 

@@ -1,4 +1,5 @@
-"""The compiled kernels of the control cycle (handctl.kernels) against the math they implement.
+"""The compiled kernels of the control cycle (handctl.controller.kernels) against the math they
+implement.
 
 Each kernel is the one implementation of its computation. Its reference here is the equation,
 written as a small numpy expression in the test (or a known answer: a rigid motion recovered, a
@@ -18,9 +19,10 @@ import pinocchio as pin
 import pytest
 from test_control import GRASP, geometric_loop, mounted  # noqa: F401 (fixture)
 
-from handctl import kernels, validation
-from handctl.control import ControlParams, _checked_observation
-from handctl.estimation import EstimatorParams, PoseKalmanFilter
+from handctl import validation
+from handctl.controller import kernels
+from handctl.controller.control import ControlParams, _checked_observation
+from handctl.controller.estimation import EstimatorParams, PoseKalmanFilter
 
 TOL = 1e-9
 
@@ -468,7 +470,7 @@ def test_control_law_is_its_equations(mounted):  # noqa: F811
 
 
 def _gains(hand):
-    from handctl.control import LocalManipulationController
+    from handctl.controller.control import LocalManipulationController
 
     return LocalManipulationController(hand, 0.005)._control_gains().copy()
 

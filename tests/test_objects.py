@@ -15,12 +15,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from handctl.closing import ClosingGrasp, ClosingParams, group_stability
-from handctl.control import ControlParams, LocalManipulationController
-from handctl.estimation import EstimatorParams
-from handctl.scenarios import Fig5Params, Fig5Schedule, retract
-from handctl.slip import SlipMonitor, SlipParams, raise_grip
-from handctl.synthesis import synthesize_sphere_grasp
+from handctl.controller.control import ControlParams, LocalManipulationController
+from handctl.controller.estimation import EstimatorParams
+from handctl.controller.slip import SlipMonitor, SlipParams, raise_grip
+from handctl.model.synthesis import synthesize_sphere_grasp
+from handctl.planning.closing import ClosingGrasp, ClosingParams, group_stability
+from handctl.run.scenarios import Fig5Params, Fig5Schedule, retract
 
 GRASP = ("th", "ff", "mf", "rf")
 
@@ -167,7 +167,7 @@ def test_closing_grasp_moves_the_finger_whose_normal_leans_off_the_plan(mounted)
     # further (a fingertip on a rounded edge): ff alone backs off, its pre-grasp posture moved
     # along the surface (its pad 15 mm away, tangent to its normal); the same grasp with the
     # synthesised normals is accepted at once
-    from handctl.closing import leans
+    from handctl.planning.closing import leans
 
     hand, grasp = mounted
     rows = hand.finger_indices(GRASP)

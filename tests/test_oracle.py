@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from handctl.benchmarks.oracle import ExplorationOracle, FingerIK, OracleParams
-from handctl.exploration import ExplorationState, ManipulabilityObjective
+from handctl.planning.exploration import ExplorationState, ManipulabilityObjective
 
 
 @pytest.fixture(scope="module")
 def start():
+    from handctl.model.synthesis import synthesize_sphere_grasp
     from handctl.sim.objects import ObjectSpec
     from handctl.sim.scene import mounted_hand
-    from handctl.synthesis import synthesize_sphere_grasp
 
     hand = mounted_hand("shadow")
     grasp = synthesize_sphere_grasp(hand, 0.025)

@@ -1,5 +1,5 @@
 """Writes that fail after the work are errors naming what was lost, never a silent success
-(handctl/outputs.py; the checks before the work are tested on every option in test_cli.py)."""
+(handctl/run/outputs.py; the checks before the work are tested on every option in test_cli.py)."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import errno
 
 import pytest
 
-from handctl import sweep
-from handctl.episode import run_folder
 from handctl.errors import OutputError
-from handctl.outputs import check_file, check_folder
+from handctl.run import sweep
+from handctl.run.episode import run_folder
+from handctl.run.outputs import check_file, check_folder
 
 
 def test_a_run_folder_whose_write_fails_is_an_error_and_the_last_run_stays(tmp_path):
@@ -29,7 +29,7 @@ def test_a_sweep_whose_summary_cannot_be_written_is_an_error(tmp_path):
     conditions = {"a": {"sleep": 0.0}}
     with pytest.raises(OutputError, match="summary.md"):
         sweep.run_sweep(
-            "handctl.sweep:_selftest_trial",
+            "handctl.run.sweep:_selftest_trial",
             conditions,
             [0],
             tmp_path,

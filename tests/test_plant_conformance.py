@@ -107,7 +107,7 @@ def test_every_backend_is_covered():
 
 @pytest.mark.parametrize("backend", ALL)
 def test_observation_contract(backend, coupled_hand, fig5_grasp):
-    from handctl.scenarios import retract
+    from handctl.run.scenarios import retract
 
     hand = coupled_hand
     T = fig5_grasp.T_world_object()
@@ -170,7 +170,7 @@ def test_fingertips_equal_pinocchio_at_known_configurations(backend, coupled_han
 def test_a_seed_gives_the_same_observations_and_another_seed_other_noise(
     backend, coupled_hand, fig5_grasp
 ):
-    from handctl.scenarios import retract
+    from handctl.run.scenarios import retract
 
     hand = coupled_hand
     plant = make_plant(backend, hand=hand, T_world_object=fig5_grasp.T_world_object())
@@ -193,7 +193,7 @@ def test_a_seed_gives_the_same_observations_and_another_seed_other_noise(
 @pytest.mark.parametrize("backend", ALL)
 def test_the_noise_has_the_stated_statistics(backend, coupled_hand, fig5_grasp):
     """The one noise model (sim/sensing.py) on every plant: unbiased, the stated sigmas."""
-    from handctl.scenarios import retract
+    from handctl.run.scenarios import retract
 
     hand = coupled_hand
     noise = SensorNoise(contact_position=0.003, normal_force=0.1, scale=2.0)
@@ -220,7 +220,7 @@ def test_the_noise_has_the_stated_statistics(backend, coupled_hand, fig5_grasp):
 def test_closed_loop_holds_the_released_sphere_for_one_second(backend, monkeypatch):
     from handctl.benchmarks.exp_fig5 import fig5_schedule
     from handctl.benchmarks.harness import build, fig5_params, hand_setup
-    from handctl.episode import Episode
+    from handctl.run.episode import Episode
 
     if backend == "drake-hydroelastic":
         from handctl.sim import DrakePlant, DrakeSettings
@@ -261,7 +261,7 @@ def test_closed_loop_holds_the_released_sphere_for_one_second(backend, monkeypat
 def test_a_frozen_object_stays_and_a_released_one_falls(backend, coupled_hand, fig5_grasp):
     """Frozen (the paper's first phase), the squeezed sphere does not move; released with the
     fingers opened 1 cm off it, it falls under gravity and the plant reports the drop."""
-    from handctl.scenarios import retract
+    from handctl.run.scenarios import retract
 
     hand = coupled_hand
     T = fig5_grasp.T_world_object()

@@ -13,8 +13,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from handctl.errors import ParameterError
-from handctl.estimation import (
+from handctl.controller.estimation import (
     EstimatorParams,
     HeldContactMotion,
     PoseFilter,
@@ -22,6 +21,7 @@ from handctl.estimation import (
     make_pose_filter,
     rigid_fit,
 )
+from handctl.errors import ParameterError
 
 DT = 0.005
 SIGMA_P, SIGMA_R = 0.0005, 0.005  # the paper's tracker noise [m], [rad]

@@ -6,15 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handctl.exploration import AnticipatingObjective, ExplorationState
-from handctl.prediction import (
+from handctl.model.synthesis import synthesize_sphere_grasp
+from handctl.planning.exploration import AnticipatingObjective, ExplorationState
+from handctl.planning.prediction import (
     FrictionNeed,
     HoldPredictor,
     joint_margin,
     range_factor,
     travelled_contacts,
 )
-from handctl.synthesis import synthesize_sphere_grasp
 
 
 @pytest.fixture(scope="module")

@@ -26,8 +26,8 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from handctl import grasp as gr
-from handctl.control import ControlParams, LocalManipulationController
+from handctl.controller.control import ControlParams, LocalManipulationController
+from handctl.controller.estimation import EstimatorParams
 from handctl.errors import (
     ControlError,
     ForcePlanError,
@@ -37,8 +37,6 @@ from handctl.errors import (
     ParameterError,
     PlantError,
 )
-from handctl.estimation import EstimatorParams
-from handctl.exploration import ExplorationParams, StabilityObjective, SurfaceExplorer
 from handctl.forces import (
     STATUSES,
     CentroidForcePlanner,
@@ -47,7 +45,10 @@ from handctl.forces import (
     FrictionConePlanner,
     OSQPSettings,
 )
-from handctl.hand import FingerSpec, HandModel, shadow_description
+from handctl.model import grasp as gr
+from handctl.model.hand import FingerSpec, HandModel, shadow_description
+from handctl.model.synthesis import GraspSynthesisParams, synthesize_sphere_grasp
+from handctl.planning.exploration import ExplorationParams, StabilityObjective, SurfaceExplorer
 from handctl.plant import Command, Observation, check_command
 from handctl.sim import (
     Dropout,
@@ -59,7 +60,6 @@ from handctl.sim import (
     find_grasp,
     mounted_hand,
 )
-from handctl.synthesis import GraspSynthesisParams, synthesize_sphere_grasp
 
 #: HANDCTL_PROPERTY_SCALE=10 runs ten times the examples (a deeper search than the default)
 _SCALE = float(os.environ.get("HANDCTL_PROPERTY_SCALE", "1"))

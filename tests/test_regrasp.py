@@ -9,18 +9,18 @@ import pinocchio as pin
 import pytest
 
 from handctl.errors import ParameterError
-from handctl.prediction import FrictionNeed, HoldPredictor, travelled_contacts
-from handctl.regrasp import CycleSchedule, GraspState, RegraspPlanner, candidate_points
-from handctl.surface import fit_local_surface
+from handctl.planning.prediction import FrictionNeed, HoldPredictor, travelled_contacts
+from handctl.planning.regrasp import CycleSchedule, GraspState, RegraspPlanner, candidate_points
+from handctl.planning.surface import fit_local_surface
 
 RADIUS = 0.025
 
 
 @pytest.fixture(scope="module")
 def setup():
-    from handctl.scenarios import palm_axis
+    from handctl.model.synthesis import synthesize_sphere_grasp
+    from handctl.run.scenarios import palm_axis
     from handctl.sim.scene import mounted_hand
-    from handctl.synthesis import synthesize_sphere_grasp
 
     hand = mounted_hand("shadow")
     g = synthesize_sphere_grasp(hand, RADIUS)

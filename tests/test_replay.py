@@ -15,7 +15,8 @@ import sys
 import numpy as np
 import pytest
 
-from handctl import cli, replay
+from handctl import cli
+from handctl.run import replay
 
 K = 40  # cycles
 DT = 0.005  # control period [s]

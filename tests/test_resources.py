@@ -10,8 +10,8 @@ import pytest
 
 from handctl import resources as R
 from handctl.errors import HandModelError
-from handctl.hand import shadow_description, shadow_hand
-from handctl.synthesis import _cache_path, grasp_search_key
+from handctl.model.hand import shadow_description, shadow_hand
+from handctl.model.synthesis import _cache_path, grasp_search_key
 
 
 def test_the_shadow_urdf_is_package_data_of_handctl_urdf(monkeypatch):
@@ -125,7 +125,8 @@ def test_numba_caches_the_kernels_in_the_user_cache_folder(tmp_path):
         "cycle._np_min(1.0, 2.0)\n"
         "assert numba.config.CACHE_DIR == before, numba.config.CACHE_DIR\n"
     )
-    # the force planners' kernels (handctl.forces.kernels) and the cycle's (handctl.kernels)
+    # the force planners' kernels (handctl.forces.kernels) and the cycle's
+    # (handctl.controller.kernels)
     subprocess.run([sys.executable, "-c", code], env=env, check=True)
     for kernel in ("kernels.max_abs-", "kernels._np_min-"):
         cached = list((tmp_path / "numba").rglob(f"{kernel}*.nbi"))

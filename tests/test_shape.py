@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from handctl.errors import InputError
-from handctl.shape import fit_quadric, fit_sphere
+from handctl.model.shape import fit_quadric, fit_sphere
 
 
 def patch(rng, n, centre, radii, noise, spread=1.2):

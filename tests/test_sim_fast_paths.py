@@ -83,7 +83,7 @@ def reference_dropped(plant, T):
 def fig5_states():
     """(plant, a list of per-cycle checks) over 0.8 s of the Fig. 5 scene."""
     from handctl.benchmarks.harness import Setup, build
-    from handctl.scenarios import Fig5Params, Fig5Schedule
+    from handctl.run.scenarios import Fig5Params, Fig5Schedule
 
     hand, _, plant, ctrl = build(Setup(), 0)
     schedule = Fig5Schedule(plant, hand, Fig5Params(grasp_time=0.4))

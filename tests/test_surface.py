@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from handctl.errors import InputError
-from handctl.surface import fit_local_surface
+from handctl.planning.surface import fit_local_surface
 
 R = 0.025  # [m]
 

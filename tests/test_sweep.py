@@ -1,6 +1,7 @@
 """The sweep runner: kill and resume, error records, the backends, the grids, the command.
 
-The trial is :func:`handctl.sweep._selftest_trial`: deterministic in the seed, a fixed sleep, and
+The trial is :func:`handctl.run.sweep._selftest_trial`: deterministic in the seed, a fixed sleep,
+and
 it appends "<condition> <seed>" to a side file when it starts, so a test can count how often each
 trial ran.
 """
@@ -19,11 +20,11 @@ import types
 
 import pytest
 
-from handctl import sweep
 from handctl.cli import main
 from handctl.errors import ExperimentError
+from handctl.run import sweep
 
-TRIAL = "handctl.sweep:_selftest_trial"
+TRIAL = "handctl.run.sweep:_selftest_trial"
 
 
 def conditions_for(tmp_path, sleep=0.2, **extra):
@@ -60,7 +61,7 @@ def test_a_killed_sweep_resumes_without_redoing_or_losing_a_trial(tmp_path):
     script = textwrap.dedent(
         """
         import json, sys
-        from handctl.sweep import run_sweep
+        from handctl.run.sweep import run_sweep
         run_sweep(sys.argv[1], json.loads(sys.argv[2]), json.loads(sys.argv[3]), sys.argv[4],
                   n_jobs=2, progress=False, echo=False)
         """
@@ -289,8 +290,8 @@ def test_a_second_sweep_on_the_same_folder_is_refused(tmp_path):
         ({"conditions": {"a": 3}}, "parameters must be a dict"),
         ({"conditions": {"a": {"x": float("nan")}}}, "JSON"),
         ({"trial": "no_such_module:f"}, "cannot import"),
-        ({"trial": "handctl.sweep:no_such_function"}, "no function"),
-        ({"trial": "handctl.sweep._selftest_trial"}, "module:function"),
+        ({"trial": "handctl.run.sweep:no_such_function"}, "no function"),
+        ({"trial": "handctl.run.sweep._selftest_trial"}, "module:function"),
     ],
 )
 def test_bad_arguments_raise_experiment_error(tmp_path, kwargs, match):

@@ -1,7 +1,7 @@
 """The sweep on a real local Ray (``ray.init(num_cpus=2)``, no cluster) gives the joblib
 backend's results, and neither backend's workers print anything to the terminal.
 
-The trial is :func:`handctl.sweep._selftest_trial` with ``qp``: each trial solves with OSQP a QP
+The trial is :func:`handctl.run.sweep._selftest_trial` with ``qp``: each trial solves with OSQP a QP
 whose optimum is inside its bounds, where OSQP 1.x prints "Polishing not needed ..." unless
 handctl sends it to the debug log.
 """
@@ -15,11 +15,11 @@ import sys
 
 import pytest
 
-from handctl import sweep
+from handctl.run import sweep
 
 ray = pytest.importorskip("ray", reason="the test extra installs ray")
 
-TRIAL = "handctl.sweep:_selftest_trial"
+TRIAL = "handctl.run.sweep:_selftest_trial"
 CONDITIONS = {
     "a": {"name": "a", "sleep": 0.0, "scale": 1.0, "qp": True},
     "b": {"name": "b", "sleep": 0.0, "scale": 2.0, "qp": True},

@@ -9,9 +9,8 @@ import pytest
 
 from handctl.benchmarks import grasp_table
 from handctl.errors import InputError
-from handctl.hand import shadow_hand
-from handctl.sim.scene import mounted_hand
-from handctl.synthesis import (
+from handctl.model.hand import shadow_hand
+from handctl.model.synthesis import (
     GraspSynthesisParams,
     _GraspProblem,
     _shipped,
@@ -21,6 +20,7 @@ from handctl.synthesis import (
     perturbed_grasp,
     synthesize_sphere_grasp,
 )
+from handctl.sim.scene import mounted_hand
 
 RADIUS = 0.025
 

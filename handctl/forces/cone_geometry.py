@@ -8,7 +8,7 @@ import numpy as np
 
 from handctl.forces.params import FrictionConeParams, _positive
 from handctl.forces.validation import _check_contacts, _check_normals
-from handctl.grasp import _contact_frames_unchecked
+from handctl.model.grasp import _contact_frames_unchecked
 
 # --------------------------------------------------------------------------------------------
 # friction-cone planner: geometry and QPs
@@ -69,7 +69,7 @@ def pyramid_margins(forces, n_world_contact, mu: float, n_faces: int | None = 8)
     """Slack of contact forces to their friction cones per unit normal force (nc,) [-].
 
     ``n_faces = k``: the pyramid inscribed in the cone (edges at ``2 pi j / k`` in the contact
-    frame of :func:`handctl.grasp.contact_frames`), margin
+    frame of :func:`handctl.model.grasp.contact_frames`), margin
     ``min_j (mu cos(pi/k) f_n - a_j . f_t) / f_n`` as :attr:`ForcePlan.contact_margins`.
     ``n_faces = None``: the circular cone, ``mu - |f_t| / f_n``. A force with ``f_n <= 0`` gets
     ``-inf`` (pulling or tangential: outside). A force is inside its (linearised) cone iff its

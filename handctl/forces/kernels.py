@@ -420,7 +420,7 @@ def cone_geometry(p, n, ref, use_ref, w_ext, Ax, g_pos, l, u, B, V):  # noqa: E7
     """Contact frames and grasp-matrix columns of the cone QP: per contact i and frame axis c
     in (t1, t2, n), the column ``[B_i[c]; (p_i - p_ref) x B_i[c]]`` of ``G_loc = G
     blockdiag(B_i^T)``. The tangents are Duff et al.'s branch-free basis (as
-    :func:`handctl.grasp.contact_frames`): ``t1 = e_x - x w``, ``t2 = s (e_y - y w)``,
+    :func:`handctl.model.grasp.contact_frames`): ``t1 = e_x - x w``, ``t2 = s (e_y - y w)``,
     ``w = (x k, y k, s)``, ``k = 1 / (1 + s z)``, ``s = sign(z)``.
 
     Args:

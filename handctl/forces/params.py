@@ -135,7 +135,7 @@ class FrictionConeParams:
         """Face rows in contact-frame coordinates (k, 3): ``[cos phi_j, sin phi_j, -mu cos(pi/k)]``.
 
         ``C @ lam <= 0`` is the pyramid whose edges are at ``2 pi j / k`` (as
-        :func:`handctl.grasp.friction_pyramid`); face j's tangent normal is at
+        :func:`handctl.model.grasp.friction_pyramid`); face j's tangent normal is at
         ``phi_j = 2 pi (j + 1/2) / k``.
         """
         k = int(self.n_faces)

@@ -6,9 +6,9 @@ import time
 import numpy as np
 
 from handctl.benchmarks.exp_demo import GAIT_CONTROL, demo_setup, hand_gait_params, run_demo
-from handctl.control import ControlParams
-from handctl.estimation import EstimatorParams
-from handctl.slip import SlipParams
+from handctl.controller.control import ControlParams
+from handctl.controller.estimation import EstimatorParams
+from handctl.controller.slip import SlipParams
 
 kw = json.loads(sys.argv[1])
 ck = json.loads(sys.argv[2])

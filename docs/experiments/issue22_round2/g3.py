@@ -5,7 +5,7 @@ import time
 
 import numpy as np
 
-import handctl.synthesis as S
+import handctl.model.synthesis as S
 from handctl.benchmarks import harness
 from handctl.benchmarks.exp_demo import hand_gait_params, run_demo
 

@@ -3,7 +3,7 @@
 import numpy as np
 from scipy.optimize import lsq_linear
 
-from handctl import control as C
+from handctl.controller import control as C
 
 
 class _Plan:

@@ -3,11 +3,16 @@ import sys
 
 import numpy as np
 
-import handctl.synthesis as S
+import handctl.model.synthesis as S
 from handctl.benchmarks.exp_demo import demo_setup
 from handctl.benchmarks.harness import grasp_search, setup_hand
-from handctl.prediction import FrictionNeed, HoldPredictor, joint_margin, travelled_contacts
-from handctl.scenarios import palm_axis
+from handctl.planning.prediction import (
+    FrictionNeed,
+    HoldPredictor,
+    joint_margin,
+    travelled_contacts,
+)
+from handctl.run.scenarios import palm_axis
 
 
 def score(

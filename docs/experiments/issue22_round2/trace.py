@@ -4,8 +4,8 @@ import sys
 import numpy as np
 
 from handctl.benchmarks import exp_demo
-from handctl.cycles import hand_frame_points
-from handctl.gait import FingerGait
+from handctl.planning.cycles import hand_frame_points
+from handctl.planning.gait import FingerGait
 
 kw = json.loads(sys.argv[1])
 seed = int(sys.argv[2])

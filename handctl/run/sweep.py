@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from handctl.errors import ExperimentError
-from handctl.outputs import writing
+from handctl.run.outputs import writing
 
 _log = logging.getLogger(__name__)
 
@@ -653,7 +653,7 @@ def _progress_bar(total: int, done: int, enabled: bool):
 
 
 def _manifest(trial, conditions, seeds, n_jobs, backend) -> dict:
-    from handctl.provenance import numerical_stack
+    from handctl.run.provenance import numerical_stack
 
     if isinstance(trial, str):
         name = trial

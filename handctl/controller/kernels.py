@@ -735,7 +735,8 @@ def inverse_kinematics(held_rows, dp, J_held, v_index, q_cmd, q_rest, lower, upp
         q_new[v] = _np_min(_np_max(q_new[v], lower[v]), upper[v])
 
 
-# -- the pose Kalman filter (handctl.estimation.PoseKalmanFilter) -------------------------------
+# -- the pose Kalman filter (handctl.controller.estimation.PoseKalmanFilter)
+# -------------------------------
 
 
 @njit(**_JIT)
@@ -793,7 +794,7 @@ def held_contact_system(tips_prev, tips, p_world_prev, n_world_prev, rows, N, y,
     ``rows`` (k >= 3) that held it: their last contact points carried with the fingertips'
     motion (``tips_prev`` -> ``tips``, (nf, 4, 4)), compared in the contacts' tangent planes
     (normals ``n_world_prev``), linear in the Cayley parameters ``x = (w, g)`` (see
-    :class:`handctl.estimation.HeldContactMotion`): per contact, the carried point
+    :class:`handctl.controller.estimation.HeldContactMotion`): per contact, the carried point
     ``q = R_now R_prev^T (p - t_prev) + t_now``, ``d = q - p``, ``s = (p - c) + (q - c)``,
     ``E = [I, -[s]x]`` (3, 6), the tangent projector ``T = I - n n^T``; ``N = sum E^T T E``,
     ``y = sum E^T T d``. Writes ``N`` (6, 6), ``y`` (6, 1) and the contacts' centroid ``c``

@@ -38,7 +38,7 @@ import pinocchio as pin
 from scipy.optimize import minimize
 
 from handctl.errors import InputError
-from handctl.hand import HandModel
+from handctl.model.hand import HandModel
 from handctl.resources import cache_dir
 
 _log = logging.getLogger(__name__)

@@ -12,9 +12,9 @@ At each cycle start the gait measures, from its estimates only (never the simula
 - each grasp finger's estimated contact in the hand frame (the URDF root, ``T_world_base``)
   [m], and its drift since the last cycle start [m];
 - each finger's smallest joint margin at the measured joints (fraction of the range to the
-  nearer limit [-], :func:`handctl.prediction.joint_margin`);
+  nearer limit [-], :func:`handctl.planning.prediction.joint_margin`);
 - each holding group's stability (eq. 2) and the friction it needs to carry the assumed load
-  and the exploring finger's touch [-] (:meth:`handctl.gait.FingerGait.group_hold`).
+  and the exploring finger's touch [-] (:meth:`handctl.planning.gait.FingerGait.group_hold`).
 
 :class:`CycleLog` keeps the bookkeeping (which fingers have had their turn) and the records;
 the gait fills in the measures.

@@ -35,19 +35,19 @@ from enum import IntEnum
 import numpy as np
 import pinocchio as pin
 
-from handctl import kernels
 from handctl import validation as check
-from handctl.errors import ControlError, ParameterError
-from handctl.estimation import (
+from handctl.controller import kernels
+from handctl.controller.estimation import (
     ContactEstimator,
     EstimatorParams,
     HeldContactMotion,
     PoseFilter,
     make_pose_filter,
 )
-from handctl.hand import HandModel
+from handctl.controller.slip import SlipMonitor, SlipParams, normals_meet_plan, raise_grip
+from handctl.errors import ControlError, ParameterError
+from handctl.model.hand import HandModel
 from handctl.plant import Command, Observation
-from handctl.slip import SlipMonitor, SlipParams, normals_meet_plan, raise_grip
 
 log = logging.getLogger(__name__)
 
@@ -101,7 +101,7 @@ class ControlParams:
     max_pose_error: the pose error fed to eq. (1) is clipped to this translation [m] and
         rotation [rad] (a large error is corrected over several cycles).
     slip: slip seen as the passive contacts' motion over the tracked object, and the grip
-        raised while it is seen (:mod:`handctl.slip`).
+        raised while it is seen (:mod:`handctl.controller.slip`).
     """
 
     kp_position: float = 32.0
@@ -226,7 +226,7 @@ def _as_float_observation(obs: Observation) -> Observation:
 
 def _checked_observation(obs: Observation, nq: int, nf: int) -> Observation | None:
     """``obs`` if its shapes are right, every reading that should be a number is one and the
-    tracked pose has a rotation block (:func:`handctl.kernels.observation_ok`: a singular
+    tracked pose has a rotation block (:func:`handctl.controller.kernels.observation_ok`: a singular
     rotation would make NaN in the pose filter); readings of other dtypes than float64 (and bool
     contact flags) converted first. None: refused."""
     try:
@@ -286,7 +286,8 @@ class LocalManipulationController:
         planner of :mod:`handctl.forces` (closed form while no bound is active, its persistent
         OSQP workspace otherwise).
     q_rest: rest posture (nq,) [rad] the null space pulls towards (the grasp configuration).
-    The cycle's per-finger passes are the compiled kernels of :mod:`handctl.kernels` (numba):
+    The cycle's per-finger passes are the compiled kernels of :mod:`handctl.controller.kernels`
+    (numba):
     contact estimation, the force set-points, the control law and the inverse kinematics;
     Pinocchio the kinematics, the planner its plan.
     """
@@ -622,7 +623,7 @@ class LocalManipulationController:
         return Command(self.q_cmd.copy())
 
     def _control_gains(self) -> np.ndarray:
-        """The constants of :func:`handctl.kernels.control_law` (rebuilt if ``params`` is
+        """The constants of :func:`handctl.controller.kernels.control_law` (rebuilt if ``params`` is
         replaced), and of the IK in ``_ik_gains``."""
         p = self.params
         if self._gains_of is not p:
@@ -723,7 +724,7 @@ class LocalManipulationController:
         H: the fingertip transforms now (nf, 4, 4); p_world_prev, n_world_prev: the contact
         estimates of the last cycle (nf, 3); in_contact: this cycle's tactile flags, valid: the
         contacts' validity after this cycle's estimate (nf,). (The fingertips' fit is
-        :class:`~handctl.estimation.HeldContactMotion`.)
+        :class:`~handctl.controller.estimation.HeldContactMotion`.)
         """
         touching = in_contact & valid  # reported and believed
         motion = None
@@ -765,7 +766,7 @@ class LocalManipulationController:
 
     def _ik(self, rows: np.ndarray, dp: np.ndarray, J: np.ndarray) -> None:
         """Joint targets moved by the steps that realise the contact displacements ``dp`` (nf, 3)
-        [m] of the fingers ``rows`` (k,) (:func:`handctl.kernels.inverse_kinematics`).
+        [m] of the fingers ``rows`` (k,) (:func:`handctl.controller.kernels.inverse_kinematics`).
 
         J: their contact Jacobians (k, 3, w) (layout of ``HandConfiguration.contact_jacobians``;
         in coupled mode through C, (k, 3, wa), and the step is taken over q_a).

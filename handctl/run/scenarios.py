@@ -1,4 +1,4 @@
-"""The paper's manipulation phases as schedules for :class:`~handctl.episode.Episode`.
+"""The paper's manipulation phases as schedules for :class:`~handctl.run.episode.Episode`.
 
 Fig. 5 (section V-a): (1) grasp the object while it is frozen in the world, (2) release it and
 stabilise the grasp with active force control, (3) relax one finger to 0.1 N (the force planner
@@ -17,9 +17,9 @@ from itertools import accumulate
 import numpy as np
 import pinocchio as pin
 
-from handctl.control import LocalManipulationController
+from handctl.controller.control import LocalManipulationController
 from handctl.errors import ParameterError
-from handctl.hand import HandModel, R_base_hand
+from handctl.model.hand import HandModel, R_base_hand
 from handctl.plant import Observation
 
 
@@ -39,7 +39,7 @@ def rotation_about(T_start: np.ndarray, axis_world: np.ndarray, angle: float) ->
 def palm_axis(hand: HandModel, axis: str | np.ndarray) -> np.ndarray:
     """A unit axis (3,) in the world given in the hand frame (``"x"``: across the fingers, the
     flexion axis; ``"y"``: out of the back of the hand; ``"z"``: along the fingers; see
-    :func:`handctl.hand.R_base_hand`)."""
+    :func:`handctl.model.hand.R_base_hand`)."""
     if isinstance(axis, str):
         if axis not in ("x", "y", "z"):
             raise ParameterError(f"axis must be 'x', 'y', 'z' or a 3-vector, got {axis!r}")
@@ -88,7 +88,7 @@ class Fig5Params:
 class Fig5Schedule:
     """The phases of Fig. 5 as a schedule; ``plant`` is used only to freeze/release the object.
 
-    closing: a :class:`~handctl.closing.ClosingGrasp` that must accept the grasp before the
+    closing: a :class:`~handctl.planning.closing.ClosingGrasp` that must accept the grasp before the
         object is released: the grasp phase then lasts until it does (at least ``grasp_time``,
         at most ``grasp_time`` + its timeout) and the later phases shift by the extension
         (``extension`` [s]). None: the grasp phase lasts ``grasp_time``.
@@ -304,7 +304,7 @@ class ExploreSchedule:
         self.explore_end: float | None = None
 
     def state(self, ctrl: LocalManipulationController):
-        from handctl.exploration import ExplorationState
+        from handctl.planning.exploration import ExplorationState
 
         return ExplorationState.of_controller(ctrl, self.active, self.next_passive)
 

@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from handctl.control import LocalManipulationController
+from handctl.controller.control import LocalManipulationController
 from handctl.errors import ExperimentError
-from handctl.outputs import writing
 from handctl.plant import Observation, Plant
+from handctl.run.outputs import writing
 
 _log = logging.getLogger(__name__)
 
@@ -195,8 +195,8 @@ def check_run_folder(out: str | Path) -> Path:
 
 def write_summary(folder: Path, summary: dict[str, Any]) -> Path:
     """``folder/summary.json``: ``summary`` and, under ``provenance``, what the run needs to be
-    reproduced (:func:`handctl.provenance.numerical_stack`: versions, BLAS kernel, CPU)."""
-    from handctl.provenance import numerical_stack
+    reproduced (:func:`handctl.run.provenance.numerical_stack`: versions, BLAS kernel, CPU)."""
+    from handctl.run.provenance import numerical_stack
 
     summary = {**summary, "provenance": numerical_stack()}
     path = folder / "summary.json"

@@ -23,7 +23,7 @@ import numpy as np
 
 from handctl import validation as check
 from handctl.errors import ParameterError
-from handctl.grasp import _grasp_matrix_unchecked, sigma_min, stability
+from handctl.model.grasp import _grasp_matrix_unchecked, sigma_min, stability
 
 P_TANGENT = np.diag([1.0, 1.0, 0.0])
 
@@ -348,7 +348,8 @@ class AnticipatingObjective(Objective):
     objective is the joint-range-aware manipulability of the finger *over that predicted hold*:
     the worst over the predicted contact points ``R(θ_k) (c - o) + o`` (o the tracked object
     origin, θ_k in ``angles``) of eq. (3) times the smooth joint-range penalty
-    :func:`handctl.prediction.range_factor` (:class:`handctl.prediction.HoldPredictor` predicts
+    :func:`handctl.planning.prediction.range_factor`
+    (:class:`handctl.planning.prediction.HoldPredictor` predicts
     the finger's joints there by IK). A
     point that is good now but walks a joint into its limit during the hold scores low, so the
     finger comes back to the same region of its workspace every cycle.
@@ -356,7 +357,8 @@ class AnticipatingObjective(Objective):
     The switch is the paper's: below ``threshold`` of the next passive grasp's stability (eq. 2)
     the stability is followed first. Beyond the paper, ``friction_need`` (a callable of the
     state: the friction the next holding group needs to carry the object's weight, e.g. the
-    gait's :class:`handctl.prediction.FrictionNeed` of that group) comes before both: while it
+    gait's :class:`handctl.planning.prediction.FrictionNeed` of that group) comes before both: while
+    it
     exceeds ``mu`` the finger climbs ``1 / (0.1 + need)`` (mode ``"hold"``), to a grasp that
     group can hold, and goes on until the need is below ``hysteresis * mu``.
 
@@ -406,7 +408,7 @@ class AnticipatingObjective(Objective):
             return s, "stability"
         if state.T_world_object is None:
             return manipulability_value(state), "manipulability"
-        from handctl.prediction import travelled_contacts
+        from handctl.planning.prediction import travelled_contacts
 
         i = state.active
         finger = state.cfg.hand.finger_names[i]

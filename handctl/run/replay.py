@@ -47,12 +47,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from handctl.errors import ExperimentError, HandctlError
-from handctl.outputs import writing
+from handctl.run.outputs import writing
 
 if TYPE_CHECKING:
     from rerun import RecordingStream
 
-    from handctl.hand import HandModel
+    from handctl.model.hand import HandModel
 
 #: the optional extra that brings Rerun
 EXTRA = "viz"
@@ -66,12 +66,13 @@ NORMAL_LENGTH = 0.01
 QUALITY_EVERY = 5
 #: the file ``--rerun`` writes into a run folder
 RECORDING = "recording.rrd"
-#: the columns of ``log.npz`` a replay needs (:class:`handctl.episode.Episode` writes them)
+#: the columns of ``log.npz`` a replay needs (:class:`handctl.run.episode.Episode` writes them)
 REQUIRED: tuple[str, ...] = ("t", "phase", "q", "roles", "valid", "p_world_contact")
 REQUIRED += ("f_measured", "f_desired", "T_estimate", "T_target", "T_true", "true_contact_force")
 
 #: the role of the exploring finger in the log's ``roles`` (0 free, 1 passive: it holds):
-#: ``handctl.control.Role.ACTIVE``, not imported (the controller is not needed to read a log)
+#: ``handctl.controller.control.Role.ACTIVE``, not imported (the controller is not needed to read a
+# log)
 ACTIVE = 2
 #: per-finger colours (RGB), in the hand's finger order
 FINGER_COLORS = ((214, 39, 40), (31, 119, 180), (44, 160, 44), (255, 127, 14), (148, 103, 189))
@@ -100,7 +101,7 @@ def rerun_available() -> bool:
 
 class RunLog:
     """The per-cycle log of a run folder, column-wise (``log["q"]`` is (k, nq)); ``len`` is
-    the number of cycles, as for :class:`handctl.episode.CycleLog`."""
+    the number of cycles, as for :class:`handctl.run.episode.CycleLog`."""
 
     def __init__(self, columns: Mapping[str, np.ndarray]):
         self._columns = dict(columns)
@@ -242,7 +243,7 @@ def quality(log: RunLog, hand: HandModel) -> dict[str, np.ndarray]:
     """Every :data:`QUALITY_EVERY` cycles (NaN between): ``stability`` (k,) of the passive
     grasp, ``manipulability`` (k, nf) at the contacts and ``joint_margin`` (k, nf) [-]."""
     from handctl.benchmarks.exp_demo import quality_per_cycle
-    from handctl.prediction import joint_margin
+    from handctl.planning.prediction import joint_margin
 
     m, s = quality_per_cycle(log, hand)  # it takes every 5th cycle, as QUALITY_EVERY says
     margins = np.full((len(log), len(hand.finger_names)), np.nan)
@@ -510,7 +511,7 @@ def _log_plots(
     summary: Mapping[str, Any],
     colors: Colors,
 ) -> None:
-    from handctl.scenarios import pose_errors
+    from handctl.run.scenarios import pose_errors
 
     n = contact_normals(log)
     true_normal = -np.einsum("kij,kij->ki", log["true_contact_force"], np.nan_to_num(n))

@@ -1,7 +1,7 @@
 """A local fit of the unknown surface from the contact cloud the fingers have felt.
 
 The contacts the gait records in the tracked object frame sample the object's surface where
-the fingers have been (:meth:`handctl.gait.FingerGait.contact_cloud`). The regrasp planner
+the fingers have been (:meth:`handctl.planning.gait.FingerGait.contact_cloud`). The regrasp planner
 needs the surface a few millimetres around a finger's contact, with its normal, so that it can
 place a candidate point on the surface and predict the normal there (the paper's outlook: the
 explored points serve shape reconstruction).
@@ -15,7 +15,7 @@ alternatives:
 - a sphere fit has one curvature: it cannot represent a cylinder (zero curvature along the
   axis) or an ellipsoid's two curvatures, and a global fit is wrong everywhere on a shape that
   is not one sphere; the local quadric has both principal curvatures and their directions;
-- a global quadric (:func:`handctl.shape.fit_quadric`) needs the cloud to cover the object and
+- a global quadric (:func:`handctl.model.shape.fit_quadric`) needs the cloud to cover the object and
   is algebraic (its residual is not a distance); the local fit needs only the neighbourhood;
 - a Gaussian process implicit surface models any shape but costs O(n^3) in the cloud's size
   (thousands of points), needs kernel hyper-parameters, and its normal is less direct;

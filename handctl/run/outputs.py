@@ -1,6 +1,6 @@
 """The paths a command writes: checked before the work starts, and a failed write an error.
 
-Each output option's type (:mod:`handctl.cliargs`) checks its path where the option is parsed,
+Each output option's type (:mod:`handctl.cli.args`) checks its path where the option is parsed,
 so a path that cannot be written ends the command with one line ``handctl: error: ...`` (exit
 status 2) before anything is built or run. The writers write through :func:`writing`, so a
 write that fails later (a full disk, a folder removed meanwhile) is an :class:`OutputError`

@@ -12,7 +12,7 @@ import importlib
 import logging
 import sys
 
-from handctl.cliargs import Parser, add_verbose, dir_path, file_path, integer, run_input, seed
+from handctl.cli.args import Parser, add_verbose, dir_path, file_path, integer, run_input, seed
 from handctl.errors import HandctlError
 
 PACKAGE = "handctl.benchmarks"  # the experiments and benchmarks (the folder benchmarks/)
@@ -61,11 +61,11 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
-# -- sweep (handctl/sweep.py) ---------------------------------------------------------------
+# -- sweep (handctl/run/sweep.py) ---------------------------------------------------------------
 
 
 def _trial(text: str) -> str:
-    from handctl import sweep
+    from handctl.run import sweep
 
     try:
         sweep.resolve_trial(text)
@@ -75,7 +75,7 @@ def _trial(text: str) -> str:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from handctl import sweep
+    from handctl.run import sweep
 
     if args.list_grids:
         for name, conditions in sweep.GRIDS.items():
@@ -98,7 +98,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _add_sweep_parser(sub) -> None:
-    from handctl.sweep import BACKENDS, DEFAULT_TRIAL, GRIDS
+    from handctl.run.sweep import BACKENDS, DEFAULT_TRIAL, GRIDS
 
     p = sub.add_parser(
         "sweep",
@@ -142,14 +142,15 @@ def _add_sweep_parser(sub) -> None:
 
 # -- end of sweep ------------------------------------------------------------------------------
 
-# -- replay (handctl/replay.py) -----------------------------------------------------------------
+# -- replay (handctl/run/replay.py)
+# -----------------------------------------------------------------
 
 #: the run folder ``handctl replay`` shows without RUN_DIR: the demo's
 REPLAY_DEFAULT = "runs/demo"
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from handctl import replay
+    from handctl.run import replay
 
     folder = args.run or REPLAY_DEFAULT
     if args.save is None:
@@ -166,7 +167,7 @@ def _add_replay_parser(sub) -> None:
         "replay",
         help=help_,
         description=f"{help_[0].upper()}{help_[1:]}\n"
-        "(help(handctl.replay) lists what is shown).\n\n"
+        "(help(handctl.run.replay) lists what is shown).\n\n"
         "Needs the optional extra handctl[viz]: pip install 'handctl[viz]'. Headless, write\n"
         "the recording with --save FILE.rrd and open it where there is a display:\n"
         "    rerun FILE.rrd",
@@ -238,8 +239,8 @@ def build_parser(argv: list[str] | None = None, full: bool = False) -> Parser:
         full,
         "time a part of the stack (JSON report with --json FILE)",
     )
-    _add_sweep_parser(sub)  # handctl/sweep.py
-    _add_replay_parser(sub)  # handctl/replay.py
+    _add_sweep_parser(sub)  # handctl/run/sweep.py
+    _add_replay_parser(sub)  # handctl/run/replay.py
     return parser
 
 

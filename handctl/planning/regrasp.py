@@ -18,11 +18,11 @@ The plan maximises the smallest of these normalised terms (a maximin: the weakes
 cycle decides whether the gait can go on):
 
 - per finger, the smallest joint margin over its predicted hold (fraction of the range [-],
-  :class:`handctl.prediction.HoldPredictor`, the finger sliding to the candidate from its
+  :class:`handctl.planning.prediction.HoldPredictor`, the finger sliding to the candidate from its
   measured joints first) over ``margin_scale`` [-]; a candidate out of reach (IK residual over
   ``max_residual`` [m]) scores -1;
 - per state whose holding group has a planned member, at the state's start and end, the
-  friction the group needs to carry the load (:class:`handctl.prediction.FrictionNeed`; the
+  friction the group needs to carry the load (:class:`handctl.planning.prediction.FrictionNeed`; the
   assumed weight along gravity and the exploring finger's touch along its normal) as the slack
   ``(mu - need) / mu`` [-].
 
@@ -32,7 +32,7 @@ needs (a few linear programs each) are computed for the combinations that can st
 best found, and cached per group and members' candidates.
 
 Everything here reads estimates: the tracked pose, the estimated contacts and normals, the
-measured joints, and the surface the contact cloud shows (:mod:`handctl.surface`).
+measured joints, and the surface the contact cloud shows (:mod:`handctl.planning.surface`).
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ import numpy as np
 import pinocchio as pin
 
 from handctl.errors import ParameterError
-from handctl.prediction import FrictionNeed, HoldPredictor
+from handctl.planning.prediction import FrictionNeed, HoldPredictor
 
 
 @dataclass(frozen=True)
@@ -112,7 +112,8 @@ class RegraspPlanner:
     load along gravity (3,) [N]. touch_forces: per finger its exploring touch [N] (dict).
     mu: the assumed friction coefficient [-]. margin_scale: the joint margin that counts as
     one [-]. max_residual: IK residual beyond which a candidate is out of reach [m].
-    predictor, friction_need: as in :mod:`handctl.prediction` (defaults: 4 IK steps a point,
+    predictor, friction_need: as in :mod:`handctl.planning.prediction` (defaults: 4 IK steps a
+    point,
     4 bisection steps).
     """
 
@@ -259,10 +260,11 @@ class RegraspPlanner:
 
 
 def candidate_points(patch, centre_object, radius: float, ring: int = 6) -> list:
-    """Candidate regrasp points on a fitted surface patch (:class:`handctl.surface.SurfacePatch`
-    in the object frame): the foot of ``centre_object`` (3,) [m] and ``ring`` points at
-    ``radius`` [m] around it in the patch's tangent plane, each with the patch's normal there;
-    a list of (p_object (3,) [m], n_object (3,))."""
+    """Candidate regrasp points on a fitted surface patch
+    (:class:`handctl.planning.surface.SurfacePatch` in the object frame): the foot of
+    ``centre_object`` (3,) [m] and ``ring`` points at ``radius`` [m] around it in the patch's
+    tangent plane, each with the patch's normal there; a list of (p_object (3,) [m],
+    n_object (3,))."""
     c = patch.local(np.asarray(centre_object, float)[None])[0, :2]
     a = 2 * np.pi * np.arange(ring) / max(ring, 1)
     uv = np.vstack([c, c + radius * np.column_stack([np.cos(a), np.sin(a)])])

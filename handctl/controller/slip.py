@@ -126,7 +126,8 @@ class SlipParams:
     """Slip detection and the grip's answer.
 
     enabled: watch for slip and raise the grip where it is seen (False, the default of
-        :class:`~handctl.control.ControlParams`: the planner's grip; the Fig. 5 experiments'
+        :class:`~handctl.controller.control.ControlParams`: the planner's grip; the Fig. 5
+        experiments'
         controller, ``handctl.benchmarks.harness.FIG5_CONTROL``, turns it on).
     tau: time constant of the low-pass on each contact's position in the object frame [s]
         (the contact estimates carry the tactile noise through their filter).

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from handctl import kernels
 from handctl import validation as check
+from handctl.controller import kernels
 from handctl.errors import ParameterError
 
 #: the pose filters :func:`make_pose_filter` builds (``EstimatorParams.pose_filter``)
@@ -176,7 +176,8 @@ class ContactEstimator:
         centres: pad sphere centres (nf, 3) [m].
         in_contact, p_meas (nf, 3), n_meas (nf, 3), f_meas (nf,): the tactile readings.
 
-        Per finger seen (:func:`handctl.kernels.update_contacts`): ``d = R^T (p - c)``, the
+        Per finger seen (:func:`handctl.controller.kernels.update_contacts`): ``d = R^T (p - c)``,
+        the
         direction ``u = normalise(-w_n R^T n + w_p d / |d|)`` (no direction: no reading);
         ``u_tip <- u`` (fresh) or ``normalise(u_tip + a (u - u_tip))``; the force low-passed
         (fresh: the reading); ``p_world = c + r R u_tip``, ``n_world = -R u_tip``. Unseen: the
@@ -352,7 +353,8 @@ class PoseKalmanFilter:
         projection, ``R <- R (3 I - R^T R) / 2`` (a commanded motion made from poses that are
         rotations to round-off would otherwise compound their error); the rates by ``k_p1 e_p``
         and ``k_r1 e_r``. The arithmetic as compiled kernels
-        (:func:`handctl.kernels.kalman_predict`, :func:`~handctl.kernels.kalman_correct`) around
+        (:func:`handctl.controller.kernels.kalman_predict`,
+        :func:`~handctl.controller.kernels.kalman_correct`) around
         Pinocchio's exp3/log3."""
         T_meas = np.asarray(T_meas, dtype=float)
         if self.T is None:
@@ -448,8 +450,8 @@ class HeldContactMotion:
         held: (nf,) bool, the fingers that held the object over the whole period.
 
         The normal equations of the tangent-plane least squares and the motion of their solution
-        are compiled kernels (:func:`handctl.kernels.held_contact_system`,
-        :func:`~handctl.kernels.held_contact_finish`), numpy's solve between them."""
+        are compiled kernels (:func:`handctl.controller.kernels.held_contact_system`,
+        :func:`~handctl.controller.kernels.held_contact_finish`), numpy's solve between them."""
         tips_prev, self._tips_prev = self._tips_prev, np.array(tips, dtype=float)
         rows = np.flatnonzero(held)
         if tips_prev is None or len(rows) < 3:

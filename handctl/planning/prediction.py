@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from handctl import validation as check
-from handctl.hand import HandConfiguration, HandModel
+from handctl.model.hand import HandConfiguration, HandModel
 
 
 def travelled_contacts(

@@ -1,7 +1,7 @@
 """The initial grasp that closes onto what is there (issue 16, item 1).
 
 The paper assumes the grasp points are known. Here the grasp is synthesised on a sphere of a
-rough size (the bounding sphere a camera would give, :mod:`handctl.synthesis`), the fingers
+rough size (the bounding sphere a camera would give, :mod:`handctl.model.synthesis`), the fingers
 start off it and approach along their synthesised directions until each feels its contact (the
 controller's approach of a contact it lacks, ``ControlParams.approach_speed``). The object
 stays frozen (the paper's phase 1) until the grasp is accepted:
@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from handctl import validation as check
-from handctl.grasp import grasp_matrix, stability
+from handctl.model.grasp import grasp_matrix, stability
 
 _log = logging.getLogger(__name__)
 
@@ -239,7 +239,7 @@ class ClosingGrasp:
         """Back finger ``k`` off to its pre-grasp posture moved ``shift`` along the surface the
         way its normal must turn (towards the plan's force: on a convex object the outward
         normal turns the way the contact moves), and let it approach again."""
-        from handctl.scenarios import retract
+        from handctl.run.scenarios import retract
 
         g = next(g for g in self.groups if k in g)
         d = p[list(g)].mean(axis=0) - p[k]

@@ -10,7 +10,8 @@ S_M - S_none - S_F - S_none - S_T - ... Each visit of S_X runs these steps:
 3. ``explore``: X slides over the unknown surface, following the estimated gradient of the
    hierarchical objective (Algorithm 1): while the grasp that holds next is stable enough, the
    joint-range-aware manipulability of X *over its predicted hold* (the contact travelling with
-   the object through the coming steps, :class:`handctl.exploration.AnticipatingObjective`);
+   the object through the coming steps,
+   :class:`handctl.planning.exploration.AnticipatingObjective`);
    otherwise that grasp's stability (eq. 2). With ``overlap`` (the default) X explores while
    the others move the object, the paper's steps 2 and 3 at once;
 4. ``regrasp``: X takes its load back (the blend runs the other way) -> S_none.
@@ -19,9 +20,10 @@ Beyond the paper, the gait enters a state only when it can succeed (``guard``). 
 predicts from the estimates (never the simulator's truth) whether the group that will hold can
 hold and move: the group's stability (eq. 2) over the threshold, the friction it needs to
 carry an assumed load along gravity below an assumed coefficient
-(:class:`handctl.prediction.FrictionNeed`), and each
+(:class:`handctl.planning.prediction.FrictionNeed`), and each
 holding finger's joint margin after the coming step, its contact travelling with the object
-(:class:`handctl.prediction.HoldPredictor`). A finger whose state fails the guard is skipped
+(:class:`handctl.planning.prediction.HoldPredictor`). A finger whose state fails the guard is
+skipped
 for the next one in the order (an adaptive order), and the decision is an event. When no
 finger can go on, the gait stops (``stopped``): every finger holds, the object stays where it
 is.
@@ -45,10 +47,11 @@ import numpy as np
 import pinocchio as pin
 
 from handctl import validation as check
-from handctl.control import LocalManipulationController
-from handctl.cycles import CycleLog, hand_frame_points
+from handctl.controller.control import LocalManipulationController
 from handctl.errors import ParameterError
-from handctl.exploration import (
+from handctl.model.hand import HandModel
+from handctl.planning.cycles import CycleLog, hand_frame_points
+from handctl.planning.exploration import (
     AnticipatingObjective,
     ExplorationParams,
     ExplorationState,
@@ -57,10 +60,14 @@ from handctl.exploration import (
     SurfaceExplorer,
     stability_value,
 )
-from handctl.hand import HandModel
+from handctl.planning.prediction import (
+    FrictionNeed,
+    HoldPredictor,
+    joint_margin,
+    travelled_contacts,
+)
 from handctl.plant import Observation
-from handctl.prediction import FrictionNeed, HoldPredictor, joint_margin, travelled_contacts
-from handctl.scenarios import min_jerk, palm_axis, rotation_about
+from handctl.run.scenarios import min_jerk, palm_axis, rotation_about
 
 OBJECTIVES = ("anticipating", "manipulability", "home")
 
@@ -84,13 +91,13 @@ class GaitParams:
         of the weakest holding group of the order (for R, M, F, T: F, M, R), measured at the
         start of the gait [-].
     limit_exponent: joint-range penalty on the ``"manipulability"`` objective (beyond the paper,
-        which uses 0; :func:`handctl.exploration.joint_limit_factor`).
+        which uses 0; :func:`handctl.planning.exploration.joint_limit_factor`).
     range_knee, range_width: the anticipating objective's smooth joint-range penalty
-        (:func:`handctl.prediction.range_factor`; relative joint margins [-]).
+        (:func:`handctl.planning.prediction.range_factor`; relative joint margins [-]).
     objective: what the exploring finger climbs while the next grasp is stable enough:
         ``"anticipating"`` (the joint-range-aware manipulability over the predicted hold),
         ``"manipulability"`` (the paper's, at the current contact) or ``"home"`` (the contact
-        point of the initial grasp, :class:`handctl.exploration.HomeObjective`).
+        point of the initial grasp, :class:`handctl.planning.exploration.HomeObjective`).
     hold_groups: which holding groups the anticipating objective's friction need covers:
         ``"next"`` (the paper's: the group that holds while the next finger explores) or
         ``"all"`` (every group the exploring finger will hold in until its next turn).
@@ -131,8 +138,8 @@ class GaitParams:
         whole ``step_angle`` or no state.
     step_fractions: the fractions of ``step_angle`` tried [-], descending, each in (0, 1].
     plan_regrasp: plan the exploring finger's regrasp point over the coming cycle
-        (:class:`handctl.regrasp.RegraspPlanner`, on the surface fitted from the contact
-        cloud, :func:`handctl.surface.fit_local_surface`) when its exploration starts; the
+        (:class:`handctl.planning.regrasp.RegraspPlanner`, on the surface fitted from the contact
+        cloud, :func:`handctl.planning.surface.fit_local_surface`) when its exploration starts; the
         exploration then refines the point within ``refine_radius`` of the plan.
     plan_radius: the candidates' ring around the planned centre [m] (the centre: where the
         finger's contact was in the hand frame at the gait's start, at the pose of its regrasp).
@@ -309,7 +316,7 @@ class GuardVerdict:
 
 
 class FingerGait:
-    """The finger gait as a schedule for :class:`~handctl.episode.Episode`.
+    """The finger gait as a schedule for :class:`~handctl.run.episode.Episode`.
 
     The returned phase names are ``grasp``, ``stabilise``, ``S_none``, ``S_X/release``,
     ``S_X/move``, ``S_X/explore``, ``S_X/regrasp`` (X the finger's letter), ``done``,
@@ -524,7 +531,8 @@ class FingerGait:
         return {f: joint_margin(self.hand, f, ctrl.cfg.q) for f in self.params.grasp_fingers}
 
     def _cycle_start(self, t: float, ctrl) -> None:
-        """Record the grasp at a cycle's start (:mod:`handctl.cycles`), from the estimates."""
+        """Record the grasp at a cycle's start (:mod:`handctl.planning.cycles`), from the
+        estimates."""
         est, hand = ctrl.estimator, self.hand
         fingers = self.params.grasp_fingers
         rows = hand.finger_indices(fingers)
@@ -780,11 +788,17 @@ class FingerGait:
 
     def _plan_regrasp(self, t, finger: str, ctrl) -> tuple[str, np.ndarray] | None:
         """Plan ``finger``'s regrasp point (object frame) for the coming cycle, from the
-        contact cloud's local surface (:mod:`handctl.regrasp`); None without a tracked pose or
+        contact cloud's local surface (:mod:`handctl.planning.regrasp`); None without a tracked pose
+        or
         enough cloud around the contact."""
         from handctl.errors import InputError
-        from handctl.regrasp import CycleSchedule, GraspState, RegraspPlanner, candidate_points
-        from handctl.surface import fit_local_surface
+        from handctl.planning.regrasp import (
+            CycleSchedule,
+            GraspState,
+            RegraspPlanner,
+            candidate_points,
+        )
+        from handctl.planning.surface import fit_local_surface
 
         p, hand, est = self.params, self.hand, ctrl.estimator
         T = ctrl.T_object

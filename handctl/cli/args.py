@@ -147,7 +147,7 @@ def path(text: str) -> str:
 
 
 def _output(check, text: str, **kwargs) -> str:
-    """``text`` if ``check`` (of :mod:`handctl.outputs`) finds it writable, else the parser's
+    """``text`` if ``check`` (of :mod:`handctl.run.outputs`) finds it writable, else the parser's
     error with what ``check`` found."""
     from handctl.errors import OutputError
 
@@ -161,26 +161,26 @@ def _output(check, text: str, **kwargs) -> str:
 
 def file_path(text: str) -> str:
     """A type: a file to write (new, or a regular file it replaces) in an existing folder that
-    takes new files (:func:`handctl.outputs.check_file`)."""
-    from handctl.outputs import check_file
+    takes new files (:func:`handctl.run.outputs.check_file`)."""
+    from handctl.run.outputs import check_file
 
     return _output(check_file, text)
 
 
 def dir_path(text: str) -> str:
     """A type: a folder to write into (new or existing; not a file, not below a file or a missing
-    folder; :func:`handctl.outputs.check_folder`)."""
-    from handctl.outputs import check_folder
+    folder; :func:`handctl.run.outputs.check_folder`)."""
+    from handctl.run.outputs import check_folder
 
     return _output(check_folder, text)
 
 
 def run_dir(text: str) -> str:
     """A type: a folder a run may be written to (new, empty, or a run folder it replaces), written
-    beside itself and renamed (:func:`handctl.episode.run_folder`)."""
-    from handctl.episode import check_run_folder
+    beside itself and renamed (:func:`handctl.run.episode.run_folder`)."""
     from handctl.errors import HandctlError
-    from handctl.outputs import check_folder
+    from handctl.run.episode import check_run_folder
+    from handctl.run.outputs import check_folder
 
     path(text)
     try:
@@ -205,9 +205,9 @@ def gif_path(text: str) -> str:
 
 def run_input(text: str) -> str:
     """A type: a run folder to read (it holds ``log.npz`` and ``summary.json``, as every
-    experiment and the demo write; :func:`handctl.replay.check_run`)."""
+    experiment and the demo write; :func:`handctl.run.replay.check_run`)."""
     from handctl.errors import HandctlError
-    from handctl.replay import check_run
+    from handctl.run.replay import check_run
 
     path(text)
     try:
@@ -226,7 +226,7 @@ class RerunFlag(argparse.Action):
         super().__init__(option_strings, dest, nargs=0, **kwargs)
 
     def __call__(self, parser, namespace, values, option_string=None):
-        from handctl.replay import EXTRA, INSTALL, rerun_available
+        from handctl.run.replay import EXTRA, INSTALL, rerun_available
 
         if not rerun_available():
             parser.error(
@@ -237,8 +237,8 @@ class RerunFlag(argparse.Action):
 
 
 def add_rerun(parser: argparse.ArgumentParser) -> None:
-    """``--rerun`` of the demo and the experiments (:func:`handctl.replay.save_into`)."""
-    from handctl.replay import RECORDING
+    """``--rerun`` of the demo and the experiments (:func:`handctl.run.replay.save_into`)."""
+    from handctl.run.replay import RECORDING
 
     parser.add_argument(
         "--rerun",
