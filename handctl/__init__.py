@@ -54,7 +54,7 @@ from handctl.errors import (
     PlantError,
 )
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 if TYPE_CHECKING:  # what the lazy names below are, for type checkers and editors
     # (``X as X``: re-exported, the public API)
