@@ -36,6 +36,7 @@ import numpy as np
 from handctl.errors import PlantError
 from handctl.model.hand import HandModel
 from handctl.plant import Command, GroundTruth, Observation, check_command
+from handctl.sim.servos import count_uncoupled, servo_targets
 
 from .grasps import default_object_pose
 from .mujoco_plant import check_control_dt, check_pose
@@ -632,19 +633,11 @@ class DrakePlant:
         self._count_uncoupled(residual)
         self._set_targets(q_servo)
 
-    COUPLING_TOLERANCE = 1e-9
-
     def _servo_targets(self, q: np.ndarray) -> tuple[np.ndarray, float]:
-        if not self.hand.coupled:
-            return q, 0.0
-        hand = self.hand
-        q_a = np.clip(hand.actuated_q(q), hand.lower_a, hand.upper_a)
-        return q_a, float(np.max(np.abs(hand.full_q(q_a) - q)))
+        return servo_targets(self.hand, q)
 
     def _count_uncoupled(self, residual: float) -> None:
-        if residual > self.COUPLING_TOLERANCE:
-            self.stats["uncoupled_targets"] += 1
-            self.stats["coupling_residual_max"] = max(self.stats["coupling_residual_max"], residual)
+        count_uncoupled(self.stats, residual)
 
     def _set_targets(self, q_servo: np.ndarray) -> None:
         self._desired.FixValue(

@@ -23,6 +23,7 @@ import numpy as np
 from handctl.errors import PlantError
 from handctl.model.hand import HandModel
 from handctl.plant import Command, GroundTruth, Observation, check_command
+from handctl.sim.servos import count_uncoupled, servo_targets
 
 from .grasps import default_object_pose
 from .objects import ObjectSpec, check_length
@@ -246,22 +247,11 @@ class MujocoPlant:
         self._count_uncoupled(residual)
         self.data.ctrl[self._ctrl] = q_servo
 
-    #: a target further than this off the coupling counts as one the hand cannot follow [rad]
-    COUPLING_TOLERANCE = 1e-9
-
     def _servo_targets(self, q: np.ndarray) -> tuple[np.ndarray, float]:
-        """The servo targets (nu,) of joint targets ``q`` (nq,), and how far [rad] the hand
-        they reach is from ``q`` (0 without couplings)."""
-        if not self._coupled:
-            return q, 0.0
-        hand = self.hand
-        q_a = np.clip(hand.actuated_q(q), hand.lower_a, hand.upper_a)
-        return q_a, float(np.max(np.abs(hand.full_q(q_a) - q)))
+        return servo_targets(self.hand, q)
 
     def _count_uncoupled(self, residual: float) -> None:
-        if residual > self.COUPLING_TOLERANCE:
-            self.stats["uncoupled_targets"] += 1
-            self.stats["coupling_residual_max"] = max(self.stats["coupling_residual_max"], residual)
+        count_uncoupled(self.stats, residual)
 
     def step(self, command: Command | None = None) -> None:
         """Advance by ``control_dt`` (applying ``command`` first, if given)."""
