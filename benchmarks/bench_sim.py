@@ -7,6 +7,10 @@ long the timing runs; ``--released`` lets the fingers hold it (contacts may slow
 
 Rows (median / p95 per call, in microseconds):
 - ``mujoco/step``: one control period (``control_dt / timestep`` = 5 physics steps of 1 ms);
+- ``mujoco/mj_step (bare)``: the same physics steps called on the same model directly
+  (``mujoco.mj_step(model, data, nstep)``), the plant's wrapper left out; timed taking turns
+  with ``mujoco/step`` call by call (timed one after the other on a loaded machine the pair's
+  ratio read 1.76, taking turns 1.04-1.05);
 - ``mujoco/observe``: contact sensing (merge per finger, ``mj_contactForce``) plus noise;
 - ``mujoco/step+observe``: one control cycle's worth of plant;
 - ``mujoco/truth``: the ground truth (for logs); ``truth(after observe)``: the same once
@@ -26,7 +30,13 @@ Run: ``handctl bench sim [--json FILE] [--n N] [--hand shadow|allegro] [--releas
 
 from __future__ import annotations
 
-from handctl.benchmarks.common import print_table, report, time_call, write_json
+from handctl.benchmarks.common import (
+    print_table,
+    report,
+    time_call,
+    time_calls_interleaved,
+    write_json,
+)
 from handctl.cli.args import file_path, integer, standalone
 from handctl.plant import Command
 from handctl.sim import GeometricPlant, MujocoPlant, find_grasp, mounted_hand
@@ -90,8 +100,16 @@ def main(args):
         plant._contacts_cache = None
         return plant.truth()
 
+    import mujoco  # the bare physics step of the same model, beside the plant's
+
+    def bare_step():
+        mujoco.mj_step(plant.model, plant.data, plant.n_substeps)
+
+    # the plant's step and the bare one take turns (the same load, the same state)
     results = [
-        time_call("mujoco/step", plant.step, n=n, warmup=warmup),
+        *time_calls_interleaved(
+            {"mujoco/step": plant.step, "mujoco/mj_step (bare)": bare_step}, n=n, warmup=warmup
+        ),
         time_call("mujoco/observe", fresh_observe, n=n, warmup=warmup),
         time_call("mujoco/step+observe", cycle, n=n, warmup=warmup),
         time_call("mujoco/truth", fresh_truth, n=n, warmup=warmup),
@@ -143,6 +161,8 @@ def main(args):
         "mujoco/geometric step+observe": cycle_us / by_name["geometric/step+observe"].median_us,
         "mujoco observe/step": by_name["mujoco/observe"].median_us
         / by_name["mujoco/step"].median_us,
+        "mujoco step/bare mj_step": by_name["mujoco/step"].median_us
+        / by_name["mujoco/mj_step (bare)"].median_us,
     }
     realtime_factors = {
         name.split("/")[0]: plant.control_dt / (r.median_us * 1e-6)

@@ -46,6 +46,30 @@ def time_call(name: str, fn: Callable[[], object], n: int = 2000, warmup: int = 
     return Timing(name, float(np.median(samples)), float(np.percentile(samples, 95)), n)
 
 
+def time_calls_interleaved(
+    calls: dict[str, Callable[[], object]], n: int = 2000, warmup: int = 200
+) -> list[Timing]:
+    """Time several calls that a comparison sets side by side, taking turns call by call (each
+    timed on its own), so that the machine's load and the simulated state are the same for
+    all of them: ``{name: fn}`` -> one :class:`Timing` per name, in that order."""
+    fns = list(calls.values())
+    for _ in range(warmup):
+        for fn in fns:
+            fn()
+    samples = np.empty((len(fns), n))
+    clock = time.perf_counter_ns
+    for k in range(n):
+        for j, fn in enumerate(fns):
+            t0 = clock()
+            fn()
+            samples[j, k] = clock() - t0
+    samples *= 1e-3
+    return [
+        Timing(name, float(np.median(row)), float(np.percentile(row, 95)), n)
+        for name, row in zip(calls, samples, strict=True)
+    ]
+
+
 def machine_info() -> dict:
     """Facts about the machine a report was measured on."""
     info = {
