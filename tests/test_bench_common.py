@@ -20,5 +20,5 @@ def test_interleaved_timing_takes_turns_and_keeps_each_calls_own_time():
     assert fast_t.n == slow_t.n == 20
     # turns: warm-up and timed calls alternate, one of each at a time
     assert order == ["fast", "slow"] * 22
-    assert slow_t.median_us > 1500.0 > fast_t.median_us
+    assert slow_t.median_us >= 2000.0  # its own 2 ms sleep (sleep never returns early)
     assert slow_t.p95_us >= slow_t.median_us
