@@ -36,7 +36,7 @@ import numpy as np
 from handctl.errors import PlantError
 from handctl.model.hand import HandModel
 from handctl.plant import Command, GroundTruth, Observation, check_command
-from handctl.sim.servos import count_uncoupled, servo_targets
+from handctl.sim.servos import count_uncoupled, servo_command, servo_targets
 
 from .grasps import default_object_pose
 from .mujoco_plant import check_control_dt, check_pose
@@ -591,7 +591,7 @@ class DrakePlant:
         self._diagram.SetDefaultContext(self._context)
         self._context.SetTime(0.0)
         self._obj_joint.Unlock(ctx)
-        q_servo, residual = self._servo_targets(q)
+        q_servo, residual = servo_targets(self.hand, q)
         positions = plant.GetPositions(ctx)
         positions[self._qidx] = q if not self.hand.coupled else self.hand.full_q(q_servo)
         plant.SetPositions(ctx, positions)
@@ -605,7 +605,7 @@ class DrakePlant:
             "uncoupled_targets": 0,
             "coupling_residual_max": 0.0,
         }
-        self._count_uncoupled(residual)
+        count_uncoupled(self.stats, residual)
         self._z_ref = float(T[2, 3])
         self.frozen = False
         if self.start_frozen:
@@ -625,19 +625,7 @@ class DrakePlant:
     def apply(self, command: Command) -> None:
         """Joint targets (nq,) to the servos (a coupled hand's: the actuated joints' nearest
         ``q_a``, as :meth:`handctl.sim.mujoco_plant.MujocoPlant.apply`)."""
-        q, clamped = check_command(command, self.hand.nq, self._lower, self._upper)
-        if clamped:
-            self.stats["clamped_targets"] += clamped
-            self.stats["clamped_commands"] += 1
-        q_servo, residual = self._servo_targets(q)
-        self._count_uncoupled(residual)
-        self._set_targets(q_servo)
-
-    def _servo_targets(self, q: np.ndarray) -> tuple[np.ndarray, float]:
-        return servo_targets(self.hand, q)
-
-    def _count_uncoupled(self, residual: float) -> None:
-        count_uncoupled(self.stats, residual)
+        self._set_targets(servo_command(self.hand, command, self._lower, self._upper, self.stats))
 
     def _set_targets(self, q_servo: np.ndarray) -> None:
         self._desired.FixValue(

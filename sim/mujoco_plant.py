@@ -23,7 +23,7 @@ import numpy as np
 from handctl.errors import PlantError
 from handctl.model.hand import HandModel
 from handctl.plant import Command, GroundTruth, Observation, check_command
-from handctl.sim.servos import count_uncoupled, servo_targets
+from handctl.sim.servos import count_uncoupled, servo_command, servo_targets
 
 from .grasps import default_object_pose
 from .objects import ObjectSpec, check_length
@@ -203,7 +203,7 @@ class MujocoPlant:
         T = self.T_world_object0 if T_world_object is None else check_pose(T_world_object)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        q_servo, residual = self._servo_targets(q)
+        q_servo, residual = servo_targets(self.hand, q)
         d.qpos[self._qadr] = q if not self._coupled else self.hand.full_q(q_servo)
         d.ctrl[self._ctrl] = q_servo
         self._set_object_pose(T)
@@ -218,7 +218,7 @@ class MujocoPlant:
             "uncoupled_targets": 0,
             "coupling_residual_max": 0.0,
         }
-        self._count_uncoupled(residual)
+        count_uncoupled(self.stats, residual)
         self._warnings_seen = np.zeros(_N_WARNING, dtype=np.int64)
         self._z_ref = float(T[2, 3])
         self.frozen = False
@@ -239,19 +239,9 @@ class MujocoPlant:
         joints (the nearest q_a, :meth:`HandModel.actuated_q`): a target off the coupling is
         not reached, and counted in ``stats["uncoupled_targets"]`` with its largest residual
         ``stats["coupling_residual_max"]`` [rad]."""
-        q, clamped = check_command(command, self.hand.nq, self._lower, self._upper)
-        if clamped:
-            self.stats["clamped_targets"] += clamped
-            self.stats["clamped_commands"] += 1
-        q_servo, residual = self._servo_targets(q)
-        self._count_uncoupled(residual)
-        self.data.ctrl[self._ctrl] = q_servo
-
-    def _servo_targets(self, q: np.ndarray) -> tuple[np.ndarray, float]:
-        return servo_targets(self.hand, q)
-
-    def _count_uncoupled(self, residual: float) -> None:
-        count_uncoupled(self.stats, residual)
+        self.data.ctrl[self._ctrl] = servo_command(
+            self.hand, command, self._lower, self._upper, self.stats
+        )
 
     def step(self, command: Command | None = None) -> None:
         """Advance by ``control_dt`` (applying ``command`` first, if given)."""

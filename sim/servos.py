@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from handctl.model.hand import HandModel
+from handctl.plant import Command, check_command
 
 #: a target further than this off the coupling counts as one the hand cannot follow [rad]
 COUPLING_TOLERANCE = 1e-9
@@ -31,3 +32,18 @@ def count_uncoupled(stats: dict, residual: float) -> None:
     if residual > COUPLING_TOLERANCE:
         stats["uncoupled_targets"] += 1
         stats["coupling_residual_max"] = max(stats["coupling_residual_max"], residual)
+
+
+def servo_command(
+    hand: HandModel, command: Command, lower: np.ndarray, upper: np.ndarray, stats: dict
+) -> np.ndarray:
+    """The servo targets (nu,) of a plant's ``command``: checked and clamped into
+    ``[lower, upper]`` (counted in ``stats["clamped_targets"]`` and ``["clamped_commands"]``),
+    then mapped onto the servos (:func:`servo_targets`, counted by :func:`count_uncoupled`)."""
+    q, clamped = check_command(command, hand.nq, lower, upper)
+    if clamped:
+        stats["clamped_targets"] += clamped
+        stats["clamped_commands"] += 1
+    q_servo, residual = servo_targets(hand, q)
+    count_uncoupled(stats, residual)
+    return q_servo
