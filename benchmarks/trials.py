@@ -80,7 +80,8 @@ def fig5_trial(condition: dict, seed: int) -> dict:
 
 
 def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
-    """The demo's finger gait; the condition may set ``degrees`` (goal) and ``axis``."""
+    """The demo's finger gait; the condition may set ``degrees`` (goal), ``axis`` and
+    ``step_deg`` (each turn's rotation step [deg]; default :class:`GaitParams`')."""
     from handctl.benchmarks.exp_demo import demo_setup, run_demo
     from handctl.planning.gait import GaitParams
 
@@ -93,7 +94,8 @@ def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
         ]
         condition["faults"] = faults
     degrees = float(condition.get("degrees", degrees))
-    gp = GaitParams(axis=condition.get("axis", "x"))
+    steps = {"step_angle": np.deg2rad(float(condition["step_deg"]))} if "step_deg" in condition else {}
+    gp = GaitParams(axis=condition.get("axis", "x"), **steps)
     s = run_demo(seed, degrees, setup_of(condition, demo_setup()), gp)
     goal = np.deg2rad(degrees)
     ok = (not s["dropped"]) and s["rotation_rad"] >= SUCCESS_FRACTION * goal
