@@ -94,7 +94,9 @@ def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
         ]
         condition["faults"] = faults
     degrees = float(condition.get("degrees", degrees))
-    steps = {"step_angle": np.deg2rad(float(condition["step_deg"]))} if "step_deg" in condition else {}
+    steps = {}
+    if "step_deg" in condition:
+        steps["step_angle"] = np.deg2rad(float(condition["step_deg"]))
     gp = GaitParams(axis=condition.get("axis", "x"), **steps)
     s = run_demo(seed, degrees, setup_of(condition, demo_setup()), gp)
     goal = np.deg2rad(degrees)

@@ -92,9 +92,7 @@ class ConeNormalPlanner:
         ub = np.full(3 * m, np.inf)
         lb[2::3] = p.f_min
         ub[2::3] = p.f_max
-        x = qpsolvers.solve_qp(
-            H, q, np.array(rows_g), np.array(h), lb=lb, ub=ub, solver="daqp"
-        )
+        x = qpsolvers.solve_qp(H, q, np.array(rows_g), np.array(h), lb=lb, ub=ub, solver="daqp")
         self.calls += 1
         if x is None:
             return plan

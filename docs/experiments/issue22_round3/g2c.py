@@ -3,8 +3,8 @@ import json
 import sys
 import time
 
-import numpy as np
 import conefix  # noqa: F401
+import numpy as np
 
 from handctl.benchmarks.exp_demo import GAIT_CONTROL, demo_setup, hand_gait_params, run_demo
 from handctl.controller.control import ControlParams

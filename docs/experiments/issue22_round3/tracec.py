@@ -1,8 +1,8 @@
 import json
 import sys
 
-import numpy as np
 import conefix  # noqa: F401
+import numpy as np
 
 from handctl.benchmarks import exp_demo
 from handctl.planning.cycles import hand_frame_points
