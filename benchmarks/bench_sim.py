@@ -93,11 +93,11 @@ def main(args):
         return plant.observe()
 
     def fresh_observe():
-        plant._contacts_cache = None  # as after a step: merge the contacts anew
+        plant._sensed = False  # as after a step: merge the contacts anew
         return plant.observe()
 
     def fresh_truth():
-        plant._contacts_cache = None
+        plant._sensed = False
         return plant.truth()
 
     import mujoco  # the bare physics step of the same model, beside the plant's

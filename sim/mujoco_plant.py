@@ -26,6 +26,7 @@ from handctl.plant import Command, GroundTruth, Observation, check_command
 from handctl.sim.servos import count_uncoupled, servo_command, servo_targets
 
 from .grasps import default_object_pose
+from .kernels import body_pose, merge_contacts, min_pad_gap
 from .objects import ObjectSpec, check_length
 from .scene import (
     ANCHOR_BODY,
@@ -183,10 +184,15 @@ class MujocoPlant:
         hand_bodies = np.ones(m.nbody, dtype=bool)
         hand_bodies[[0, self._obj_body, m.body(ANCHOR_BODY).id]] = False
         self._geom_is_hand = hand_bodies[m.geom_bodyid]
-        self._geom_finger_list = self._geom_finger.tolist()
-        self._geom_is_hand_list = [int(h) for h in self._geom_is_hand]
-        self._f6 = np.zeros(6)
-        self._tip_radii_list = self._tip_radii.tolist()
+        self._geom_is_hand = self._geom_is_hand.astype(np.intp)
+        self._pyramidal = m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
+        # the sensed state of the last physics state, written in place by _sense (callers copy)
+        nf = len(self.fingers)
+        self._reading = ContactReading.empty(nf)
+        self._f_world_contact = np.zeros((nf, 3))
+        self._other_contacts = 0
+        self._T_world_object = np.eye(4)
+        self._no_friction = np.zeros((0, 5))  # an elliptic cone's merge reads no friction
 
     @property
     def tip_radii(self) -> np.ndarray:
@@ -225,13 +231,19 @@ class MujocoPlant:
         if self.start_frozen:
             self.freeze_object()
         self.sensors.reset(seed)
-        self._contacts_cache = None
+        self._sensed = False
 
     def observe(self) -> Observation:
         d = self.data
         reading, _ = self._contacts()
+        # qpos[...] and qvel[...] by an index array are new arrays: handed over, not copied
         return self.sensors.observe(
-            d.time, d.qpos[self._qadr], d.qvel[self._dadr], reading, self.object_pose()
+            d.time,
+            d.qpos[self._qadr],
+            d.qvel[self._dadr],
+            reading,
+            self._T_world_object,
+            copy_q=False,
         )
 
     def apply(self, command: Command) -> None:
@@ -251,7 +263,7 @@ class MujocoPlant:
             mujoco.mj_step(self.model, self.data, self.n_substeps)
         except Exception as exc:  # MuJoCo raises on a fatal error (e.g. out of memory)
             raise PlantError(f"MuJoCo step failed: {exc}") from exc
-        self._contacts_cache = None
+        self._sensed = False
         self.stats["steps"] += 1
         self._check_warnings()
 
@@ -273,7 +285,7 @@ class MujocoPlant:
     def truth(self) -> GroundTruth:
         d = self.data
         reading, (f_obj, other) = self._contacts()
-        T = self.object_pose()
+        T = self._T_world_object.copy()
         # free joint qvel: linear velocity (world) then angular velocity (local body frame)
         qv = d.qvel[self._obj_dadr : self._obj_dadr + 6]
         v = np.concatenate((qv[:3], T[:3, :3] @ qv[3:]))
@@ -298,12 +310,9 @@ class MujocoPlant:
 
     def object_pose(self) -> np.ndarray:
         """True ``T_world_object`` (4, 4)."""
-        d, b = self.data, self._obj_body
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = d.xmat[b].tolist()
-        x, y, z = d.xpos[b].tolist()
-        return np.array(
-            ((r00, r01, r02, x), (r10, r11, r12, y), (r20, r21, r22, z), (0.0, 0.0, 0.0, 1.0))
-        )
+        T = np.empty((4, 4))
+        body_pose(self.data.xpos, self.data.xmat, self._obj_body, T)
+        return T
 
     def tip_positions(self) -> np.ndarray:
         """MuJoCo's pad sphere centres (nf, 3) [m] (after the last step or forward)."""
@@ -313,7 +322,7 @@ class MujocoPlant:
         """Set the joint positions (no dynamics) and run forward kinematics (for tests)."""
         self.data.qpos[self._qadr] = self.hand.check_q(q)
         mujoco.mj_kinematics(self.model, self.data)
-        self._contacts_cache = None  # contacts are only recomputed by the next step
+        self._sensed = False  # the contacts themselves are only recomputed by the next step
 
     def _set_object_pose(self, T: np.ndarray) -> None:
         d, a = self.data, self._obj_qadr
@@ -325,110 +334,52 @@ class MujocoPlant:
 
     def _contacts(self):
         """The true per-finger reading, the contact force on the object per finger (nf, 3) [N]
-        and the number of object contacts with non-fingertip hand geoms (cached per state: an
-        observe() and a truth() of the same cycle merge the contacts once; callers copy)."""
-        if self._contacts_cache is None:
-            self._contacts_cache = self._merge_contacts()
-        return self._contacts_cache
+        and the number of object contacts with non-fingertip hand geoms; the true object pose
+        in ``_T_world_object``. Sensed once per physics state (an observe() and a truth() of the
+        same cycle merge the contacts once) into the plant's buffers: callers copy."""
+        if not self._sensed:
+            self._merge_contacts()
+        return self._reading, (self._f_world_contact, self._other_contacts)
 
     def _merge_contacts(self):
-        m, d = self.model, self.data
-        nf = len(self.fingers)
-        ncon = d.ncon
-        if not ncon:
-            return ContactReading.empty(nf), (np.zeros((nf, 3)), 0)
-        # Plain Python floats: a grasp has a handful of contacts, where numpy's per-call
-        # overhead would dominate. Per finger: the force-weighted mean position, the
-        # force-weighted normal (object -> finger), its norm (the merged normal force) and the
-        # total contact force on the object. The sums keep the order of the vectorised form
-        # (one contact per finger gives the same bits).
+        """Sense the current state into the buffers (:func:`handctl.sim.kernels.merge_contacts`:
+        per finger, the force-weighted mean position, the force-weighted normal, its norm as the
+        merged normal force, the total contact force on the object); returns them."""
+        d, r = self.data, self._reading
         con = d.contact
-        obj, geom_finger, is_hand = self._obj_geom, self._geom_finger_list, self._geom_is_hand_list
-        other = 0
-        f6 = self._f6
-        frames = pos = None
-        acc: dict[int, list] = {}  # finger -> [sum fn, sum fn p (3), sum fn n (3), sum f (3)]
-        for k, (a, b) in enumerate(zip(con.geom1.tolist(), con.geom2.tolist(), strict=True)):
-            if a == obj:
-                partner, sign = b, -1.0  # the object is geom1: it receives -(force on geom2)
-            elif b == obj:
-                partner, sign = a, 1.0
-            else:
-                continue
-            i = geom_finger[partner]
-            if i < 0:
-                other += is_hand[partner]
-                continue
-            if frames is None:
-                frames, pos = con.frame.tolist(), con.pos.tolist()
-            mujoco.mj_contactForce(m, d, k, f6)  # force of geom1 on geom2, contact frame
-            f0, f1, f2 = f6[:3].tolist()
-            # frame rows: normal (geom1 -> geom2), tangent 1, tangent 2
-            n0, n1, n2, t0, t1, t2, s0, s1, s2 = frames[k]
-            fn = 0.0 if f0 < 0.0 else f0
-            neg = -sign
-            px, py, pz = pos[k]
-            e = acc.get(i)
-            if e is None:
-                e = acc[i] = [0.0] * 10
-            e[0] += fn
-            e[1] += fn * px
-            e[2] += fn * py
-            e[3] += fn * pz
-            e[4] += fn * (neg * n0)
-            e[5] += fn * (neg * n1)
-            e[6] += fn * (neg * n2)
-            e[7] += sign * (n0 * f0 + t0 * f1 + s0 * f2)
-            e[8] += sign * (n1 * f0 + t1 * f1 + s1 * f2)
-            e[9] += sign * (n2 * f0 + t2 * f1 + s2 * f2)
-        if not acc:
-            return ContactReading.empty(nf), (np.zeros((nf, 3)), other)
-        nan3 = (math.nan, math.nan, math.nan)
-        zero3 = (0.0, 0.0, 0.0)
-        touching, p_out, n_out, f_out, f_obj = [], [], [], [], []
-        for i in range(nf):
-            e = acc.get(i)
-            if e is None:
-                touching.append(False)
-                p_out.append(nan3)
-                n_out.append(nan3)
-                f_out.append(0.0)
-                f_obj.append(zero3)
-                continue
-            f_obj.append((e[7], e[8], e[9]))
-            total = e[0]
-            if total > 0.0:
-                nx, ny, nz = e[4], e[5], e[6]
-                norm = math.sqrt(nx * nx + nz * nz + ny * ny)  # numpy's order of the sum
-                touching.append(True)
-                p_out.append((e[1] / total, e[2] / total, e[3] / total))
-                n_out.append((nx / norm, ny / norm, nz / norm))
-                # the merged normal force: |sum f_k n_k| (= the force along the merged normal)
-                f_out.append(norm)
-            else:
-                touching.append(False)
-                p_out.append(nan3)
-                n_out.append(nan3)
-                f_out.append(0.0)
-        reading = ContactReading(
-            np.array(touching, dtype=bool), np.array(p_out), np.array(n_out), np.array(f_out)
+        self._other_contacts = int(
+            merge_contacts(
+                con.geom,
+                con.frame,
+                con.pos,
+                con.efc_address,
+                con.dim,
+                con.friction if self._pyramidal else self._no_friction,
+                d.efc_force,
+                self._pyramidal,
+                self._obj_geom,
+                self._geom_finger,
+                self._geom_is_hand,
+                r.in_contact,
+                r.p_world_contact,
+                r.n_world_contact,
+                r.f_normal,
+                self._f_world_contact,
+            )
         )
-        return reading, (np.array(f_obj), other)
+        body_pose(d.xpos, d.xmat, self._obj_body, self._T_world_object)
+        self._sensed = True
+        return r, (self._f_world_contact, self._other_contacts)
 
     def _dropped(self, T: np.ndarray) -> bool:
         if self.frozen:
             return False
-        x, y, z = T[:3, 3].tolist()
+        x, y, z = T[0, 3], T[1, 3], T[2, 3]
         if self._z_ref - z > self.drop_fall:
             return True
-        # the smallest gap between a pad sphere and the object's centre (floats: 5 fingers)
-        gap = min(
-            math.sqrt((px - x) * (px - x) + (py - y) * (py - y) + (pz - z) * (pz - z)) - r
-            for (px, py, pz), r in zip(
-                self.data.xpos[self._tip_bodies].tolist(), self._tip_radii_list, strict=True
-            )
-        )
-        return gap - self.object.bounding_radius > self.drop_gap
+        # the smallest gap between a pad sphere and the object's centre
+        gap = min_pad_gap(self.data.xpos, self._tip_bodies, self._tip_radii, x, y, z)
+        return bool(gap - self.object.bounding_radius > self.drop_gap)
 
     def _check_warnings(self) -> None:
         counts = self.data.warning.number  # (mjNWARNING,) counters since the last reset

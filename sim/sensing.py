@@ -17,6 +17,8 @@ import numpy as np
 from handctl.errors import PlantError
 from handctl.plant import Observation
 
+from .kernels import sense
+
 
 def _is_real(value) -> bool:
     """A real number (not a bool, not a string); may be NaN or infinite."""
@@ -274,6 +276,7 @@ class Sensors:
         self._plain = not self.faults.any and not (
             self.noise.active and self.noise.contact_normal > 0
         )
+        self._z = np.zeros(7 * nf + 6)  # the noise draw of one observation (overwritten)
         self.rng = np.random.default_rng(0)
 
     def reset(self, seed: int) -> None:
@@ -286,58 +289,64 @@ class Sensors:
         dq: np.ndarray,
         reading: ContactReading,
         T_world_object: np.ndarray,
+        copy_q: bool = True,
     ) -> Observation:
-        """The observation of a true reading at time ``t`` [s] (arrays are copied)."""
+        """The observation of a true reading at time ``t`` [s]: new arrays, the inputs are not
+        touched (``copy_q=False``: ``q`` and ``dq`` are the caller's new float arrays, handed
+        over without a copy)."""
         if self._plain:
-            return self._observe_plain(t, q, dq, reading, T_world_object)
+            return self._observe_plain(t, q, dq, reading, T_world_object, copy_q)
         return self._observe_general(t, q, dq, reading, T_world_object)
 
-    def _observe_plain(self, t, q, dq, reading: ContactReading, T_world_object) -> Observation:
-        """:meth:`_observe_general` without faults and normal noise (the common case), per
-        finger in plain Python floats: the same draws and the same arithmetic, a fraction of
-        the numpy calls."""
+    def _observe_plain(
+        self, t, q, dq, reading: ContactReading, T_world_object, copy_q: bool = True
+    ) -> Observation:
+        """:meth:`_observe_general` without faults and normal noise (the common case): the
+        same draws and the same arithmetic, in one compiled pass
+        (:func:`handctl.sim.kernels.sense`) into the observation's new arrays."""
         nf = len(self.fingers)
-        c = reading.in_contact.tolist()
-        p = reading.p_world_contact.tolist()
-        n = reading.n_world_contact.tolist()
-        f = reading.f_normal.tolist()
-        T = np.array(T_world_object, dtype=float)
-        q = np.array(q, dtype=float)
-        noise = self.noise
-        if noise.active:
-            sig = self._sigma
+        c = np.empty(nf, dtype=bool)
+        p, n, f, T = np.empty((nf, 3)), np.empty((nf, 3)), np.empty(nf), np.empty((4, 4))
+        noise, sig, z = self.noise, self._sigma, self._z
+        noisy = noise.active
+        if noisy:
             # one draw of a fixed size whatever the contact state (see _observe_general)
-            z = self.rng.standard_normal(7 * nf + 6).tolist()
-            s_p, s_f = sig["contact_position"], sig["normal_force"]
-            for i, touching in enumerate(c):
-                if touching:
-                    x, y, w = p[i]
-                    k = 3 * i
-                    p[i] = (x + z[k] * s_p, y + z[k + 1] * s_p, w + z[k + 2] * s_p)
-                    f[i] += z[3 * nf + i] * s_f
-            k, s_o = 7 * nf, sig["object_position"]
-            x, y, w = T[:3, 3].tolist()
-            T[:3, 3] = (x + z[k] * s_o, y + z[k + 1] * s_o, w + z[k + 2] * s_o)
+            self.rng.standard_normal(out=z)
+        sense(
+            reading.in_contact,
+            reading.p_world_contact,
+            reading.n_world_contact,
+            reading.f_normal,
+            T_world_object,
+            z,
+            noisy,
+            sig["contact_position"],
+            sig["normal_force"],
+            sig["object_position"],
+            c,
+            p,
+            n,
+            f,
+            T,
+        )
+        if copy_q:
+            q, dq = np.array(q, dtype=float), np.array(dq, dtype=float)
+        if noisy:
             if noise.object_rotation > 0:
-                s_r = sig["object_rotation"]
+                k, s_r = 7 * nf, sig["object_rotation"]
                 w = (z[k + 3] * s_r, z[k + 4] * s_r, z[k + 5] * s_r)
                 T[:3, :3] = rotation_exp(w) @ T[:3, :3]
             if noise.joint_position > 0:
                 q = q + self.rng.normal(0.0, sig["joint_position"], q.shape)
-        nan3 = (math.nan, math.nan, math.nan)
-        for i, touching in enumerate(c):
-            if not touching:
-                p[i] = n[i] = nan3
-                f[i] = 0.0
         return Observation(
             t=float(t),
             q=q,
-            dq=np.array(dq, dtype=float),
+            dq=dq,
             fingers=self.fingers,
-            in_contact=np.array(c, dtype=bool),
-            p_world_contact=np.array(p, dtype=float),
-            n_world_contact=np.array(n, dtype=float),
-            f_normal=np.array(f, dtype=float),
+            in_contact=c,
+            p_world_contact=p,
+            n_world_contact=n,
+            f_normal=f,
             T_world_object=T,
         )
 

@@ -89,13 +89,16 @@ def fig5_states():
     schedule = Fig5Schedule(plant, hand, Fig5Params(grasp_time=0.4))
     records = []
     for _ in range(160):
-        reading, (f_obj, other) = plant._merge_contacts()
+        reading, (f_obj, other) = plant._merge_contacts()  # the plant's buffers: copied
         ref_reading, ref_f_obj, ref_other = reference_merge(plant)
         T = plant.object_pose()
         records.append(
             (
-                (reading.in_contact, reading.p_world_contact, reading.n_world_contact),
-                (reading.f_normal, f_obj, other),
+                tuple(
+                    x.copy()
+                    for x in (reading.in_contact, reading.p_world_contact, reading.n_world_contact)
+                ),
+                (reading.f_normal.copy(), f_obj.copy(), other),
                 ref_reading,
                 (ref_f_obj, ref_other),
                 (plant._dropped(T), reference_dropped(plant, T)),
@@ -207,3 +210,27 @@ def test_sensors_plain_path_matches_general(noise):
         assert a.t == b.t and a.fingers == b.fingers
         # the reading is not touched
         assert np.array_equal(reading.in_contact, c)
+
+
+def test_merge_matches_reference_on_a_pyramidal_cone():
+    """The compiled contact force decodes a pyramidal cone's edge forces as mj_contactForce."""
+    from handctl.sim import MujocoPlant, MujocoSettings, find_grasp, mounted_hand
+
+    hand = mounted_hand("shadow")
+    plant = MujocoPlant(hand, settings=MujocoSettings(cone="pyramidal"))
+    grasp = find_grasp(hand, plant.object, plant.T_world_object0, squeeze=0.001)
+    plant.reset(grasp.q, seed=0)
+    plant.apply(Command(grasp.q))
+    touched = 0
+    for _ in range(30):
+        plant.step()
+        reading, (f_obj, other) = plant._merge_contacts()
+        (rc, rp, rn, rf), ref_f_obj, ref_other = reference_merge(plant)
+        assert np.array_equal(reading.in_contact, rc)
+        np.testing.assert_allclose(reading.p_world_contact, rp, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(reading.n_world_contact, rn, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(reading.f_normal, rf, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(f_obj, ref_f_obj, rtol=1e-14, atol=1e-15)
+        assert other == ref_other
+        touched += int(rc.sum())
+    assert touched > 60
