@@ -156,6 +156,33 @@ def min_pad_gap(xpos, tip_bodies, tip_radii, x, y, z):  # pragma: no cover
 
 
 @njit(**_JIT)
+def rotate(T, x, y, z):  # pragma: no cover
+    """``T[:3, :3] <- exp([w]x) T[:3, :3]`` in place for the rotation vector ``w = (x, y, z)``
+    [rad] (T: (3, 3) or (4, 4)). Rodrigues: ``exp([w]x) = cos(t) I + sin(t) [k]x +
+    (1 - cos(t)) k k^T`` with ``t = |w|``, ``k = w / t``; no change for ``t < 1e-12``."""
+    t = math.sqrt(x * x + y * y + z * z)
+    if t < 1e-12:
+        return
+    k = (x / t, y / t, z / t)
+    s, c, v = math.sin(t), math.cos(t), 1.0 - math.cos(t)
+    R = np.empty((3, 3))
+    for r in range(3):
+        for j in range(3):
+            R[r, j] = v * k[r] * k[j]
+        R[r, r] += c
+    R[0, 1] -= s * k[2]
+    R[0, 2] += s * k[1]
+    R[1, 0] += s * k[2]
+    R[1, 2] -= s * k[0]
+    R[2, 0] -= s * k[1]
+    R[2, 1] += s * k[0]
+    M = T[:3, :3].copy()
+    for r in range(3):
+        for j in range(3):
+            T[r, j] = R[r, 0] * M[0, j] + R[r, 1] * M[1, j] + R[r, 2] * M[2, j]
+
+
+@njit(**_JIT)
 def sense(
     in_contact,
     p_world_contact,
@@ -167,6 +194,7 @@ def sense(
     s_position,
     s_force,
     s_object,
+    s_rotation,
     c_out,
     p_out,
     n_out,
@@ -175,8 +203,9 @@ def sense(
 ):  # pragma: no cover
     """A true reading as the sensors report it, into the ``*_out`` buffers: white noise on the
     touching fingers' contact positions (sigma ``s_position`` [m] per axis) and normal forces
-    (``s_force`` [N]) and on the object's position (``s_object`` [m]); NaN position and normal,
-    0 N where a finger does not touch. The pose's rotation noise is the caller's.
+    (``s_force`` [N]), on the object's position (``s_object`` [m]) and orientation (a random
+    rotation vector, ``s_rotation`` [rad] per axis, applied in the world frame: :func:`rotate`);
+    NaN position and normal, 0 N where a finger does not touch.
 
     z: one draw of ``7 nf + 6`` standard normals (``noisy``): 3 nf position, nf force, 3 nf
     normal (unused here), 3 object position and 3 object rotation values, whatever the contact
@@ -203,6 +232,8 @@ def sense(
         k = 7 * nf
         for j in range(3):
             T_out[j, 3] = T_world_object[j, 3] + z[k + j] * s_object
+        if s_rotation > 0.0:
+            rotate(T_out, z[k + 3] * s_rotation, z[k + 4] * s_rotation, z[k + 5] * s_rotation)
 
 
 _restore_numba_cache()  # every kernel above is decorated: numba's setting back as it was

@@ -17,7 +17,7 @@ import numpy as np
 from handctl.errors import PlantError
 from handctl.plant import Observation
 
-from .kernels import sense
+from .kernels import rotate, sense
 
 
 def _is_real(value) -> bool:
@@ -197,25 +197,11 @@ class ContactReading:
 
 
 def rotation_exp(w: np.ndarray) -> np.ndarray:
-    """The rotation matrix (3, 3) of the rotation vector ``w`` (3,) [rad] (Rodrigues)."""
-    x, y, z = float(w[0]), float(w[1]), float(w[2])
-    theta = math.sqrt(x * x + y * y + z * z)
-    if theta < 1e-12:
-        return np.eye(3)
-    # K = skew(w) / theta entry by entry (as the array division), K^2 by numpy (as before)
-    a01, a02, a12 = -z / theta, y / theta, -x / theta
-    a10, a20, a21 = z / theta, -y / theta, x / theta
-    K = np.array(((0.0, a01, a02), (a10, 0.0, a12), (a20, a21, 0.0)))
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = (K @ K).tolist()
-    s, c = math.sin(theta), 1.0 - math.cos(theta)
-    # I + sin K + (1 - cos) K^2 entry by entry, in the order of the matrix expression's sums
-    return np.array(
-        (
-            (1.0 + c * b00, s * a01 + c * b01, s * a02 + c * b02),
-            (s * a10 + c * b10, 1.0 + c * b11, s * a12 + c * b12),
-            (s * a20 + c * b20, s * a21 + c * b21, 1.0 + c * b22),
-        )
-    )
+    """The rotation matrix (3, 3) of the rotation vector ``w`` (3,) [rad] (Rodrigues,
+    :func:`handctl.sim.kernels.rotate`)."""
+    R = np.eye(3)
+    rotate(R, float(w[0]), float(w[1]), float(w[2]))
+    return R
 
 
 def check_seed(seed) -> int:
@@ -323,6 +309,7 @@ class Sensors:
             sig["contact_position"],
             sig["normal_force"],
             sig["object_position"],
+            sig["object_rotation"] if noise.object_rotation > 0 else 0.0,
             c,
             p,
             n,
@@ -331,13 +318,8 @@ class Sensors:
         )
         if copy_q:
             q, dq = np.array(q, dtype=float), np.array(dq, dtype=float)
-        if noisy:
-            if noise.object_rotation > 0:
-                k, s_r = 7 * nf, sig["object_rotation"]
-                w = (z[k + 3] * s_r, z[k + 4] * s_r, z[k + 5] * s_r)
-                T[:3, :3] = rotation_exp(w) @ T[:3, :3]
-            if noise.joint_position > 0:
-                q = q + self.rng.normal(0.0, sig["joint_position"], q.shape)
+        if noisy and noise.joint_position > 0:
+            q = q + self.rng.normal(0.0, sig["joint_position"], q.shape)
         return Observation(
             t=float(t),
             q=q,
@@ -373,8 +355,8 @@ class Sensors:
                 n[c] = _tilt(n[c], dn[c])
             T[:3, 3] += z[7 * nf : 7 * nf + 3] * sig["object_position"]
             if noise.object_rotation > 0:
-                w = z[7 * nf + 3 :] * sig["object_rotation"]
-                T[:3, :3] = rotation_exp(w) @ T[:3, :3]
+                x, y, w = (z[7 * nf + 3 :] * sig["object_rotation"]).tolist()
+                rotate(T, x, y, w)
             if noise.joint_position > 0:
                 q = q + rng.normal(0.0, sig["joint_position"], q.shape)
         if self.faults.any:
