@@ -165,9 +165,11 @@ def check_command(
         ) from exc
     if q.shape != (nq,):
         raise PlantError(f"command q_target must have shape ({nq},), got {q.shape}")
-    if not np.isfinite(q).all():
+    clamped = np.minimum(np.maximum(q, lower), upper)
+    n_clamped = int(np.count_nonzero(clamped != q))
+    # a NaN or an infinity is never equal to its clamp: finiteness needs checking only then
+    if n_clamped and not np.isfinite(q).all():
         raise PlantError(
             f"command q_target is not finite at indices {np.flatnonzero(~np.isfinite(q))}"
         )
-    clamped = np.minimum(np.maximum(q, lower), upper)
-    return clamped, int(np.count_nonzero(clamped != q))
+    return clamped, n_clamped
