@@ -36,8 +36,10 @@ Rows (median / p95 per call, in microseconds):
   ``kernels/steady-step``: the steps after it on the same synthetic observation (median of
   200).
 Ratios: ``closed-loop realtime factor`` (median over episodes), ``plant share of closed loop``,
-``controller share of closed loop``, ``plant-only realtime factor``, ``cycle 4-contacts / target``,
-``cycle 4-contacts / kinematics phase`` (medians).
+``controller share of closed loop``, ``plant-only realtime factor``, ``closed loop / plant-only
+realtime factor`` (issue 24's target >= 0.8), ``controller / plant (closed loop)`` and
+``schedule+logging / plant (closed loop)`` (the two parts of that budget, each episode's sums),
+``cycle 4-contacts / target``, ``cycle 4-contacts / kinematics phase`` (medians).
 Targets: median cycle <= 60 us, closed loop >= 15x real time (issue 12).
 
 Run: ``handctl bench cycle [--json FILE] [--episodes N] [--replays N] [--seed S]
@@ -370,6 +372,13 @@ def _hand_rows(name: str, args, params: Fig5Params):
         "plant-only realtime factor": float(np.median(sim / plant_s)),
         "plant share of closed loop": float(np.median(plant_s / wall)),
         "controller share of closed loop": float(np.median(ctrl_s / wall)),
+        # issue 24: closed loop >= 0.8x plant-only, i.e. the controller, the schedule and the
+        # logging at most a quarter of the plant's time; the two parts of that quarter
+        "closed loop / plant-only realtime factor": float(np.median(rtf / (sim / plant_s))),
+        "controller / plant (closed loop)": float(np.median(ctrl_s / plant_s)),
+        "schedule+logging / plant (closed loop)": float(
+            np.median((wall - plant_s - ctrl_s) / plant_s)
+        ),
         "cycle 4-contacts / target": median_cycle / TARGET_CYCLE_US,
         "cycle 4-contacts / kinematics phase": median_cycle / kinematics_us,
     }

@@ -45,8 +45,11 @@ class CycleLog:
             column = columns.get(key)
             if column is None:
                 column = columns[key] = []
-            if type(value) in _SCALARS:
+            kind = type(value)
+            if kind in _SCALARS:
                 column.append(value)  # immutable: np.array() of the column gives the same array
+            elif kind is np.ndarray:
+                column.append(value.copy())  # what np.array(value) gives, without its parsing
             else:
                 column.append(np.array(value, copy=True))
 
