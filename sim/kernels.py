@@ -142,6 +142,21 @@ def body_pose(xpos, xmat, body, out):  # pragma: no cover
 
 
 @njit(**_JIT)
+def free_body_twist(qvel, dof, T_world_body, out):  # pragma: no cover
+    """The twist (6,) [m/s, rad/s] of a free body in the world frame into ``out``: a free
+    joint's ``qvel[dof : dof + 6]`` is its linear velocity (world) then its angular velocity
+    (body frame), turned into the world by ``R_world_body`` (``T_world_body[:3, :3]``)."""
+    for r in range(3):
+        out[r] = qvel[dof + r]
+    for r in range(3):
+        out[3 + r] = (
+            T_world_body[r, 0] * qvel[dof + 3]
+            + T_world_body[r, 1] * qvel[dof + 4]
+            + T_world_body[r, 2] * qvel[dof + 5]
+        )
+
+
+@njit(**_JIT)
 def min_pad_gap(xpos, tip_bodies, tip_radii, x, y, z):  # pragma: no cover
     """The smallest distance [m] from a pad sphere's surface to the point (x, y, z) [m]:
     ``min_i |c_i - (x, y, z)| - r_i`` over the pad centres ``c_i = xpos[tip_bodies[i]]``."""

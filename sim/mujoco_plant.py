@@ -26,7 +26,7 @@ from handctl.plant import Command, GroundTruth, Observation, check_command
 from handctl.sim.servos import count_uncoupled, servo_command, servo_targets
 
 from .grasps import default_object_pose
-from .kernels import body_pose, merge_contacts, min_pad_gap
+from .kernels import body_pose, free_body_twist, merge_contacts, min_pad_gap
 from .objects import ObjectSpec, check_length
 from .scene import (
     ANCHOR_BODY,
@@ -286,9 +286,8 @@ class MujocoPlant:
         d = self.data
         reading, (f_obj, other) = self._contacts()
         T = self._T_world_object.copy()
-        # free joint qvel: linear velocity (world) then angular velocity (local body frame)
-        qv = d.qvel[self._obj_dadr : self._obj_dadr + 6]
-        v = np.concatenate((qv[:3], T[:3, :3] @ qv[3:]))
+        v = np.empty(6)
+        free_body_twist(d.qvel, self._obj_dadr, T, v)
         return GroundTruth(
             t=float(d.time),
             T_world_object=T,

@@ -234,3 +234,17 @@ def test_merge_matches_reference_on_a_pyramidal_cone():
         assert other == ref_other
         touched += int(rc.sum())
     assert touched > 60
+
+
+def test_free_body_twist_is_the_rotated_angular_velocity():
+    from handctl.sim.kernels import free_body_twist
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        qvel = rng.normal(size=13)
+        T = np.eye(4)
+        T[:3, :3] = reference_rotation_exp(rng.normal(size=3))
+        out = np.empty(6)
+        free_body_twist(qvel, 4, T, out)
+        expected = np.concatenate((qvel[4:7], T[:3, :3] @ qvel[7:10]))
+        np.testing.assert_allclose(out, expected, rtol=0, atol=1e-15)
