@@ -24,8 +24,9 @@ Rows (median / p95 per call, in microseconds):
   handoff blends the plans with and without the relaxing finger);
 - ``shadow/cycle/all``: every cycle of the episode (the approach too);
 - ``shadow/closed-loop/cycle``: one whole closed-loop cycle (wall time per control period);
-  ``.../plant`` (observe + truth + apply + step), ``.../controller`` (``step`` in place),
-  ``.../schedule+logging`` (the rest).
+  ``.../plant`` (observe + truth + apply + step; ``.../plant/<call>`` each), ``.../controller``
+  (``step`` in place), ``.../schedule+logging`` (the rest: ``.../schedule``, the schedule's call,
+  and ``.../logging+loop``, the log's row and the loop around the calls).
 - ``kernels/first-step/cold-cache``: the first ``controller.step`` of a fresh process whose numba
   cache is empty (the kernels compile), in a subprocess with its own ``NUMBA_CACHE_DIR``;
   ``kernels/first-step/warm-cache``: the same in a later process (the kernels load from the
@@ -39,7 +40,8 @@ Ratios: ``closed-loop realtime factor`` (median over episodes), ``plant share of
 ``controller share of closed loop``, ``plant-only realtime factor``, ``closed loop / plant-only
 realtime factor`` (issue 24's target >= 0.8), ``controller / plant (closed loop)`` and
 ``schedule+logging / plant (closed loop)`` (the two parts of that budget, each episode's sums),
-``cycle 4-contacts / target``, ``cycle 4-contacts / kinematics phase`` (medians).
+``observe / step (closed loop)`` (medians of the calls), ``cycle 4-contacts / target``,
+``cycle 4-contacts / kinematics phase`` (medians).
 Targets: median cycle <= 60 us, closed loop >= 15x real time (issue 12).
 
 Run: ``handctl bench cycle [--json FILE] [--episodes N] [--replays N] [--seed S]
@@ -70,6 +72,8 @@ from handctl.run.scenarios import Fig5Params, Fig5Schedule
 TARGET_CYCLE_US = 60.0
 TARGET_REALTIME_FACTOR = 15.0
 FIG5_PHASES = Fig5Schedule.PHASES
+#: the plant's calls in one closed-loop cycle, in the order the episode makes them
+PLANT_CALLS = ("observe", "truth", "apply", "step")
 
 
 def _timing(name: str, samples_ns) -> Timing:
@@ -113,6 +117,7 @@ def _closed_loop(
     pristine = copy.deepcopy(ctrl, memo={id(hand): hand})  # the controller before the episode
     plant_ns: list[int] = []
     ctrl_ns: list[int] = []
+    schedule_ns: list[int] = []
     starts: list[int] = []  # each cycle begins with observe()
     observations = []
 
@@ -129,7 +134,7 @@ def _closed_loop(
     plant.apply = _Timed(plant.apply, plant_ns)
     plant.step = _Timed(plant.step, plant_ns)
     ctrl.step = _Timed(ctrl.step, ctrl_ns)
-    episode = Episode(plant, ctrl, Fig5Schedule(plant, hand, params))
+    episode = Episode(plant, ctrl, _Timed(Fig5Schedule(plant, hand, params), schedule_ns))
     gc.collect()
     episode.run(params.duration)
     end = time.perf_counter_ns()
@@ -145,6 +150,11 @@ def _closed_loop(
         "sim_time_s": episode.sim_time_s,
         "wall_time_s": episode.wall_time_s,
         "plant_cycle_ns": per_cycle_plant[:n],
+        # each plant call's times (a drop's last cycle has no apply and step)
+        "plant_call_ns": {
+            call: np.asarray(plant_ns[k::4], float) for k, call in enumerate(PLANT_CALLS)
+        },
+        "schedule_ns": np.asarray(schedule_ns, float),
         "ctrl_cycle_ns": np.asarray(ctrl_ns, float),
         "cycle_ns": np.diff(np.append(np.asarray(starts, float), end)),
         "dropped": episode.dropped_at is not None,
@@ -355,11 +365,21 @@ def _hand_rows(name: str, args, params: Fig5Params):
     plant = np.concatenate([r["plant_cycle_ns"] for r in runs])
     ctrl = np.concatenate([r["ctrl_cycle_ns"] for r in runs])
     rest = np.concatenate([r["cycle_ns"] - r["plant_cycle_ns"] - r["ctrl_cycle_ns"] for r in runs])
+    schedule = np.concatenate([r["schedule_ns"] for r in runs])
     results += [
         _timing(f"{name}/closed-loop/cycle", cycle),
         _timing(f"{name}/closed-loop/plant", plant),
+        *(
+            _timing(
+                f"{name}/closed-loop/plant/{call}",
+                np.concatenate([r["plant_call_ns"][call] for r in runs]),
+            )
+            for call in PLANT_CALLS
+        ),
         _timing(f"{name}/closed-loop/controller", ctrl),
         _timing(f"{name}/closed-loop/schedule+logging", rest),
+        _timing(f"{name}/closed-loop/schedule", schedule),
+        _timing(f"{name}/closed-loop/logging+loop", rest - schedule),
     ]
     sim = np.array([r["sim_time_s"] for r in runs])
     wall = np.array([r["wall_time_s"] for r in runs])
@@ -378,6 +398,11 @@ def _hand_rows(name: str, args, params: Fig5Params):
         "controller / plant (closed loop)": float(np.median(ctrl_s / plant_s)),
         "schedule+logging / plant (closed loop)": float(
             np.median((wall - plant_s - ctrl_s) / plant_s)
+        ),
+        # bench sim's observe/step, here in the loop (the controller's steps between evict caches)
+        "observe / step (closed loop)": float(
+            np.median(np.concatenate([r["plant_call_ns"]["observe"] for r in runs]))
+            / np.median(np.concatenate([r["plant_call_ns"]["step"] for r in runs]))
         ),
         "cycle 4-contacts / target": median_cycle / TARGET_CYCLE_US,
         "cycle 4-contacts / kinematics phase": median_cycle / kinematics_us,
