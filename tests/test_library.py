@@ -16,7 +16,10 @@ ROOT = Path(__file__).resolve().parent.parent
 def test_the_version_is_the_installed_one_and_the_changelog_s_newest():
     assert importlib.metadata.version("handctl") == hc.__version__
     changelog = (ROOT / "CHANGELOG.md").read_text(encoding="utf-8")
-    versions = re.findall(r"^## (\S+)$", changelog, flags=re.MULTILINE)
+    # the newest version's heading, after the changes not yet released (``## Unreleased``)
+    versions = [
+        v for v in re.findall(r"^## (\S+)$", changelog, flags=re.MULTILINE) if v != "Unreleased"
+    ]
     assert versions[0] == hc.__version__, versions
 
 
