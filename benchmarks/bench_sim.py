@@ -11,7 +11,8 @@ Rows (median / p95 per call, in microseconds):
   (``mujoco.mj_step(model, data, nstep)``), the plant's wrapper left out; timed taking turns
   with ``mujoco/step`` call by call (timed one after the other on a loaded machine the pair's
   ratio read 1.76, taking turns 1.04-1.05);
-- ``mujoco/observe``: contact sensing (merge per finger, ``mj_contactForce``) plus noise;
+- ``mujoco/observe``: contact sensing (the compiled merge per finger, ``handctl.sim.kernels``)
+  plus noise;
 - ``mujoco/step+observe``: one control cycle's worth of plant;
 - ``mujoco/truth``: the ground truth (for logs); ``truth(after observe)``: the same once
   ``observe()`` has merged this state's contacts (they are cached per physics state);

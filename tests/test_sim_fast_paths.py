@@ -248,3 +248,21 @@ def test_free_body_twist_is_the_rotated_angular_velocity():
         free_body_twist(qvel, 4, T, out)
         expected = np.concatenate((qvel[4:7], T[:3, :3] @ qvel[7:10]))
         np.testing.assert_allclose(out, expected, rtol=0, atol=1e-15)
+
+
+def test_contact_force_known_answers():
+    """Elliptic: the constraint's force as it is; pyramidal: mju_decodePyramid (the normal the
+    sum of the edge forces, tangent i mu_i (f_2i - f_2i+1)); no constraint: zero."""
+    from handctl.sim.kernels import contact_force
+
+    efc = np.array([9.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0])
+    mu = np.array([0.5, 0.25, 0.1, 0.0, 0.0])
+    out = np.full(3, np.nan)
+    contact_force(efc, 1, 4, mu, False, out)
+    assert out.tolist() == [1.0, 2.0, 3.0]
+    contact_force(efc, 1, 3, mu, True, out)  # edges 1, 2, 3, 4
+    assert out.tolist() == [10.0, (1.0 - 2.0) * 0.5, (3.0 - 4.0) * 0.25]
+    contact_force(efc, 0, 1, mu, True, out)  # frictionless: the normal alone
+    assert out.tolist() == [9.0, 0.0, 0.0]
+    contact_force(efc, -1, 3, mu, False, out)
+    assert out.tolist() == [0.0, 0.0, 0.0]
