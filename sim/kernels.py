@@ -73,9 +73,10 @@ def merge_contacts(
     the number of object contacts with other hand geoms.
 
     geom (ncon, 2), frame (ncon, 9), pos (ncon, 3), efc_address (ncon,), dim (ncon,),
-    friction (ncon, 5): ``data.contact``'s fields; efc_force: ``data.efc_force``; pyramidal:
-    the model's cone. obj_geom: the object's geom id; geom_finger (ngeom,): the finger of a
-    sensor geom, -1 for others; geom_is_hand (ngeom,): a hand geom.
+    friction (ncon, 5): ``data.contact``'s fields (friction is read for a pyramidal cone only);
+    efc_force: ``data.efc_force``; pyramidal: the model's cone. obj_geom: the object's geom
+    id; geom_finger (ngeom,): the finger of a sensor geom, -1 for others; geom_is_hand
+    (ngeom,): 1 for a hand geom.
 
     Per finger, over its contacts k with normal force ``fn_k = max(f_k . n_k, 0)`` [N]: the
     position is the force-weighted mean ``sum fn_k p_k / sum fn_k``, the normal (object to

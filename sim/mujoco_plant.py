@@ -183,16 +183,15 @@ class MujocoPlant:
                 self._geom_finger[m.geom_bodyid == bid] = i
         hand_bodies = np.ones(m.nbody, dtype=bool)
         hand_bodies[[0, self._obj_body, m.body(ANCHOR_BODY).id]] = False
-        self._geom_is_hand = hand_bodies[m.geom_bodyid]
-        self._geom_is_hand = self._geom_is_hand.astype(np.intp)
+        self._geom_is_hand = hand_bodies[m.geom_bodyid].astype(np.intp)
         self._pyramidal = m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
-        # the sensed state of the last physics state, written in place by _sense (callers copy)
+        # what the current physics state is sensed as, written in place by _merge_contacts
+        # (observe and truth copy from these)
         nf = len(self.fingers)
         self._reading = ContactReading.empty(nf)
         self._f_world_contact = np.zeros((nf, 3))
         self._other_contacts = 0
         self._T_world_object = np.eye(4)
-        self._no_friction = np.zeros((0, 5))  # an elliptic cone's merge reads no friction
 
     @property
     def tip_radii(self) -> np.ndarray:
@@ -353,7 +352,7 @@ class MujocoPlant:
                 con.pos,
                 con.efc_address,
                 con.dim,
-                con.friction if self._pyramidal else self._no_friction,
+                con.friction,
                 d.efc_force,
                 self._pyramidal,
                 self._obj_geom,

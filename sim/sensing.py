@@ -355,8 +355,8 @@ class Sensors:
                 n[c] = _tilt(n[c], dn[c])
             T[:3, 3] += z[7 * nf : 7 * nf + 3] * sig["object_position"]
             if noise.object_rotation > 0:
-                x, y, w = (z[7 * nf + 3 :] * sig["object_rotation"]).tolist()
-                rotate(T, x, y, w)
+                rx, ry, rz = (z[7 * nf + 3 :] * sig["object_rotation"]).tolist()
+                rotate(T, rx, ry, rz)
             if noise.joint_position > 0:
                 q = q + rng.normal(0.0, sig["joint_position"], q.shape)
         if self.faults.any:
