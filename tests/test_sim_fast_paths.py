@@ -1,4 +1,5 @@
-"""The MuJoCo plant's per-cycle sensing in plain Python floats, against the vectorised forms.
+"""The MuJoCo plant's per-cycle sensing (the compiled passes of ``handctl.sim.kernels``) against
+the vectorised forms and MuJoCo's own ``mj_contactForce``.
 
 A short Fig. 5 run (grasp of the frozen sphere, release) provides real contact states; at each
 cycle the plant's contact merge, drop test and observation must agree with the reference
