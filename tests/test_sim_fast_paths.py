@@ -1,4 +1,5 @@
-"""The MuJoCo plant's per-cycle sensing in plain Python floats, against the vectorised forms.
+"""The MuJoCo plant's per-cycle sensing (the compiled passes of ``handctl.sim.kernels``) against
+the vectorised forms and MuJoCo's own ``mj_contactForce``.
 
 A short Fig. 5 run (grasp of the frozen sphere, release) provides real contact states; at each
 cycle the plant's contact merge, drop test and observation must agree with the reference
@@ -89,13 +90,16 @@ def fig5_states():
     schedule = Fig5Schedule(plant, hand, Fig5Params(grasp_time=0.4))
     records = []
     for _ in range(160):
-        reading, (f_obj, other) = plant._merge_contacts()
+        reading, (f_obj, other) = plant._merge_contacts()  # the plant's buffers: copied
         ref_reading, ref_f_obj, ref_other = reference_merge(plant)
         T = plant.object_pose()
         records.append(
             (
-                (reading.in_contact, reading.p_world_contact, reading.n_world_contact),
-                (reading.f_normal, f_obj, other),
+                tuple(
+                    x.copy()
+                    for x in (reading.in_contact, reading.p_world_contact, reading.n_world_contact)
+                ),
+                (reading.f_normal.copy(), f_obj.copy(), other),
                 ref_reading,
                 (ref_f_obj, ref_other),
                 (plant._dropped(T), reference_dropped(plant, T)),
@@ -207,3 +211,59 @@ def test_sensors_plain_path_matches_general(noise):
         assert a.t == b.t and a.fingers == b.fingers
         # the reading is not touched
         assert np.array_equal(reading.in_contact, c)
+
+
+def test_merge_matches_reference_on_a_pyramidal_cone():
+    """The compiled contact force decodes a pyramidal cone's edge forces as mj_contactForce."""
+    from handctl.sim import MujocoPlant, MujocoSettings, find_grasp, mounted_hand
+
+    hand = mounted_hand("shadow")
+    plant = MujocoPlant(hand, settings=MujocoSettings(cone="pyramidal"))
+    grasp = find_grasp(hand, plant.object, plant.T_world_object0, squeeze=0.001)
+    plant.reset(grasp.q, seed=0)
+    plant.apply(Command(grasp.q))
+    touched = 0
+    for _ in range(30):
+        plant.step()
+        reading, (f_obj, other) = plant._merge_contacts()
+        (rc, rp, rn, rf), ref_f_obj, ref_other = reference_merge(plant)
+        assert np.array_equal(reading.in_contact, rc)
+        np.testing.assert_allclose(reading.p_world_contact, rp, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(reading.n_world_contact, rn, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(reading.f_normal, rf, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(f_obj, ref_f_obj, rtol=1e-14, atol=1e-15)
+        assert other == ref_other
+        touched += int(rc.sum())
+    assert touched > 60
+
+
+def test_free_body_twist_is_the_rotated_angular_velocity():
+    from handctl.sim.kernels import free_body_twist
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        qvel = rng.normal(size=13)
+        T = np.eye(4)
+        T[:3, :3] = reference_rotation_exp(rng.normal(size=3))
+        out = np.empty(6)
+        free_body_twist(qvel, 4, T, out)
+        expected = np.concatenate((qvel[4:7], T[:3, :3] @ qvel[7:10]))
+        np.testing.assert_allclose(out, expected, rtol=0, atol=1e-15)
+
+
+def test_contact_force_known_answers():
+    """Elliptic: the constraint's force as it is; pyramidal: mju_decodePyramid (the normal the
+    sum of the edge forces, tangent i mu_i (f_2i - f_2i+1)); no constraint: zero."""
+    from handctl.sim.kernels import contact_force
+
+    efc = np.array([9.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0])
+    mu = np.array([0.5, 0.25, 0.1, 0.0, 0.0])
+    out = np.full(3, np.nan)
+    contact_force(efc, 1, 4, mu, False, out)
+    assert out.tolist() == [1.0, 2.0, 3.0]
+    contact_force(efc, 1, 3, mu, True, out)  # edges 1, 2, 3, 4
+    assert out.tolist() == [10.0, (1.0 - 2.0) * 0.5, (3.0 - 4.0) * 0.25]
+    contact_force(efc, 0, 1, mu, True, out)  # frictionless: the normal alone
+    assert out.tolist() == [9.0, 0.0, 0.0]
+    contact_force(efc, -1, 3, mu, False, out)
+    assert out.tolist() == [0.0, 0.0, 0.0]
