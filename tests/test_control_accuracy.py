@@ -54,7 +54,7 @@ def _error_past_the_limit(hand, grasp, limits: bool) -> float:
     dp = -J[0][:, col] / np.linalg.norm(J[0][:, col]) * 2e-4
     dp_fingers = np.zeros((len(hand.finger_names), 3))
     dp_fingers[th] = dp
-    ctrl._ik(rows, dp_fingers, J)
+    ctrl.ik.solve(rows, dp_fingers, J)
     got = _realised(ctrl, hand, rows, q0, points)[0]
     assert ctrl.q_cmd[j3] == hand.lower[j3]  # the limit holds either way
     return float(np.linalg.norm(got - dp) / np.linalg.norm(dp))
@@ -79,9 +79,9 @@ def test_lead_adds_the_change_of_the_target_twist(mounted):
     xi1 = np.array([1e-4, 0.0, -2e-4, 1e-3, 0.0, 5e-4])
     xi2 = np.array([2e-4, 1e-4, -2e-4, 2e-3, -1e-3, 5e-4])
     F1, F2 = pin.exp6(xi1).homogeneous, pin.exp6(xi2).homogeneous
-    assert np.allclose(ctrl._lead(F1), F1, atol=1e-15)  # first: no change to lead by
-    assert np.allclose(ctrl._lead(F1), F1, atol=1e-15)  # steady twist: the motion itself
-    led = pin.log6(ctrl._lead(F2)).vector
+    assert np.allclose(ctrl.law.lead(F1), F1, atol=1e-15)  # first: no change to lead by
+    assert np.allclose(ctrl.law.lead(F1), F1, atol=1e-15)  # steady twist: the motion itself
+    led = pin.log6(ctrl.law.lead(F2)).vector
     assert np.allclose(led, xi2 + (0.02 / DT) * (xi2 - xi1), atol=1e-15)
 
 

@@ -161,8 +161,8 @@ def test_coupled_ik_respects_the_coupling_and_is_damped_least_squares(coupled, r
         rows = np.sort(rng.choice(nf, size=rng.integers(1, nf + 1), replace=False))
         J = coupled.actuated_blocks(cfg.contact_jacobians(None, rows), rows)
         dp = rng.normal(scale=10.0 ** rng.uniform(-5, -2), size=(nf, 3))
-        q_a = ctrl._q_cmd_a.copy()
-        ctrl._ik(rows, dp, J)
+        q_a = ctrl.ik.q_cmd_a.copy()
+        ctrl.ik.solve(rows, dp, J)
         assert coupled.coupling_residual(ctrl.q_cmd) < 1e-9
         assert coupled.within_limits(ctrl.q_cmd, tol=0.0)
         # known answer where nothing is blocked or clipped: the damped least-squares step over
@@ -173,11 +173,11 @@ def test_coupled_ik_respects_the_coupling_and_is_damped_least_squares(coupled, r
             Jk = J[k][:, : len(idx)]
             pinv = Jk.T @ np.linalg.inv(Jk @ Jk.T + damping_sq * np.eye(3))
             step = pinv @ dp[row]
-            step += (np.eye(len(idx)) - pinv @ Jk) @ (posture * (ctrl._q_rest_a - q_a)[idx])
+            step += (np.eye(len(idx)) - pinv @ Jk) @ (posture * (ctrl.ik.q_rest_a - q_a)[idx])
             inside = np.all(q_a[idx] + pinv @ dp[row] > coupled.lower_a[idx])
             inside &= np.all(q_a[idx] + pinv @ dp[row] < coupled.upper_a[idx])
             if inside and np.abs(step).max() < 0.02:
-                np.testing.assert_allclose(ctrl._q_a[idx] - q_a[idx], step, rtol=0, atol=1e-9)
+                np.testing.assert_allclose(ctrl.ik.q_cmd_a[idx] - q_a[idx], step, rtol=0, atol=1e-9)
                 checked += 1
     assert checked > 20
 

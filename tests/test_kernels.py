@@ -472,7 +472,7 @@ def test_control_law_is_its_equations(mounted):  # noqa: F811
 def _gains(hand):
     from handctl.controller.control import LocalManipulationController
 
-    return LocalManipulationController(hand, 0.005)._control_gains().copy()
+    return LocalManipulationController(hand, 0.005).law.gains().copy()
 
 
 # -- inverse kinematics ----------------------------------------------------------------------

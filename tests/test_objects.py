@@ -442,12 +442,12 @@ def test_the_force_slew_limit_is_raised_only_while_a_contact_slips(mounted):
     params = ControlParams(slip=SlipParams(enabled=True, force_rate=10.0))
     ctrl = LocalManipulationController(hand, 0.005, params, q_rest=grasp.q)
     ctrl.reset(grasp.q)
-    assert ctrl._slip_gains()[0] == pytest.approx(params.max_force_rate * 0.005)
+    assert ctrl.law.gains(ctrl.slip)[0] == pytest.approx(params.max_force_rate * 0.005)
     ctrl.slip.slipping[1] = True
-    assert ctrl._slip_gains()[0] == pytest.approx(10.0 * 0.005)
-    assert ctrl._control_gains()[0] == pytest.approx(params.max_force_rate * 0.005)  # kept
+    assert ctrl.law.gains(ctrl.slip)[0] == pytest.approx(10.0 * 0.005)
+    assert ctrl.law.gains()[0] == pytest.approx(params.max_force_rate * 0.005)  # kept
     plain = LocalManipulationController(hand, 0.005, ControlParams(), q_rest=grasp.q)
     plain.slip.slipping[1] = True  # slip off: never raised
-    assert plain._slip_gains()[0] == pytest.approx(params.max_force_rate * 0.005)
+    assert plain.law.gains(plain.slip)[0] == pytest.approx(params.max_force_rate * 0.005)
     with pytest.raises(Exception, match="force_rate"):
         SlipParams(force_rate=0.0)

@@ -48,6 +48,7 @@ def test_the_grasp_cache_is_in_the_cache_folder_and_keyed_by_content_not_locatio
 ):
     monkeypatch.setenv("HANDCTL_CACHE", str(tmp_path / "cache"))
     monkeypatch.delenv("HANDCTL_URDF_DIR", raising=False)
+
     def path():
         return _cache_path(grasp_search_key(shadow_hand(), 0.025, ("th", "ff", "mf", "rf")))
 
@@ -121,13 +122,13 @@ def test_numba_caches_the_kernels_in_the_user_cache_folder(tmp_path):
         "import numpy as np\n"
         "from handctl.forces import kernels\n"
         "kernels.max_abs(np.zeros(3))\n"  # compile (and cache) one small kernel of each module
-        "from handctl import kernels as cycle\n"
+        "from handctl.controller.kernels import linalg as cycle\n"
         "cycle._np_min(1.0, 2.0)\n"
         "assert numba.config.CACHE_DIR == before, numba.config.CACHE_DIR\n"
     )
     # the force planners' kernels (handctl.forces.kernels) and the cycle's
     # (handctl.controller.kernels)
     subprocess.run([sys.executable, "-c", code], env=env, check=True)
-    for kernel in ("kernels.max_abs-", "kernels._np_min-"):
+    for kernel in ("kernels.max_abs-", "linalg._np_min-"):
         cached = list((tmp_path / "numba").rglob(f"{kernel}*.nbi"))
         assert cached, f"no numba index of {kernel} in the cache folder"
