@@ -56,6 +56,46 @@ def test_3x3_inverse_is_the_inverse():
     assert np.isnan(kernels._inverse3(np.ones((3, 3)))).all()
 
 
+def test_exp3_and_log3_are_rodrigues():
+    """``exp3(w) = I + sin t / t [w]x + (1 - cos t) / t^2 [w]x^2`` (known answers: a turn about
+    z; Pinocchio's exp3), and ``log3`` its inverse over angles in [0, pi], near 0 and near pi
+    too (where ``R - R^T`` vanishes)."""
+    R = np.empty((3, 3))
+    w = np.empty(3)
+    for angle in (0.0, 1e-9, 0.3, np.pi / 2, 3.0):
+        kernels.exp3(np.array([0.0, 0.0, angle]), R)
+        c, s = np.cos(angle), np.sin(angle)
+        np.testing.assert_allclose(R, [[c, -s, 0], [s, c, 0], [0, 0, 1]], rtol=0, atol=1e-15)
+    rng = np.random.default_rng(3)
+    for angle in (0.0, 1e-9, 1e-6, 1e-4, 1e-3, 0.1, 1.0, 3.0, np.pi - 1e-2, np.pi - 1e-6):
+        for _ in range(50):
+            axis = _unit(rng, 1)[0]
+            kernels.exp3(angle * axis, R)
+            np.testing.assert_allclose(R, pin.exp3(angle * axis), rtol=0, atol=1e-15)
+            kernels.log3(R, w)
+            np.testing.assert_allclose(w, angle * axis, rtol=0, atol=1e-13)
+    kernels.log3(np.diag([1.0, -1.0, -1.0]), w)  # a half turn about x: either sign
+    np.testing.assert_allclose(np.abs(w), [np.pi, 0.0, 0.0], rtol=0, atol=1e-15)
+
+
+def test_solve_is_the_inverse():
+    """Gaussian elimination with partial pivoting against numpy's solve; a singular matrix is
+    reported, not solved."""
+    rng = np.random.default_rng(4)
+    x = np.empty(6)
+    for _ in range(200):
+        A, b = rng.normal(size=(6, 6)), rng.normal(size=6)
+        A_in, b_in = A.copy(), b.copy()
+        assert kernels.solve(A, b, x)
+        np.testing.assert_allclose(A @ x, b, rtol=0, atol=1e-9 * np.abs(b).max())
+        np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-9, atol=1e-12)
+        np.testing.assert_array_equal(A, A_in)  # left as it was
+        np.testing.assert_array_equal(b, b_in)
+    singular = rng.normal(size=(6, 6))
+    singular[3] = 0.0
+    assert not kernels.solve(singular, rng.normal(size=6), x)
+
+
 def test_rigid_motions_compose_as_matrices():
     rng = np.random.default_rng(11)
     for _ in range(100):
@@ -196,7 +236,7 @@ def test_observations_of_other_dtypes_are_taken_as_their_float_values(mounted): 
     ],
 )
 def test_pose_kalman_filter_is_its_predict_and_correct(params):
-    """The filter's kernels around Pinocchio's exp3/log3 against its equations in numpy, on a
+    """The filter's kernel against its equations in numpy (Pinocchio's exp3/log3), on a
     noisy moving pose with and without a predicted motion: predict ``T <- motion T``, ``t += dt
     v``, ``R <- exp(dt w) R``; correct ``t += k_p0 e_p``, ``R <- exp(k_r0 e_r) R`` and one
     Newton step of the polar projection, the rates by ``k_1 e``."""
@@ -282,6 +322,37 @@ def test_held_contact_normal_equations_are_the_tangent_plane_least_squares():
         assert kernels.held_contact_finish(np.r_[w, g][:, None], c, np.array([0.01, 0.1]), M)
         np.testing.assert_allclose(M, M_true, rtol=0, atol=TOL)
         assert not kernels.held_contact_finish(np.r_[w, g][:, None], c, np.array([1e-5, 0.1]), M)
+
+
+def test_held_contact_motion_recovers_the_rigid_motion_of_the_holding_tips():
+    """The whole fit (:func:`kernels.held_contact_motion`): tips that moved with the object give
+    its motion back (a known answer: contacts fixed on the object, their tips carried rigidly
+    with it), the same as the normal equations solved by numpy; fewer than three held fingers,
+    or an implausible motion, give none."""
+    rng = np.random.default_rng(11)
+    max_step = np.array([0.005, 0.05])
+    M = np.empty((4, 4))
+    for _ in range(100):
+        nf = 5
+        tips_prev = np.array([_rigid(rng, shift=0.05) for _ in range(nf)])
+        motion = _rigid(rng, 0.01, 0.001)
+        tips = np.array([motion @ T for T in tips_prev])
+        p, n = rng.normal(size=(nf, 3)) * 0.03, _unit(rng, nf)
+        held = rng.random(nf) < 0.8
+        ok = kernels.held_contact_motion(tips_prev, tips, p, n, held, max_step, M)
+        if held.sum() < 3:
+            assert not ok
+            continue
+        assert ok
+        np.testing.assert_allclose(M, motion, rtol=0, atol=TOL)
+        N, y, c = np.empty((6, 6)), np.empty((6, 1)), np.empty(3)
+        kernels.held_contact_system(tips_prev, tips, p, n, np.flatnonzero(held), N, y, c)
+        want = np.empty((4, 4))
+        assert kernels.held_contact_finish(np.linalg.solve(N, y), c, max_step, want)
+        np.testing.assert_allclose(M, want, rtol=0, atol=1e-12)
+        assert not kernels.held_contact_motion(
+            tips_prev, tips, p, n, held, np.array([1e-7, 0.05]), M
+        )
 
 
 # -- contact sets, the plan's set-points, the handoff ----------------------------------------

@@ -44,6 +44,7 @@ class HeldContactMotion:
 
     def __init__(self, max_step: tuple[float, float] = (0.005, 0.05)):
         self.max_step = max_step
+        self._max_step = np.asarray(max_step, dtype=float)
         self._tips_prev: np.ndarray | None = None
 
     def reset(self) -> None:
@@ -63,29 +64,21 @@ class HeldContactMotion:
         p_world_prev, n_world_prev: the contact estimates of the last period (nf, 3) [m], unit.
         held: (nf,) bool, the fingers that held the object over the whole period.
 
-        The normal equations of the tangent-plane least squares and the motion of their solution
-        are compiled kernels (:func:`handctl.controller.kernels.held_contact_system`,
-        :func:`~handctl.controller.kernels.held_contact_finish`), numpy's solve between them."""
+        The fit is one compiled kernel
+        (:func:`handctl.controller.kernels.held_contact_motion`: the normal equations of the
+        tangent-plane least squares, their solution, its motion)."""
         tips_prev, self._tips_prev = self._tips_prev, np.array(tips, dtype=float)
-        rows = np.flatnonzero(held)
-        if tips_prev is None or len(rows) < 3:
+        if tips_prev is None:
             return None
-        N, y, c = np.empty((6, 6)), np.empty((6, 1)), np.empty(3)
-        kernels.held_contact_system(
+        M = np.empty((4, 4))
+        if not kernels.held_contact_motion(
             tips_prev,
             self._tips_prev,
             np.asarray(p_world_prev, dtype=float),
             np.asarray(n_world_prev, dtype=float),
-            rows,
-            N,
-            y,
-            c,
-        )
-        try:
-            x = np.linalg.solve(N, y)
-        except np.linalg.LinAlgError:
-            return None
-        M = np.empty((4, 4))
-        if not kernels.held_contact_finish(x, c, np.asarray(self.max_step, dtype=float), M):
+            np.asarray(held, dtype=bool),
+            self._max_step,
+            M,
+        ):
             return None
         return M

@@ -105,7 +105,7 @@ class PoseKalmanFilter:
         p = params or EstimatorParams()
         self.dt = float(dt)
         self.params = p
-        self._e_p, self._X = np.empty(3), np.empty((3, 3))
+        self._gains = np.empty(4)  # kp0, kp1, kr0, kr1: the Kalman gains of the period
         self._position = _OffsetCovariance(
             self.dt, p.pose_position_sigma, p.pose_position_walk, p.pose_position_accel
         )
@@ -143,37 +143,27 @@ class PoseKalmanFilter:
         ``e_p = t_meas - t``, ``e_r = log(R_meas R^T)``, then one Newton step of the polar
         projection, ``R <- R (3 I - R^T R) / 2`` (a commanded motion made from poses that are
         rotations to round-off would otherwise compound their error); the rates by ``k_p1 e_p``
-        and ``k_r1 e_r``. The arithmetic as compiled kernels
-        (:func:`handctl.controller.kernels.kalman_predict`,
-        :func:`~handctl.controller.kernels.kalman_correct`) around
-        Pinocchio's exp3/log3."""
+        and ``k_r1 e_r``. The arithmetic, exp3/log3 included, is one compiled kernel
+        (:func:`handctl.controller.kernels.kalman_update`); the gains are plain floats."""
         T_meas = np.asarray(T_meas, dtype=float)
         if self.T is None:
             self.T = T_meas.copy()
             return self.T
-        T, dt, e_p, X = self.T, self.dt, self._e_p, self._X
-        rates = self._rates
-        E_rate = pin.exp3(dt * self.w_world) if rates else _EYE3
-        kernels.kalman_predict(
-            T,
+        gains = self._gains
+        gains[0], gains[1] = self._position.gains()
+        gains[2], gains[3] = self._rotation.gains()
+        kernels.kalman_update(
+            self.T,
+            T_meas,
             _EYE4 if motion is None else motion,
             motion is not None,
-            rates,
-            dt,
+            self._rates,
+            self.dt,
             self.v_world,
-            E_rate,
-            T_meas,
-            e_p,
-            X,
+            self.w_world,
+            gains,
         )
-        kp0, kp1 = self._position.gains()
-        kr0, kr1 = self._rotation.gains()
-        e_r = pin.log3(X)  # world frame
-        E_gain = pin.exp3(kr0 * e_r)
-        kernels.kalman_correct(
-            T, e_p, e_r, kp0, kp1, kr1, E_gain, rates, self.v_world, self.w_world
-        )
-        return T
+        return self.T
 
 
 def make_pose_filter(dt: float, params: EstimatorParams | None = None):

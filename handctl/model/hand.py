@@ -28,6 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from handctl.errors import HandModelError
+from handctl.model import kernels
 from handctl.resources import urdf_dir, urdf_path  # noqa: F401 - urdf_dir kept importable here
 
 FloatArray = np.ndarray
@@ -708,23 +709,13 @@ class HandConfiguration:
         Returns (nc, 3, w): block k's columns are ``hand.finger_v_index[rows[k]]`` (zero where
         padded).
         """
-        return self._contact_jacobians_T(p_world_contact, rows).transpose(0, 2, 1)
-
-    def _contact_jacobians_T(
-        self, p_world_contact: FloatArray | None, rows: np.ndarray | None
-    ) -> np.ndarray:
-        """Transposed batched contact Jacobians (nc, w, 3); see :meth:`contact_jacobians`."""
         table = self.hand.finger_v_index
-        index = table if rows is None else table.take(rows, axis=0)
+        rows = np.arange(len(table)) if rows is None else np.asarray(rows, dtype=np.int64)
         if p_world_contact is None:
-            p_world_contact = self.tip_positions()
-            if rows is not None:
-                p_world_contact = p_world_contact[rows]
-        X = self._JT_ext.take(index, axis=0)  # (nc, w, 6); take() is ~4x faster than X[index]
-        # v_point = v_origin + omega x p = v_origin - skew(p) omega; as rows: v^T + omega^T skew(p)
-        JT = X[..., 3:] @ (p_world_contact @ _SKEW_BASIS).reshape(-1, 3, 3)
-        JT += X[..., :3]
-        return JT
+            p_world_contact = self.tip_positions()[rows]
+        J = np.empty((len(rows), 3, table.shape[1]))
+        kernels.contact_jacobians(self._JT_ext, table, rows, p_world_contact, J)
+        return J
 
     # -- manipulability (paper eq. 3) -------------------------------------------------------
 
@@ -742,8 +733,8 @@ class HandConfiguration:
 
         See :meth:`contact_jacobians` for the arguments and the layout.
         """
-        JT = self._contact_jacobians_T(p_world_contact, rows)
-        J = JT.transpose(0, 2, 1)
+        J = self.contact_jacobians(p_world_contact, rows)
+        JT = J.transpose(0, 2, 1)
         if self.hand.coupled:  # over the actuated coordinates: J_a = J C
             Ja = self.hand.actuated_blocks(J, rows)
             return J, _sqrt_det(Ja @ Ja.transpose(0, 2, 1))

@@ -47,13 +47,18 @@ from handctl.controller.kernels.linalg import (
     _np_max,
     _np_min,
     _rigid_inverse,
+    exp3,
+    log3,
+    solve,
 )
 from handctl.controller.kernels.plan import apply_plan, blend_handoff, handoff_points
 from handctl.controller.kernels.pose import (
     held_contact_finish,
+    held_contact_motion,
     held_contact_system,
     kalman_correct,
     kalman_predict,
+    kalman_update,
 )
 
 __all__ = [
@@ -70,17 +75,22 @@ __all__ = [
     "apply_plan",
     "blend_handoff",
     "contact_sets",
+    "exp3",
     "control_law",
     "handoff_points",
     "held_contact_finish",
+    "held_contact_motion",
     "held_contact_system",
     "inverse_kinematics",
     "kalman_correct",
     "kalman_predict",
+    "kalman_update",
+    "log3",
     "observation_ok",
     "pose_error",
     "rigid_ok",
     "rotation_ok",
+    "solve",
     "target_motion",
     "update_contacts",
 ]

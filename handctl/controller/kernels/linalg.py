@@ -7,6 +7,8 @@ numba cache folder (``handctl.resources.cache_dir("numba")``) so that its caller
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -90,6 +92,99 @@ def _matmul3(X, Y):
         for j in range(3):
             out[i, j] = X[i, 0] * Y[0, j] + X[i, 1] * Y[1, j] + X[i, 2] * Y[2, j]
     return out
+
+
+@njit(**_JIT)
+def solve(A, b, x):
+    """``x = A^-1 b`` (n,) of a square ``A`` (n, n) and ``b`` (n,), by Gaussian elimination with
+    partial pivoting (on copies: ``A`` and ``b`` are left as they are); False, with ``x``
+    undefined, if ``A`` is singular (a zero pivot, as LAPACK's ``getrf`` reports it)."""
+    n = A.shape[0]
+    U = A.copy()
+    z = b.copy()
+    for col in range(n):
+        pivot = col  # the row with the largest entry of the column, from the diagonal down
+        for row in range(col + 1, n):
+            if abs(U[row, col]) > abs(U[pivot, col]):
+                pivot = row
+        if U[pivot, col] == 0.0:
+            return False
+        if pivot != col:
+            for j in range(n):
+                U[col, j], U[pivot, j] = U[pivot, j], U[col, j]
+            z[col], z[pivot] = z[pivot], z[col]
+        for row in range(col + 1, n):
+            f = U[row, col] / U[col, col]
+            for j in range(col, n):
+                U[row, j] -= f * U[col, j]
+            z[row] -= f * z[col]
+    for row in range(n - 1, -1, -1):  # back substitution
+        s = z[row]
+        for j in range(row + 1, n):
+            s -= U[row, j] * x[j]
+        x[row] = s / U[row, row]
+    return True
+
+
+@njit(**_JIT)
+def exp3(w, R):
+    """``R = exp([w]x)`` (3, 3), the rotation of the rotation vector ``w`` (3,) [rad]
+    (Rodrigues): ``I + (sin t / t) [w]x + ((1 - cos t) / t^2) [w]x^2``, ``t = |w|``; the two
+    coefficients by their Taylor series where t is small."""
+    x, y, z = w[0], w[1], w[2]
+    t2 = x * x + y * y + z * z
+    if t2 < 1e-8:  # t < 1e-4: the series' next terms are below 1e-20
+        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
+        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+    else:
+        t = math.sqrt(t2)
+        a = math.sin(t) / t
+        b = (1.0 - math.cos(t)) / t2
+    R[0, 0] = 1.0 - b * (y * y + z * z)
+    R[1, 1] = 1.0 - b * (x * x + z * z)
+    R[2, 2] = 1.0 - b * (x * x + y * y)
+    R[0, 1] = b * x * y - a * z
+    R[1, 0] = b * x * y + a * z
+    R[0, 2] = b * x * z + a * y
+    R[2, 0] = b * x * z - a * y
+    R[1, 2] = b * y * z - a * x
+    R[2, 1] = b * y * z + a * x
+
+
+@njit(**_JIT)
+def log3(R, w):
+    """``w`` (3,) [rad], the rotation vector of the rotation ``R`` (3, 3) (``exp3(w) = R``,
+    angle t in [0, pi]): ``t / (2 sin t) vee(R - R^T)`` with ``cos t = (tr R - 1) / 2``; the
+    coefficient by its series where t is small; near pi, where ``vee(R - R^T)`` vanishes, the
+    axis from the symmetric part, ``R + R^T = 2 cos t I + 2 (1 - cos t) a a^T``."""
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    c = -1.0 if c < -1.0 else (1.0 if c > 1.0 else c)
+    v0, v1, v2 = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    # sin t = |vee(R - R^T)| / 2: the angle by atan2, well conditioned at 0 and pi (acos is not)
+    t = math.atan2(0.5 * math.sqrt(v0 * v0 + v1 * v1 + v2 * v2), c)
+    if t < 1e-4:  # t / sin t = 1 + t^2 / 6 + 7 t^4 / 360
+        k = 0.5 * (1.0 + t * t / 6.0)
+        w[0], w[1], w[2] = k * v0, k * v1, k * v2
+    elif t < math.pi - 1e-2:
+        k = 0.5 * t / math.sin(t)
+        w[0], w[1], w[2] = k * v0, k * v1, k * v2
+    else:
+        # a_i^2 = (R_ii - cos t) / (1 - cos t); the largest, then a_j = (R_ij + R_ji) / (2 (1 -
+        # cos t) a_i); the sign that agrees with vee(R - R^T) = 2 sin t a
+        i = 0
+        if R[1, 1] > R[i, i]:
+            i = 1
+        if R[2, 2] > R[i, i]:
+            i = 2
+        s = 1.0 - c
+        ai = math.sqrt(max((R[i, i] - c) / s, 0.0))
+        a = np.empty(3)
+        for j in range(3):
+            a[j] = ai if j == i else (R[i, j] + R[j, i]) / (2.0 * s * ai)
+        if a[0] * v0 + a[1] * v1 + a[2] * v2 < 0.0:
+            for j in range(3):
+                a[j] = -a[j]
+        w[0], w[1], w[2] = t * a[0], t * a[1], t * a[2]
 
 
 _restore_numba_cache()  # every kernel above is decorated: numba's setting back as it was

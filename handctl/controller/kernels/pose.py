@@ -15,6 +15,9 @@ from handctl.controller.kernels.linalg import (
     _inverse3,
     _matmul3,
     _matmul4,
+    exp3,
+    log3,
+    solve,
 )
 from handctl.resources import numba_cache_to_user_folder
 
@@ -159,6 +162,56 @@ def held_contact_finish(x, c, max_step, M):
             M[a, b] = R[a, b]
         M[a, 3] = c[a] + u[a] - _dot3(R[a, 0], R[a, 1], R[a, 2], c[0], c[1], c[2])
     return True
+
+
+@njit(**_JIT)
+def kalman_update(T, T_meas, motion, has_motion, rates, dt, v_world, w_world, gains):
+    """One period of the pose Kalman filter, in place on ``T`` (4, 4) and the departure rates
+    ``v_world``, ``w_world`` (3,) (see :class:`handctl.controller.pose.PoseKalmanFilter`):
+    :func:`kalman_predict` with ``E_rate = exp3(dt w_world)``, then :func:`kalman_correct`
+    with the orientation's innovation ``e_r = log3(R_meas R^T)`` and ``E_gain = exp3(kr0
+    e_r)``. ``gains`` = (kp0, kp1, kr0, kr1), the Kalman gains of position and orientation."""
+    kp0, kp1, kr0, kr1 = gains[0], gains[1], gains[2], gains[3]
+    E_rate = np.eye(3)
+    if rates:
+        w = np.empty(3)
+        for i in range(3):
+            w[i] = dt * w_world[i]
+        exp3(w, E_rate)
+    e_p, X = np.empty(3), np.empty((3, 3))
+    kalman_predict(T, motion, has_motion, rates, dt, v_world, E_rate, T_meas, e_p, X)
+    e_r = np.empty(3)
+    log3(X, e_r)  # world frame
+    E_gain = np.empty((3, 3))
+    exp3(kr0 * e_r, E_gain)
+    kalman_correct(T, e_p, e_r, kp0, kp1, kr1, E_gain, rates, v_world, w_world)
+
+
+@njit(**_JIT)
+def held_contact_motion(tips_prev, tips, p_world_prev, n_world_prev, held, max_step, M):
+    """The object's rigid motion ``M`` (4, 4) over the last period from the fingers ``held``
+    (nf,) bool that held it (see :class:`handctl.controller.held_motion.HeldContactMotion`):
+    the normal equations of :func:`held_contact_system`, solved (:func:`solve`), the motion of
+    :func:`held_contact_finish`. False where fewer than three fingers held, the equations are
+    singular or the motion is not plausible (``max_step``: translation [m], rotation [rad])."""
+    k = 0
+    for i in range(held.shape[0]):
+        if held[i]:
+            k += 1
+    if k < 3:
+        return False
+    rows = np.empty(k, dtype=np.int64)
+    k = 0
+    for i in range(held.shape[0]):
+        if held[i]:
+            rows[k] = i
+            k += 1
+    N, y, c = np.empty((6, 6)), np.empty((6, 1)), np.empty(3)
+    held_contact_system(tips_prev, tips, p_world_prev, n_world_prev, rows, N, y, c)
+    x = np.empty((6, 1))
+    if not solve(N, y[:, 0], x[:, 0]):
+        return False
+    return held_contact_finish(x, c, max_step, M)
 
 
 _restore_numba_cache()  # every kernel above is decorated: numba's setting back as it was
