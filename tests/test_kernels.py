@@ -78,6 +78,27 @@ def test_exp3_and_log3_are_rodrigues():
     np.testing.assert_allclose(np.abs(w), [np.pi, 0.0, 0.0], rtol=0, atol=1e-15)
 
 
+def test_exp6_and_log6_are_the_rigid_motions_of_twists():
+    """``exp6(v, w) = [exp3(w), V v]`` with ``V = I + (1 - cos t) / t^2 [w]x + (t - sin t) / t^3
+    [w]x^2`` against Pinocchio's exp6, a known answer (a screw about z: turn and advance), and
+    ``log6`` its inverse, on both sides of the series' threshold (t = 0.1)."""
+    M = np.empty((4, 4))
+    xi = np.empty(6)
+    kernels.exp6(np.array([0.0, 0.0, 0.3, 0.0, 0.0, np.pi / 2]), M)  # a quarter turn, 0.3 up
+    want = np.eye(4)
+    want[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    want[2, 3] = 0.3
+    np.testing.assert_allclose(M, want, rtol=0, atol=1e-15)
+    rng = np.random.default_rng(5)
+    for angle in (0.0, 1e-9, 1e-5, 1e-3, 0.0999, 0.1001, 1.0, 3.0):
+        for _ in range(50):
+            x = np.r_[rng.normal(size=3) * 0.1, angle * _unit(rng, 1)[0]]
+            kernels.exp6(x, M)
+            np.testing.assert_allclose(M, pin.exp6(x).homogeneous, rtol=0, atol=1e-14)
+            kernels.log6(M, xi)
+            np.testing.assert_allclose(xi, x, rtol=0, atol=1e-13)
+
+
 def test_solve_is_the_inverse():
     """Gaussian elimination with partial pivoting against numpy's solve; a singular matrix is
     reported, not solved."""

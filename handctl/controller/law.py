@@ -18,7 +18,6 @@ the force set-points slew-limited, each displacement clipped to ``max_contact_st
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 
 from handctl.controller import kernels
 from handctl.controller.contact_sets import ContactSets
@@ -48,7 +47,8 @@ class CompositeLaw:
         self.force_error_prev = np.zeros(nf)
         self.dp = np.zeros((nf, 3))  # the effective contact displacements [m]
         self._M = np.eye(4)  # eq. (1)'s pose error O' O^-1
-        self._twist_prev: np.ndarray | None = None
+        self._twist_prev = np.zeros(6)  # the target's last twist (v, w), if ...
+        self._has_twist_prev = False  # ... there was one
         p = params
         values = {
             "step_f": p.max_force_rate * dt,
@@ -70,7 +70,7 @@ class CompositeLaw:
 
     def reset(self) -> None:
         self.force_error_prev[:] = 0.0
-        self._twist_prev = None
+        self._has_twist_prev = False
 
     def gains(self, slip: SlipMonitor | None = None) -> np.ndarray:
         """The constants of :func:`handctl.controller.kernels.control_law`
@@ -86,11 +86,14 @@ class CompositeLaw:
         return gains
 
     def lead(self, F: np.ndarray) -> np.ndarray:
-        """The target's motion ``F`` (4, 4) of the last cycle led by ``feedforward_lead``."""
-        xi = pin.log6(F).vector
-        xi_prev = xi if self._twist_prev is None else self._twist_prev
-        self._twist_prev = xi
-        return pin.exp6(xi + (self.params.feedforward_lead / self.dt) * (xi - xi_prev)).homogeneous
+        """The target's motion ``F`` (4, 4) of the last cycle led by ``feedforward_lead``: its
+        twist plus the lead times the twist's change since the last call
+        (:func:`handctl.controller.kernels.lead_motion`)."""
+        F_lead = np.empty((4, 4))
+        gain = self.params.feedforward_lead / self.dt
+        kernels.lead_motion(F, self._twist_prev, self._has_twist_prev, gain, F_lead)
+        self._has_twist_prev = True
+        return F_lead
 
     def update(
         self,
@@ -160,9 +163,10 @@ class CompositeLaw:
             False,  # given_M: the kernel computes eq. (1)'s pose error
         ]
         if kernels.control_law(*args):  # rare: a large rotation error, clip its angle
-            M = self._M
-            rotation = pin.log3(M[:3, :3])
-            M[:3, :3] = pin.exp3(rotation * (p.max_pose_error[1] / np.linalg.norm(rotation)))
+            M, rotation, R = self._M, np.empty(3), np.empty((3, 3))
+            kernels.log3(M[:3, :3], rotation)
+            kernels.exp3(rotation * (p.max_pose_error[1] / np.linalg.norm(rotation)), R)
+            M[:3, :3] = R
             args[-1] = True  # given_M
             kernels.control_law(*args)
         self.f_desired, self.f_normal_setpoint, self.force_error_prev = f_desired, setpoint, err

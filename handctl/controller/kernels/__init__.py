@@ -36,6 +36,7 @@ from handctl.controller.kernels.law import (
     CONTROL_GAINS,
     _contact_motion,
     control_law,
+    lead_motion,
     pose_error,
     target_motion,
 )
@@ -48,7 +49,9 @@ from handctl.controller.kernels.linalg import (
     _np_min,
     _rigid_inverse,
     exp3,
+    exp6,
     log3,
+    log6,
     solve,
 )
 from handctl.controller.kernels.plan import apply_plan, blend_handoff, handoff_points
@@ -76,6 +79,7 @@ __all__ = [
     "blend_handoff",
     "contact_sets",
     "exp3",
+    "exp6",
     "control_law",
     "handoff_points",
     "held_contact_finish",
@@ -85,7 +89,9 @@ __all__ = [
     "kalman_correct",
     "kalman_predict",
     "kalman_update",
+    "lead_motion",
     "log3",
+    "log6",
     "observation_ok",
     "pose_error",
     "rigid_ok",

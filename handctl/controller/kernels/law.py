@@ -9,7 +9,15 @@ import math
 import numpy as np
 from numba import njit
 
-from handctl.controller.kernels.linalg import _dot3, _matmul4, _np_max, _np_min, _rigid_inverse
+from handctl.controller.kernels.linalg import (
+    _dot3,
+    _matmul4,
+    _np_max,
+    _np_min,
+    _rigid_inverse,
+    exp6,
+    log6,
+)
 from handctl.resources import numba_cache_to_user_folder
 
 # the numba cache in the user cache folder, not next to the source (put back at the end)
@@ -75,6 +83,22 @@ def _contact_motion(
                 for j in range(4):
                     A[i, j] -= kd * (V[i, j] - F[i, j])
     return A, F
+
+
+@njit(**_JIT)
+def lead_motion(F, twist_prev, has_twist_prev, gain, F_lead):
+    """The feedforward's motion ``F_lead = exp6(xi + gain (xi - xi_prev))`` (4, 4) of the
+    target's motion ``F`` (4, 4) of the last cycle, ``xi = log6(F)`` its twist and ``xi_prev``
+    (``twist_prev`` (6,), if ``has_twist_prev``, else ``xi``) the last cycle's; ``gain`` =
+    ``feedforward_lead / dt`` [-]. ``twist_prev`` becomes ``xi`` (in place)."""
+    xi = np.empty(6)
+    log6(F, xi)
+    led = np.empty(6)
+    for i in range(6):
+        prev = twist_prev[i] if has_twist_prev else xi[i]
+        led[i] = xi[i] + gain * (xi[i] - prev)
+        twist_prev[i] = xi[i]
+    exp6(led, F_lead)
 
 
 #: indices of :func:`control_law`'s ``gains`` (built once from ``ControlParams`` and dt)

@@ -139,7 +139,8 @@ def exp3(w, R):
     else:
         t = math.sqrt(t2)
         a = math.sin(t) / t
-        b = (1.0 - math.cos(t)) / t2
+        h = math.sin(0.5 * t) / t
+        b = 2.0 * h * h  # (1 - cos t) / t^2 without the cancellation of 1 - cos t
     R[0, 0] = 1.0 - b * (y * y + z * z)
     R[1, 1] = 1.0 - b * (x * x + z * z)
     R[2, 2] = 1.0 - b * (x * x + y * y)
@@ -185,6 +186,65 @@ def log3(R, w):
             for j in range(3):
                 a[j] = -a[j]
         w[0], w[1], w[2] = t * a[0], t * a[1], t * a[2]
+
+
+@njit(**_JIT)
+def exp6(xi, M):
+    """``M = exp(xi)`` (4, 4), the rigid motion of the twist ``xi`` = (v [m], w [rad]) (6,):
+    ``R = exp3(w)``, ``t = V v`` with ``V = I + (1 - cos t) / t^2 [w]x + (t - sin t) / t^3
+    [w]x^2`` (``t = |w|``; the coefficients by their series where t is small)."""
+    w = xi[3:]
+    R = np.empty((3, 3))
+    exp3(w, R)
+    t2 = _dot3(w[0], w[1], w[2], w[0], w[1], w[2])
+    if t2 < 1e-2:  # t < 0.1: t - sin t cancels; the series' next term is below 3e-16
+        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0 - t2 * t2 * t2 / 40320.0
+        c = 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0 - t2 * t2 * t2 / 362880.0
+    else:
+        t = math.sqrt(t2)
+        h = math.sin(0.5 * t) / t
+        b = 2.0 * h * h
+        c = (t - math.sin(t)) / (t2 * t)
+    wv = _cross(w, xi[:3])
+    wwv = _cross(w, wv)
+    M[:, :] = 0.0
+    M[3, 3] = 1.0
+    for i in range(3):
+        for j in range(3):
+            M[i, j] = R[i, j]
+        M[i, 3] = xi[i] + b * wv[i] + c * wwv[i]
+
+
+@njit(**_JIT)
+def log6(M, xi):
+    """``xi`` = (v [m], w [rad]) (6,), the twist of the rigid motion ``M`` (4, 4) (``exp6(xi) =
+    M``): ``w = log3(R)``, ``v = V^-1 t`` with ``V^-1 = I - [w]x / 2 + (1 - (t / 2) cot(t / 2))
+    / t^2 [w]x^2`` (the coefficient by its series, 1/12 + t^2/720 + ..., where t is small)."""
+    w = np.empty(3)
+    log3(M[:3, :3], w)
+    t2 = _dot3(w[0], w[1], w[2], w[0], w[1], w[2])
+    if t2 < 1e-2:  # t < 0.1: 1 - (t / 2) cot(t / 2) cancels; the next term is below 1e-16
+        c = 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0 + t2 * t2 * t2 / 1209600.0
+    else:
+        t = math.sqrt(t2)
+        h = 0.5 * t
+        c = (1.0 - h * math.cos(h) / math.sin(h)) / t2
+    p = M[:3, 3].copy()
+    wp = _cross(w, p)
+    wwp = _cross(w, wp)
+    for i in range(3):
+        xi[i] = p[i] - 0.5 * wp[i] + c * wwp[i]
+        xi[3 + i] = w[i]
+
+
+@njit(**_JIT)
+def _cross(a, b):
+    """``a x b`` of two 3-vectors."""
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
 
 
 _restore_numba_cache()  # every kernel above is decorated: numba's setting back as it was
