@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import hashlib
 import os
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 
@@ -80,7 +82,7 @@ def cache_dir(*parts: str) -> Path:
     return root.joinpath(*parts)
 
 
-def numba_cache_to_user_folder():
+def numba_cache_to_user_folder(sources: Sequence[Path] = ()):
     """Point numba's on-disk cache at :func:`cache_dir` ``("numba")`` for the kernels decorated
     from now on, instead of ``__pycache__`` next to their source (site-packages, for a wheel);
     returns the function that puts numba's setting back (call it after the decorators).
@@ -88,13 +90,26 @@ def numba_cache_to_user_folder():
     numba picks a function's cache folder when ``@njit(cache=True)`` decorates it, so the setting
     is needed only while a module's kernels are defined, and other numba users in the process
     keep theirs. ``$NUMBA_CACHE_DIR``, if set, is left to decide.
+
+    sources: the files of kernels that call each other across files. numba checks only the
+    defining file of a cached kernel, so a kernel would keep the machine code of a helper from
+    another file as it was when the kernel was cached; with ``sources`` the cache goes to a
+    subfolder named by the hash of their contents (under ``$NUMBA_CACHE_DIR`` too), so that a
+    change to any of them compiles them all afresh.
     """
     import numba
 
-    if os.environ.get("NUMBA_CACHE_DIR"):
+    env = os.environ.get("NUMBA_CACHE_DIR")
+    if env and not sources:
         return lambda: None
+    folder = Path(env) if env else cache_dir("numba")
+    if sources:
+        digest = hashlib.sha256()
+        for path in sorted(sources):
+            digest.update(path.name.encode() + b"\0" + path.read_bytes())
+        folder = folder / f"sources-{digest.hexdigest()[:16]}"
     previous = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = str(cache_dir("numba"))
+    numba.config.CACHE_DIR = str(folder)
 
     def restore() -> None:
         numba.config.CACHE_DIR = previous

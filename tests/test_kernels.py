@@ -376,6 +376,21 @@ def test_held_contact_motion_recovers_the_rigid_motion_of_the_holding_tips():
         )
 
 
+def test_held_over_the_period_is_passive_and_touching_at_both_ends():
+    """``held = touching & touching_prev & (roles == passive)``, touching = reported and
+    believed; ``touching_prev`` becomes this period's touching."""
+    rng = np.random.default_rng(12)
+    touching_prev = np.zeros(5, dtype=bool)
+    for _ in range(50):
+        in_contact, valid = rng.random(5) < 0.7, rng.random(5) < 0.8
+        roles = rng.integers(0, 3, size=5)
+        want = in_contact & valid & touching_prev & (roles == 1)
+        held = np.empty(5, dtype=bool)
+        kernels.held_over_period(in_contact, valid, roles, touching_prev, held)
+        np.testing.assert_array_equal(held, want)
+        np.testing.assert_array_equal(touching_prev, in_contact & valid)
+
+
 # -- contact sets, the plan's set-points, the handoff ----------------------------------------
 
 

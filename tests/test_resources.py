@@ -132,3 +132,33 @@ def test_numba_caches_the_kernels_in_the_user_cache_folder(tmp_path):
     for kernel in ("kernels.max_abs-", "linalg._np_min-"):
         cached = list((tmp_path / "numba").rglob(f"{kernel}*.nbi"))
         assert cached, f"no numba index of {kernel} in the cache folder"
+
+
+def test_a_kernel_package_s_numba_cache_is_keyed_by_all_its_sources(tmp_path, monkeypatch):
+    """numba checks only a cached kernel's own file; a package whose kernels call each other
+    across files gets a cache folder named by the hash of all its sources, so a change to any
+    file (a helper) moves the whole package to a fresh cache."""
+    import numba
+
+    from handctl.resources import numba_cache_to_user_folder
+
+    monkeypatch.setenv("HANDCTL_CACHE", str(tmp_path / "cache"))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    helper, caller = tmp_path / "helper.py", tmp_path / "caller.py"
+    helper.write_text("x = 1\n")
+    caller.write_text("y = 2\n")
+    before = numba.config.CACHE_DIR
+
+    def folder():
+        restore = numba_cache_to_user_folder((helper, caller))
+        try:
+            return numba.config.CACHE_DIR
+        finally:
+            restore()
+
+    first = folder()
+    assert numba.config.CACHE_DIR == before  # put back
+    assert first.startswith(str(tmp_path / "cache" / "numba"))
+    assert folder() == first  # the same sources, the same folder
+    helper.write_text("x = 3\n")
+    assert folder() != first

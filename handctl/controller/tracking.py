@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from handctl.controller import kernels
 from handctl.controller.estimation import EstimatorParams
 from handctl.controller.held_motion import HeldContactMotion
 from handctl.controller.pose import PoseFilter, make_pose_filter
-from handctl.controller.roles import PASSIVE
 
 _EYE4 = np.eye(4)
 
@@ -81,15 +81,14 @@ class PoseTracking:
     ):
         """The object's motion (4, 4) over the last cycle the filter predicts with; None if
         neither the fingertips' nor the target's is known, or the filter takes no motion."""
-        touching = in_contact & valid  # reported and believed
+        # passive, and touching (reported by the tactile sensor and believed) at both ends of
+        # the cycle: a bridged dropout's contact estimate is stale
+        held_both = np.empty(len(valid), dtype=bool)
+        kernels.held_over_period(in_contact, valid, roles, self._touching_prev, held_both)
         motion = None
         if self._predicts:
             if self.params.pose_prediction == "fingers":
-                # passive, and touching by the tactile sensor at both ends of the cycle (a
-                # bridged dropout's contact estimate is stale)
-                held_both = self._touching_prev & touching & (roles == PASSIVE)
                 motion = self.held_motion.update(tips, p_world_prev, n_world_prev, held_both)
             if motion is None and T_target is not None and T_target_prev is not None:
                 motion = T_target @ rigid_inverse(T_target_prev)
-        self._touching_prev = touching
         return motion

@@ -6,10 +6,10 @@ import math
 
 from numba import njit
 
-from handctl.resources import numba_cache_to_user_folder
+from handctl.controller.kernels._cache import numba_cache_for_the_package
 
-# the numba cache in the user cache folder, not next to the source (put back at the end)
-_restore_numba_cache = numba_cache_to_user_folder()
+# the numba cache in the user cache folder, keyed by the package's sources (put back at the end)
+_restore_numba_cache = numba_cache_for_the_package()
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 

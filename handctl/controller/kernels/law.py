@@ -9,6 +9,7 @@ import math
 import numpy as np
 from numba import njit
 
+from handctl.controller.kernels._cache import numba_cache_for_the_package
 from handctl.controller.kernels.linalg import (
     _dot3,
     _matmul4,
@@ -18,10 +19,9 @@ from handctl.controller.kernels.linalg import (
     exp6,
     log6,
 )
-from handctl.resources import numba_cache_to_user_folder
 
-# the numba cache in the user cache folder, not next to the source (put back at the end)
-_restore_numba_cache = numba_cache_to_user_folder()
+# the numba cache in the user cache folder, keyed by the package's sources (put back at the end)
+_restore_numba_cache = numba_cache_for_the_package()
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 

@@ -1,8 +1,9 @@
 """Small dense algebra the kernels share: 3-vectors by components, NaN-propagating clips, 3x3
-and 4x4 products, the rigid inverse and the 3x3 inverse.
+and 4x4 products, the rigid inverse, the 3x3 inverse and a small solve; exp/log on SO(3) and
+SE(3).
 
-numba's cache does not see a change in another file: after editing a helper here, clear the
-numba cache folder (``handctl.resources.cache_dir("numba")``) so that its callers recompile.
+The kernels of the other modules call these across files; numba would not see a change here
+in their cache, so the package's cache is keyed by all its sources (:mod:`._cache`).
 """
 
 from __future__ import annotations
@@ -12,10 +13,10 @@ import math
 import numpy as np
 from numba import njit
 
-from handctl.resources import numba_cache_to_user_folder
+from handctl.controller.kernels._cache import numba_cache_for_the_package
 
-# the numba cache in the user cache folder, not next to the source (put back at the end)
-_restore_numba_cache = numba_cache_to_user_folder()
+# the numba cache in the user cache folder, keyed by the package's sources (put back at the end)
+_restore_numba_cache = numba_cache_for_the_package()
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 

@@ -10,6 +10,7 @@ import math
 import numpy as np
 from numba import njit
 
+from handctl.controller.kernels._cache import numba_cache_for_the_package
 from handctl.controller.kernels.linalg import (
     _dot3,
     _inverse3,
@@ -19,10 +20,9 @@ from handctl.controller.kernels.linalg import (
     log3,
     solve,
 )
-from handctl.resources import numba_cache_to_user_folder
 
-# the numba cache in the user cache folder, not next to the source (put back at the end)
-_restore_numba_cache = numba_cache_to_user_folder()
+# the numba cache in the user cache folder, keyed by the package's sources (put back at the end)
+_restore_numba_cache = numba_cache_for_the_package()
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
@@ -212,6 +212,17 @@ def held_contact_motion(tips_prev, tips, p_world_prev, n_world_prev, held, max_s
     if not solve(N, y[:, 0], x[:, 0]):
         return False
     return held_contact_finish(x, c, max_step, M)
+
+
+@njit(**_JIT)
+def held_over_period(in_contact, valid, roles, touching_prev, held):
+    """``held`` (nf,) bool: the passive fingers (``roles`` 1) touching the object now and a
+    period ago, touching meaning reported by the tactile sensor (``in_contact``) and believed
+    (``valid``); ``touching_prev`` (nf,) bool becomes this period's touching (in place)."""
+    for i in range(in_contact.shape[0]):
+        touching = in_contact[i] and valid[i]
+        held[i] = touching and touching_prev[i] and roles[i] == 1
+        touching_prev[i] = touching
 
 
 _restore_numba_cache()  # every kernel above is decorated: numba's setting back as it was
