@@ -9,13 +9,18 @@ fingertip radius) is far too large to feed the control law unfiltered. Two facts
   the world. The normal follows from the same direction (a sphere's normal is radial).
 - The object moves as the fingertips that hold it move (where they do not slip), and those the
   encoders measure precisely: the tracked pose goes through a Kalman filter
-  (:class:`PoseKalmanFilter`) that predicts the object's motion with the holding fingertips'
-  (:class:`HeldContactMotion`), or with the target's, which the controller commands, and
-  corrects it with the tracker's reading by the gains of the tracker's noise model.
+  (:class:`~handctl.controller.pose.PoseKalmanFilter`) that predicts the object's motion with
+  the holding fingertips' (:class:`~handctl.controller.held_motion.HeldContactMotion`), or with
+  the target's, which the controller commands, and corrects it with the tracker's reading by
+  the gains of the tracker's noise model (the stage: :mod:`handctl.controller.tracking`).
 
 The contact and force filters are first-order low-passes with time constant ``tau`` [s] at the
 control period ``dt`` [s]: ``x <- x + a (z - x)``, ``a = dt / (tau + dt)`` (and so is the pose
-filter :class:`PoseFilter`, the one before the Kalman filter).
+filter :class:`~handctl.controller.pose.PoseFilter`, the one before the Kalman filter).
+
+This module: the filters' parameters (:class:`EstimatorParams`) and the contact estimate
+(:class:`ContactEstimator`); the pose filters live in :mod:`handctl.controller.pose`, the
+fingertips' fit in :mod:`handctl.controller.held_motion` (their names still import from here).
 """
 
 from __future__ import annotations

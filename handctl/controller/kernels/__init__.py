@@ -17,7 +17,8 @@ kernel of the day orders its sums.
 Clips follow ``np.minimum``/``np.maximum``: a NaN passes through (:func:`_np_max`,
 :func:`_np_min`), so a fault upstream stays visible instead of being clipped into a number.
 
-Every kernel is pure: it returns new arrays and leaves its inputs untouched (callers, e.g. the
+A kernel writes only the outputs its docstring names (arrays the caller passes for them, or
+state it says it updates in place) and leaves its other arguments untouched (callers, e.g. the
 episode's log, may hold the arrays of the previous cycle).
 
 One module a stage of the cycle (the package re-exports every kernel under
