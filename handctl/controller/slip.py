@@ -74,6 +74,49 @@ def _track_contacts(T, P, held, age, s, history, k, a, dt, judge_after, span, sp
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _noise_step(T, P, held, last, streak, a, clip, state):  # pragma: no cover - compiled
+    """The measured noise of the monitor's input, in place (:meth:`SlipMonitor.update`).
+
+    ``last`` (2, nf, 3): the object-frame positions of the last two cycles; ``streak`` (nf,):
+    how many cycles each contact has been held in a row. The second difference
+    ``x_k - 2 x_(k-1) + x_(k-2)`` of a contact held three cycles running has nothing of a
+    steady motion (rolling, a slide at constant speed) and ``6 sigma^2`` per axis of white
+    noise; its mean square per axis over those contacts, each sample clipped at ``clip``
+    times the estimate (a slip's onset, a jump), is low-passed with gain ``a`` into
+    ``state[0]`` (the mean square [m^2]; ``state[1]`` counts the samples). Returns nothing."""
+    nf = P.shape[0]
+    total = 0.0
+    n = 0
+    for i in range(nf):
+        if not held[i]:
+            streak[i] = 0
+            continue
+        x = np.empty(3)
+        for j in range(3):
+            x[j] = (P[i, 0] - T[0, 3]) * T[0, j] + (P[i, 1] - T[1, 3]) * T[1, j]
+            x[j] += (P[i, 2] - T[2, 3]) * T[2, j]
+        streak[i] += 1
+        if streak[i] >= 3:
+            d2 = 0.0
+            for j in range(3):
+                d = x[j] - 2.0 * last[1, i, j] + last[0, i, j]
+                d2 += d * d
+            total += d2 / 3.0
+            n += 1
+        for j in range(3):
+            last[0, i, j] = last[1, i, j]
+            last[1, i, j] = x[j]
+    if n == 0:
+        return
+    sample = total / n
+    if state[1] >= 20.0:
+        sample = min(sample, clip * clip * state[0])
+    gain = max(a, 1.0 / (state[1] + 1.0))  # the plain mean until the low-pass takes over
+    state[0] += gain * (sample - state[0])
+    state[1] += 1.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _monitor_step(
     T, P, held, age, s, history, k, a, dt, span, speed, total, slipping, load, scalars, state
 ):  # pragma: no cover - compiled
@@ -149,6 +192,17 @@ class SlipParams:
     load_max: the largest such load [N].
     force_rate: the force set-points' slew limit [N/s] while a contact slips (None: the
         controller's ``max_force_rate`` always): the raised grip reaches the fingers in time.
+    noise_speed: the per-contact threshold follows the measured noise of the readings:
+        ``max(speed, noise_speed * sigma / dt)`` with ``sigma`` [m] the noise per axis of the
+        contacts' object-frame positions, measured online from their second differences
+        (:attr:`SlipMonitor.noise`; the tracked pose's noise is most of it); None: ``speed``
+        alone (issue 25: at 3x the paper's noise the fixed thresholds fire on noise in every
+        run and the grip rises to its bound). Noise alone reaches ~0.35-0.5 sigma / dt on
+        Fig. 5's runs at 1-3x the paper's noise.
+    noise_common: the same for ``common_speed``: ``max(common_speed, noise_common * sigma /
+        dt)`` (the noise is mostly the pose's, common to every contact; ~0.3-0.4 sigma / dt on
+        the same runs); None: ``common_speed`` alone.
+    noise_tau: time constant of the noise measurement's low-pass [s].
     normals_meet: once slip has been seen, the passive forces point towards a point this
         fraction [0, 1] of the way from the contacts' centroid to the point where the measured
         contact normals meet best (least squares; with three contacts, their projections onto
@@ -171,6 +225,9 @@ class SlipParams:
     load_rate: float = 2.0
     load_max: float = 2.0
     force_rate: float | None = None
+    noise_speed: float | None = None
+    noise_common: float | None = None
+    noise_tau: float = 0.5
 
     def __post_init__(self):
         owner = "SlipParams"
@@ -191,6 +248,10 @@ class SlipParams:
             check.number(owner, "common_speed", self.common_speed, strict=True)
         if self.force_rate is not None:
             check.number(owner, "force_rate", self.force_rate, strict=True)
+        for name in ("noise_speed", "noise_common"):
+            if getattr(self, name) is not None:
+                check.number(owner, name, getattr(self, name), strict=True)
+        check.number(owner, "noise_tau", self.noise_tau, strict=True)
         if self.f_limit is not None:
             check.number(owner, "f_limit", self.f_limit, strict=True)
         if self.grip_max < 1.0:
@@ -229,6 +290,9 @@ class SlipMonitor:
         self._k = 0
         self._total = np.zeros(3)  # the judged contacts' summed motion [m/s]
         self._state = np.zeros(5)  # the compiled update's scalars (see _monitor_step)
+        self._noise_state = np.zeros(2)  # mean square per axis [m^2], samples (_noise_step)
+        self._noise_last = np.zeros((2, nf, 3))  # the last two object-frame positions [m]
+        self._noise_streak = np.zeros(nf, dtype=np.int64)  # cycles held in a row
         p = self.params
         self._scalars = np.array(
             [
@@ -242,6 +306,32 @@ class SlipMonitor:
             ]
         )
 
+    @property
+    def noise(self) -> float:
+        """The measured noise per axis of the held contacts' object-frame positions [m]: the
+        root mean square of their second differences over ``sqrt(6)`` (white noise's)."""
+        return math.sqrt(self._noise_state[0] / 6.0)
+
+    def thresholds(self) -> tuple[float, float | None]:
+        """The speeds [m/s] the next update judges by: per contact and common (None: off),
+        each the parameter's or, where it follows the noise, ``k * noise / dt`` if larger."""
+        p = self.params
+        speed, common = p.speed, p.common_speed
+        if p.noise_speed is not None:
+            speed = max(speed, p.noise_speed * self.noise / self.dt)
+        if p.noise_common is not None and common is not None:
+            common = max(common, p.noise_common * self.noise / self.dt)
+        return speed, common
+
+    def _follow_noise(self, T: np.ndarray, P: np.ndarray, held: np.ndarray) -> None:
+        """Measure the readings' noise (:func:`_noise_step`) and set the thresholds by it."""
+        p = self.params
+        a = self.dt / (p.noise_tau + self.dt)
+        _noise_step(T, P, held, self._noise_last, self._noise_streak, a, 3.0, self._noise_state)
+        speed, common = self.thresholds()
+        self._scalars[0] = speed
+        self._scalars[1] = -1.0 if common is None else common
+
     def update(self, T_world_object: np.ndarray, p_world_contact: np.ndarray, held: np.ndarray):
         """One cycle: ``held`` (nf,) marks the passive contacts believed; returns the grip.
 
@@ -250,6 +340,11 @@ class SlipMonitor:
         window``; a contact slips faster than ``speed``, all judged ones when their mean motion
         exceeds ``common_speed``; while any slips the grip rises by ``grip_rate dt``."""
         self._k = (self._k + 1) % (self.n_window + 1)
+        T_world_object = np.ascontiguousarray(T_world_object, dtype=float)
+        p_world_contact = np.ascontiguousarray(p_world_contact, dtype=float)
+        held = np.ascontiguousarray(held, dtype=np.bool_)
+        if self.params.noise_speed is not None or self.params.noise_common is not None:
+            self._follow_noise(T_world_object, p_world_contact, held)
         state = self._state
         state[:] = (
             self.grip,
@@ -259,9 +354,9 @@ class SlipMonitor:
             self.events,
         )
         _monitor_step(
-            np.ascontiguousarray(T_world_object, dtype=float),
-            np.ascontiguousarray(p_world_contact, dtype=float),
-            np.ascontiguousarray(held, dtype=np.bool_),
+            T_world_object,
+            p_world_contact,
+            held,
             self._age,
             self._s,
             self._history,
