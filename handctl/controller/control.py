@@ -679,7 +679,7 @@ class LocalManipulationController:
         the plan (``f_planned`` (nf,), in place) by the factor the monitor asks for."""
         held = (self.roles == PASSIVE) & est.valid
         grip = self.slip.update(T_obj, est.p_world, held)
-        if grip > 1.0 and len(passive) >= 2:
+        if (grip > 1.0 or self.params.slip.normals_meet_at_once) and len(passive) >= 2:
             p = self.params
             passive = np.asarray(passive)
             if p.slip.normals_meet > 0 and p.force_direction == "centroid":

@@ -74,7 +74,16 @@ def _track_contacts(T, P, held, age, s, history, k, a, dt, judge_after, span, sp
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _noise_step(T, P, held, last, streak, a, clip, state):  # pragma: no cover - compiled
+def _noise_step(  # pragma: no cover - compiled
+    T: np.ndarray,
+    P: np.ndarray,
+    held: np.ndarray,
+    last: np.ndarray,
+    streak: np.ndarray,
+    a: float,
+    clip: float,
+    state: np.ndarray,
+) -> None:
     """The measured noise of the monitor's input, in place (:meth:`SlipMonitor.update`).
 
     ``last`` (2, nf, 3): the object-frame positions of the last two cycles; ``streak`` (nf,):
@@ -203,6 +212,9 @@ class SlipParams:
         dt)`` (the noise is mostly the pose's, common to every contact; ~0.3-0.4 sigma / dt on
         the same runs); None: ``common_speed`` alone.
     noise_tau: time constant of the noise measurement's low-pass [s].
+    normals_meet_at_once: the ``normals_meet`` directions from the first cycle, not only once
+        slip has been seen (issue 25: at mu 0.3 the centroid plan's forces lean up to 0.41 off
+        the normals and the hold is gone ~0.15 s after slip is first seen).
     normals_meet: once slip has been seen, the passive forces point towards a point this
         fraction [0, 1] of the way from the contacts' centroid to the point where the measured
         contact normals meet best (least squares; with three contacts, their projections onto
@@ -228,10 +240,12 @@ class SlipParams:
     noise_speed: float | None = None
     noise_common: float | None = None
     noise_tau: float = 0.5
+    normals_meet_at_once: bool = False
 
     def __post_init__(self):
         owner = "SlipParams"
         check.flag(owner, "enabled", self.enabled)
+        check.flag(owner, "normals_meet_at_once", self.normals_meet_at_once)
         for name in ("tau", "settle"):
             check.number(owner, name, getattr(self, name))
         for name in ("window", "speed", "grip_rate"):

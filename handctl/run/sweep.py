@@ -236,6 +236,20 @@ _GRID_NAMES["gait360_coupled"] = (
 _GRID_NAMES["accuracy"] = ("paper", "rot10_x", "rot10_y", "rot10_z")
 #: Fig. 5 as the paper has it alone (5 cm sphere, 5 degrees about x; ``fig5_trial``)
 _GRID_NAMES["fig5"] = ("paper",)
+#: issue 25's four short conditions beside held ones that share their levers (the slip
+#: answer's noise, grip and force limit; ``fig5_trial``; a part of ``campaign``)
+_GRID_NAMES["issue25"] = (
+    "noise_x3",
+    "mass_200g",
+    "mu_0.3",
+    "cylinder",
+    "paper",
+    "noise_x2",
+    "mass_+100%",
+    "mu_0.7",
+    "cylinder_along",
+    "spikes_5N",
+)
 
 #: named grids: grid name -> {condition name: parameters}. ``campaign`` is every condition;
 #: ``selftest`` drives :func:`_selftest_trial` (for trying the machinery in seconds).
