@@ -27,7 +27,20 @@ from handctl.run.scenarios import Fig5Params, retract
 
 #: the Fig. 5 experiments' controller: the defaults, with slip seen and answered (issue 16), the
 #: force set-points slewing at 10 N/s (twice the default) while a contact slips
-FIG5_CONTROL = ControlParams(slip=SlipParams(enabled=True, force_rate=10.0))
+FIG5_CONTROL = ControlParams(
+    slip=SlipParams(
+        enabled=True,
+        force_rate=10.0,
+        # issue 25: the raised grip may go past the planner's f_max (3 N) to 5 N (the fingers'
+        # actuators give ~18 N along the normals of the Fig. 5 grasp), and the slip thresholds
+        # follow the measured noise of the readings (docs/robustness.md, issue 25)
+        f_limit=5.0,
+        noise_speed=1.5,
+        noise_common=1.0,
+    )
+)
+#: the Fig. 5 experiments' controller before issue 25 (the A/B reference of its tables)
+FIG5_CONTROL_BEFORE_ISSUE25 = ControlParams(slip=SlipParams(enabled=True, force_rate=10.0))
 #: approach gap: the fingers start this far off the object and close onto it [m]
 PREGRASP_GAP = 0.003
 OBJECTS = ("sphere", "ellipsoid", "cylinder", "superquadric")

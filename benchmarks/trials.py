@@ -51,14 +51,14 @@ def setup_of(condition: dict, base: Setup | None = None) -> Setup:
     )
 
 
-def fig5_trial(condition: dict, seed: int) -> dict:
+def fig5_trial(condition: dict, seed: int, base: Setup | None = None) -> dict:
     from handctl.benchmarks.exp_fig5 import run_fig5
     from handctl.run.scenarios import Fig5Params
 
     params = Fig5Params(
         angle=np.deg2rad(float(condition.get("degrees", 5.0))), axis=condition.get("axis", "x")
     )
-    s = run_fig5(seed, setup_of(condition), params)
+    s = run_fig5(seed, setup_of(condition, base), params)
     ok = (not s["dropped"]) and s["rotation_rad"] >= SUCCESS_FRACTION * s["angle_rad"]
     keep = (
         "rotation_rad",
@@ -77,6 +77,15 @@ def fig5_trial(condition: dict, seed: int) -> dict:
         "grasp_accepted",
     )
     return {"success": bool(ok), **{k: s[k] for k in keep}}
+
+
+def fig5_trial_before_issue25(condition: dict, seed: int) -> dict:
+    """:func:`fig5_trial` with the controller before issue 25
+    (:data:`~handctl.benchmarks.harness.FIG5_CONTROL_BEFORE_ISSUE25`: the raised grip bounded
+    by the planner's ``f_max``, fixed slip thresholds), the reference of its A/B tables."""
+    from handctl.benchmarks.harness import FIG5_CONTROL_BEFORE_ISSUE25
+
+    return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_BEFORE_ISSUE25))
 
 
 def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
