@@ -32,12 +32,14 @@ FIG5_CONTROL = ControlParams(
         enabled=True,
         force_rate=10.0,
         # issue 25: the raised grip may go past the planner's f_max (3 N) to 5 N (the fingers'
-        # actuators give ~18 N along the normals of the Fig. 5 grasp), and the slip thresholds
-        # follow the measured noise of the readings (docs/robustness.md, issue 25)
+        # actuators give ~18 N along the normals of the Fig. 5 grasp; docs/robustness.md)
         f_limit=5.0,
-        noise_speed=1.5,
-        noise_common=1.0,
     )
+)
+#: :data:`FIG5_CONTROL` with slip thresholds that follow the measured noise of the readings
+#: (issue 25; an option: at 3x the paper's noise it loses runs the fixed thresholds keep)
+FIG5_CONTROL_NOISE_FOLLOWING = ControlParams(
+    slip=SlipParams(enabled=True, force_rate=10.0, f_limit=5.0, noise_speed=1.5, noise_common=1.0)
 )
 #: the Fig. 5 experiments' controller before issue 25 (the A/B reference of its tables)
 FIG5_CONTROL_BEFORE_ISSUE25 = ControlParams(slip=SlipParams(enabled=True, force_rate=10.0))

@@ -88,6 +88,14 @@ def fig5_trial_before_issue25(condition: dict, seed: int) -> dict:
     return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_BEFORE_ISSUE25))
 
 
+def fig5_trial_noise_following(condition: dict, seed: int) -> dict:
+    """:func:`fig5_trial` with slip thresholds that follow the measured noise
+    (:data:`~handctl.benchmarks.harness.FIG5_CONTROL_NOISE_FOLLOWING`)."""
+    from handctl.benchmarks.harness import FIG5_CONTROL_NOISE_FOLLOWING
+
+    return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_NOISE_FOLLOWING))
+
+
 def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
     """The demo's finger gait; the condition may set ``degrees`` (goal) and ``axis``."""
     from handctl.benchmarks.exp_demo import demo_setup, run_demo
