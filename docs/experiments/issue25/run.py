@@ -1,0 +1,39 @@
+"""Issue 25's tuning loop: ``run_fig5`` (what ``fig5_trial`` runs) on one campaign condition
+over a seed range, with fields of ``FIG5_CONTROL``'s SlipParams / ControlParams changed.
+
+    python docs/experiments/issue25/run.py mass_200g 0-19 --slip '{"f_limit": 5.0}'
+
+``FIG5_CONTROL`` is the checkout's: the tuning table's rows were run with the one before issue
+25 (``FIG5_CONTROL_BEFORE_ISSUE25``), i.e. at c4f35f3 / 8b61ee4.
+"""
+
+import argparse
+import dataclasses
+import json
+
+import numpy as np
+
+from handctl.benchmarks.exp_fig5 import run_fig5
+from handctl.benchmarks.harness import FIG5_CONTROL
+from handctl.benchmarks.trials import SUCCESS_FRACTION, setup_of
+from handctl.run.scenarios import Fig5Params
+from handctl.run.sweep import CONDITIONS
+
+parser = argparse.ArgumentParser()
+parser.add_argument("condition")
+parser.add_argument("seeds", help="FIRST-LAST")
+parser.add_argument("--slip", default="{}", help="SlipParams fields (JSON)")
+parser.add_argument("--control", default="{}", help="ControlParams fields (JSON)")
+args = parser.parse_args()
+first, last = map(int, args.seeds.split("-"))
+slip = dataclasses.replace(FIG5_CONTROL.slip, **json.loads(args.slip))
+control = dataclasses.replace(FIG5_CONTROL, slip=slip, **json.loads(args.control))
+setup = dataclasses.replace(setup_of(CONDITIONS[args.condition]), control=control)
+held = 0
+for seed in range(first, last + 1):
+    s = run_fig5(seed, setup, Fig5Params(angle=np.deg2rad(5.0)))
+    ok = (not s["dropped"]) and s["rotation_rad"] >= SUCCESS_FRACTION * s["angle_rad"]
+    held += ok
+    turn = s["rotation_rad"] / s["angle_rad"]
+    print(f"seed {seed}: ok={ok} dropped={s['dropped']} turn={turn:.2f} slip={s['slip_cycles']}")
+print(f"{args.condition} {held}/{last - first + 1} slip={args.slip} control={args.control}")
