@@ -27,22 +27,18 @@ from handctl.run.scenarios import Fig5Params, retract
 
 #: the Fig. 5 experiments' controller: the defaults, with slip seen and answered (issue 16), the
 #: force set-points slewing at 10 N/s (twice the default) while a contact slips
-FIG5_CONTROL = ControlParams(
-    slip=SlipParams(
-        enabled=True,
-        force_rate=10.0,
-        # issue 25: the raised grip may go past the planner's f_max (3 N) to 5 N (the fingers'
-        # actuators give ~18 N along the normals of the Fig. 5 grasp; docs/robustness.md)
-        f_limit=5.0,
-    )
-)
-#: :data:`FIG5_CONTROL` with slip thresholds that follow the measured noise of the readings
-#: (issue 25; an option: at 3x the paper's noise it loses runs the fixed thresholds keep)
+FIG5_CONTROL = ControlParams(slip=SlipParams(enabled=True, force_rate=10.0))
+#: :data:`FIG5_CONTROL` with the raised grip allowed up to 5 N, past the planner's ``f_max``
+#: 3 N (the fingers' actuators give ~18 N along the normals of the Fig. 5 grasp): issue 25's
+#: option for the 200 g sphere (3 -> 12 and 5 -> 17 of 20 on seeds 1000-1019 / 9100-9119); not
+#: the default: the cylinder across the fingers loses 2 runs of 20 on each set and a mu 0.4
+#: hold goes sooner (docs/robustness.md, issue 25)
+FIG5_CONTROL_GRIP_5N = ControlParams(slip=SlipParams(enabled=True, force_rate=10.0, f_limit=5.0))
+#: :data:`FIG5_CONTROL_GRIP_5N` with slip thresholds that follow the measured noise of the
+#: readings (issue 25's option; at 3x the paper's noise it loses runs the fixed thresholds keep)
 FIG5_CONTROL_NOISE_FOLLOWING = ControlParams(
     slip=SlipParams(enabled=True, force_rate=10.0, f_limit=5.0, noise_speed=1.5, noise_common=1.0)
 )
-#: the Fig. 5 experiments' controller before issue 25 (the A/B reference of its tables)
-FIG5_CONTROL_BEFORE_ISSUE25 = ControlParams(slip=SlipParams(enabled=True, force_rate=10.0))
 #: approach gap: the fingers start this far off the object and close onto it [m]
 PREGRASP_GAP = 0.003
 OBJECTS = ("sphere", "ellipsoid", "cylinder", "superquadric")

@@ -79,13 +79,12 @@ def fig5_trial(condition: dict, seed: int, base: Setup | None = None) -> dict:
     return {"success": bool(ok), **{k: s[k] for k in keep}}
 
 
-def fig5_trial_before_issue25(condition: dict, seed: int) -> dict:
-    """:func:`fig5_trial` with the controller before issue 25
-    (:data:`~handctl.benchmarks.harness.FIG5_CONTROL_BEFORE_ISSUE25`: the raised grip bounded
-    by the planner's ``f_max``, fixed slip thresholds), the reference of its A/B tables."""
-    from handctl.benchmarks.harness import FIG5_CONTROL_BEFORE_ISSUE25
+def fig5_trial_grip_5n(condition: dict, seed: int) -> dict:
+    """:func:`fig5_trial` with the raised grip allowed up to 5 N
+    (:data:`~handctl.benchmarks.harness.FIG5_CONTROL_GRIP_5N`, issue 25's option)."""
+    from handctl.benchmarks.harness import FIG5_CONTROL_GRIP_5N
 
-    return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_BEFORE_ISSUE25))
+    return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_GRIP_5N))
 
 
 def fig5_trial_noise_following(condition: dict, seed: int) -> dict:

@@ -1,4 +1,4 @@
-"""The raised grip's force limit of the Fig. 5 experiments (issue 25, the 200 g sphere).
+"""The raised grip's force limit of issue 25's option for the 200 g sphere.
 
 The planner bounds a contact's force at ``ControlParams.f_max`` (3 N); the slip answer may raise
 the grip beyond it up to ``SlipParams.f_limit``, the fingers' force limit. That limit must be
@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from handctl.benchmarks.harness import FIG5_CONTROL, Setup, initial_grasp, setup_hand
+from handctl.benchmarks.harness import FIG5_CONTROL_GRIP_5N, Setup, initial_grasp, setup_hand
 from handctl.model.hand import HandConfiguration
 
 
 def test_the_raised_grips_limit_is_above_the_plan_bound_and_inside_the_actuators():
-    limit = FIG5_CONTROL.slip.f_limit
-    assert limit is not None and limit > FIG5_CONTROL.f_max
+    limit = FIG5_CONTROL_GRIP_5N.slip.f_limit
+    assert limit is not None and limit > FIG5_CONTROL_GRIP_5N.f_max
     setup = Setup()
     hand = setup_hand(setup)
     grasp = initial_grasp(hand, setup)

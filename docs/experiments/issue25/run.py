@@ -3,8 +3,8 @@ over a seed range, with fields of ``FIG5_CONTROL``'s SlipParams / ControlParams 
 
     python docs/experiments/issue25/run.py mass_200g 0-19 --slip '{"f_limit": 5.0}'
 
-``FIG5_CONTROL`` is the checkout's: the tuning table's rows were run with the one before issue
-25 (``FIG5_CONTROL_BEFORE_ISSUE25``), i.e. at c4f35f3 / 8b61ee4.
+``FIG5_CONTROL`` is the checkout's: the tuning table's rows changed the one issue 16 left, which
+issue 25 keeps as the default (its changes are options: ``FIG5_CONTROL_GRIP_5N``, ...).
 """
 
 import argparse
