@@ -48,6 +48,7 @@ def test_the_grasp_cache_is_in_the_cache_folder_and_keyed_by_content_not_locatio
 ):
     monkeypatch.setenv("HANDCTL_CACHE", str(tmp_path / "cache"))
     monkeypatch.delenv("HANDCTL_URDF_DIR", raising=False)
+
     def path():
         return _cache_path(grasp_search_key(shadow_hand(), 0.025, ("th", "ff", "mf", "rf")))
 
