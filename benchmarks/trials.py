@@ -51,14 +51,14 @@ def setup_of(condition: dict, base: Setup | None = None) -> Setup:
     )
 
 
-def fig5_trial(condition: dict, seed: int) -> dict:
+def fig5_trial(condition: dict, seed: int, base: Setup | None = None) -> dict:
     from handctl.benchmarks.exp_fig5 import run_fig5
     from handctl.run.scenarios import Fig5Params
 
     params = Fig5Params(
         angle=np.deg2rad(float(condition.get("degrees", 5.0))), axis=condition.get("axis", "x")
     )
-    s = run_fig5(seed, setup_of(condition), params)
+    s = run_fig5(seed, setup_of(condition, base), params)
     ok = (not s["dropped"]) and s["rotation_rad"] >= SUCCESS_FRACTION * s["angle_rad"]
     keep = (
         "rotation_rad",
@@ -77,6 +77,22 @@ def fig5_trial(condition: dict, seed: int) -> dict:
         "grasp_accepted",
     )
     return {"success": bool(ok), **{k: s[k] for k in keep}}
+
+
+def fig5_trial_grip_5n(condition: dict, seed: int) -> dict:
+    """:func:`fig5_trial` with the raised grip allowed up to 5 N
+    (:data:`~handctl.benchmarks.harness.FIG5_CONTROL_GRIP_5N`, issue 25's option)."""
+    from handctl.benchmarks.harness import FIG5_CONTROL_GRIP_5N
+
+    return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_GRIP_5N))
+
+
+def fig5_trial_noise_following(condition: dict, seed: int) -> dict:
+    """:func:`fig5_trial` with slip thresholds that follow the measured noise
+    (:data:`~handctl.benchmarks.harness.FIG5_CONTROL_NOISE_FOLLOWING`)."""
+    from handctl.benchmarks.harness import FIG5_CONTROL_NOISE_FOLLOWING
+
+    return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_NOISE_FOLLOWING))
 
 
 def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
