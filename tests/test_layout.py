@@ -13,9 +13,21 @@ import pytest
 import handctl
 from handctl._moved import MOVED
 
-#: what handctl/ holds at its top: the folders and the few modules every layer shares
+#: what handctl/ holds at its top: the folders (data: the shipped grasps) and the few modules
+#: every layer shares
 TOP_MODULES = {"errors", "plant", "resources", "validation", "_moved"}
-FOLDERS = {"model", "forces", "controller", "planning", "run", "cli", "sim", "benchmarks", "urdf"}
+FOLDERS = {
+    "model",
+    "forces",
+    "controller",
+    "planning",
+    "run",
+    "cli",
+    "sim",
+    "benchmarks",
+    "urdf",
+    "data",
+}
 
 
 #: the package's own folder (in a checkout ``handctl.__path__`` also holds the checkout's root,
