@@ -16,6 +16,9 @@ from handctl.resources import numba_cache_to_user_folder
 
 SOURCES = tuple(sorted(Path(__file__).parent.glob("*.py")))
 
+#: the decorator options of every kernel of the package (``njit(**JIT)``)
+JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+
 
 def numba_cache_for_the_package() -> Callable[[], None]:
     """Set numba's cache folder for the package's kernels decorated from now on; returns the

@@ -6,11 +6,11 @@ import math
 
 from numba import njit
 
+from handctl.controller.kernels._cache import JIT as _JIT
 from handctl.controller.kernels._cache import numba_cache_for_the_package
 
 # the numba cache in the user cache folder, keyed by the package's sources (put back at the end)
 _restore_numba_cache = numba_cache_for_the_package()
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
 @njit(**_JIT)
