@@ -18,6 +18,7 @@ from handctl.model.synthesis import (
     grasp_optima,
     grasp_search_key,
     perturbed_grasp,
+    support_margins,
     synthesize_sphere_grasp,
 )
 from handctl.sim.scene import mounted_hand
@@ -176,3 +177,37 @@ def test_a_finger_gap_makes_the_overlapping_grasp_infeasible_for_the_search():
     assert kept.violation(x) == pytest.approx(0.001 - finger_clearance(hand, grasp.q), abs=1e-9)
     with pytest.raises(InputError, match="finger_gap"):
         GraspSynthesisParams(finger_gap=-0.001)
+
+
+def test_support_margins_are_the_distances_inside_the_triangle_seen_along_gravity():
+    """An equilateral triangle of side s: its centroid stands s / (2 sqrt 3) inside every
+    edge whatever the height of the points; a point beyond an edge is outside it (negative)."""
+    s = 0.02
+    tri = np.array([[0.0, 0.0, -0.02], [s, 0.0, -0.021], [s / 2, s * np.sqrt(3) / 2, -0.019]])
+    centroid = tri.mean(axis=0) + [0.0, 0.0, 0.03]
+    np.testing.assert_allclose(support_margins(tri, centroid), s / (2 * np.sqrt(3)), rtol=1e-12)
+    out = support_margins(tri, [s / 2, -0.003, 0.0])  # 3 mm beyond the edge opposite point 2
+    assert out[2] == pytest.approx(-0.003) and out[0] > 0 and out[1] > 0
+    np.testing.assert_allclose(support_margins(tri[[2, 0, 1]], centroid), support_margins(tri, centroid))
+
+
+def test_the_support_constraint_measures_whether_f_m_r_can_carry_the_demo_sphere():
+    """The shipped demo grasp's sphere does not stand over F, M and R's contacts (they cannot
+    carry it while the thumb explores): with ``support`` the search counts that as a violation
+    and names another search; the parameters are checked."""
+    hand, radius, fingers, params = grasp_table.search_of(grasp_table.setups()["shadow/demo"])
+    grasp = synthesize_sphere_grasp(hand, radius, fingers, params=params)
+    rows = [fingers.index(f) for f in ("ff", "mf", "rf")]
+    inside = support_margins(grasp.p_world_contact[rows], grasp.center_world)
+    assert inside.min() < 0
+    carried = dataclasses.replace(params, support=("ff", "mf", "rf"), support_margin=0.004)
+    assert grasp_search_key(hand, radius, fingers, carried) != grasp.key
+    problem = _GraspProblem(hand, radius, fingers, None, carried)
+    x = problem.pack(grasp.q, grasp.center_world)
+    assert problem.violation(x) == pytest.approx(0.004 - inside.min(), abs=1e-9)
+    with pytest.raises(InputError, match="support"):
+        GraspSynthesisParams(support=("ff", "mf"))
+    with pytest.raises(InputError, match="support_margin"):
+        GraspSynthesisParams(support_margin=-0.001)
+    with pytest.raises(InputError, match="support"):
+        _GraspProblem(hand, radius, fingers, None, dataclasses.replace(carried, support=("ff", "mf", "lf")))

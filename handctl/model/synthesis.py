@@ -65,6 +65,12 @@ class GraspSynthesisParams:
     finger_gap: smallest distance kept between the links of different fingers [m] (Pinocchio's
         distances between the URDF's collision primitives); None: not constrained, the search
         of the shipped grasps, which put the Shadow's M and R through each other (issue 23).
+    support: three of the grasp's fingers on which the object must be able to rest without
+        the others (the finger gait's group that holds while the thumb explores): the sphere's
+        centre stands over their contacts' triangle, seen along gravity (world -z, the shipped
+        plants'), at least ``support_margin`` inside each edge; empty: not constrained.
+    support_margin: that distance [m]. A group that holds while the object turns by an angle
+        a needs about ``radius * sin(a)`` more (its contacts swing under the centre).
     """
 
     pad_cone: float = np.deg2rad(35.0)
@@ -81,6 +87,8 @@ class GraspSynthesisParams:
     # not in the repr: a search without it keeps the name it had before the field existed
     # (:func:`grasp_search_key` adds it when set)
     finger_gap: float | None = dataclasses.field(default=None, repr=False)
+    support: tuple[str, ...] = dataclasses.field(default=(), repr=False)
+    support_margin: float = dataclasses.field(default=0.0, repr=False)
 
     def __post_init__(self):
         for name, low, high in (
@@ -104,6 +112,17 @@ class GraspSynthesisParams:
             raise InputError(
                 f"GraspSynthesisParams.finger_gap must be None or a finite number in [0, 0.05) "
                 f"[m], got {gap!r}"
+            )
+        if not isinstance(self.support, tuple) or len(self.support) not in (0, 3):
+            raise InputError(
+                f"GraspSynthesisParams.support must be () or a tuple of three finger names, "
+                f"got {self.support!r}"
+            )
+        m = self.support_margin
+        if not (_is_real(m) and np.isfinite(m) and 0.0 <= m < 0.05):
+            raise InputError(
+                f"GraspSynthesisParams.support_margin must be a finite number in [0, 0.05) [m], "
+                f"got {m!r}"
             )
         for name in ("starts", "max_iter", "polish_iter"):
             value = getattr(self, name)
@@ -175,6 +194,8 @@ def grasp_search_key(
     digest.update(repr((float(radius), tuple(fingers), q_key, params, seed)).encode())
     if params.finger_gap is not None:
         digest.update(repr(("finger_gap", float(params.finger_gap))).encode())
+    if params.support:
+        digest.update(repr(("support", params.support, float(params.support_margin))).encode())
     return f"{hand.name}-{digest.hexdigest()[:20]}"
 
 
@@ -407,6 +428,15 @@ class _GraspProblem:
         ]
         if self.finger_gaps is not None:
             self.constraints.append({"type": "ineq", "fun": self.finger_gap_margins})
+        self.support = None
+        if params.support:
+            if any(f not in fingers for f in params.support):
+                raise InputError(
+                    f"GraspSynthesisParams.support {params.support} must name fingers of the "
+                    f"grasp {tuple(fingers)}"
+                )
+            self.support = [list(fingers).index(f) for f in params.support]
+            self.constraints.append({"type": "ineq", "fun": self.support_margins})
 
     def pack(self, q, c) -> np.ndarray:
         q_a = self.hand.actuated_q(q) if self.hand.coupled else q
@@ -460,6 +490,14 @@ class _GraspProblem:
         self.geometry(x)
         return self.finger_gaps(self.cfg)
 
+    def support_margins(self, x) -> np.ndarray:
+        """Per edge of the support fingers' contact triangle seen along gravity (world -z),
+        the centre's distance inside it minus ``support_margin`` [m] (3,)."""
+        _, c, tips = self.geometry(x)
+        u = c - tips
+        p = tips + (u / np.linalg.norm(u, axis=1)[:, None]) * self.r_tip[:, None]
+        return support_margins(p[self.support], c) - self.params.support_margin
+
     def violation(self, x) -> float:
         worst = max(
             np.abs(self.contact_gaps(x)).max(),
@@ -468,6 +506,8 @@ class _GraspProblem:
         )
         if self.finger_gaps is not None:
             worst = max(worst, max(0.0, -self.finger_gap_margins(x).min()))
+        if self.support is not None:
+            worst = max(worst, max(0.0, -self.support_margins(x).min()))
         return worst
 
     def project(self, target) -> np.ndarray:
@@ -559,6 +599,24 @@ class _Clearance:
                 gap = np.linalg.norm(outside) if outside.any() else np.max(np.abs(local) - dims[0])
             out[j] = gap - margin
         return out
+
+
+def support_margins(p_world_contact: np.ndarray, center_world: np.ndarray) -> np.ndarray:
+    """How far [m] the point ``center_world`` (3,) stands inside each edge of the triangle of
+    three contacts ``p_world_contact`` (3, 3), all seen along world z (gravity's direction in
+    the shipped plants); edge k is the one opposite contact k, negative: outside it. An object
+    whose centre of mass stands inside every edge can rest on the three contacts alone."""
+    p = np.asarray(p_world_contact, float)[:, :2]
+    c = np.asarray(center_world, float)[:2]
+    out = np.empty(3)
+    for k in range(3):
+        a, b, far = p[(k + 1) % 3], p[(k + 2) % 3], p[k]
+        e = b - a
+        n = np.array([-e[1], e[0]]) / max(np.linalg.norm(e), 1e-12)
+        if n @ (far - a) < 0:
+            n = -n
+        out[k] = n @ (c - a)
+    return out
 
 
 def finger_clearance(hand: HandModel, q) -> float:
