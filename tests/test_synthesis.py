@@ -188,7 +188,9 @@ def test_support_margins_are_the_distances_inside_the_triangle_seen_along_gravit
     np.testing.assert_allclose(support_margins(tri, centroid), s / (2 * np.sqrt(3)), rtol=1e-12)
     out = support_margins(tri, [s / 2, -0.003, 0.0])  # 3 mm beyond the edge opposite point 2
     assert out[2] == pytest.approx(-0.003) and out[0] > 0 and out[1] > 0
-    np.testing.assert_allclose(support_margins(tri[[2, 0, 1]], centroid), support_margins(tri, centroid))
+    np.testing.assert_allclose(
+        support_margins(tri[[2, 0, 1]], centroid), support_margins(tri, centroid)
+    )
 
 
 def test_the_support_constraint_measures_whether_f_m_r_can_carry_the_demo_sphere():
@@ -210,4 +212,6 @@ def test_the_support_constraint_measures_whether_f_m_r_can_carry_the_demo_sphere
     with pytest.raises(InputError, match="support_margin"):
         GraspSynthesisParams(support_margin=-0.001)
     with pytest.raises(InputError, match="support"):
-        _GraspProblem(hand, radius, fingers, None, dataclasses.replace(carried, support=("ff", "mf", "lf")))
+        _GraspProblem(
+            hand, radius, fingers, None, dataclasses.replace(carried, support=("ff", "mf", "lf"))
+        )
