@@ -46,7 +46,7 @@ def setups() -> dict[str, Setup]:
     out["shadow/demo/coupled"] = demo_setup(coupled=True)
     for name, condition in CONDITIONS.items():
         gait = "degrees" in condition and name.startswith("gait")
-        base = demo_setup() if gait else Setup()
+        base = demo_setup(coupled=bool(condition.get("coupled", False))) if gait else Setup()
         out[f"shadow/{name}"] = setup_of(condition, base)
     return out
 

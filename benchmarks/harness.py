@@ -91,6 +91,10 @@ class Setup:
         defaults (object size, grasp margin).
     grasp_margin, grasp_starts: the initial grasp's ``limit_margin`` and ``starts``
         (:class:`handctl.model.synthesis.GraspSynthesisParams`).
+    grasp_support: the initial grasp keeps the object's centre this far [m] inside the
+        triangle of the index, middle and ring fingers' contacts seen along gravity
+        (``GraspSynthesisParams.support``, ``support_margin``), so that those three can carry
+        it while the thumb explores (the finger gait); None: not constrained.
     coupled: the Shadow Hand as it is built (J1 follows J2 in F, M, R, L: 18 actuated finger
         joints, :func:`handctl.model.hand.shadow_couplings`), in the controller and the plant; False
         (default): 22 independent joints, as the paper's simulation has them.
@@ -118,6 +122,7 @@ class Setup:
     grasp_margin: float = 0.05
     hand: str = "shadow"
     grasp_starts: int = GraspSynthesisParams.starts
+    grasp_support: float | None = None
     grasp_radius: float | None = None
     long_axis: str = "x"
     closing: ClosingParams | None = field(default_factory=ClosingParams)
@@ -276,8 +281,17 @@ def grasp_search(
     hand: HandModel, setup: Setup
 ) -> tuple[float, tuple[str, ...], GraspSynthesisParams]:
     """(radius [m], fingers, params) of the initial grasp's search on ``hand`` for ``setup``."""
-    params = GraspSynthesisParams(limit_margin=setup.grasp_margin, starts=setup.grasp_starts)
-    return grasp_radius(setup), grasp_fingers(hand), params
+    fingers = grasp_fingers(hand)
+    support = {}
+    if setup.grasp_support is not None:
+        thumb = fingers_by_role(hand.description, ("thumb",))[0]
+        support = dict(
+            support=tuple(f for f in fingers if f != thumb), support_margin=setup.grasp_support
+        )
+    params = GraspSynthesisParams(
+        limit_margin=setup.grasp_margin, starts=setup.grasp_starts, **support
+    )
+    return grasp_radius(setup), fingers, params
 
 
 def setup_hand(setup: Setup) -> HandModel:

@@ -95,9 +95,12 @@ def fig5_trial_noise_following(condition: dict, seed: int) -> dict:
     return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_NOISE_FOLLOWING))
 
 
-def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
+def gait_trial(
+    condition: dict, seed: int, degrees: float = 45.0, base: Setup | None = None
+) -> dict:
     """The demo's finger gait; the condition may set ``degrees`` (goal), ``axis`` and
-    ``step_deg`` (each turn's rotation step [deg]; default :class:`GaitParams`')."""
+    ``step_deg`` (each turn's rotation step [deg]; default :class:`GaitParams`'). ``base``:
+    the Setup the condition changes (default: the demo's, :func:`demo_setup`)."""
     from handctl.benchmarks.exp_demo import demo_setup, run_demo
     from handctl.planning.gait import GaitParams
 
@@ -114,7 +117,8 @@ def gait_trial(condition: dict, seed: int, degrees: float = 45.0) -> dict:
     if "step_deg" in condition:
         steps["step_angle"] = np.deg2rad(float(condition["step_deg"]))
     gp = GaitParams(axis=condition.get("axis", "x"), **steps)
-    s = run_demo(seed, degrees, setup_of(condition, demo_setup()), gp)
+    base = base or demo_setup(coupled=bool(condition.get("coupled", False)))
+    s = run_demo(seed, degrees, setup_of(condition, base), gp)
     goal = np.deg2rad(degrees)
     ok = (not s["dropped"]) and s["rotation_rad"] >= SUCCESS_FRACTION * goal
     keep = (

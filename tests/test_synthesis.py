@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from handctl.benchmarks import grasp_table
-from handctl.errors import InputError
+from handctl.errors import InputError, PlantError
 from handctl.model.hand import shadow_hand
 from handctl.model.synthesis import (
     GraspSynthesisParams,
@@ -215,3 +215,35 @@ def test_the_support_constraint_measures_whether_f_m_r_can_carry_the_demo_sphere
         _GraspProblem(
             hand, radius, fingers, None, dataclasses.replace(carried, support=("ff", "mf", "lf"))
         )
+
+
+def test_the_gait_grasp_lets_f_m_r_carry_the_sphere_while_the_thumb_explores():
+    """The demo's grasp (shipped) keeps the sphere's centre 4 mm inside F, M and R's contact
+    triangle seen along gravity, and those three alone carry its weight within the friction
+    the gait assumes; the search without the constraint (Fig. 5's mount turned fingers down)
+    leaves the centre outside and F, M, R cannot."""
+    from handctl.planning.prediction import FrictionNeed
+    from handctl.sim.scene import SIM_HANDS, SimHandSpec
+
+    setups = grasp_table.setups()
+    hand, radius, fingers, params = grasp_table.search_of(setups["shadow/demo"])
+    assert params.support == ("ff", "mf", "rf") and params.support_margin == 0.004
+    grasp = synthesize_sphere_grasp(hand, radius, fingers, params=params)
+    assert grasp.source == "shipped"
+    rows = [fingers.index(f) for f in params.support]
+    p, n = grasp.p_world_contact[rows], grasp.n_world_contact[rows]
+    assert support_margins(p, grasp.center_world).min() >= 0.004 - 1e-6
+    weight = np.array([0.0, 0.0, -0.5])  # the gait's assumed load, along the world's gravity
+    need = FrictionNeed()
+    assert need(p, n, grasp.center_world, weight) < 0.5
+    free = dataclasses.replace(params, support=(), support_margin=0.0, starts=12)
+    old = synthesize_sphere_grasp(hand, radius, fingers, params=free)
+    assert old.source == "shipped"  # the search the gait used before (issue 22, round 3)
+    q, c = old.p_world_contact[rows], old.center_world
+    assert support_margins(q, c).min() < 0
+    assert need(q, old.n_world_contact[rows], c, weight) > 0.5
+    assert SIM_HANDS["shadow"].gait_grasp_support == 0.004
+    with pytest.raises(PlantError, match="gait_grasp_support"):
+        SimHandSpec("x", gait_grasp_support=-0.001)
+    with pytest.raises(PlantError, match="gait_grasp_starts"):
+        SimHandSpec("x", gait_grasp_starts=0)

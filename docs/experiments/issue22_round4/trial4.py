@@ -1,0 +1,10 @@
+"""``handctl sweep --trial trial4:before`` (with this folder on PYTHONPATH): the gait trial
+from the grasp the gait used before the fourth round (the search without the support
+constraint, 12 starts: the shipped ``shadow-8cdb123a0e24d3e2dd41``), for side-by-side tables."""
+
+from handctl.benchmarks.exp_demo import demo_setup
+from handctl.benchmarks.trials import gait_trial
+
+
+def before(condition: dict, seed: int) -> dict:
+    return gait_trial(condition, seed, base=demo_setup(grasp_support=None, grasp_starts=12))
