@@ -24,7 +24,7 @@ from pathlib import Path
 
 from handctl.benchmarks.harness import Setup, grasp_search, hand_setup, setup_hand
 from handctl.errors import ExperimentError
-from handctl.model.synthesis import grasp_optima, grasp_search_key
+from handctl.model.synthesis import _GraspProblem, grasp_optima, grasp_search_key
 
 TABLE = Path(__file__).resolve().parent.parent / "handctl" / "data" / "grasps.json"
 
@@ -77,9 +77,24 @@ def made_with() -> dict:
     return numerical_stack()
 
 
+#: the largest constraint violation [m] of a shipped optimum (the search accepts
+#: ``feasibility_tol``; ``tests/test_synthesis.py`` checks this on every machine)
+SHIPPED_FEASIBILITY = 1e-9
+
+
 def entry(names: list[str], args: tuple) -> dict:
     hand, radius, fingers, params = args
     optima = grasp_optima(hand, radius, fingers, params=params)
+    problem = _GraspProblem(hand, radius, fingers, None, params)
+    feasible = [
+        g
+        for g in optima[1:]
+        if problem.violation(problem.pack(g.q, g.center_world)) < SHIPPED_FEASIBILITY
+    ]
+    optima = optima[:1] + feasible  # the chosen one first, whatever it is (the test checks it)
+    fields = {}
+    if params.support:  # not in the params' repr (searches named before it existed keep names)
+        fields = {"support": list(params.support), "support_margin": params.support_margin}
     return {
         "used_by": names,
         "hand": hand.name,
@@ -87,6 +102,7 @@ def entry(names: list[str], args: tuple) -> dict:
         "radius": radius,
         "fingers": list(fingers),
         "params": repr(params),
+        **fields,
         "q": optima[0].q.tolist(),
         "c": optima[0].center_world.tolist(),
         "optima": [
@@ -122,9 +138,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.out.is_file():
         table = json.loads(args.out.read_text())
     pending = [(k, n, a) for k, (n, a) in todo.items() if args.redo or k not in table["grasps"]]
-    for key, (names, _) in todo.items():  # names of the setups of entries kept
-        if key in table["grasps"]:
-            table["grasps"][key]["used_by"] = names
+    for key, entry_kept in table["grasps"].items():  # names of the setups of entries kept
+        # (an entry no setup searches any more stays, for runs that ask for its search)
+        entry_kept["used_by"] = todo[key][0] if key in todo else []
     from joblib import Parallel, delayed
 
     for key, value in Parallel(n_jobs=args.jobs, return_as="generator_unordered")(

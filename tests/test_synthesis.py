@@ -26,6 +26,17 @@ from handctl.sim.scene import mounted_hand
 RADIUS = 0.025
 
 
+def _search_before_round4():
+    """The demo's grasp search before issue 22's fourth round (no support, 12 starts)."""
+    hand, radius, fingers, params = grasp_table.search_of(grasp_table.setups()["shadow/demo"])
+    return (
+        hand,
+        radius,
+        fingers,
+        dataclasses.replace(params, support=(), support_margin=0.0, starts=12),
+    )
+
+
 def test_every_experiment_grasp_is_shipped():
     # a search an experiment, a grid condition or the demo runs that is not in the table would
     # start that figure from whatever local optimum this machine's round-off gives
@@ -57,7 +68,8 @@ def test_a_shipped_grasp_is_feasible_here_and_read_exactly(name):
     optima = grasp_optima(hand, radius, fingers, params=params)
     np.testing.assert_array_equal(optima[0].q, grasp.q)
     for g in optima:
-        assert problem.violation(problem.pack(g.q, g.center_world)) < 1e-9
+        violation = problem.violation(problem.pack(g.q, g.center_world))
+        assert violation < grasp_table.SHIPPED_FEASIBILITY
 
 
 def test_the_search_name_ignores_the_last_bits_of_the_mount_and_names_the_rest():
@@ -138,7 +150,8 @@ def test_a_search_is_cached_and_shipped_grasps_are_not_searched(tmp_path, monkey
     strict=True,
     reason="the search keeps the object clear of the hand but not the fingers of each other: "
     "the shipped Shadow grasps put M and R through each other (Fig. 5's 13.6 mm, the demo's "
-    "18.3 mm deep; found by the published model's hand-hand contacts, issue 23; "
+    "5.6 mm deep, 18.3 mm before issue 22's fourth round; found by the published model's "
+    "hand-hand contacts, issue 23; "
     "GraspSynthesisParams.finger_gap constrains it, not used by the shipped searches)",
 )
 @pytest.mark.parametrize("name", ["shadow/fig5", "shadow/demo"])
@@ -149,9 +162,10 @@ def test_a_shipped_grasp_keeps_the_fingers_apart(name):
 
 
 def test_finger_clearance_measures_the_overlap_of_two_fingers():
-    """The shipped demo grasp puts M and R 18.3 mm through each other (measured); spreading R
-    away from M (its abduction J4 towards its other limit) takes the overlap back."""
-    hand, radius, fingers, params = grasp_table.search_of(grasp_table.setups()["shadow/demo"])
+    """The demo's grasp before issue 22's fourth round puts M and R 18.3 mm through each other
+    (measured); spreading R away from M (its abduction J4 towards its other limit) takes the
+    overlap back."""
+    hand, radius, fingers, params = _search_before_round4()
     grasp = synthesize_sphere_grasp(hand, radius, fingers, params=params)
     overlap = finger_clearance(hand, grasp.q)
     assert -0.025 < overlap < -0.010
@@ -194,10 +208,10 @@ def test_support_margins_are_the_distances_inside_the_triangle_seen_along_gravit
 
 
 def test_the_support_constraint_measures_whether_f_m_r_can_carry_the_demo_sphere():
-    """The shipped demo grasp's sphere does not stand over F, M and R's contacts (they cannot
-    carry it while the thumb explores): with ``support`` the search counts that as a violation
-    and names another search; the parameters are checked."""
-    hand, radius, fingers, params = grasp_table.search_of(grasp_table.setups()["shadow/demo"])
+    """The demo's grasp before issue 22's fourth round: its sphere does not stand over F, M and
+    R's contacts (they cannot carry it while the thumb explores); with ``support`` the search
+    counts that as a violation and names another search; the parameters are checked."""
+    hand, radius, fingers, params = _search_before_round4()
     grasp = synthesize_sphere_grasp(hand, radius, fingers, params=params)
     rows = [fingers.index(f) for f in ("ff", "mf", "rf")]
     inside = support_margins(grasp.p_world_contact[rows], grasp.center_world)
@@ -236,8 +250,8 @@ def test_the_gait_grasp_lets_f_m_r_carry_the_sphere_while_the_thumb_explores():
     weight = np.array([0.0, 0.0, -0.5])  # the gait's assumed load, along the world's gravity
     need = FrictionNeed()
     assert need(p, n, grasp.center_world, weight) < 0.5
-    free = dataclasses.replace(params, support=(), support_margin=0.0, starts=12)
-    old = synthesize_sphere_grasp(hand, radius, fingers, params=free)
+    hand0, radius0, fingers0, params0 = _search_before_round4()
+    old = synthesize_sphere_grasp(hand0, radius0, fingers0, params=params0)
     assert old.source == "shipped"  # the search the gait used before (issue 22, round 3)
     q, c = old.p_world_contact[rows], old.center_world
     assert support_margins(q, c).min() < 0
