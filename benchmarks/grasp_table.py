@@ -32,7 +32,7 @@ TABLE = Path(__file__).resolve().parent.parent / "handctl" / "data" / "grasps.js
 def setups() -> dict[str, Setup]:
     """Every distinct Setup an experiment, a grid condition or the demo builds, by a name."""
     from handctl.benchmarks.exp_demo import demo_setup
-    from handctl.benchmarks.trials import setup_of
+    from handctl.benchmarks.trials import gait_support_setup, setup_of
     from handctl.run.sweep import CONDITIONS
     from handctl.sim.scene import SIM_HANDS
 
@@ -44,10 +44,14 @@ def setups() -> dict[str, Setup]:
             out[f"{hand}/demo/{mount}"] = demo_setup(hand=hand, mount=mount)
     out["shadow/fig5/coupled"] = hand_setup("shadow", coupled=True)
     out["shadow/demo/coupled"] = demo_setup(coupled=True)
+    support = gait_support_setup()  # the option of issue 22's fourth round
+    out["shadow/demo/support"] = support
     for name, condition in CONDITIONS.items():
         gait = "degrees" in condition and name.startswith("gait")
         base = demo_setup(coupled=bool(condition.get("coupled", False))) if gait else Setup()
         out[f"shadow/{name}"] = setup_of(condition, base)
+        if gait and not condition.get("coupled"):
+            out[f"shadow/{name}/support"] = setup_of(condition, support)
     return out
 
 
@@ -143,13 +147,17 @@ def main(argv: list[str] | None = None) -> int:
         entry_kept["used_by"] = todo[key][0] if key in todo else []
     from joblib import Parallel, delayed
 
+    def write() -> None:
+        tmp = args.out.with_name(args.out.name + ".tmp")
+        tmp.write_text(json.dumps(table, indent=1) + "\n")
+        tmp.replace(args.out)
+
+    write()  # the kept entries' names, even with nothing to search
     for key, value in Parallel(n_jobs=args.jobs, return_as="generator_unordered")(
         delayed(_entry_job)(k, n, a) for k, n, a in pending
     ):
         table["grasps"][key] = value
-        tmp = args.out.with_name(args.out.name + ".tmp")
-        tmp.write_text(json.dumps(table, indent=1) + "\n")
-        tmp.replace(args.out)
+        write()
         print(f"{key}: {len(value['optima'])} optima ({', '.join(value['used_by'])})", flush=True)
     return 0
 

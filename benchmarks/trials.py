@@ -95,6 +95,24 @@ def fig5_trial_noise_following(condition: dict, seed: int) -> dict:
     return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_NOISE_FOLLOWING))
 
 
+#: the option of issue 22's fourth round: the gait's grasp with the sphere's centre this far [m]
+#: inside F, M and R's contact triangle seen along gravity (``Setup.grasp_support``), found in
+#: this many starts
+GAIT_SUPPORT, GAIT_SUPPORT_STARTS = 0.004, 24
+
+
+def gait_support_setup(coupled: bool = False) -> Setup:
+    """The demo's Setup with the support grasp (:data:`GAIT_SUPPORT`)."""
+    from handctl.benchmarks.exp_demo import demo_setup
+
+    return demo_setup(coupled=coupled, grasp_support=GAIT_SUPPORT, grasp_starts=GAIT_SUPPORT_STARTS)
+
+
+def gait_trial_support(condition: dict, seed: int) -> dict:
+    """:func:`gait_trial` from the support grasp (issue 22's fourth round, an option)."""
+    return gait_trial(condition, seed, base=gait_support_setup(bool(condition.get("coupled"))))
+
+
 def gait_trial(
     condition: dict, seed: int, degrees: float = 45.0, base: Setup | None = None
 ) -> dict:

@@ -143,11 +143,10 @@ class SimHandSpec:
 #: sphere for its 12 mm pads (Shadow: 5 cm, 7 mm); the gait palm down (hanging fingers down
 #: it dropped the sphere in 5 of the tuning seeds 0-9, palm down in 1 of 0-19) from a grasp
 #: 15 % of every joint range off its limits (at 5 % the gait's joint margins ran out after
-#: 2-4 regrasps). The Shadow's gait grasp keeps the sphere's centre 4 mm inside F, M and R's
-#: contact triangle seen along gravity, so that they carry it while the thumb explores (about
-#: ``r sin 9 deg``: the triangle swings under the centre as the object turns half a cycle; 7 mm
-#: found no grasp in 24 starts; the search without it put the centre outside the triangle and
-#: F, M, R within 12 mm of one another; issue 22's fourth round, docs/robustness.md).
+#: 2-4 regrasps). The Shadow's gait grasp is the search's without a support constraint: one
+#: that lets F, M and R carry the sphere (``Setup.grasp_support``, 4 mm) turned further at the
+#: paper's noise but less far at twice the noise, and the thumb explored in fewer runs (issue
+#: 22's fourth round, docs/robustness.md).
 SIM_HANDS: dict[str, SimHandSpec] = {
     "shadow": SimHandSpec(
         "shadow",
@@ -156,8 +155,6 @@ SIM_HANDS: dict[str, SimHandSpec] = {
         cylinders_as_capsules=True,
         grasp_fingers=("th", "ff", "mf", "rf"),
         object_position_base=(0.012, -0.055, 0.39),
-        gait_grasp_support=0.004,
-        gait_grasp_starts=24,
     ),
     "allegro": SimHandSpec(
         "allegro",

@@ -26,15 +26,11 @@ from handctl.sim.scene import mounted_hand
 RADIUS = 0.025
 
 
-def _search_before_round4():
-    """The demo's grasp search before issue 22's fourth round (no support, 12 starts)."""
+def _demo_search():
+    """The demo's grasp search (no support constraint, 12 starts)."""
     hand, radius, fingers, params = grasp_table.search_of(grasp_table.setups()["shadow/demo"])
-    return (
-        hand,
-        radius,
-        fingers,
-        dataclasses.replace(params, support=(), support_margin=0.0, starts=12),
-    )
+    assert not params.support and params.starts == 12
+    return hand, radius, fingers, params
 
 
 def test_every_experiment_grasp_is_shipped():
@@ -150,8 +146,7 @@ def test_a_search_is_cached_and_shipped_grasps_are_not_searched(tmp_path, monkey
     strict=True,
     reason="the search keeps the object clear of the hand but not the fingers of each other: "
     "the shipped Shadow grasps put M and R through each other (Fig. 5's 13.6 mm, the demo's "
-    "5.6 mm deep, 18.3 mm before issue 22's fourth round; found by the published model's "
-    "hand-hand contacts, issue 23; "
+    "18.3 mm deep; found by the published model's hand-hand contacts, issue 23; "
     "GraspSynthesisParams.finger_gap constrains it, not used by the shipped searches)",
 )
 @pytest.mark.parametrize("name", ["shadow/fig5", "shadow/demo"])
@@ -162,10 +157,10 @@ def test_a_shipped_grasp_keeps_the_fingers_apart(name):
 
 
 def test_finger_clearance_measures_the_overlap_of_two_fingers():
-    """The demo's grasp before issue 22's fourth round puts M and R 18.3 mm through each other
+    """The demo's grasp puts M and R 18.3 mm through each other
     (measured); spreading R away from M (its abduction J4 towards its other limit) takes the
     overlap back."""
-    hand, radius, fingers, params = _search_before_round4()
+    hand, radius, fingers, params = _demo_search()
     grasp = synthesize_sphere_grasp(hand, radius, fingers, params=params)
     overlap = finger_clearance(hand, grasp.q)
     assert -0.025 < overlap < -0.010
@@ -208,10 +203,10 @@ def test_support_margins_are_the_distances_inside_the_triangle_seen_along_gravit
 
 
 def test_the_support_constraint_measures_whether_f_m_r_can_carry_the_demo_sphere():
-    """The demo's grasp before issue 22's fourth round: its sphere does not stand over F, M and
+    """The demo's grasp: its sphere does not stand over F, M and
     R's contacts (they cannot carry it while the thumb explores); with ``support`` the search
     counts that as a violation and names another search; the parameters are checked."""
-    hand, radius, fingers, params = _search_before_round4()
+    hand, radius, fingers, params = _demo_search()
     grasp = synthesize_sphere_grasp(hand, radius, fingers, params=params)
     rows = [fingers.index(f) for f in ("ff", "mf", "rf")]
     inside = support_margins(grasp.p_world_contact[rows], grasp.center_world)
@@ -232,15 +227,15 @@ def test_the_support_constraint_measures_whether_f_m_r_can_carry_the_demo_sphere
 
 
 def test_the_gait_grasp_lets_f_m_r_carry_the_sphere_while_the_thumb_explores():
-    """The demo's grasp (shipped) keeps the sphere's centre 4 mm inside F, M and R's contact
-    triangle seen along gravity, and those three alone carry its weight within the friction
-    the gait assumes; the search without the constraint (Fig. 5's mount turned fingers down)
-    leaves the centre outside and F, M, R cannot."""
+    """The support grasp (issue 22's fourth round, an option; shipped) keeps the sphere's centre
+    4 mm inside F, M and R's contact triangle seen along gravity, and those three alone carry
+    its weight within the friction the gait assumes; the demo's search (without it) leaves the
+    centre outside and F, M, R cannot."""
     from handctl.planning.prediction import FrictionNeed
     from handctl.sim.scene import SIM_HANDS, SimHandSpec
 
     setups = grasp_table.setups()
-    hand, radius, fingers, params = grasp_table.search_of(setups["shadow/demo"])
+    hand, radius, fingers, params = grasp_table.search_of(setups["shadow/demo/support"])
     assert params.support == ("ff", "mf", "rf") and params.support_margin == 0.004
     grasp = synthesize_sphere_grasp(hand, radius, fingers, params=params)
     assert grasp.source == "shipped"
@@ -250,13 +245,13 @@ def test_the_gait_grasp_lets_f_m_r_carry_the_sphere_while_the_thumb_explores():
     weight = np.array([0.0, 0.0, -0.5])  # the gait's assumed load, along the world's gravity
     need = FrictionNeed()
     assert need(p, n, grasp.center_world, weight) < 0.5
-    hand0, radius0, fingers0, params0 = _search_before_round4()
+    hand0, radius0, fingers0, params0 = _demo_search()
     old = synthesize_sphere_grasp(hand0, radius0, fingers0, params=params0)
-    assert old.source == "shipped"  # the search the gait used before (issue 22, round 3)
+    assert old.source == "shipped"
     q, c = old.p_world_contact[rows], old.center_world
     assert support_margins(q, c).min() < 0
     assert need(q, old.n_world_contact[rows], c, weight) > 0.5
-    assert SIM_HANDS["shadow"].gait_grasp_support == 0.004
+    assert SIM_HANDS["shadow"].gait_grasp_support is None  # an option (docs/robustness.md)
     with pytest.raises(PlantError, match="gait_grasp_support"):
         SimHandSpec("x", gait_grasp_support=-0.001)
     with pytest.raises(PlantError, match="gait_grasp_starts"):

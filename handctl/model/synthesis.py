@@ -71,6 +71,10 @@ class GraspSynthesisParams:
         plants'), at least ``support_margin`` inside each edge; empty: not constrained.
     support_margin: that distance [m]. A group that holds while the object turns by an angle
         a needs about ``radius * sin(a)`` more (its contacts swing under the centre).
+    support_turn, support_axis: the margin is kept also with the contacts turned by
+        ``-support_turn`` and ``+support_turn`` [rad] about ``support_axis`` (the hand's base
+        frame) through the centre: the triangle as it swings while the object turns (0: at the
+        grasp only).
     """
 
     pad_cone: float = np.deg2rad(35.0)
@@ -89,6 +93,10 @@ class GraspSynthesisParams:
     finger_gap: float | None = dataclasses.field(default=None, repr=False)
     support: tuple[str, ...] = dataclasses.field(default=(), repr=False)
     support_margin: float = dataclasses.field(default=0.0, repr=False)
+    support_turn: float = dataclasses.field(default=0.0, repr=False)
+    support_axis: tuple[float, float, float] = dataclasses.field(
+        default=(1.0, 0.0, 0.0), repr=False
+    )
 
     def __post_init__(self):
         for name, low, high in (
@@ -123,6 +131,16 @@ class GraspSynthesisParams:
             raise InputError(
                 f"GraspSynthesisParams.support_margin must be a finite number in [0, 0.05) [m], "
                 f"got {m!r}"
+            )
+        turn, axis = self.support_turn, np.asarray(self.support_axis, dtype=float)
+        if not (_is_real(turn) and np.isfinite(turn) and 0.0 <= turn < np.pi / 2):
+            raise InputError(
+                f"GraspSynthesisParams.support_turn must be in [0, pi/2) [rad], got {turn!r}"
+            )
+        if axis.shape != (3,) or not np.all(np.isfinite(axis)) or np.linalg.norm(axis) < 1e-9:
+            raise InputError(
+                f"GraspSynthesisParams.support_axis must be a nonzero (3,) vector, "
+                f"got {self.support_axis!r}"
             )
         for name in ("starts", "max_iter", "polish_iter"):
             value = getattr(self, name)
@@ -196,6 +214,9 @@ def grasp_search_key(
         digest.update(repr(("finger_gap", float(params.finger_gap))).encode())
     if params.support:
         digest.update(repr(("support", params.support, float(params.support_margin))).encode())
+        if params.support_turn:
+            turn = (float(params.support_turn), _rounded(np.asarray(params.support_axis, float)))
+            digest.update(repr(("support_turn", turn)).encode())
     return f"{hand.name}-{digest.hexdigest()[:20]}"
 
 
@@ -436,6 +457,12 @@ class _GraspProblem:
                     f"grasp {tuple(fingers)}"
                 )
             self.support = [list(fingers).index(f) for f in params.support]
+            axis = hand.T_world_base.rotation @ np.asarray(params.support_axis, dtype=float)
+            axis /= np.linalg.norm(axis)
+            turns = [0.0] + (
+                [-params.support_turn, params.support_turn] if params.support_turn else []
+            )
+            self.support_turns = [pin.exp3(axis * a) for a in turns]
             self.constraints.append({"type": "ineq", "fun": self.support_margins})
 
     def pack(self, q, c) -> np.ndarray:
@@ -492,11 +519,14 @@ class _GraspProblem:
 
     def support_margins(self, x) -> np.ndarray:
         """Per edge of the support fingers' contact triangle seen along gravity (world -z),
-        the centre's distance inside it minus ``support_margin`` [m] (3,)."""
+        at each of the support turns, the centre's distance inside it minus
+        ``support_margin`` [m] (3 per turn)."""
         _, c, tips = self.geometry(x)
         u = c - tips
         p = tips + (u / np.linalg.norm(u, axis=1)[:, None]) * self.r_tip[:, None]
-        return support_margins(p[self.support], c) - self.params.support_margin
+        q = p[self.support] - c
+        inside = [support_margins(c + q @ R.T, c) for R in self.support_turns]
+        return np.concatenate(inside) - self.params.support_margin
 
     def violation(self, x) -> float:
         worst = max(

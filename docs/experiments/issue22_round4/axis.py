@@ -1,6 +1,6 @@
 """Issue 22, round 4: the demo's gait about another hand axis (fingers down, the support grasp).
 
-    python docs/experiments/issue22_round4/axis.py AXIS DEGREES SEED [SEED ...]
+python docs/experiments/issue22_round4/axis.py AXIS DEGREES SEED [SEED ...]
 """
 
 import sys

@@ -7,10 +7,12 @@ The shipped demo grasp puts M and R 18 mm through each other, F, M, R's contacts
 it while the thumb explores). This searches the grasp with ``GraspSynthesisParams.finger_gap``
 GAP [m] (negative: None), ``limit_margin`` MARGIN and ``support`` F, M, R with
 ``support_margin`` SUPPORT [m] (negative: no support constraint), and runs the demo's gait
-from it, one line per seed.
+from it, one line per seed. ``TURN_DEG``: the support margin also kept with the contacts
+turned by that angle either way about the gait's axis (``support_turn``).
 """
 
 import dataclasses
+import os
 import sys
 import time
 
@@ -23,10 +25,11 @@ _search = harness.grasp_search
 STARTS = 24  # the shipped searches use 12; with the gap 12 found no grasp (2 mm, margin 0.05)
 
 
-def with_search(gap: float, support: float):
+def with_search(gap: float, support: float, turn_deg: float = 0.0):
     changes = {"starts": STARTS, "finger_gap": None if gap < 0 else gap}
     if support >= 0:
         changes.update(support=("ff", "mf", "rf"), support_margin=support)
+        changes.update(support_turn=float(np.deg2rad(turn_deg)))  # about the gait's x axis
 
     def grasp_search(hand, setup):
         radius, fingers, params = _search(hand, setup)
@@ -42,7 +45,7 @@ def spread(cycle: dict) -> float:
 
 def main() -> None:
     gap, margin, support, degrees = map(float, sys.argv[1:5])
-    with_search(gap, support)
+    with_search(gap, support, float(os.environ.get("TURN_DEG", "0")))
     for seed in map(int, sys.argv[5:]):
         t0 = time.perf_counter()
         s = run_demo(seed, degrees, demo_setup(grasp_margin=margin))
