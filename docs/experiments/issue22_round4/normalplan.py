@@ -58,19 +58,15 @@ force_plan.ForcePlan.update = update
 
 def main() -> None:
     sys.path.insert(0, __file__.rsplit("/", 1)[0])
+    from common import line
+
     from handctl.benchmarks.exp_demo import run_demo
 
     degrees = float(sys.argv[1])
     for seed in map(int, sys.argv[2:]):
         t0 = time.perf_counter()
         s = run_demo(seed, degrees)
-        print(
-            f"normal plan seed {seed}: {np.rad2deg(s['rotation_rad']):6.1f} deg"
-            f"{' DROP' if s['dropped'] else ''}  explorations {s['explorations_per_finger']}"
-            f"  cycles {s['periodic']['cycles_completed']}  [{time.perf_counter() - t0:.0f} s]"
-            f"  end: {s['gait_end_reason'][:150]}",
-            flush=True,
-        )
+        print(line(f"normal plan seed {seed}", s, t0), flush=True)
 
 
 if __name__ == "__main__":

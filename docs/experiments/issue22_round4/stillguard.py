@@ -12,8 +12,6 @@ import os
 import sys
 import time
 
-import numpy as np
-
 from handctl.planning import gait
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -37,6 +35,8 @@ gait.FingerGait.guard = guard
 
 
 def main() -> None:
+    from common import line
+
     from handctl.benchmarks.exp_demo import run_demo
 
     degrees = float(sys.argv[1])
@@ -44,12 +44,11 @@ def main() -> None:
         t0 = time.perf_counter()
         s = run_demo(seed, degrees)
         print(
-            f"still guard{' + normal plan' if os.environ.get('NORMALPLAN') else ''} seed {seed}: "
-            f"{np.rad2deg(s['rotation_rad']):6.1f} deg{' DROP' if s['dropped'] else ''}"
-            f"  explorations {s['explorations_per_finger']}"
-            f"  cycles {s['periodic']['cycles_completed']}"
-            f"  drift {s['periodic']['drift_after_first_median_m']}"
-            f"  [{time.perf_counter() - t0:.0f} s]  end: {s['gait_end_reason'][:150]}",
+            line(
+                f"still guard{' + normal plan' if os.environ.get('NORMALPLAN') else ''} seed {seed}",
+                s,
+                t0,
+            ),
             flush=True,
         )
 
