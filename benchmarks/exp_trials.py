@@ -60,7 +60,8 @@ EXPLORE_FORCE = 0.3
 #: centre (``slope_point="pad"``), slows down where its gradient is not significant
 #: (``shrink``), runs its N_max cycles (ε = 0) and ends at the best point it found
 #: (``return_to_best``: until within 0.2 mm of it, at most 190 cycles at 10 /s; the phase has
-#: room for 200 after N_max)
+#: room for 200 after N_max), that point the centroid of the 30 where its fit's φ was highest
+#: (``best_points``, issue 25)
 OPTIONS: dict[str, dict] = {
     "algorithm1": {},
     "algorithm1-corrected": {},
@@ -72,6 +73,7 @@ OPTIONS: dict[str, dict] = {
         "return_to_best": True,
         "return_cycles": 190,
         "return_gain": 10.0,
+        "best_points": 30,
         "estimator_options": {"shrink": 2.0},
     },
 }

@@ -251,3 +251,48 @@ def test_feasible_velocity_keeps_the_contact_on_the_surface_at_a_limit(shadow):
             y = Jf @ Z @ rng.normal(size=Z.shape[1]) * 0.01
             assert np.linalg.norm(v - w) <= np.linalg.norm(v - y) + 1e-12
     assert projected > 0
+
+
+
+@pytest.mark.parametrize("k", [1, 7])
+def test_return_goes_to_the_centroid_of_the_best_points(k):
+    """With ``return_to_best`` the finger returns to the mean position of the ``best_points``
+    points of its path where the fit's smoothed φ was highest (1: the single best, as
+    before), and slides towards it. The objective has its maximum 2 mm from the start, so the
+    finger passes it and the best points are not simply the last ones."""
+    from handctl.planning.exploration import HomeObjective
+
+    c0 = start_point()
+    t = np.cross(c0, [0.0, 0.0, 1.0])
+    home = c0 + 0.002 * t / np.linalg.norm(t)
+    home *= R / np.linalg.norm(home)
+    params = ExplorationParams(
+        gain=0.05, max_cycles=300, min_cycles=0, epsilon=0.0, return_to_best=True, best_points=k
+    )
+    explorer = SurfaceExplorer(
+        HomeObjective(home[None], spread=0.004), params, "lsq", np.random.default_rng(3)
+    )
+    seen = []
+    update = explorer.estimator.update
+
+    def recording(c, phi, R_world_contact):
+        update(c, phi, R_world_contact)
+        if explorer.estimator.value is not None:
+            seen.append((explorer.estimator.value, c.copy()))
+
+    explorer.estimator.update = recording
+    c, _, _ = slide(explorer, c0, params.max_cycles, noise=2e-4, rng=np.random.default_rng(1))
+    assert explorer.returning >= 1 and not explorer.done
+    values = np.array([v for v, _ in seen])
+    top = np.argsort(values)[-k:]
+    assert k == 1 or top.min() < len(seen) - k  # the best points are not the last k
+    target = np.mean([seen[j][1] for j in top], axis=0)
+    assert np.allclose(explorer.best[1], target)
+    d0 = np.linalg.norm(c - target)
+    c, _, _ = slide(explorer, c, 100)
+    assert explorer.done and explorer.returning <= params.return_cycles  # not cut by the cap
+    n = c / np.linalg.norm(c)
+    off = (c - target) - ((c - target) @ n) * n  # the tangential distance the return closes
+    assert np.linalg.norm(off) <= params.return_tolerance < d0
+    with pytest.raises(ParameterError, match="best_points"):
+        ExplorationParams(best_points=0)

@@ -63,6 +63,11 @@ class ExplorationParams:
         (beyond the paper: near a maximum the noisy estimate wanders, and the finger should
         regrasp at the best point it found, not where the wandering left it). The point is in
         the frame of ``slope_point``.
+    best_points: the point ``return_to_best`` returns to is the mean position of the
+        ``best_points`` points of the path where the smoothed φ was highest [-] (1, the
+        default: the single best one). Near the maximum the finger wanders over a plateau on
+        which the smoothed φ differs by its noise; the maximum of those values is the noisiest
+        pick, the centroid of the highest ones is not (beyond the paper).
 
     Line 6 as printed divides one change of φ by each displacement component. Moving along a
     unit direction u it returns ``(g·u) (1/u_x, 1/u_y)``: its component along the motion has the
@@ -89,6 +94,7 @@ class ExplorationParams:
     return_gain: float = 5.0
     return_cycles: int = 100
     return_tolerance: float = 0.0002
+    best_points: int = 1
 
     def __post_init__(self):
         owner = "ExplorationParams"
@@ -104,6 +110,7 @@ class ExplorationParams:
         check.number(owner, "return_gain", self.return_gain, strict=True)
         check.integer(owner, "return_cycles", self.return_cycles)
         check.number(owner, "return_tolerance", self.return_tolerance)
+        check.integer(owner, "best_points", self.best_points, minimum=1)
         if self.slope_point not in ("contact", "pad"):
             raise ParameterError(
                 f"slope_point must be 'contact' or 'pad', got {self.slope_point!r}"
@@ -686,6 +693,7 @@ class SurfaceExplorer:
         self.history: list[tuple[float, str]] = []
         self.best: tuple[float, np.ndarray] | None = None  # (smoothed φ, where) on the path
         self.returning = 0  # cycles spent returning to the best point (return_to_best)
+        self._path: list[tuple[float, np.ndarray]] = []  # (smoothed φ, where) (best_points)
 
     def step(self, state: ExplorationState) -> np.ndarray:
         """One cycle: returns the commanded tangential contact velocity (3,) [m/s], world frame."""
@@ -706,7 +714,7 @@ class SurfaceExplorer:
             self.phi0 = max(raw, 1e-12)
             if self.mode is not None:
                 self.estimator.restart_slope(c, 1.0)
-                self.best = None
+                self.best, self._path = None, []
             self.mode = mode
         phi = raw / self.phi0
         self.history.append((raw, mode))
@@ -715,6 +723,8 @@ class SurfaceExplorer:
         smoothed = getattr(self.estimator, "value", None)
         if smoothed is not None and (self.best is None or smoothed > self.best[0]):
             self.best = (smoothed, c.copy())
+        if smoothed is not None and p.best_points > 1:
+            self._path.append((smoothed, c.copy()))
         g_t = self.estimator.tangent_gradient(self.R)
         g_eps = P_TANGENT @ (self.R.T @ self.estimator.grad) * getattr(self.estimator, "k", 1.0)
         if p.limit_aware:
@@ -726,10 +736,19 @@ class SurfaceExplorer:
             self.done, self.reason = True, "converged"
         if self.done:
             if p.return_to_best and self.best is not None:
+                if p.best_points > 1:
+                    self.best = self._best_of_path(p.best_points)
                 self.done, self.returning = False, 1
                 return self._return(state, c)
             return np.zeros(3)
         return p.gain * g_t
+
+    def _best_of_path(self, k: int) -> tuple[float, np.ndarray]:
+        """(the k-th highest smoothed φ, the mean position of the k points of the path where
+        it was highest), the point ``return_to_best`` returns to with ``best_points`` k."""
+        values = np.array([v for v, _ in self._path])
+        top = np.argsort(values, kind="stable")[-k:]
+        return float(values[top[0]]), np.mean([self._path[j][1] for j in top], axis=0)
 
     def _return(self, state: ExplorationState, c: np.ndarray) -> np.ndarray:
         """One cycle of the slide back to the best point (``return_to_best``)."""
