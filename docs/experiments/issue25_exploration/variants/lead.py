@@ -1,0 +1,2 @@
+# needs ExplorationParams.value_lead, which is not in tried.patch (see the README)
+VARIANTS = {"lead20": variant(best_points=1, value_lead=20.0), "lead10": variant(best_points=1, value_lead=10.0)}

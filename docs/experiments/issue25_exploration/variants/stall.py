@@ -1,0 +1,3 @@
+# needs tried.patch (ExplorationParams.stall_cycles, value_delay)
+VARIANTS = {"stall150": variant(best_points=1, stall_cycles=150),
+            "d20+stall150": variant(best_points=1, value_delay=20, stall_cycles=150)}
