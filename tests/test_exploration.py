@@ -253,7 +253,6 @@ def test_feasible_velocity_keeps_the_contact_on_the_surface_at_a_limit(shadow):
     assert projected > 0
 
 
-
 @pytest.mark.parametrize("k", [1, 7])
 def test_return_goes_to_the_centroid_of_the_best_points(k):
     """With ``return_to_best`` the finger returns to the mean position of the ``best_points``

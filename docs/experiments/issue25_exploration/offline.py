@@ -1,9 +1,13 @@
-import pickle, sys
+import pickle
+import sys
+
 import numpy as np
+
 d = pickle.load(open(sys.argv[1], "rb"))
 res = {}
-for s, e in sorted(d.items()):
-    steps = e["steps"]; frac = e["frac"]
+for _seed, e in sorted(d.items()):
+    steps = e["steps"]
+    frac = e["frac"]
     row_of = {u: k for k, u in enumerate(steps) if u >= 0}
     c, val = e["c"], np.nan_to_num(e["val"], nan=-np.inf)
     rules = {"fitmax": c[np.argmax(val)]}
@@ -17,7 +21,16 @@ for s, e in sorted(d.items()):
         j = int(np.argmin(np.linalg.norm(c - p, axis=1)))
         res.setdefault(k, []).append(frac[row_of[j]])
 for k, a in res.items():
-    a = np.array(a); print(f"{k:12s} >=0.9 {np.sum(a>=0.9)}/40 median {np.median(a):.3f} min {a.min():.3f} fails {[i for i in range(40) if a[i] < 0.9]}")
+    a = np.array(a)
+    print(
+        f"{k:12s} >=0.9 {np.sum(a >= 0.9)}/40 median {np.median(a):.3f} min {a.min():.3f} fails {[i for i in range(40) if a[i] < 0.9]}"
+    )
 a, b = np.array(res["fitmax"]), np.array(res["top30"])
-print("top30 - fitmax: worse by >0.01:", [(i, round(a[i],3), round(b[i],3)) for i in range(40) if b[i] < a[i]-0.01])
-print("better by >0.01:", [(i, round(a[i],3), round(b[i],3)) for i in range(40) if b[i] > a[i]+0.01])
+print(
+    "top30 - fitmax: worse by >0.01:",
+    [(i, round(a[i], 3), round(b[i], 3)) for i in range(40) if b[i] < a[i] - 0.01],
+)
+print(
+    "better by >0.01:",
+    [(i, round(a[i], 3), round(b[i], 3)) for i in range(40) if b[i] > a[i] + 0.01],
+)

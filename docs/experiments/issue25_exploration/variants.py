@@ -6,10 +6,17 @@ with the changes). Prints a line per run and a summary per variant; writes OUT.j
 judged rows, as ``handctl experiment trials`` gives them, with ``variant``) and OUT.npz (the
 oracle's fraction of the way along each run's true path).
 """
-import copy, dataclasses, json, sys, time
+
+import copy
+import dataclasses
+import json
+import sys
+import time
+
 import numpy as np
+
 from handctl.benchmarks.exp_fig6 import explore_run
-from handctl.benchmarks.exp_trials import OPTIONS, EXPLORE_FORCE, _oracle_for, _true_path, judge
+from handctl.benchmarks.exp_trials import EXPLORE_FORCE, OPTIONS, _oracle_for, _true_path, judge
 from handctl.benchmarks.harness import hand_setup
 from handctl.planning.exploration import ExplorationParams, ManipulabilityObjective
 from handctl.run.scenarios import ExploreParams
@@ -28,6 +35,7 @@ def variant(**kw):
     o["estimator_options"] = dict(o["estimator_options"], **eo)
     return o
 
+
 VARIANTS = {}
 exec(open(sys.argv[1]).read())  # defines VARIANTS
 seeds = range(int(sys.argv[2]), int(sys.argv[3]))
@@ -39,8 +47,14 @@ for s in seeds:
     for name, opts in VARIANTS.items():
         t0 = time.time()
         opts = copy.deepcopy(opts)
-        run = explore_run(s, ManipulabilityObjective(), "lsq",
-                          params=ExploreParams(explore_force=EXPLORE_FORCE), setup=hand_setup("shadow"), **opts)
+        run = explore_run(
+            s,
+            ManipulabilityObjective(),
+            "lsq",
+            params=ExploreParams(explore_force=EXPLORE_FORCE),
+            setup=hand_setup("shadow"),
+            **opts,
+        )
         if oracle is None:
             oracle, best = _oracle_for(run)
         r = judge(run, oracle, best, "lsq", s)
@@ -50,14 +64,19 @@ for s in seeds:
         frac = (phi - best["phi0"]) / (r["phi_star"] - best["phi0"])
         traces[f"{name}/{s}"] = frac
         rows.append(r)
-        print(f"{s:5d} {name:12s} ok={int(r['success'])} frac={r['fraction_of_way']:.3f} c95={r['cycles_to_95']} "
-              f"lost={r['contacts_lost']} ret={r['return_cycles']} max={np.nanmax(frac):.3f} ({time.time()-t0:.1f}s)", flush=True)
+        print(
+            f"{s:5d} {name:12s} ok={int(r['success'])} frac={r['fraction_of_way']:.3f} c95={r['cycles_to_95']} "
+            f"lost={r['contacts_lost']} ret={r['return_cycles']} max={np.nanmax(frac):.3f} ({time.time() - t0:.1f}s)",
+            flush=True,
+        )
 json.dump(rows, open(out + ".json", "w"), default=str)
 np.savez_compressed(out + ".npz", **traces)
 print("== summary")
 for name in VARIANTS:
     rr = [r for r in rows if r["variant"] == name]
     fails = [(r["seed"], round(r["fraction_of_way"], 3)) for r in rr if not r["success"]]
-    print(f"{name:12s} {sum(r['success'] for r in rr)}/{len(rr)} lost {sum(r['contacts_lost'] for r in rr)} "
-          f"median frac {np.median([r['fraction_of_way'] for r in rr]):.3f} "
-          f"reached95 {sum(r['cycles_to_95'] is not None for r in rr)} fails {fails}")
+    print(
+        f"{name:12s} {sum(r['success'] for r in rr)}/{len(rr)} lost {sum(r['contacts_lost'] for r in rr)} "
+        f"median frac {np.median([r['fraction_of_way'] for r in rr]):.3f} "
+        f"reached95 {sum(r['cycles_to_95'] is not None for r in rr)} fails {fails}"
+    )
