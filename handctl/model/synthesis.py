@@ -121,7 +121,12 @@ class GraspSynthesisParams:
                 f"GraspSynthesisParams.finger_gap must be None or a finite number in [0, 0.05) "
                 f"[m], got {gap!r}"
             )
-        if not isinstance(self.support, tuple) or len(self.support) not in (0, 3):
+        support = self.support
+        if (
+            not isinstance(support, tuple)
+            or len(support) not in (0, 3)
+            or not all(isinstance(f, str) for f in support)
+        ):
             raise InputError(
                 f"GraspSynthesisParams.support must be () or a tuple of three finger names, "
                 f"got {self.support!r}"
@@ -132,11 +137,15 @@ class GraspSynthesisParams:
                 f"GraspSynthesisParams.support_margin must be a finite number in [0, 0.05) [m], "
                 f"got {m!r}"
             )
-        turn, axis = self.support_turn, np.asarray(self.support_axis, dtype=float)
+        turn = self.support_turn
         if not (_is_real(turn) and np.isfinite(turn) and 0.0 <= turn < np.pi / 2):
             raise InputError(
                 f"GraspSynthesisParams.support_turn must be in [0, pi/2) [rad], got {turn!r}"
             )
+        try:
+            axis = np.asarray(self.support_axis, dtype=float)
+        except (TypeError, ValueError):
+            axis = np.full(0, np.nan)
         if axis.shape != (3,) or not np.all(np.isfinite(axis)) or np.linalg.norm(axis) < 1e-9:
             raise InputError(
                 f"GraspSynthesisParams.support_axis must be a nonzero (3,) vector, "
