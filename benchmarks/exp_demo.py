@@ -604,6 +604,15 @@ def add_arguments(
         help="object rotation per gait state [deg]",
     )
     ap.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
+    ap.add_argument(
+        "--grasp-support",
+        type=number(0, 49.9, "mm"),
+        metavar="MM",
+        help="start from a grasp that keeps the object's centre this far [mm] inside the index, "
+        "middle and ring fingers' contact triangle seen along gravity, so they can carry it "
+        "while the thumb explores (issue 22; 4 is shipped for the 5 cm sphere, another value "
+        "is searched at the start, minutes)",
+    )
     add_plant_option(ap)
     ap.add_argument("--out", type=run_dir, default=out, help="run folder to write")
     ap.add_argument("--viewer", action="store_true", help="MuJoCo's viewer (needs a display)")
@@ -620,6 +629,10 @@ def setup_of(args: argparse.Namespace, make_setup=demo_setup) -> tuple[Setup, Ga
     """The experiment's Setup (``make_setup``: the demo's by default) and GaitParams from the
     parsed options."""
     options = {"diameter": args.diameter, "mount": args.mount}
+    if getattr(args, "grasp_support", None) is not None:
+        from handctl.benchmarks.trials import GAIT_SUPPORT_STARTS
+
+        options.update(grasp_support=args.grasp_support / 1000.0, grasp_starts=GAIT_SUPPORT_STARTS)
     setup = make_setup(
         hand=args.hand,
         shape=args.object,

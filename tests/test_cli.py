@@ -444,3 +444,14 @@ def test_a_write_that_fails_after_the_work_is_an_error_not_a_success(tmp_path, m
     assert status == 2 and "| row" in out  # the work ran, then the write failed
     assert err.strip().startswith(f"handctl: error: writing {target!r} failed: "), err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+@pytest.mark.parametrize("argv", [["bench", "forces", "--seed=--"], ["demo", "--degrees=--"]])
+def test_an_option_given_the_end_of_options_marker_as_its_value_is_a_clean_error(argv):
+    """argparse turns ``--opt=--`` into an empty list the option's type never sees (found by
+    the property test above drawing ``--``); the parser says so on one line."""
+    args, status, err = parse(argv)
+    assert args is None and status == 2
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("handctl: error: ") and argv[-1].split("=")[0] in last
+    assert "Traceback" not in err

@@ -256,3 +256,24 @@ def test_the_gait_grasp_lets_f_m_r_carry_the_sphere_while_the_thumb_explores():
         SimHandSpec("x", gait_grasp_support=-0.001)
     with pytest.raises(PlantError, match="gait_grasp_starts"):
         SimHandSpec("x", gait_grasp_starts=0)
+
+
+def test_the_demo_option_grasp_support_names_the_shipped_support_search():
+    """``handctl demo --grasp-support 4`` starts from the shipped support grasp (the same
+    search as ``gait_trial_support``); without it, the demo's search."""
+    import argparse
+
+    from handctl.benchmarks import exp_demo, harness
+
+    ap = argparse.ArgumentParser()
+    exp_demo.add_arguments(ap)
+    keys = {}
+    for name, argv in (("support", ["--grasp-support", "4"]), ("demo", [])):
+        setup, _ = exp_demo.setup_of(ap.parse_args(argv))
+        hand = harness.setup_hand(setup)
+        keys[name] = grasp_search_key(hand, *harness.grasp_search(hand, setup))
+    setups = grasp_table.setups()
+    for name, setup_name in (("support", "shadow/demo/support"), ("demo", "shadow/demo")):
+        assert keys[name] == grasp_search_key(*grasp_table.search_of(setups[setup_name]))
+        assert keys[name] in _shipped()
+    assert keys["support"] != keys["demo"]

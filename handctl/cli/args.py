@@ -28,6 +28,12 @@ class Parser(argparse.ArgumentParser):
         kwargs.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kwargs)
 
+    def _get_values(self, action, arg_strings):
+        # ``--opt=--``: argparse drops the "--" and hands the option an empty list, unconverted
+        if action.option_strings and action.nargs is None and list(arg_strings) == ["--"]:
+            raise argparse.ArgumentError(action, "expected one value, got '--'")
+        return super()._get_values(action, arg_strings)
+
     def error(self, message: str):  # noqa: D102 - argparse's hook
         self.print_usage(sys.stderr)
         command = self.prog.removeprefix("handctl").strip()
