@@ -86,8 +86,7 @@ GAIT_CONTROL = ControlParams(
 
 def demo_setup(**changes) -> Setup:
     """The demo's Setup of ``changes["hand"]`` (``"shadow"`` by default): the hand's gait mount
-    and gait grasp (``SimHandSpec.gait_mount``, ``gait_grasp_margin``, ``gait_grasp_support``,
-    ``gait_grasp_starts``), its object
+    and gait grasp margin (``SimHandSpec.gait_mount``, ``gait_grasp_margin``), its object
     (:func:`hand_setup`) and :data:`GAIT_CONTROL` unless ``changes`` say otherwise."""
     from handctl.sim.scene import sim_hand_spec
 
@@ -97,13 +96,6 @@ def demo_setup(**changes) -> Setup:
     changes.setdefault("control", GAIT_CONTROL)
     if spec.gait_grasp_margin is not None:
         changes.setdefault("grasp_margin", spec.gait_grasp_margin)
-    coupled = changes.get(
-        "coupled", False
-    )  # the coupled Shadow has no such grasp (none in 24 starts)
-    if spec.gait_grasp_support is not None and changes["mount"] == spec.gait_mount and not coupled:
-        changes.setdefault("grasp_support", spec.gait_grasp_support)  # along that mount's gravity
-        if spec.gait_grasp_starts is not None:
-            changes.setdefault("grasp_starts", spec.gait_grasp_starts)
     changes.setdefault("rough_size", False)  # the gait's grasp: the object's smallest radius
     return hand_setup(hand, **changes)
 

@@ -48,7 +48,7 @@ def setups() -> dict[str, Setup]:
     out["shadow/demo/support"] = support
     for name, condition in CONDITIONS.items():
         gait = "degrees" in condition and name.startswith("gait")
-        base = demo_setup(coupled=bool(condition.get("coupled", False))) if gait else Setup()
+        base = demo_setup() if gait else Setup()
         out[f"shadow/{name}"] = setup_of(condition, base)
         if gait and not condition.get("coupled"):
             out[f"shadow/{name}/support"] = setup_of(condition, support)

@@ -101,16 +101,17 @@ def fig5_trial_noise_following(condition: dict, seed: int) -> dict:
 GAIT_SUPPORT, GAIT_SUPPORT_STARTS = 0.004, 24
 
 
-def gait_support_setup(coupled: bool = False) -> Setup:
-    """The demo's Setup with the support grasp (:data:`GAIT_SUPPORT`)."""
+def gait_support_setup() -> Setup:
+    """The demo's Setup with the support grasp (:data:`GAIT_SUPPORT`; the coupled Shadow has
+    none: its search found no such grasp in 24 starts)."""
     from handctl.benchmarks.exp_demo import demo_setup
 
-    return demo_setup(coupled=coupled, grasp_support=GAIT_SUPPORT, grasp_starts=GAIT_SUPPORT_STARTS)
+    return demo_setup(grasp_support=GAIT_SUPPORT, grasp_starts=GAIT_SUPPORT_STARTS)
 
 
 def gait_trial_support(condition: dict, seed: int) -> dict:
     """:func:`gait_trial` from the support grasp (issue 22's fourth round, an option)."""
-    return gait_trial(condition, seed, base=gait_support_setup(bool(condition.get("coupled"))))
+    return gait_trial(condition, seed, base=gait_support_setup())
 
 
 def gait_trial(
@@ -135,8 +136,7 @@ def gait_trial(
     if "step_deg" in condition:
         steps["step_angle"] = np.deg2rad(float(condition["step_deg"]))
     gp = GaitParams(axis=condition.get("axis", "x"), **steps)
-    base = base or demo_setup(coupled=bool(condition.get("coupled", False)))
-    s = run_demo(seed, degrees, setup_of(condition, base), gp)
+    s = run_demo(seed, degrees, setup_of(condition, base or demo_setup()), gp)
     goal = np.deg2rad(degrees)
     ok = (not s["dropped"]) and s["rotation_rad"] >= SUCCESS_FRACTION * goal
     keep = (

@@ -134,8 +134,6 @@ def published_hand_spec(hand: HandModel) -> SimHandSpec:
         gait_mount=ours.gait_mount,
         grasp_margin=ours.grasp_margin,
         gait_grasp_margin=ours.gait_grasp_margin,
-        gait_grasp_support=ours.gait_grasp_support,
-        gait_grasp_starts=ours.gait_grasp_starts,
         noise=ours.noise,
     )
 

@@ -62,13 +62,6 @@ class SimHandSpec:
         (:class:`handctl.model.synthesis.GraspSynthesisParams` ``limit_margin``) [-].
     gait_grasp_margin: the same for the finger gait, whose regrasps walk the joints over
         their ranges (None: ``grasp_margin``) [-].
-    gait_grasp_support: the finger gait's initial grasp keeps the object's centre this far
-        [m] inside the triangle of the index, middle and ring fingers' contacts seen along
-        gravity in ``gait_mount`` (``Setup.grasp_support``): those three carry the object while
-        the thumb explores. None: not constrained.
-    gait_grasp_starts: the random starts of that grasp's search (None: the searches' default).
-        Both apply to the demo in ``gait_mount`` only (another mount has another gravity), and
-        not to a coupled hand (the coupled Shadow's search found no such grasp in 24 starts).
     noise: the sensor noise ``--noise paper`` means on this hand (a factor scales it).
     """
 
@@ -87,8 +80,6 @@ class SimHandSpec:
     gait_mount: str = "fingers-down"
     grasp_margin: float = 0.05
     gait_grasp_margin: float | None = None
-    gait_grasp_support: float | None = None
-    gait_grasp_starts: int | None = None
     noise: SensorNoise = field(default_factory=SensorNoise)
 
     def __post_init__(self):
@@ -105,18 +96,6 @@ class SimHandSpec:
                 continue
             if not (is_number(value) and 0 <= value < 0.5):
                 raise PlantError(f"{self.name}: {name} must be in [0, 0.5), got {value!r}")
-        support = self.gait_grasp_support
-        if support is not None and not (is_number(support) and 0 <= support < 0.05):
-            raise PlantError(
-                f"{self.name}: gait_grasp_support must be None or in [0, 0.05) [m], got {support!r}"
-            )
-        starts = self.gait_grasp_starts
-        if starts is not None and (
-            isinstance(starts, bool) or not isinstance(starts, int) or starts < 1
-        ):
-            raise PlantError(
-                f"{self.name}: gait_grasp_starts must be None or an integer >= 1, got {starts!r}"
-            )
         if not isinstance(self.noise, SensorNoise):
             raise PlantError(f"{self.name}: noise must be a SensorNoise, got {self.noise!r}")
         n, f = np.asarray(self.palm_normal, float), np.asarray(self.finger_direction, float)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from handctl.benchmarks import grasp_table
-from handctl.errors import InputError, PlantError
+from handctl.errors import InputError
 from handctl.model.hand import shadow_hand
 from handctl.model.synthesis import (
     GraspSynthesisParams,
@@ -232,7 +232,6 @@ def test_the_gait_grasp_lets_f_m_r_carry_the_sphere_while_the_thumb_explores():
     its weight within the friction the gait assumes; the demo's search (without it) leaves the
     centre outside and F, M, R cannot."""
     from handctl.planning.prediction import FrictionNeed
-    from handctl.sim.scene import SIM_HANDS, SimHandSpec
 
     setups = grasp_table.setups()
     hand, radius, fingers, params = grasp_table.search_of(setups["shadow/demo/support"])
@@ -251,11 +250,6 @@ def test_the_gait_grasp_lets_f_m_r_carry_the_sphere_while_the_thumb_explores():
     q, c = old.p_world_contact[rows], old.center_world
     assert support_margins(q, c).min() < 0
     assert need(q, old.n_world_contact[rows], c, weight) > 0.5
-    assert SIM_HANDS["shadow"].gait_grasp_support is None  # an option (docs/robustness.md)
-    with pytest.raises(PlantError, match="gait_grasp_support"):
-        SimHandSpec("x", gait_grasp_support=-0.001)
-    with pytest.raises(PlantError, match="gait_grasp_starts"):
-        SimHandSpec("x", gait_grasp_starts=0)
 
 
 def test_the_demo_option_grasp_support_names_the_shipped_support_search():

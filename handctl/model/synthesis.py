@@ -495,10 +495,14 @@ class _GraspProblem:
         self.cfg.update(self.hand.full_q(q0) if self.hand.coupled else q0)
         return np.concatenate([x0_q, self.cfg.tip_positions()[self.rows].mean(axis=0)])
 
+    def contacts(self, c, tips) -> np.ndarray:
+        """The contact points (nf, 3) [m]: each tip sphere's point nearest the centre ``c``."""
+        u = c - tips
+        return tips + (u / np.linalg.norm(u, axis=1)[:, None]) * self.r_tip[:, None]
+
     def objective(self, x) -> float:
         _, c, tips = self.geometry(x)
-        u = c - tips
-        p = tips + (u / np.linalg.norm(u, axis=1)[:, None]) * self.r_tip[:, None]
+        p = self.contacts(c, tips)
         cost = np.sum((p.mean(axis=0) - c) ** 2)
         cost += sum(np.sum((p[s].mean(axis=0) - c) ** 2) for s in self.subsets) / len(self.subsets)
         z = (x[:-3] - 0.5 * (self.lo + self.hi)) / (0.5 * self.span)
@@ -531,9 +535,7 @@ class _GraspProblem:
         at each of the support turns, the centre's distance inside it minus
         ``support_margin`` [m] (3 per turn)."""
         _, c, tips = self.geometry(x)
-        u = c - tips
-        p = tips + (u / np.linalg.norm(u, axis=1)[:, None]) * self.r_tip[:, None]
-        q = p[self.support] - c
+        q = self.contacts(c, tips)[self.support] - c
         inside = [support_margins(c + q @ R.T, c) for R in self.support_turns]
         return np.concatenate(inside) - self.params.support_margin
 
