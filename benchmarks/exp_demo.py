@@ -154,6 +154,9 @@ def run_demo(
     summary["grasp"] = grasp_record(grasp, setup)
     summary["wall_time_s"] = time.perf_counter() - wall0
     summary["realtime_factor"] = summary["sim_time_s"] / max(episode.wall_time_s, 1e-9)
+    # the gait's budget (issue 22): its planner (the schedule) and the controller against the
+    # plant, measured in place in this run
+    summary["timing"] = episode.timing()
     if out is not None:
         with run_folder(out) as folder:
             write_summary(folder, summary)

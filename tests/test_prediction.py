@@ -106,6 +106,65 @@ def test_friction_need_known_answers():
     assert need(p[:1], p[:1] / 0.025, c, np.zeros(3)) == need.mu_max
 
 
+def _linprog_feasible(p, n, load, mu, f_min, f_max, n_faces):
+    """The friction need's feasibility question as the linear program it is, through scipy's
+    HiGHS: an independent check of the DAQP verdicts."""
+    from scipy.optimize import linprog
+
+    m = len(p)
+    nu = -n / np.linalg.norm(n, axis=1)[:, None]
+    t1 = np.cross(nu, np.where(np.abs(nu[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
+    t1 /= np.linalg.norm(t1, axis=1)[:, None]
+    t2 = np.cross(nu, t1)
+    A_eq = np.zeros((6, 3 * m))
+    for i in range(m):
+        for j, d in enumerate((nu[i], t1[i], t2[i])):
+            A_eq[:3, 3 * i + j] = d
+            A_eq[3:, 3 * i + j] = np.cross(p[i], d)
+    a = 2 * np.pi * np.arange(n_faces) / n_faces
+    faces = np.column_stack([np.cos(a), np.sin(a)])
+    A_ub = np.zeros((m * n_faces, 3 * m))
+    for i in range(m):
+        A_ub[i * n_faces : (i + 1) * n_faces, 3 * i + 1 : 3 * i + 3] = faces
+        A_ub[i * n_faces : (i + 1) * n_faces, 3 * i] = -mu
+    bounds = [(f_min, f_max) if j == 0 else (None, None) for _ in range(m) for j in range(3)]
+    res = linprog(
+        np.zeros(3 * m),
+        A_ub=A_ub,
+        b_ub=np.zeros(m * n_faces),
+        A_eq=A_eq,
+        b_eq=-np.concatenate([load, np.zeros(3)]),
+        bounds=bounds,
+        method="highs",
+    )
+    return res.status == 0
+
+
+def test_friction_need_agrees_with_the_linear_program_on_random_groups():
+    # the bisection's last bracket [mu - step, mu]: the LP is feasible at mu and not below it
+    rng = np.random.default_rng(7)
+    need = FrictionNeed(iterations=6)
+    step = need.mu_max / 2**need.iterations
+    graded = 0
+    for _ in range(60):
+        m = int(rng.integers(2, 5))
+        d = rng.normal(size=(m, 3))
+        d[:, 2] -= 1.0  # mostly under the object, as a cradle
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        load = np.array([0.0, 0.0, -0.5]) + rng.normal(scale=0.2, size=3)
+        mu = need(0.025 * d, d, np.zeros(3), load)
+        args = (0.025 * d, d, load)
+        lp = (need.f_min, need.f_max, need.n_faces)
+        if mu >= need.mu_max:
+            assert not _linprog_feasible(*args, need.mu_max, *lp)
+            continue
+        graded += 1
+        assert _linprog_feasible(*args, mu, *lp)
+        if mu - step > 1e-12:
+            assert not _linprog_feasible(*args, mu - step, *lp)
+    assert graded >= 20  # the random groups are not all hopeless
+
+
 def _state(hand, g, finger):
     cfg = hand.configuration(g.q)
     i = hand.finger_index(finger)

@@ -161,12 +161,19 @@ class HoldPredictor:
 class FrictionNeed:
     """The least friction coefficient [-] with which a group of contacts can carry a load.
 
-    Bisection over the coefficient of linear programs (HiGHS, through scipy): is there a set of
-    contact forces inside the linearised cones (``n_faces``-sided pyramids) about the estimated
-    normals, with normal components in ``[f_min, f_max]``, that balances the load and its
-    moment about the tracked object origin? A graded measure (lower is better) that tells an
-    exploring finger which way is better while the group cannot hold yet, where a yes/no check
-    is flat. Returns ``mu_max`` when even that cannot hold, or for fewer than two contacts.
+    Bisection over the coefficient of feasibility problems: is there a set of contact forces
+    inside the linearised cones (``n_faces``-sided pyramids) about the estimated normals, with
+    normal components in ``[f_min, f_max]``, that balances the load and its moment about the
+    tracked object origin? A graded measure (lower is better) that tells an exploring finger
+    which way is better while the group cannot hold yet, where a yes/no check is flat. Returns
+    ``mu_max`` when even that cannot hold, or for fewer than two contacts.
+
+    Each feasibility problem is a small dense QP (the least-norm forces under those
+    constraints) solved by DAQP's active-set method, whose infeasibility verdict is exact up to
+    its tolerance: ~25 us a problem here, against ~1.2 ms for the same linear program through
+    ``scipy.optimize.linprog`` (HiGHS), whose per-call setup dominated the finger gait's cost
+    (issue 22). The verdicts are the LP's: ``tests/test_prediction.py`` checks them against
+    ``linprog`` on random groups.
 
     mu_max: the search's upper end [-]. iterations: bisection steps (resolution mu_max / 2^k).
     f_min, f_max: normal force bounds [N]. n_faces: sides of the linearised cones.
@@ -188,6 +195,7 @@ class FrictionNeed:
         self.n_faces = check.integer(owner, "n_faces", n_faces, minimum=3)
         a = 2 * np.pi * np.arange(self.n_faces) / self.n_faces
         self._faces = np.column_stack([np.cos(a), np.sin(a)])
+        self._workspaces: dict[int, _NeedWorkspace] = {}
 
     def __call__(
         self, p_world_contact, n_world_contact, p_world_object, load_world, moment_world=None
@@ -195,57 +203,73 @@ class FrictionNeed:
         """``p_world_contact`` (m, 3) [m], outward normals (object to finger) (m, 3), the load
         (3,) [N] at ``p_world_object`` (3,) [m] and its moment about that point (3,) [N m]
         -> the friction needed [-]."""
-        from scipy.optimize import linprog
-
         p = np.asarray(p_world_contact, float)
         n = np.asarray(n_world_contact, float)
         m = p.shape[0]
         if m < 2 or not (np.all(np.isfinite(p)) and np.all(np.isfinite(n))):
             return self.mu_max
-        # forces f_i = a_i nu_i + b_i1 t_i1 + b_i2 t_i2 (nu inward); variables x = (a, b1, b2)
-        nu = -n / np.linalg.norm(n, axis=1)[:, None]
-        t1 = np.cross(nu, np.where(np.abs(nu[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
-        t1 /= np.linalg.norm(t1, axis=1)[:, None]
-        t2 = np.cross(nu, t1)
-        r = p - np.asarray(p_world_object, float)
-        A_eq = np.zeros((6, 3 * m))
-        for i in range(m):
-            for j, d in enumerate((nu[i], t1[i], t2[i])):
-                A_eq[:3, 3 * i + j] = d
-                A_eq[3:, 3 * i + j] = np.cross(r[i], d)
+        ws = self._workspaces.get(m)
+        if ws is None:
+            ws = self._workspaces[m] = _NeedWorkspace(m, self)
         moment = np.zeros(3) if moment_world is None else np.asarray(moment_world, float)
-        b_eq = -np.concatenate([np.asarray(load_world, float), moment])
-        bounds = [
-            (self.f_min, self.f_max) if j == 0 else (None, None) for _ in range(m) for j in range(3)
-        ]
-
-        # the cone faces, one row each: (c, s) . b_i - mu a_i <= 0; only mu changes per call
-        k = self.n_faces
-        A_ub = np.zeros((m * k, 3 * m))
-        for i in range(m):
-            A_ub[i * k : (i + 1) * k, 3 * i + 1 : 3 * i + 3] = self._faces
-        normal = (np.arange(m * k), 3 * np.repeat(np.arange(m), k))
-
-        def feasible(mu: float) -> bool:
-            A_ub[normal] = -mu
-            res = linprog(
-                np.zeros(3 * m),
-                A_ub=A_ub,
-                b_ub=np.zeros(m * k),
-                A_eq=A_eq,
-                b_eq=b_eq,
-                bounds=bounds,
-                method="highs",
-            )
-            return res.status == 0
-
-        if not feasible(self.mu_max):
+        load = np.asarray(load_world, float)
+        ws.set_group(p, n, np.asarray(p_world_object, float), load, moment)
+        if not ws.feasible(self.mu_max):
             return self.mu_max
         lo, hi = 0.0, self.mu_max
         for _ in range(self.iterations):
             mid = 0.5 * (lo + hi)
-            if feasible(mid):
+            if ws.feasible(mid):
                 hi = mid
             else:
                 lo = mid
         return hi
+
+
+class _NeedWorkspace:
+    """Dense DAQP data of :class:`FrictionNeed`'s feasibility problem for m contacts.
+
+    Variables x = (a_i, b_i1, b_i2) per contact: f_i = a_i nu_i + b_i1 t_i1 + b_i2 t_i2 (nu
+    inward). Simple bounds ``f_min <= a_i <= f_max``; rows: the balance of force and moment
+    (6, equalities), then the cone faces ``(c, s) . b_i - mu a_i <= 0`` (m k), the only entries
+    a new coefficient changes."""
+
+    _FREE = 1e30  # DAQP's "no bound"
+
+    def __init__(self, m: int, need: FrictionNeed):
+        k, nv = need.n_faces, 3 * m
+        self.H = np.eye(nv)
+        self.f = np.zeros(nv)
+        self.A = np.zeros((6 + m * k, nv))
+        for i in range(m):
+            self.A[6 + i * k : 6 + (i + 1) * k, 3 * i + 1 : 3 * i + 3] = need._faces
+        self._mu_at = (6 + np.arange(m * k), 3 * np.repeat(np.arange(m), k))
+        free = self._FREE
+        self.bu = np.concatenate([np.tile([need.f_max, free, free], m), np.zeros(6 + m * k)])
+        self.bl = np.concatenate(
+            [np.tile([need.f_min, -free, -free], m), np.zeros(6), np.full(m * k, -free)]
+        )
+        self._sense = np.zeros(nv + 6 + m * k, dtype=np.int32)
+        self._sense[nv : nv + 6] = 5  # equality
+        self._b = slice(nv, nv + 6)
+        self.nv = nv
+
+    def set_group(self, p, n, origin, load, moment) -> None:
+        nu = -n / np.linalg.norm(n, axis=1)[:, None]
+        t1 = np.cross(nu, np.where(np.abs(nu[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
+        t1 /= np.linalg.norm(t1, axis=1)[:, None]
+        t2 = np.cross(nu, t1)
+        D = np.stack([nu, t1, t2], axis=1).reshape(self.nv, 3)  # row 3i + j: direction j of i
+        r = np.repeat(p - origin, 3, axis=0)
+        self.A[:3] = D.T
+        self.A[3:6] = np.cross(r, D).T
+        self.bu[self._b] = self.bl[self._b] = -np.concatenate([load, moment])
+
+    def feasible(self, mu: float) -> bool:
+        import daqp
+
+        self.A[self._mu_at] = -mu
+        # DAQP writes its working set into sense: a fresh copy keeps every solve cold, so a
+        # verdict depends only on the problem (not on the solves before it)
+        _, _, flag, _ = daqp.solve(self.H, self.f, self.A, self.bu, self.bl, self._sense.copy())
+        return flag == 1

@@ -98,6 +98,9 @@ class Episode:
         self.t0: float | None = None
         self.wall_time_s = 0.0
         self.sim_time_s = 0.0
+        #: wall time [ns] of the loop's three parts, measured in place: the plant's calls
+        #: (observe, truth, apply, step), ``controller.step`` and the schedule's call
+        self.time_ns = {"plant": 0, "controller": 0, "schedule": 0}
         self.dropped_at: float | None = None
 
     def run(self, duration: float, progress: Callable[[float], None] | None = None) -> CycleLog:
@@ -105,14 +108,23 @@ class Episode:
         plant, ctrl = self.plant, self.controller
         n = int(round(duration / plant.control_dt))
         wall0 = time.perf_counter()
+        clock = time.perf_counter_ns
+        ns_plant = ns_ctrl = ns_schedule = 0
         for _ in range(n):
+            c0 = clock()
             obs = plant.observe()
             truth = plant.truth()  # the same instant (a simulator caches what observe computed)
+            c1 = clock()
             if self.t0 is None:
                 self.t0 = obs.t
             t = obs.t - self.t0
             phase = self.schedule(t, obs, ctrl)
+            c2 = clock()
             command = ctrl.step(obs)
+            c3 = clock()
+            ns_plant += c1 - c0
+            ns_schedule += c2 - c1
+            ns_ctrl += c3 - c2
             rec = ctrl.last_record
             self.log.add(
                 t=t,
@@ -141,11 +153,29 @@ class Episode:
             if truth.dropped:
                 self.dropped_at = t
                 break
+            c4 = clock()
             plant.apply(command)
             plant.step()
+            ns_plant += clock() - c4
         self.wall_time_s += time.perf_counter() - wall0
+        for key, ns in (("plant", ns_plant), ("controller", ns_ctrl), ("schedule", ns_schedule)):
+            self.time_ns[key] += ns
         self.sim_time_s = float(self.log["t"][-1] + plant.control_dt) if len(self.log) else 0.0
         return self.log
+
+    def timing(self) -> dict[str, float]:
+        """The loop's parts' wall times [s] so far (``plant_s``, ``controller_s``,
+        ``schedule_s``) and the ratio the gait's budget is judged by,
+        ``schedule_and_controller_per_plant``: (schedule + controller) / plant, measured in
+        place in the same run (the schedule is where a planner such as the finger gait runs).
+        Wall times on this machine: a figure to compare within one run, not a control input."""
+        plant, ctrl, sched = (self.time_ns[k] * 1e-9 for k in ("plant", "controller", "schedule"))
+        return {
+            "plant_s": plant,
+            "controller_s": ctrl,
+            "schedule_s": sched,
+            "schedule_and_controller_per_plant": (sched + ctrl) / plant if plant > 0 else None,
+        }
 
 
 @contextlib.contextmanager
