@@ -246,3 +246,71 @@ def test_each_point_of_a_hold_is_reached_from_the_point_before(grasp):
     fast.predict(g.fingers[1], g.q, g.p_world_contact[1], targets[::-1])
     again = fast.predict(g.fingers[0], g.q, p, targets)
     np.testing.assert_allclose(again.q, first.q, atol=1e-12)
+
+
+def _predict_with_pinocchio(hand, finger, q, p_contact, targets, iterations=2, damping=0.005):
+    """The hold predictor's steps written with Pinocchio's whole-hand kinematics (the reference
+    of the compiled chain): joints, residuals and manipulabilities per target."""
+    cfg = hand.configuration(q)
+    idx = hand.finger_joint_indices(finger)
+    idx_a = hand.finger_actuated_indices(finger) if hand.coupled else idx
+    qk = np.array(q, float)
+    q_a = hand.actuated_q(qk) if hand.coupled else None
+    T = cfg.tip_pose(finger)
+    p_tip = T[:3, :3].T @ (p_contact - T[:3, 3])
+    out_q, out_r, out_m = [], [], []
+    for target in targets:
+        for it in range(iterations + 1):
+            if it:
+                cfg.update(qk)
+            T = cfg.tip_pose(finger)
+            p = T[:3, :3] @ p_tip + T[:3, 3]
+            J = cfg.actuated_finger_jacobian(finger, p)
+            e = target - p
+            if it == iterations:
+                break
+            dq = J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(3), e)
+            if hand.coupled:
+                q_a[idx_a] += dq
+                qk = hand.full_q(q_a)
+            else:
+                qk[idx] += dq
+        out_q.append(qk.copy())
+        out_r.append(np.linalg.norm(e))
+        out_m.append(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+    return np.array(out_q), np.array(out_r), np.array(out_m)
+
+
+@pytest.mark.parametrize("name", ["shadow", "shadow-coupled", "allegro"])
+def test_compiled_hold_path_equals_pinocchio_kinematics(name):
+    from handctl.model.hand import allegro_hand, shadow_hand
+
+    hand = {
+        "shadow": shadow_hand,
+        "shadow-coupled": lambda: shadow_hand(coupled=True),
+        "allegro": allegro_hand,
+    }[name]()
+    rng = np.random.default_rng(3)
+    predictor = HoldPredictor(hand)
+    for finger in hand.finger_names:
+        for _ in range(3):
+            q = hand.lower + rng.uniform(0.2, 0.8, hand.nq) * (hand.upper - hand.lower)
+            if hand.coupled:
+                q = hand.full_q(hand.actuated_q(q)) + rng.normal(scale=1e-3, size=hand.nq)
+            cfg = hand.configuration(q)
+            T = cfg.tip_pose(finger)
+            contact = T[:3, 3] + T[:3, :3] @ rng.normal(scale=0.005, size=3)
+            axis = rng.normal(size=3)
+            axis /= np.linalg.norm(axis)
+            centre = contact + rng.normal(scale=0.03, size=3)
+            T_obj = np.eye(4)
+            T_obj[:3, 3] = centre
+            targets = travelled_contacts(contact, T_obj, axis, np.deg2rad([3.0, 6.0, 12.0]))
+            ref_q, ref_r, ref_m = _predict_with_pinocchio(hand, finger, q, contact, targets)
+            pred = predictor.predict(finger, q, contact, targets)
+            np.testing.assert_allclose(pred.q, ref_q, atol=1e-10)
+            np.testing.assert_allclose(pred.residual, ref_r, atol=1e-10)
+            np.testing.assert_allclose(pred.manipulability, ref_m, rtol=1e-8, atol=1e-14)
+            idx = hand.finger_joint_indices(finger)
+            rel = (ref_q[:, idx] - hand.lower[idx]) / (hand.upper[idx] - hand.lower[idx])
+            np.testing.assert_allclose(pred.joint_margins, np.minimum(rel, 1 - rel), atol=1e-9)

@@ -25,6 +25,8 @@ import numpy as np
 import pinocchio as pin
 
 from handctl import validation as check
+from handctl.errors import HandModelError
+from handctl.model import kernels
 from handctl.model.hand import HandConfiguration, HandModel
 
 
@@ -102,6 +104,7 @@ class HoldPredictor:
         self.iterations = check.integer("HoldPredictor", "iterations", iterations, minimum=1)
         self.damping = check.number("HoldPredictor", "damping", damping, strict=True)
         self.cfg = HandConfiguration(hand)
+        self._chains: dict[str, _FingerChain] = {}
 
     def predict(
         self,
@@ -115,47 +118,113 @@ class HoldPredictor:
         """Predicted hold of ``finger`` from joints ``q`` (nq,) and its contact (3,) [m] at each
         of ``p_world_targets`` (K, 3) [m], a path in that order; the manipulability is eq.
         (3), times the smooth joint-range penalty :func:`range_factor` with ``knee`` and
-        ``width`` unless ``knee`` is None."""
+        ``width`` unless ``knee`` is None.
+
+        The steps run in a compiled kernel over the finger's chain
+        (:func:`handctl.model.kernels.hold_path`; its placements and axes read from the
+        Pinocchio model, :class:`_FingerChain`): Pinocchio computes the chain's root and the
+        contact's material point at the measured q."""
         hand, cfg = self.hand, self.cfg
-        idx = hand.finger_joint_indices(finger)
-        lo, hi = hand.lower[idx], hand.upper[idx]
-        # the steps are taken over the actuated coordinates (the joints, without couplings)
-        coupled = hand.coupled
-        idx_a = hand.finger_actuated_indices(finger) if coupled else idx
+        chain = self._chains.get(finger)
+        if chain is None:
+            chain = self._chains[finger] = _FingerChain(hand, finger)
+        idx = chain.idx
         qk = np.array(q, dtype=float)
-        q_a = hand.actuated_q(qk) if coupled else None
         cfg.update(qk)
         T_tip = cfg.tip_pose(finger)
         p_tip = T_tip[:3, :3].T @ (np.asarray(p_world_contact, float) - T_tip[:3, 3])
-        lam2 = self.damping**2
-        targets = np.atleast_2d(np.asarray(p_world_targets, float))
+        root = cfg.data.oMi[chain.root_joint]
+        targets = np.ascontiguousarray(np.atleast_2d(np.asarray(p_world_targets, float)))
         K = targets.shape[0]
-        qs = np.empty((K, len(qk)))
-        margins, manips, resid = np.empty((K, len(idx))), np.empty(K), np.empty(K)
-        for k in range(K):
-            # cfg holds the kinematics of qk here: the measured q, or the point before's joints
-            for it in range(self.iterations + 1):
-                if it:
-                    cfg.update(qk)
-                T_tip = cfg.tip_pose(finger)
-                p = T_tip[:3, :3] @ p_tip + T_tip[:3, 3]
-                J = cfg.actuated_finger_jacobian(finger, p)
-                e = targets[k] - p
-                if it == self.iterations:
-                    break
-                dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(3), e)
-                if coupled:
-                    q_a[idx_a] += dq
-                    qk = hand.full_q(q_a)
-                else:
-                    qk[idx] += dq
-            qs[k] = qk
-            resid[k] = float(np.linalg.norm(e))
-            rel = (qk[idx] - lo) / (hi - lo)
-            margins[k] = np.minimum(rel, 1.0 - rel)
-            m = float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
-            manips[k] = m if knee is None else m * range_factor(margins[k], knee, width)
+        if hand.coupled:  # the actuated coordinates nearest q; the joints on the coupling
+            q_a = hand.actuated_q(qk)
+            qa_start = q_a[chain.idx_a]
+            base = hand.full_q(q_a)  # what the other fingers read once the steps project q
+        else:
+            qa_start = qk[idx]
+            base = qk
+        q_f, resid, manips = np.empty((K, len(idx))), np.empty(K), np.empty(K)
+        kernels.hold_path(
+            np.ascontiguousarray(root.rotation),
+            root.translation.copy(),
+            chain.R_plc,
+            chain.t_plc,
+            chain.axes,
+            chain.tip_R,
+            chain.tip_t,
+            p_tip,
+            chain.C,
+            chain.q0,
+            qk[idx],
+            qa_start,
+            targets,
+            self.iterations,
+            self.damping**2,
+            q_f,
+            resid,
+            manips,
+        )
+        qs = np.repeat(base[None], K, axis=0)
+        qs[:, idx] = q_f
+        rel = (q_f - chain.lower) / (chain.upper - chain.lower)
+        margins = np.minimum(rel, 1.0 - rel)
+        if knee is not None:
+            manips = manips * np.array([range_factor(r, knee, width) for r in margins])
         return HoldPrediction(qs, margins, manips, resid)
+
+
+class _FingerChain:
+    """A finger's serial chain as the hold kernel reads it, from the Pinocchio model: the
+    joint the chain hangs from (``root_joint``, whose pose Pinocchio gives at the measured q),
+    each joint's placement in its parent's frame at zero angle (``R_plc`` (n, 3, 3), ``t_plc``
+    (n, 3)) and its unit axis in its own frame (n, 3), the tip frame in the last joint's frame
+    (``tip_R``, ``tip_t``), the finger's joints'
+    coupling ``q_f = C q_a,f + q0_f`` (the identity and zero without couplings) and limits.
+
+    The chain must be the finger's own joints, root first, all revolute, the tip frame on the
+    last: true of every hand handctl builds; another raises a HandModelError naming it."""
+
+    def __init__(self, hand: HandModel, finger: str):
+        model = hand.model
+        self.idx = hand.finger_joint_indices(finger)
+        fid = hand._frame_id(hand.finger(finger).tip_frame)
+        frame = model.frames[fid]
+        chain, j = [], frame.parentJoint
+        while j > 0 and len(chain) < len(self.idx):
+            chain.append(j)
+            j = model.parents[j]
+        chain.reverse()
+        if [model.joints[c].idx_q for c in chain] != list(self.idx) or any(
+            model.joints[c].nq != 1 or not _revolute(model.joints[c].shortname()) for c in chain
+        ):
+            raise HandModelError(
+                f"finger {finger!r} of the {hand.name} hand is not a chain of its own revolute "
+                f"joints ending at its tip frame (joints {hand.finger_joint_names(finger)})"
+            )
+        self.root_joint = int(j)
+        data = model.createData()
+        q = hand.neutral()
+        pin.computeJointJacobians(model, data, q)
+        self.R_plc = np.array([model.jointPlacements[c].rotation for c in chain])
+        self.t_plc = np.array([model.jointPlacements[c].translation for c in chain])
+        self.axes = np.array(
+            [data.oMi[c].rotation.T @ data.J[3:, model.joints[c].idx_v] for c in chain]
+        )
+        self.tip_R = np.ascontiguousarray(frame.placement.rotation)
+        self.tip_t = frame.placement.translation.copy()
+        if hand.coupled:
+            self.idx_a = hand.finger_actuated_indices(finger)
+            self.C = np.ascontiguousarray(hand.C[np.ix_(self.idx, self.idx_a)])
+            self.q0 = hand.q0[self.idx].copy()
+        else:
+            self.idx_a = self.idx
+            self.C = np.eye(len(self.idx))
+            self.q0 = np.zeros(len(self.idx))
+        self.lower, self.upper = hand.lower[self.idx], hand.upper[self.idx]
+
+
+def _revolute(kind: str) -> bool:
+    return kind in ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
 
 
 class FrictionNeed:
