@@ -314,3 +314,6 @@ def test_compiled_hold_path_equals_pinocchio_kinematics(name):
             idx = hand.finger_joint_indices(finger)
             rel = (ref_q[:, idx] - hand.lower[idx]) / (hand.upper[idx] - hand.lower[idx])
             np.testing.assert_allclose(pred.joint_margins, np.minimum(rel, 1 - rel), atol=1e-9)
+            penalised = predictor.predict(finger, q, contact, targets, knee=0.08, width=0.03)
+            factor = [range_factor(r, 0.08, 0.03) for r in pred.joint_margins]
+            np.testing.assert_allclose(penalised.manipulability, ref_m * factor, rtol=1e-8)

@@ -168,8 +168,9 @@ class HoldPredictor:
         qs[:, idx] = q_f
         rel = (q_f - chain.lower) / (chain.upper - chain.lower)
         margins = np.minimum(rel, 1.0 - rel)
-        if knee is not None:
-            manips = manips * np.array([range_factor(r, knee, width) for r in margins])
+        if knee is not None:  # range_factor of each row
+            z = np.clip((margins - knee) / width, -50.0, 50.0)
+            manips = manips * np.prod(1.0 / (1.0 + np.exp(-z)), axis=1)
         return HoldPrediction(qs, margins, manips, resid)
 
 
