@@ -42,10 +42,15 @@ realtime factor`` (issue 24's target >= 0.8), ``controller / plant (closed loop)
 ``schedule+logging / plant (closed loop)`` (the two parts of that budget, each episode's sums),
 ``observe / step (closed loop)`` (medians of the calls), ``cycle 4-contacts / target``,
 ``cycle 4-contacts / kinematics phase`` (medians).
+3. The finger gait's budget (issue 22; ``--gait-degrees``, 30 by default, 0 skips it): the
+   demo's gait asked for that rotation, one closed loop with its planner (the schedule), the
+   controller and the plant timed in place (:meth:`handctl.run.episode.Episode.timing`);
+   ratios ``gait: (schedule + controller) / plant`` (the target: < 1), ``gait: schedule /
+   plant`` and ``gait: controller / plant``; JSON ``closed_loop.gait``.
 Targets: median cycle <= 60 us, closed loop >= 15x real time (issue 12).
 
 Run: ``handctl bench cycle [--json FILE] [--episodes N] [--replays N] [--seed S]
-[--no-compile-probe]``.
+[--no-compile-probe] [--gait-degrees D]``.
 """
 
 from __future__ import annotations
@@ -309,6 +314,13 @@ def add_arguments(parser) -> None:
         help="skip the two subprocesses that time the kernels' compilation and cache load",
     )
     parser.add_argument("--coupled", action="store_true", help=COUPLED_HELP)
+    parser.add_argument(
+        "--gait-degrees",
+        type=integer(0, 360),
+        default=30,
+        help="rotation asked of the demo's finger gait, whose budget is measured in its own "
+        "closed loop (the first hand; 0: skip)",
+    )
 
 
 def _hand_list(text: str) -> tuple[str, ...]:
@@ -421,6 +433,23 @@ def _hand_rows(name: str, args, params: Fig5Params):
     return results, ratios, closed_loop
 
 
+def _gait_budget(seed: int, degrees: int, coupled: bool) -> dict:
+    """The demo's finger gait (``handctl demo``'s setup and parameters) asked for ``degrees``:
+    its planner (the schedule), the controller and the plant timed in place in one closed loop
+    (:meth:`handctl.run.episode.Episode.timing`), and how far it turned."""
+    from handctl.benchmarks.exp_demo import demo_setup, run_demo
+    from handctl.planning.gait import GaitParams
+
+    s = run_demo(seed, float(degrees), demo_setup(coupled=coupled), GaitParams())
+    return {
+        **s["timing"],
+        "degrees_asked": degrees,
+        "rotation_deg": float(np.rad2deg(s["rotation_rad"])),
+        "sim_time_s": s["sim_time_s"],
+        "gait_end": s["gait_end"],
+    }
+
+
 def main(args):
     params = Fig5Params()
     results, ratios, closed_loops = [], {}, {}
@@ -434,6 +463,11 @@ def main(args):
     median_cycle = results[0].median_us
     closed_loop = dict(closed_loops[first_hand])
     closed_loop["hands"] = closed_loops
+    if args.gait_degrees and first_hand == "shadow":
+        closed_loop["gait"] = gait = _gait_budget(args.seed, args.gait_degrees, args.coupled)
+        ratios["gait: (schedule + controller) / plant"] = gait["schedule_and_controller_per_plant"]
+        ratios["gait: schedule / plant"] = gait["schedule_s"] / gait["plant_s"]
+        ratios["gait: controller / plant"] = gait["controller_s"] / gait["plant_s"]
     if not args.no_compile_probe:
         results += _compile_rows()
     data = report(
@@ -448,6 +482,14 @@ def main(args):
         seed=args.seed,
     )
     print_table(results, ratios)
+    if "gait" in closed_loop:
+        g = closed_loop["gait"]
+        print(
+            f"gait ({g['rotation_deg']:.1f} deg of {g['degrees_asked']}, {g['sim_time_s']:.1f} s "
+            f"simulated): schedule {g['schedule_s']:.2f} s + controller {g['controller_s']:.2f} s "
+            f"= {g['schedule_and_controller_per_plant']:.2f}x the plant's {g['plant_s']:.2f} s "
+            "(target < 1)"
+        )
     print(
         f"targets ({first_hand}): cycle median {median_cycle:.1f} us (<= {TARGET_CYCLE_US:.0f}), "
         "closed loop "

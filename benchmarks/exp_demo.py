@@ -663,7 +663,8 @@ def main(args: argparse.Namespace) -> dict:
         + (f" ({s['gait_failure']})" if s["gait_failure"] else "")
         + f", position error max {s['position_error_max_m'] * 1e3:.2f} mm, "
         f"orientation error max {s['orientation_error_max_rad']:.3f} rad, "
-        f"real-time factor {s['realtime_factor']:.1f}"
+        f"real-time factor {s['realtime_factor']:.1f} (gait + controller "
+        f"{s['timing']['schedule_and_controller_per_plant']:.2f}x the plant's time)"
     )
     if fit.get("radius_error_m") is not None:
         print(
