@@ -339,6 +339,7 @@ def summarise(log, episode, gait, setup, seed, degrees) -> dict:
             float(np.median([p["wall_s"] for p in gait.plans])) if gait.plans else None
         ),
         "slides": gait.slides,
+        "lifts": gait.lifts,
         "cycles": gait.cycle_log.records(),
         "periodic": gait.cycle_log.summary(),
         "events": [e.__dict__ for e in gait.events],

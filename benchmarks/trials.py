@@ -154,6 +154,7 @@ def gait_trial(
         "dropped_at_s",
         "explorations_per_finger",
         "slides",
+        "lifts",
         "timing",
     )
     periodic = {k: s["periodic"][k] for k in ("cycles_completed", "drift_after_first_median_m")}

@@ -130,6 +130,35 @@ def test_lost_contact_reapproaches_along_last_normal(mounted):
     assert ctrl.estimator.valid[i]  # contact re-established
 
 
+def test_a_free_finger_moves_its_pad_at_the_free_velocity(mounted):
+    # the ring finger lets go (free) and its pad is moved 4 mm out along its contact normal and
+    # 3 mm sideways at up to 20 mm/s, by the IK at the pad: the pad ends within 0.5 mm of where
+    # the velocity took it, off the surface
+    plant, ctrl = geometric_loop(mounted)
+    run(plant, ctrl, 1.0)
+    hand = plant.hand
+    i = hand.finger_index("rf")
+    n = ctrl.estimator.n_world[i].copy()
+    side = np.cross(n, [1.0, 0.0, 0.0])
+    side /= np.linalg.norm(side)
+    ctrl.set_roles(passive=("th", "ff", "mf"))
+    start = ctrl.cfg.tip_position("rf")
+    goal = start + 0.004 * n + 0.003 * side
+    with pytest.raises(ControlError, match="free velocity"):
+        ctrl.set_free_velocity("rf", np.array([np.nan, 0.0, 0.0]))
+    for _ in range(int(round(0.4 / plant.control_dt))):
+        obs = plant.observe()
+        ctrl.cfg.update(obs.q)
+        d = goal - ctrl.cfg.tip_position("rf")
+        dist = np.linalg.norm(d)
+        ctrl.set_free_velocity("rf", d / dist * min(0.02, 20.0 * dist) if dist > 1e-6 else 0 * d)
+        plant.apply(ctrl.step(obs))
+        plant.step()
+    ctrl.cfg.update(plant.observe().q)
+    assert np.linalg.norm(ctrl.cfg.tip_position("rf") - goal) < 5e-4
+    assert not ctrl.estimator.valid[i]  # it left the surface
+
+
 def test_nan_observation_is_rejected_and_last_command_held(mounted):
     plant, ctrl = geometric_loop(mounted)
     run(plant, ctrl, 0.3)

@@ -335,3 +335,25 @@ def test_turns_that_keep_aborting_stop_the_gait_holding(mounted):
     gait = FingerGait(plant, hand, dataclasses.replace(params, max_aborts=0))
     Episode(plant, ctrl, gait).run(4.0)
     assert gait.aborts > 3 and gait.state != "stopped"
+
+
+def test_planned_phase_puts_the_holders_home_at_the_still_state():
+    # R, M, F turn 6 deg each, then the thumb explores still: from each finger's own turn, the
+    # rotation until the thumb's state begins is when the three that hold alone must be home
+    from handctl.planning.gait import _planned_phase
+    from handctl.planning.regrasp import CycleSchedule
+
+    order, steps = ("rf", "mf", "ff", "th"), {"rf": 6.0, "mf": 6.0, "ff": 6.0, "th": 0.0}
+    expected = {"rf": 18.0, "mf": 12.0, "ff": 6.0, "th": 0.0}
+    for k, finger in enumerate(order):
+        fingers = order[k:] + order[:k]  # the exploring finger first, as the gait plans
+        A = CycleSchedule(fingers, tuple(steps[f] for f in fingers)).angles
+        assert _planned_phase("still", fingers, A, 0, ("th",)) == expected[finger]
+        assert _planned_phase("regrasp", fingers, A, 0, ("th",)) == steps[finger]
+        assert _planned_phase("turn", fingers, A, 0, ("th",)) == 18.0
+        # without a still finger, the regrasp's phase
+        assert _planned_phase("still", fingers, A, 0, ()) == steps[finger]
+    # another finger of the plan (j > 0): its own next still state, across the cycle's end
+    fingers = ("mf", "ff", "th", "rf")
+    A = CycleSchedule(fingers, (6.0, 6.0, 0.0, 6.0)).angles
+    assert _planned_phase("still", fingers, A, 3, ("th",)) == 18.0 + 12.0

@@ -101,3 +101,35 @@ def test_normal_follows_the_outward_hint_and_small_neighbourhoods_are_refused():
         fit_local_surface(cloud, q, -1.0)
     with pytest.raises(InputError, match="shape"):
         fit_local_surface(cloud[:, :2], q, 0.01)
+
+
+def test_a_fingers_path_is_fitted_as_the_surface_across_it_too():
+    # the cloud near a finger is the path it slid along: a 12 mm arc of a great circle with the
+    # filtered noise, which spans one direction only. With the measured normal as the frame
+    # (5 degrees off) and the curvature of a sphere fitted to the whole cloud as the prior, the
+    # surface 4 mm across the path lies on the sphere and its normal there is the sphere's
+    rng = np.random.default_rng(4)
+    a = rng.uniform(-0.24, 0.24, 600)  # +-6 mm of arc at R
+    path = R * np.column_stack([np.sin(a), np.zeros_like(a), np.cos(a)])
+    path += rng.normal(0.0, 0.0003, path.shape)
+    q = np.array([0.0, 0.0, R])
+    tilt = np.deg2rad(5.0)
+    measured = np.array([np.sin(tilt), 0.0, np.cos(tilt)])
+    flat = fit_local_surface(path, q, 0.012, outward=measured, regularised=True)
+    bent = fit_local_surface(
+        path, q, 0.012, outward=measured, regularised=True, prior_curvature=1 / R
+    )
+    for patch, tol_mm, tol_deg in ((flat, 0.5, 13.0), (bent, 0.15, 3.0)):
+        across = patch.local(np.array([[0.0, 0.004, R], [0.0, -0.004, R]]))[:, :2]
+        p = patch.point(across)
+        n = patch.normal(across)
+        radial = p / np.linalg.norm(p, axis=1)[:, None]
+        assert np.all(np.abs(np.linalg.norm(p, axis=1) - R) < tol_mm * 1e-3)
+        assert np.all(np.degrees(np.arccos(np.clip((n * radial).sum(axis=1), -1, 1))) < tol_deg)
+    # the plain fit of a line is arbitrary across it: far off the sphere there
+    plain = fit_local_surface(path, q, 0.012, outward=measured)
+    across = plain.local(np.array([[0.0, 0.004, R], [0.0, -0.004, R]]))[:, :2]
+    normals = plain.normal(across)
+    assert np.any(normals[:, 2] < np.cos(np.deg2rad(20.0)))
+    with pytest.raises(InputError, match="prior_curvature"):
+        fit_local_surface(path, q, 0.012, outward=measured, prior_curvature=float("nan"))

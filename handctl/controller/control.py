@@ -141,6 +141,9 @@ class LocalManipulationController:
         self.ik = InverseKinematics(hand, p, self.dt, q_rest)
         # what the planners above set
         self.tangent_velocity = np.zeros((nf, 3))
+        #: per finger, a velocity (3,) [m/s] of the pad centre while the finger is FREE (a
+        #: relocation through free space, :meth:`set_free_velocity`); zero: it holds its joints
+        self.free_velocity = np.zeros((nf, 3))
         self.T_target: np.ndarray | None = None
         self.T_target_prev: np.ndarray | None = None
         self.active_force = p.f_active  # [N], a schedule may ramp it
@@ -244,6 +247,7 @@ class LocalManipulationController:
         self.force_plan.reset()
         self.law.reset()
         self.tangent_velocity[:] = 0.0
+        self.free_velocity[:] = 0.0
         self.T_target = None if T_target is None else np.array(T_target, dtype=float)
         self.T_target_prev = None
 
@@ -283,6 +287,16 @@ class LocalManipulationController:
         if v.shape != (3,) or not np.all(np.isfinite(v)):
             raise ControlError(f"tangent velocity must be finite with shape (3,), got {v!r}")
         self.tangent_velocity[self.hand.finger_index(finger)] = v
+
+    def set_free_velocity(self, finger: str, v_world: np.ndarray) -> None:
+        """The velocity (3,) [m/s] of ``finger``'s pad centre while it is FREE: a move through
+        free space (a gait's lift), realised by the same inverse kinematics (damped least
+        squares at the pad centre, the posture in the null space); zero holds its joints. Not
+        applied while the finger holds or explores."""
+        v = np.asarray(v_world, dtype=float)
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise ControlError(f"free velocity must be finite with shape (3,), got {v!r}")
+        self.free_velocity[self.hand.finger_index(finger)] = v
 
     def set_approach(self, finger: str, n_world: np.ndarray) -> None:
         """The direction (3,) (object to finger) along which ``finger`` seeks a contact it lacks."""
@@ -382,7 +396,20 @@ class LocalManipulationController:
         # inverse kinematics: the joint targets that realise them
         if sets.k:
             self.ik.solve(sets.held, dp, J_held)
+        if self.free_velocity.any():
+            self._move_free(centres)
         return self._finish(obs.t, status, (t0, t1, t2, t3, t4, clock()))
+
+    def _move_free(self, centres: np.ndarray) -> None:
+        """The FREE fingers given a free velocity: their pad centres moved by it over one
+        period, through the IK (after the holding fingers' step, which it leaves as it is)."""
+        rows = np.flatnonzero((self.roles == FREE) & self.free_velocity.any(axis=1))
+        if not len(rows):
+            return
+        J = self.cfg.contact_jacobians(centres[rows], rows)
+        if self.ik.coupled:
+            J = self.hand.actuated_blocks(J, rows)
+        self.ik.solve(rows, self.free_velocity * self.dt, J)
 
     def _contact_jacobians(self, sets: ContactSets) -> np.ndarray:
         """The contact Jacobians (k, 3, w) of every finger that holds or seeks: at the contact,

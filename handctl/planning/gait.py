@@ -70,6 +70,8 @@ from handctl.plant import Observation
 from handctl.run.scenarios import min_jerk, palm_axis, rotation_about
 
 OBJECTIVES = ("anticipating", "manipulability", "home")
+PLAN_PHASES = ("regrasp", "turn", "still", "mid")
+PLAN_FITS = ("plain", "regularised", "prior")
 
 
 @dataclass(frozen=True)
@@ -145,13 +147,28 @@ class GaitParams:
         finger's contact was in the hand frame at the gait's start, at the pose of its regrasp).
     plan_phase: when the planned centre is at the finger's contact of the gait's start (hand
         frame): ``"regrasp"``, at the regrasp; ``"turn"``, when the finger's next turn begins
-        (a cycle on: the periodic grasp).
+        (a cycle on: the periodic grasp); ``"mid"``, half way between the two (the contact
+        swings about it over its hold); ``"still"``, when the next still state begins (the
+        fingers that hold alone while the thumb explores are then where the grasp had them).
     plan_others: the other fingers' points in the plan: ``"contact"``, where they are;
         ``"centre"``, their periodic centres (where they are expected to regrasp).
     plan_fit_radius: the neighbourhood of the local surface fit [m].
+    plan_fit: the local surface fit (:func:`handctl.planning.surface.fit_local_surface`):
+        ``"plain"`` (weighted least squares; a neighbourhood that spans one direction only, a
+        finger's path, is fitted arbitrarily across it), ``"regularised"`` (the measured normal
+        as the frame where the neighbourhood spans no plane, the unseen directions kept flat)
+        or ``"prior"`` (regularised towards the curvature of a sphere fitted to the whole
+        cloud).
     refine_radius: beyond this distance from the planned point [m] the finger slides towards
         it at ``slide_speed`` [m/s] (a feed-forward velocity at the light touch) instead of
         following the exploration's gradient.
+    lift_distance: a planned point farther than this from the contact [m] (in its tangent
+        plane) is reached by a lift instead of a slide (0: always a slide): the finger leaves
+        the surface along its normal by ``lift_height`` [m] (plus the sagitta of the fitted
+        surface between the two points, from their normals), its pad moves in free space at
+        ``lift_speed`` [m/s] to that height over the planned point, and it re-approaches along
+        the planned point's normal (the controller's approach); ``lift_timeout`` [s] bounds
+        the free move, after which it re-approaches from where it is.
     exploration: parameters of Algorithm 1.
     """
 
@@ -201,8 +218,13 @@ class GaitParams:
     plan_phase: str = "regrasp"
     plan_others: str = "contact"
     plan_fit_radius: float = 0.012
+    plan_fit: str = "plain"
     refine_radius: float = 0.003
     slide_speed: float = 0.02
+    lift_distance: float = 0.0
+    lift_height: float = 0.004
+    lift_speed: float = 0.05
+    lift_timeout: float = 0.6
     exploration: ExplorationParams = field(
         default_factory=lambda: ExplorationParams(gain=0.05, max_cycles=200, min_cycles=80)
     )
@@ -261,13 +283,18 @@ class GaitParams:
         check.flag(owner, "guard", self.guard)
         check.flag(owner, "repair", self.repair)
         check.flag(owner, "plan_regrasp", self.plan_regrasp)
+        if self.plan_fit not in PLAN_FITS:
+            raise ParameterError(
+                f"GaitParams.plan_fit must be one of {', '.join(PLAN_FITS)}, got {self.plan_fit!r}"
+            )
         if self.plan_others not in ("contact", "centre"):
             raise ParameterError(
                 f"GaitParams.plan_others must be 'contact' or 'centre', got {self.plan_others!r}"
             )
-        if self.plan_phase not in ("regrasp", "turn"):
+        if self.plan_phase not in PLAN_PHASES:
             raise ParameterError(
-                f"GaitParams.plan_phase must be 'regrasp' or 'turn', got {self.plan_phase!r}"
+                f"GaitParams.plan_phase must be one of {', '.join(PLAN_PHASES)}, got "
+                f"{self.plan_phase!r}"
             )
         check.flag(owner, "adaptive_step", self.adaptive_step)
         fr = self.step_fractions
@@ -280,8 +307,17 @@ class GaitParams:
             raise ParameterError(
                 f"GaitParams.step_fractions must be a descending tuple in (0, 1], got {fr!r}"
             )
-        for name in ("plan_radius", "plan_fit_radius", "refine_radius", "slide_speed"):
+        for name in (
+            "plan_radius",
+            "plan_fit_radius",
+            "refine_radius",
+            "slide_speed",
+            "lift_height",
+            "lift_speed",
+            "lift_timeout",
+        ):
             check.number(owner, name, getattr(self, name), strict=True)
+        check.number(owner, "lift_distance", self.lift_distance)
         if self.overlap and self.explore_time < self.move_time:
             raise ParameterError(
                 "GaitParams.explore_time must be >= move_time with overlap (the exploration "
@@ -341,7 +377,10 @@ class FingerGait:
         self.cycle_log = CycleLog(self.params.order)  # the grasp at each cycle's start
         self.plans: list[dict] = []  # the regrasp plans (plan_regrasp)
         self.slides = 0  # turns whose finger slid to its planned point
-        self._plan: tuple[str, np.ndarray] | None = None  # (finger, planned point, object)
+        self.lifts = 0  # turns whose finger lifted off and moved through free space to it
+        self._lift: _Lift | None = None  # the lift under way
+        # (finger, planned point, its normal), object frame
+        self._plan: tuple[str, np.ndarray, np.ndarray] | None = None
         self._sliding = False
         self._explored = False  # the turn under way reached its exploration
         self._planner = None
@@ -374,6 +413,7 @@ class FingerGait:
         self._next_active: str | None = None  # the finger after the one exploring
         self._t_explore = 0.0  # when the exploration started [s]
         self._t_prev = 0.0
+        self._t_now = 0.0
         self._load = None
         self._few_since: float | None = None
         self._still_turn = False
@@ -548,6 +588,7 @@ class FingerGait:
 
     def __call__(self, t: float, obs: Observation, ctrl: LocalManipulationController) -> str:
         p = self.params
+        self._t_now = t
         if self.state == "start":
             ctrl.set_roles(passive=p.grasp_fingers)
             self.plant.freeze_object()
@@ -682,6 +723,9 @@ class FingerGait:
         self._explored = True
         self._plan = self._plan_regrasp(t, finger, ctrl) if p.plan_regrasp else None
         self._sliding = False
+        self._lift = None
+        if self._plan is not None and p.lift_distance > 0:
+            self._lift = _Lift.start(self, ctrl, finger, t)
 
     def _s_x(self, t: float, ctrl: LocalManipulationController) -> None:
         p = self.params
@@ -757,6 +801,14 @@ class FingerGait:
                 self._stop(t, ctrl, f"regrasp of {finger} found no contact", failed=True)
 
     def _explore_step(self, ctrl, finger, paused: bool) -> None:
+        if self._lift is not None:
+            if self._lift.step(self, ctrl, self._t_now):
+                self._lift = None  # touched down: the exploration refines from here
+                p = self.params
+                self.explorer = SurfaceExplorer(
+                    self.explorer.objective, p.exploration, p.estimator, self.rng
+                )
+            return
         if paused or self.explorer.done:
             ctrl.set_tangent_velocity(finger, np.zeros(3))
             return
@@ -811,6 +863,7 @@ class FingerGait:
         schedule = CycleSchedule(tuple(fingers), tuple(steps))
         R, o = T[:3, :3], T[:3, 3]
         cloud = self.contact_cloud()[0][-4000:]
+        k_prior = _cloud_curvature(cloud) if p.plan_fit == "prior" else 0.0
         A = schedule.angles
         candidates = {}
         for j, f in enumerate(fingers):
@@ -820,7 +873,14 @@ class FingerGait:
                 candidates[f] = [now]
                 continue
             try:
-                patch = fit_local_surface(cloud, now[0], p.plan_fit_radius, outward=now[1])
+                patch = fit_local_surface(
+                    cloud,
+                    now[0],
+                    p.plan_fit_radius,
+                    outward=now[1],
+                    regularised=p.plan_fit != "plain",
+                    prior_curvature=k_prior,
+                )
             except InputError:
                 if not j:
                     return None
@@ -829,7 +889,7 @@ class FingerGait:
             # the periodic centre: the object point at the finger's hand-frame contact of
             # the gait's start when the finger regrasps (``plan_phase="regrasp"``) or when its
             # next turn begins (``"turn"``: the grasp comes back every cycle)
-            ahead = A[j + 1] if p.plan_phase == "regrasp" else A[-1] + A[j]
+            ahead = _planned_phase(p.plan_phase, fingers, A, j, p.still)
             R_then = rotation_about(T, self.axis_world, ahead)[:3, :3]
             centre = R_then.T @ (self.home[i] - o)
             if j:  # another finger: where it is expected to regrasp (its own plan comes later)
@@ -864,11 +924,14 @@ class FingerGait:
                 "wall_s": wall,  # the plan's cost on this machine [s] (not a control input)
             }
         )
-        return finger, plan.p_object[finger]
+        return finger, plan.p_object[finger], plan.n_object[finger]
 
     def _end_exploration(self, t, ctrl, why: str) -> None:
         finger = self.finger
         ctrl.set_tangent_velocity(finger, np.zeros(3))
+        if self._lift is not None:  # ended in the air: re-approach from where it is
+            self._lift.touch_down(self, ctrl)
+            self._lift = None
         if self._plan is not None and self.plans and ctrl.T_object is not None:
             # how far from its planned point the finger ends its exploration [m]
             T, i = ctrl.T_object, self.hand.finger_index(finger)
@@ -986,6 +1049,166 @@ class FingerGait:
         if ctrl.T_object is not None:
             ctrl.set_target(ctrl.T_object)
         self._enter(t, "failed" if failed else "stopped", "", None, why)
+
+
+@dataclass
+class _Lift:
+    """A relocation through free space to the planned point (``GaitParams.lift_distance``):
+    ``"up"`` along the contact's normal, ``"over"`` to the clearance height above the planned
+    point, ``"down"`` onto it along its normal until the touch is felt, then ``"settle"``: a
+    slide at the light touch onto the planned point (at most ``_SETTLE_TIME``); the planned
+    point travels with the tracked object all the while. A phase that outlasts
+    ``lift_timeout`` hands over to the controller's approach along the planned normal
+    (``"approach"``), then settles.
+    Everything from the estimates: the contact, the tracked pose, the pad centre from the
+    measured joints, the planned point and normal on the surface fitted from the contact
+    cloud."""
+
+    finger: str
+    p_object: np.ndarray
+    n_object: np.ndarray
+    height: float
+    pad_start: np.ndarray
+    n_start: np.ndarray
+    t_phase: float
+    phase: str = "up"
+    left: bool = False  # the contact estimate has let go since the lift began
+
+    _REACHED = 0.0005  # a waypoint within this of the pad [m] is reached
+    _INTO = 0.001  # the way down aims this far into the surface [m]
+    _SETTLE_TIME = 0.3  # the longest slide onto the planned point after the touch-down [s]
+    _GAIN = 20.0  # the free move's speed per distance left [1/s] (bounded by lift_speed)
+
+    @classmethod
+    def start(cls, gait: FingerGait, ctrl, finger: str, t: float) -> _Lift | None:
+        """A lift if ``finger``'s planned point is farther than ``lift_distance`` from its
+        contact (tangent plane), else None (the finger slides)."""
+        p = gait.params
+        i = gait.hand.finger_index(finger)
+        T, est = ctrl.T_object, ctrl.estimator
+        c, n = est.p_world[i], est.n_world[i]
+        if T is None or gait._plan is None or not (est.valid[i] and np.all(np.isfinite(n))):
+            return None
+        _, p_obj, n_obj = gait._plan
+        d = T[:3, :3] @ p_obj + T[:3, 3] - c
+        dist = float(np.linalg.norm(d - (d @ n) * n))
+        if dist <= p.lift_distance:
+            return None
+        # the surface between the two points bulges by the sagitta of the arc their normals
+        # span (chord d, angle phi): clear it as well as the lift height
+        phi = float(np.arccos(np.clip(n @ (T[:3, :3] @ n_obj), -1.0, 1.0)))
+        chord = float(np.linalg.norm(d))
+        sagitta = 0.0 if phi < 1e-6 else chord / (2 * np.sin(phi / 2)) * (1 - np.cos(phi / 2))
+        gait.lifts += 1
+        gait.events.append(GaitEvent(t, "S_X", "lift", finger, f"{dist * 1e3:.1f} mm"))
+        ctrl.set_tangent_velocity(finger, np.zeros(3))
+        ctrl.set_roles(passive=gait._passive(finger))  # the finger is free
+        return cls(
+            finger,
+            p_obj,
+            n_obj,
+            p.lift_height + sagitta,
+            ctrl.cfg.tip_position(finger),
+            n.copy(),
+            t,
+        )
+
+    def step(self, gait: FingerGait, ctrl, t: float) -> bool:
+        """One control cycle of the lift; True once the finger is back on the surface."""
+        p = gait.params
+        i = gait.hand.finger_index(self.finger)
+        est = ctrl.estimator
+        self.left = self.left or not est.valid[i]
+        if self.phase == "down" and self.left and est.valid[i]:
+            self.touch_down(gait, ctrl)
+            self.phase, self.t_phase = "settle", t
+        if self.phase in ("settle", "approach") and est.valid[i]:
+            # on the surface again: a short slide at the light touch onto the planned point
+            T = ctrl.T_object
+            n = est.n_world[i]
+            d = T[:3, :3] @ self.p_object + T[:3, 3] - est.p_world[i]
+            if self.phase == "approach":
+                self.phase, self.t_phase = "settle", t
+            if gait.plans:  # where it touched down, from its planned point
+                gait.plans[-1].setdefault("touchdown_distance_m", float(np.linalg.norm(d)))
+            d -= (d @ n) * n
+            dist = float(np.linalg.norm(d))
+            if dist < self._REACHED or t - self.t_phase > self._SETTLE_TIME:
+                ctrl.set_tangent_velocity(self.finger, np.zeros(3))
+                if gait.plans:
+                    gait.plans[-1]["landed_distance_m"] = dist
+                return True
+            speed = min(p.slide_speed, self._GAIN * dist)
+            ctrl.set_tangent_velocity(self.finger, d / dist * speed)
+            return False
+        if self.phase == "approach":  # the controller's approach, after a timed-out move
+            return False
+        pad = ctrl.cfg.tip_position(self.finger)
+        if self.phase == "up":
+            goal = self.pad_start + self.height * self.n_start
+        else:  # over the planned point, then down onto it (1 mm in: the touch stops it)
+            T = ctrl.T_object
+            n_t = T[:3, :3] @ self.n_object
+            clearance = self.height if self.phase == "over" else -self._INTO
+            goal = T[:3, :3] @ self.p_object + T[:3, 3] + (gait.hand.tip_radii[i] + clearance) * n_t
+        v = goal - pad
+        dist = float(np.linalg.norm(v))
+        late = t - self.t_phase > p.lift_timeout
+        if late:
+            gait.events.append(GaitEvent(t, "S_X", "lift", self.finger, f"{self.phase} timed out"))
+            self.touch_down(gait, ctrl)
+            self.phase = "approach"
+            return False
+        if self.phase != "down" and dist < self._REACHED:
+            self.phase, self.t_phase = ("over" if self.phase == "up" else "down"), t
+            return False
+        ctrl.set_free_velocity(self.finger, v / dist * min(p.lift_speed, self._GAIN * dist))
+        return False
+
+    def touch_down(self, gait: FingerGait, ctrl) -> None:
+        """Stop the free move; the finger explores again (from a move that did not end on the
+        surface: approaching along the planned normal, the controller's approach of a finger
+        without a contact)."""
+        ctrl.set_free_velocity(self.finger, np.zeros(3))
+        ctrl.set_roles(passive=gait._passive(self.finger), active=self.finger)
+        T = ctrl.T_object
+        if T is not None:
+            ctrl.set_approach(self.finger, T[:3, :3] @ self.n_object)
+
+
+def _cloud_curvature(cloud: np.ndarray) -> float:
+    """The curvature [1/m] of a sphere fitted to the whole contact cloud (object frame): the
+    local fits' prior where a neighbourhood spans one direction only (a finger's path); 0 (a
+    plane) when the cloud does not look like one convex body (a fit off by more than 2 mm rms,
+    or a radius outside 5-200 mm)."""
+    from handctl.errors import InputError
+    from handctl.model.shape import fit_sphere
+
+    try:
+        fit = fit_sphere(cloud)
+    except InputError:
+        return 0.0
+    if not (0.005 < fit.radius < 0.2 and fit.rms < 0.002):
+        return 0.0
+    return 1.0 / fit.radius
+
+
+def _planned_phase(phase: str, fingers, A: np.ndarray, j: int, still) -> float:
+    """The rotation from now [rad] at which ``fingers[j]``'s planned point is to be at its
+    contact of the gait's start (hand frame): its regrasp (``"regrasp"``, ``A_(j+1)``); its
+    next turn (``"turn"``, ``A_n + A_j``); or the start of the next still state after its
+    regrasp (``"still"``: the fingers that hold alone while a still finger explores are then
+    all where the grasp had them; a still finger, or an order without one, as ``"regrasp"``)."""
+    n = len(fingers)
+    if phase == "turn":
+        return float(A[-1] + A[j])
+    if phase == "mid":
+        return float(0.5 * (A[j + 1] + A[-1] + A[j]))
+    if phase == "still" and fingers[j] not in still:
+        for s in range(j + 1, j + n):
+            if fingers[s % n] in still:
+                return float(A[s] if s < n else A[-1] + A[s - n])
+    return float(A[j + 1])
 
 
 class _GroupFrictionNeed:

@@ -100,6 +100,8 @@ def fit_local_surface(
     radius: float = 0.01,
     outward: np.ndarray | None = None,
     min_points: int = 12,
+    regularised: bool = False,
+    prior_curvature: float = 0.0,
 ) -> SurfacePatch:
     """Fit the surface within ``radius`` [m] of ``query`` (3,) [m] from ``points`` (n, 3) [m].
 
@@ -107,6 +109,16 @@ def fit_local_surface(
     query, or a measured contact normal); without it, from the neighbourhood's centroid to
     ``query`` is not defined on a flat patch, so the normal's sign is the PCA's. min_points:
     fewer points within ``radius`` raise :class:`handctl.errors.InputError`.
+    regularised: for a neighbourhood that may not span a plane (the path one finger slid
+    along, a blob where it held): the frame is ``outward`` where the PCA normal is arbitrary
+    (the second-smallest variance under ``_PLANAR_RATIO`` times the smallest, or the PCA normal
+    over 45 degrees from ``outward``), and a ridge keeps the directions the points do not span
+    at the prior's shape. Off: the plain weighted least squares (a line's fit is arbitrary
+    across it).
+    prior_curvature: with ``regularised``, the curvature [1/m] (positive convex) a direction
+    the neighbourhood does not span takes (the ridge pulls the height field towards the
+    umbilic ``-k/2 (u^2 + v^2)``; 0: a plane): e.g. that of a sphere fitted to the whole
+    cloud, so that a patch along one finger's path bends across it as the object does.
     """
     p = np.asarray(points, float)
     if p.ndim != 2 or p.shape[1] != 3:
@@ -127,15 +139,28 @@ def fit_local_surface(
     w = np.exp(-d2[d2 <= radius * radius] / (2 * (0.5 * radius) ** 2))
     centroid = w @ near / w.sum()
     C = (near - centroid).T @ ((near - centroid) * w[:, None]) / w.sum()
-    _, V = np.linalg.eigh(C)
+    e, V = np.linalg.eigh(C)
     n = V[:, 0]
-    if outward is not None and np.dot(n, np.asarray(outward, float)) < 0:
+    if outward is not None and regularised:
+        hint = np.asarray(outward, float) / np.linalg.norm(outward)
+        # a neighbourhood that does not span a plane (the path one finger slid along, a blob
+        # where it held) leaves the PCA normal arbitrary: the hint, a measured normal, is the
+        # better frame, and the ridge below keeps the unseen directions flat in it
+        if e[1] < _PLANAR_RATIO * e[0] or abs(n @ hint) < np.cos(np.deg2rad(45.0)):
+            n = hint
+        elif n @ hint < 0:
+            n = -n
+    elif outward is not None and np.dot(n, np.asarray(outward, float)) < 0:
         n = -n
-    patch = _fit_in_frame(near, w, centroid, n, radius)
+    k = float(prior_curvature)
+    if not np.isfinite(k):
+        raise InputError(f"prior_curvature must be finite [1/m], got {prior_curvature!r}")
+    ridge = _RIDGE if regularised else 0.0
+    patch = _fit_in_frame(near, w, centroid, n, radius, k, ridge)
     # again, in the frame of the first fit's normal at the query's foot
     foot = patch.project(q[None])[0]
     n2 = patch.normal(patch.local(foot[None])[:, :2])[0]
-    return _fit_in_frame(near, w, foot, n2, radius)
+    return _fit_in_frame(near, w, foot, n2, radius, k, ridge)
 
 
 def _frame(n: np.ndarray) -> np.ndarray:
@@ -146,12 +171,40 @@ def _frame(n: np.ndarray) -> np.ndarray:
     return np.column_stack([t1, np.cross(n, t1), n])
 
 
-def _fit_in_frame(near, w, origin, n, radius) -> SurfacePatch:
+#: the second-smallest variance of a neighbourhood over its smallest below which it spans no
+#: plane (its PCA normal is arbitrary) [-]: a standard deviation ratio of 3
+_PLANAR_RATIO = 9.0
+#: the ridge on the height field's curvature and slope terms, relative to the fit's weight in
+#: coordinates scaled to the neighbourhood (sigma = radius / 2), towards the prior (an umbilic
+#: of ``prior_curvature``, no slope): a direction the points do not span takes the prior's
+#: shape instead of the noise's (a well-spanned patch's coefficients move by ~1 % of their
+#: spread)
+_RIDGE = 1e-2
+
+
+def _fit_in_frame(
+    near, w, origin, n, radius, k_prior: float = 0.0, ridge_weight: float = 0.0
+) -> SurfacePatch:
     R = _frame(n)
     u, v, h = ((near - origin) @ R).T
     A = np.column_stack([u * u, u * v, v * v, u, v, np.ones_like(u)])
+    if not ridge_weight:
+        sw = np.sqrt(w)
+        coeffs, *_ = np.linalg.lstsq(A * sw[:, None], h * sw, rcond=None)
+        res = A @ coeffs - h
+        rms = float(np.sqrt(w @ res**2 / w.sum()))
+        return SurfacePatch(np.asarray(origin, float), R, coeffs, rms, len(near), float(radius))
+    sigma = 0.5 * radius
+    scale = np.array([sigma**2, sigma**2, sigma**2, sigma, sigma, 1.0])
     sw = np.sqrt(w)
-    coeffs, *_ = np.linalg.lstsq(A * sw[:, None], h * sw, rcond=None)
+    ridge = np.sqrt(ridge_weight * w.sum()) * np.diag([1.0, 1.0, 1.0, 1.0, 1.0, 0.0])
+    prior = np.array([-0.5 * k_prior, 0.0, -0.5 * k_prior, 0.0, 0.0, 0.0]) * scale
+    scaled, *_ = np.linalg.lstsq(
+        np.vstack([A / scale * sw[:, None], ridge]),
+        np.concatenate([h * sw, ridge @ prior]),
+        rcond=None,
+    )
+    coeffs = scaled / scale
     res = A @ coeffs - h
     rms = float(np.sqrt(w @ res**2 / w.sum()))
     return SurfacePatch(np.asarray(origin, float), R, coeffs, rms, len(near), float(radius))
