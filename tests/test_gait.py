@@ -357,3 +357,23 @@ def test_planned_phase_puts_the_holders_home_at_the_still_state():
     fingers = ("mf", "ff", "th", "rf")
     A = CycleSchedule(fingers, (6.0, 6.0, 0.0, 6.0)).angles
     assert _planned_phase("still", fingers, A, 3, ("th",)) == 18.0 + 12.0
+
+
+def test_a_lift_on_mujoco_lands_on_its_planned_point():
+    from handctl.benchmarks.exp_demo import run_demo
+    from handctl.benchmarks.trials import gait_support_setup
+
+    # the support grasp's gait to 20 deg with every plan farther than 3 mm reached by a lift
+    # (on the regularised surface fit, whose normals the way down follows): the finger leaves
+    # the sphere, moves over its planned point and comes down on it, the tracked sphere
+    # turning under it. Measured on seed 0, native and Prescott alike: 5 lifts, touching down
+    # 0.7-2.1 mm from the planned point, three settling to 1.11, 0.50 and 0.49 mm (the others
+    # ran out of the exploration's time first)
+    params = GaitParams(lift_distance=0.003, plan_fit="regularised")
+    s = run_demo(0, 20.0, gait_support_setup(), params)
+    assert not s["dropped"] and s["lifts"] >= 2
+    landed = [p["landed_distance_m"] for p in s["regrasp_plans"] if "landed_distance_m" in p]
+    touched = [p["touchdown_distance_m"] for p in s["regrasp_plans"] if "touchdown_distance_m" in p]
+    assert len(landed) >= 2 and len(touched) >= len(landed)
+    assert np.median(landed) < 1e-3 and max(landed) < 1.5e-3
+    assert np.median(touched) < 3e-3  # the free move itself ends near the point
