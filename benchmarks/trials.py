@@ -114,12 +114,28 @@ def gait_trial_support(condition: dict, seed: int) -> dict:
     return gait_trial(condition, seed, base=gait_support_setup())
 
 
+#: issue 22's fifth round, an option: the support grasp's gait relocating by lifts beyond
+#: 6 mm, on the regularised surface fit (docs/robustness.md)
+GAIT_LIFT = {"plan_fit": "regularised", "lift_distance": 0.006}
+
+
+def gait_trial_lift(condition: dict, seed: int) -> dict:
+    """:func:`gait_trial` from the support grasp with :data:`GAIT_LIFT` (issue 22, fifth
+    round; an option)."""
+    return gait_trial(condition, seed, base=gait_support_setup(), gait=GAIT_LIFT)
+
+
 def gait_trial(
-    condition: dict, seed: int, degrees: float = 45.0, base: Setup | None = None
+    condition: dict,
+    seed: int,
+    degrees: float = 45.0,
+    base: Setup | None = None,
+    gait: dict | None = None,
 ) -> dict:
     """The demo's finger gait; the condition may set ``degrees`` (goal), ``axis`` and
     ``step_deg`` (each turn's rotation step [deg]; default :class:`GaitParams`'). ``base``:
-    the Setup the condition changes (default: the demo's, :func:`demo_setup`)."""
+    the Setup the condition changes (default: the demo's, :func:`demo_setup`); ``gait``:
+    :class:`GaitParams` fields changed."""
     from handctl.benchmarks.exp_demo import demo_setup, run_demo
     from handctl.planning.gait import GaitParams
 
@@ -135,7 +151,7 @@ def gait_trial(
     steps = {}
     if "step_deg" in condition:
         steps["step_angle"] = np.deg2rad(float(condition["step_deg"]))
-    gp = GaitParams(axis=condition.get("axis", "x"), **steps)
+    gp = GaitParams(axis=condition.get("axis", "x"), **steps, **(gait or {}))
     s = run_demo(seed, degrees, setup_of(condition, base or demo_setup()), gp)
     goal = np.deg2rad(degrees)
     ok = (not s["dropped"]) and s["rotation_rad"] >= SUCCESS_FRACTION * goal
