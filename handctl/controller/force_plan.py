@@ -5,7 +5,9 @@ external force over the engaged passive contacts; the active finger keeps its li
 a handoff is set, the plan that still holds with the active finger and the plan without it are
 blended by the handoff's weight (a gait ramps it to hand the load over). While a passive contact
 slips over the tracked object (:class:`~handctl.controller.slip.SlipMonitor`), the grip of the
-plan is raised (:func:`~handctl.controller.slip.raise_grip`).
+plan is raised (:func:`~handctl.controller.slip.raise_grip`). With ``SlipParams.cone_mu`` the
+passive forces are planned inside friction cones about the measured normals instead
+(:class:`~handctl.controller.cone_plan.ConePlan`), the raised grip lifting their floor.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import copy
 import numpy as np
 
 from handctl.controller import kernels
+from handctl.controller.cone_plan import ConePlan
 from handctl.controller.contact_sets import ContactSets
 from handctl.controller.estimation import ContactEstimator
 from handctl.controller.params import ControlParams
@@ -45,9 +48,13 @@ class ForcePlan:
         self.slip = SlipMonitor(nf, dt, params.slip)
         self.f_ext = params.mass_estimate * np.asarray(params.gravity_world, float)
         self.status_counts: dict[str, int] = {}
+        self.f_limit = params.f_max if params.slip.f_limit is None else params.slip.f_limit
+        self.cone = None if params.slip.cone_mu is None else ConePlan(params.slip, self.f_limit)
 
     def reset(self) -> None:
         self.slip.reset()
+        if self.cone is not None:
+            self.cone.reset()
 
     def update(
         self,
@@ -64,6 +71,8 @@ class ForcePlan:
         status = "none"
         m = sets.m
         passive = sets.passive[:m]
+        if self._cone_applies(m):
+            return self._plan_in_cones(T_object, est, roles, passive, sets, active_force)
         if m >= 2:
             f_ext = self.f_ext + self.slip.load  # the load slip revealed (0 until it does)
             plan = self.planner.plan(sets.passive_points[:m], f_ext, check=False)
@@ -98,6 +107,48 @@ class ForcePlan:
             self._answer_slip(T_object, est, roles, passive if m >= 2 else (), sets)
         return status
 
+    def _cone_applies(self, m: int) -> bool:
+        """The cone plan replaces the centroid plan: on (``cone_mu``), the centroid law (its
+        directions are planned), at least two passive contacts."""
+        return self.cone is not None and m >= 2 and self.params.force_direction == "centroid"
+
+    def _plan_in_cones(
+        self, T_object, est: ContactEstimator, roles, passive, sets, active_force: float
+    ) -> str:
+        """The passive rows of the sets from the cone QP at the monitor's grip factor (the
+        monitor updated first; its slip onsets lower the cone's coefficient, judged against
+        the directions the contacts held with, the last cycle's); returns the QP's status."""
+        cone = self.cone
+        grip = 1.0
+        if self.params.slip.enabled:
+            held = (roles == PASSIVE) & est.valid
+            grip = self.slip.update(T_object, est.p_world, held)
+            cone.observe_slip(self.slip.slipping, est.n_world, sets.directions, passive)
+        f_ext = self.f_ext + self.slip.load
+        handoff = None
+        if self.handoff is not None and sets.engaged[self.handoff[0]]:
+            handoff = (*self.handoff, active_force)
+        done = cone.plan(
+            est.p_world,
+            est.n_world,
+            passive,
+            f_ext,
+            grip,
+            sets.f_planned,
+            sets.directions,
+            handoff,
+        )
+        if not done:  # no usable normals or plan: the centroid plan, its grip raised
+            plan = self.planner.plan(sets.passive_points[: len(passive)], f_ext, check=False)
+            kernels.apply_plan(
+                passive, plan.magnitudes, plan.directions, True, sets.f_planned, sets.directions
+            )
+            p = self.params
+            raise_grip(sets.f_planned, sets.directions, passive, grip, p.f_nominal, self.f_limit)
+        status = "cone-" + (cone.status if done else "fallback")
+        self.status_counts[status] = self.status_counts.get(status, 0) + 1
+        return status
+
     def _answer_slip(self, T_object, est, roles, passive, sets: ContactSets) -> None:
         """Watch the passive contacts for slip over the tracked object and raise the grip of
         the plan (in place) by the factor the monitor asks for."""
@@ -119,5 +170,4 @@ class ForcePlan:
                     sets.f_planned,
                     sets.directions,
                 )
-            f_limit = p.f_max if p.slip.f_limit is None else p.slip.f_limit
-            raise_grip(sets.f_planned, sets.directions, passive, grip, p.f_nominal, f_limit)
+            raise_grip(sets.f_planned, sets.directions, passive, grip, p.f_nominal, self.f_limit)

@@ -222,6 +222,21 @@ class SlipParams:
         meet in one point (no torque about it), and at 1 each force is as close to its contact
         normal as that allows, so it needs the least friction (:func:`normals_meet_plan`); 0:
         the centroid plan with more grip.
+    cone_mu: the passive forces are planned inside friction cones of this coefficient [-]
+        about the measured contact normals (issue 25: the centroid plan's directions lean up to
+        0.41 off the normals, beyond mu 0.3): the friction-cone QP
+        (:class:`~handctl.forces.FrictionConePlanner`, min-norm, 8 faces) balances the
+        external force with every normal force at least ``cone_floor`` times the grip factor,
+        from the first cycle; the raised grip lifts that floor (not :func:`raise_grip`), the
+        magnitudes bounded by ``f_limit`` (:func:`cone_plan`). Replaces ``normals_meet``.
+        None: off (the centroid plan).
+    cone_floor: the cone plan's least normal force per passive contact at grip factor 1 [N].
+    cone_mu_from_slip: the cone's coefficient is estimated online: when a contact is first
+        seen to slip, its planned force's tangential-to-normal ratio ``r`` at that moment
+        bounds the friction from above, and the cone's coefficient is lowered to this
+        fraction (0, 1] of ``r`` if that is lower (never raised again until reset); None: the
+        fixed ``cone_mu``. Needs ``cone_mu``.
+    cone_mu_min: the least coefficient the online estimate lowers the cone to [-].
     """
 
     enabled: bool = False
@@ -241,6 +256,10 @@ class SlipParams:
     noise_common: float | None = None
     noise_tau: float = 0.5
     normals_meet_at_once: bool = False
+    cone_mu: float | None = None
+    cone_floor: float = 1.0
+    cone_mu_from_slip: float | None = None
+    cone_mu_min: float = 0.1
 
     def __post_init__(self):
         owner = "SlipParams"
@@ -270,6 +289,22 @@ class SlipParams:
             check.number(owner, "f_limit", self.f_limit, strict=True)
         if self.grip_max < 1.0:
             raise ParameterError(f"SlipParams.grip_max must be >= 1, got {self.grip_max!r}")
+        if self.cone_mu is not None:
+            check.number(owner, "cone_mu", self.cone_mu, strict=True)
+        check.number(owner, "cone_floor", self.cone_floor, strict=True)
+        check.number(owner, "cone_mu_min", self.cone_mu_min, strict=True)
+        if self.cone_mu_from_slip is not None:
+            check.number(owner, "cone_mu_from_slip", self.cone_mu_from_slip, strict=True)
+            if self.cone_mu_from_slip > 1.0:
+                raise ParameterError(
+                    "SlipParams.cone_mu_from_slip must be in (0, 1], got "
+                    f"{self.cone_mu_from_slip!r}"
+                )
+            if self.cone_mu is None:
+                raise ParameterError(
+                    "SlipParams.cone_mu_from_slip needs cone_mu (the coefficient it lowers), "
+                    "got cone_mu=None"
+                )
 
 
 class SlipMonitor:
