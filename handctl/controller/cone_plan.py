@@ -13,8 +13,9 @@ centroid, as the centroid plan assumes.
 The grip is the floor: at grip factor ``g`` every normal force is at least ``g * cone_floor``.
 The QP is homogeneous (its constraints scale with the floor and the wrench together), so the
 plan at ``(g, w_ext)`` is ``g`` times the plan at ``(1, w_ext / g)``: one planner per cone
-coefficient serves every grip. The magnitudes are bounded by the force limit: a plan asking
-more of any contact is scaled down as a whole (directions, and so the cones, kept).
+coefficient serves every grip. The magnitudes are bounded by the force limit: where a plan
+asks more of a contact, the grip is lowered (re-planned, at least to 1) until it fits, and a
+plan at grip 1 that still asks more is scaled down as a whole (its cones kept).
 
 The coefficient may be estimated online (``SlipParams.cone_mu_from_slip``): when a passive
 contact is first seen to slip, the tangential-to-normal ratio of its planned force bounds the
@@ -36,7 +37,8 @@ class ConePlan:
     ``cone_mu_min``); f_limit: the largest planned magnitude [N].
 
     State: ``mu`` (the cone's coefficient now [-]), ``estimates`` (slip onsets that lowered
-    it), ``status`` (the last QP's status).
+    it), ``status`` (the last QP's status), ``grip`` (the grip factor of the last plan: the
+    monitor's, lowered where the force limit allows no more).
     """
 
     def __init__(self, params: SlipParams, f_limit: float):
@@ -49,6 +51,7 @@ class ConePlan:
         self.mu = float(self.params.cone_mu)
         self.estimates = 0
         self.status = "none"
+        self.grip = 1.0
         self._slipping: np.ndarray | None = None
 
     def _planner(self) -> FrictionConePlanner:
@@ -82,19 +85,34 @@ class ConePlan:
         if not np.all(np.isfinite(size)) or size.min() < 0.5:
             return None
         n_in = n_in / size[:, None]
-        g = max(1.0, float(grip))
-        w_ext = np.zeros(6)
-        w_ext[:3] = np.asarray(f_ext, dtype=float) / g
         p = np.ascontiguousarray(np.asarray(p_world, dtype=float)[rows])
-        plan = self._planner().plan(p, np.ascontiguousarray(n_in), w_ext, check=False)
+        n_in = np.ascontiguousarray(n_in)
+        f_ext = np.asarray(f_ext, dtype=float)
+        g = max(1.0, float(grip))
+        for _ in range(3):  # the grip lowered (at most to 1) until no contact exceeds f_limit
+            f = self._at_grip(p, n_in, f_ext, g)
+            if f is None:
+                return None
+            top = float(np.linalg.norm(f, axis=1).max())
+            if top <= self.f_limit * (1.0 + 1e-6) or g <= 1.0:
+                break
+            g = max(1.0, g * self.f_limit / top)
+        top = float(np.linalg.norm(f, axis=1).max())
+        if top > self.f_limit:  # the force limit: the whole plan scaled, its cones kept
+            f *= self.f_limit / top
+        self.grip = g
+        return f
+
+    def _at_grip(self, p, n_in, f_ext, g: float) -> np.ndarray | None:
+        """The plan at grip factor ``g``: ``g`` times the QP's at ``(1, f_ext / g)``."""
+        w_ext = np.zeros(6)
+        w_ext[:3] = f_ext / g
+        plan = self._planner().plan(p, n_in, w_ext, check=False)
         self.status = plan.status
         f = g * np.asarray(plan.forces, dtype=float)
         mag = np.linalg.norm(f, axis=1)
         if not np.all(np.isfinite(mag)) or mag.min() < 1e-9:
             return None
-        top = mag.max()
-        if top > self.f_limit:  # the force limit: the whole plan scaled, its cones kept
-            f *= self.f_limit / top
         return f
 
     def plan(

@@ -35,5 +35,8 @@ for seed in range(first, last + 1):
     ok = (not s["dropped"]) and s["rotation_rad"] >= SUCCESS_FRACTION * s["angle_rad"]
     held += ok
     turn = s["rotation_rad"] / s["angle_rad"]
-    print(f"seed {seed}: ok={ok} dropped={s['dropped']} turn={turn:.2f} slip={s['slip_cycles']}")
+    at = f" at={s['dropped_at_s']:.2f}s" if s["dropped"] else ""
+    print(
+        f"seed {seed}: ok={ok} dropped={s['dropped']}{at} turn={turn:.2f} slip={s['slip_cycles']}"
+    )
 print(f"{args.condition} {held}/{last - first + 1} slip={args.slip} control={args.control}")
