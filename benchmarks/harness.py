@@ -39,6 +39,10 @@ FIG5_CONTROL_GRIP_5N = ControlParams(slip=SlipParams(enabled=True, force_rate=10
 FIG5_CONTROL_NOISE_FOLLOWING = ControlParams(
     slip=SlipParams(enabled=True, force_rate=10.0, f_limit=5.0, noise_speed=1.5, noise_common=1.0)
 )
+#: :data:`FIG5_CONTROL` with the passive forces planned inside friction cones of mu 0.2 about
+#: the measured normals, every normal force at least 1 N times the grip (``SlipParams.cone_mu``,
+#: issue 25's option for low friction; docs/robustness.md, issue 25, the cone plan)
+FIG5_CONTROL_CONE = ControlParams(slip=SlipParams(enabled=True, force_rate=10.0, cone_mu=0.2))
 #: approach gap: the fingers start this far off the object and close onto it [m]
 PREGRASP_GAP = 0.003
 OBJECTS = ("sphere", "ellipsoid", "cylinder", "superquadric")

@@ -87,6 +87,15 @@ def fig5_trial_grip_5n(condition: dict, seed: int) -> dict:
     return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_GRIP_5N))
 
 
+def fig5_trial_cone(condition: dict, seed: int) -> dict:
+    """:func:`fig5_trial` with the passive forces planned inside friction cones about the
+    measured normals (:data:`~handctl.benchmarks.harness.FIG5_CONTROL_CONE`, issue 25's
+    option)."""
+    from handctl.benchmarks.harness import FIG5_CONTROL_CONE
+
+    return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_CONE))
+
+
 def fig5_trial_noise_following(condition: dict, seed: int) -> dict:
     """:func:`fig5_trial` with slip thresholds that follow the measured noise
     (:data:`~handctl.benchmarks.harness.FIG5_CONTROL_NOISE_FOLLOWING`)."""

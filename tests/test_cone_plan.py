@@ -159,3 +159,21 @@ def test_slip_onsets_lower_the_cone_to_a_fraction_of_the_ratio_they_held_with():
 def test_cone_params_are_validated(change):
     with pytest.raises(ParameterError):
         SlipParams(**change)
+
+
+def test_the_cone_plan_holds_a_low_friction_sphere_longer():
+    """Friction 0.3 (unknown to the controller), the shipped Fig. 5 grasp, seed 0: with the
+    cone plan (``FIG5_CONTROL_CONE``) the sphere stays in the hand at least 0.5 s longer than
+    with the centroid plan and its slip answer (``FIG5_CONTROL``).
+
+    Measured (native kernel, seed 0): dropped at 1.78 s with the cone plan, during the ring
+    finger's release (1.2-2.2 s); without it at 0.86 s, 0.36 s after the object is released.
+    Neither holds the turn (docs/robustness.md, issue 25)."""
+    from handctl.benchmarks.exp_fig5 import run_fig5
+    from handctl.benchmarks.harness import FIG5_CONTROL_CONE, Setup
+
+    base = run_fig5(0, Setup(friction=0.3))
+    cone = run_fig5(0, Setup(friction=0.3, control=FIG5_CONTROL_CONE))
+    assert base["dropped"]  # the hold the option is for
+    held = cone["dropped_at_s"] if cone["dropped"] else cone["sim_time_s"]
+    assert held >= base["dropped_at_s"] + 0.5

@@ -28,6 +28,7 @@ from hypothesis.extra import numpy as hnp
 
 from handctl.controller.control import ControlParams, LocalManipulationController
 from handctl.controller.estimation import EstimatorParams
+from handctl.controller.slip import SlipParams
 from handctl.errors import (
     ControlError,
     ForcePlanError,
@@ -1130,6 +1131,28 @@ def test_params_reject_values_that_are_not_numbers(cls):
     for f in dataclasses.fields(cls):
         for value in ("x", None, object()):
             assert_raises(cls, **{f.name: value}, errors=ParameterError, name=f.name)
+
+
+@FAST
+@given(
+    field=st.sampled_from(_fields_of(SlipParams)),
+    value=st.one_of(
+        bad_scalar,
+        st.floats(1e3, 1e300),
+        st.floats(0.0, 2.0),
+        st.booleans(),
+        st.integers(-3, 3),
+        st.text(max_size=3),
+    ),
+    cone=st.booleans(),
+)
+def test_slip_params_work_or_raise_parameter_error(field, value, cone):
+    """Any value of any SlipParams field (with and without the cone plan on): the params, or
+    a ParameterError naming the field."""
+    base = {"cone_mu": 0.3} if cone and field != "cone_mu" else {}
+    params = call(SlipParams, **base, **{field: value}, name=field, errors=ParameterError)
+    if params is not None:
+        assert isinstance(params, SlipParams)
 
 
 @pytest.mark.parametrize(

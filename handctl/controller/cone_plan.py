@@ -10,12 +10,11 @@ the contact estimates' positions and normals. The external wrench is the planner
 estimate (the mass estimate's weight plus the load slip revealed) acting at the contacts'
 centroid, as the centroid plan assumes.
 
-The grip is the floor: at grip factor ``g`` every normal force is at least ``g * cone_floor``.
-The QP is homogeneous (its constraints scale with the floor and the wrench together), so the
-plan at ``(g, w_ext)`` is ``g`` times the plan at ``(1, w_ext / g)``: one planner per cone
-coefficient serves every grip. The magnitudes are bounded by the force limit: where a plan
-asks more of a contact, the grip is lowered (re-planned, at least to 1) until it fits, and a
-plan at grip 1 that still asks more is scaled down as a whole (its cones kept).
+The grip is the floor: at grip factor ``g`` every normal force is at least ``g * cone_floor``
+(rounded down to 0.05 N, one planner per floor kept), and at most the force limit over
+``sqrt(1 + mu^2)`` (so no force exceeds the limit). Where those bounds leave no balance inside
+the cones (the QP's relaxation answers), the floor is halved, at most three times; the last
+answer stands (the relaxation's least-violating forces, inside the cones).
 
 The coefficient may be estimated online (``SlipParams.cone_mu_from_slip``): when a passive
 contact is first seen to slip, the tangential-to-normal ratio of its planned force bounds the
@@ -24,10 +23,15 @@ friction there from above, and the cone is narrowed below it.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from handctl.controller.slip import SlipParams
-from handctl.forces import FrictionConeParams, FrictionConePlanner
+from handctl.forces import STATUS_OPTIMAL, FrictionConeParams, FrictionConePlanner
+
+_FLOOR_STEP = 0.05  # [N] the floors the planners are kept for
+_FLOOR_TRIES = 4  # the floor halved at most this many times less one
 
 
 class ConePlan:
@@ -44,7 +48,7 @@ class ConePlan:
     def __init__(self, params: SlipParams, f_limit: float):
         self.params = params
         self.f_limit = float(f_limit)
-        self._planners: dict[float, FrictionConePlanner] = {}
+        self._planners: dict[tuple, FrictionConePlanner] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -54,12 +58,22 @@ class ConePlan:
         self.grip = 1.0
         self._slipping: np.ndarray | None = None
 
-    def _planner(self) -> FrictionConePlanner:
-        key = round(self.mu, 4)
+    def _planner(self, floor: float, f_n_max: float) -> FrictionConePlanner:
+        """The cone QP of the current coefficient with normal forces in ``[floor, f_n_max]``
+        [N], the floor rounded down to ``_FLOOR_STEP`` (one planner, and its warm start, per
+        rounded floor)."""
+        floor = max(_FLOOR_STEP, math.floor(floor / _FLOOR_STEP + 1e-9) * _FLOOR_STEP)
+        key = (round(self.mu, 4), round(floor, 4), round(f_n_max, 4))
         planner = self._planners.get(key)
         if planner is None:
             planner = self._planners[key] = FrictionConePlanner(
-                FrictionConeParams(mu=key, n_faces=8, f_n_min=self.params.cone_floor, f_n_max=1e3)
+                FrictionConeParams(
+                    mu=key[0],
+                    n_faces=8,
+                    f_n_min=min(key[1], key[2]),
+                    f_n_max=key[2],
+                    objective=__import__("os").environ.get("CONE_OBJ", "min-norm"),
+                )
             )
         return planner
 
@@ -87,32 +101,23 @@ class ConePlan:
         n_in = n_in / size[:, None]
         p = np.ascontiguousarray(np.asarray(p_world, dtype=float)[rows])
         n_in = np.ascontiguousarray(n_in)
-        f_ext = np.asarray(f_ext, dtype=float)
-        g = max(1.0, float(grip))
-        for _ in range(3):  # the grip lowered (at most to 1) until no contact exceeds f_limit
-            f = self._at_grip(p, n_in, f_ext, g)
-            if f is None:
-                return None
-            top = float(np.linalg.norm(f, axis=1).max())
-            if top <= self.f_limit * (1.0 + 1e-6) or g <= 1.0:
-                break
-            g = max(1.0, g * self.f_limit / top)
-        top = float(np.linalg.norm(f, axis=1).max())
-        if top > self.f_limit:  # the force limit: the whole plan scaled, its cones kept
-            f *= self.f_limit / top
-        self.grip = g
-        return f
-
-    def _at_grip(self, p, n_in, f_ext, g: float) -> np.ndarray | None:
-        """The plan at grip factor ``g``: ``g`` times the QP's at ``(1, f_ext / g)``."""
         w_ext = np.zeros(6)
-        w_ext[:3] = f_ext / g
-        plan = self._planner().plan(p, n_in, w_ext, check=False)
-        self.status = plan.status
-        f = g * np.asarray(plan.forces, dtype=float)
+        w_ext[:3] = np.asarray(f_ext, dtype=float)
+        # the force limit on |f| as a bound of the normal force (|f| <= f_n sqrt(1 + mu^2))
+        f_n_max = self.f_limit / math.sqrt(1.0 + self.mu * self.mu)
+        floor = min(max(1.0, float(grip)) * self.params.cone_floor, f_n_max)
+        f = None
+        for _ in range(_FLOOR_TRIES):  # the floor halved until the cones can balance the load
+            plan = self._planner(floor, f_n_max).plan(p, n_in, w_ext, check=False)
+            self.status = plan.status
+            f = np.asarray(plan.forces, dtype=float)
+            if plan.status == STATUS_OPTIMAL:
+                break
+            floor *= 0.5
         mag = np.linalg.norm(f, axis=1)
         if not np.all(np.isfinite(mag)) or mag.min() < 1e-9:
             return None
+        self.grip = floor / self.params.cone_floor
         return f
 
     def plan(

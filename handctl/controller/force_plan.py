@@ -109,8 +109,14 @@ class ForcePlan:
 
     def _cone_applies(self, m: int) -> bool:
         """The cone plan replaces the centroid plan: on (``cone_mu``), the centroid law (its
-        directions are planned), at least two passive contacts."""
-        return self.cone is not None and m >= 2 and self.params.force_direction == "centroid"
+        directions are planned), at least two passive contacts, and slip seen for as long as
+        it waits (``cone_after_slip``)."""
+        return (
+            self.cone is not None
+            and m >= 2
+            and self.params.force_direction == "centroid"
+            and self.slip.seen_for(self.params.slip.cone_after_slip)
+        )
 
     def _plan_in_cones(
         self, T_object, est: ContactEstimator, roles, passive, sets, active_force: float

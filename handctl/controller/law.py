@@ -26,6 +26,8 @@ from handctl.controller.params import ControlParams
 from handctl.controller.slip import SlipMonitor
 
 _EYE4 = np.eye(4)
+_KP_DT = kernels.CONTROL_GAINS.index("kp_dt")
+_KD = kernels.CONTROL_GAINS.index("kd")
 
 
 class CompositeLaw:
@@ -76,13 +78,25 @@ class CompositeLaw:
         """The constants of :func:`handctl.controller.kernels.control_law`
         (:data:`~handctl.controller.kernels.CONTROL_GAINS`), with the force set-points' slew
         limit raised to ``SlipParams.force_rate`` while a contact of ``slip`` slips (the raised
-        grip arrives in time)."""
+        grip arrives in time), and eq. (1)'s gains replaced by
+        ``SlipParams.kp_position_after_slip`` / ``kd_position_after_slip`` once slip has been
+        seen (for ``cone_after_slip``, if set)."""
         gains = self._gains
-        rate = self.params.slip.force_rate
-        if rate is not None and slip is not None and self.params.slip.enabled:
-            if slip.slipping.any():
-                gains = gains.copy()
-                gains[0] = max(gains[0], rate * self.dt)
+        sp = self.params.slip
+        if slip is None or not sp.enabled:
+            return gains
+        rate = sp.force_rate
+        if rate is not None and slip.slipping.any():
+            gains = gains.copy()
+            gains[0] = max(gains[0], rate * self.dt)
+        if (
+            sp.kp_position_after_slip is not None or sp.kd_position_after_slip is not None
+        ) and slip.seen_for(sp.cone_after_slip or 0.0):
+            gains = gains.copy()
+            if sp.kp_position_after_slip is not None:
+                gains[_KP_DT] = sp.kp_position_after_slip * self.dt
+            if sp.kd_position_after_slip is not None:
+                gains[_KD] = sp.kd_position_after_slip
         return gains
 
     def lead(self, F: np.ndarray) -> np.ndarray:

@@ -237,6 +237,17 @@ class SlipParams:
         fraction (0, 1] of ``r`` if that is lower (never raised again until reset); None: the
         fixed ``cone_mu``. Needs ``cone_mu``.
     cone_mu_min: the least coefficient the online estimate lowers the cone to [-].
+    cone_after_slip: the cone plan only once slip has been seen for this long in all [s]
+        (the monitor's slip cycles times the period; 0: at the first slip cycle; kept until
+        reset), the centroid plan before; None: from the first cycle. A hold that slips
+        briefly at high friction (the paper's 0-11 slip cycles a run) keeps the centroid plan.
+    kp_position_after_slip, kd_position_after_slip: once slip has been seen (for
+        ``cone_after_slip`` if set; kept until reset), eq. (1)'s position gain [1/s] and its
+        damping [-] become these (``ControlParams.kp_position`` / ``kd_position`` before;
+        None: unchanged). Issue 25:
+        with the cone plan at mu 0.3-0.5, the position loop's push in the contacts' tangent
+        planes is what saturates their friction (the measured tangential-to-normal ratio of
+        every contact sits at mu while the plan asks <= 0.2).
     """
 
     enabled: bool = False
@@ -260,6 +271,9 @@ class SlipParams:
     cone_floor: float = 1.0
     cone_mu_from_slip: float | None = None
     cone_mu_min: float = 0.1
+    cone_after_slip: float | None = None
+    kp_position_after_slip: float | None = None
+    kd_position_after_slip: float | None = None
 
     def __post_init__(self):
         owner = "SlipParams"
@@ -293,6 +307,11 @@ class SlipParams:
             check.number(owner, "cone_mu", self.cone_mu, strict=True)
         check.number(owner, "cone_floor", self.cone_floor, strict=True)
         check.number(owner, "cone_mu_min", self.cone_mu_min, strict=True)
+        if self.cone_after_slip is not None:
+            check.number(owner, "cone_after_slip", self.cone_after_slip)
+        for name in ("kp_position_after_slip", "kd_position_after_slip"):
+            if getattr(self, name) is not None:
+                check.number(owner, name, getattr(self, name))
         if self.cone_mu_from_slip is not None:
             check.number(owner, "cone_mu_from_slip", self.cone_mu_from_slip, strict=True)
             if self.cone_mu_from_slip > 1.0:
@@ -354,6 +373,13 @@ class SlipMonitor:
                 p.grip_max,
             ]
         )
+
+    def seen_for(self, duration: float | None) -> bool:
+        """Slip has been seen for at least ``duration`` [s] in all (its cycles times the
+        period; 0: at all); None: True (no wait)."""
+        if duration is None:
+            return True
+        return self.events > 0 and self.events * self.dt >= duration - 1e-12
 
     @property
     def noise(self) -> float:
