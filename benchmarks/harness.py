@@ -39,10 +39,20 @@ FIG5_CONTROL_GRIP_5N = ControlParams(slip=SlipParams(enabled=True, force_rate=10
 FIG5_CONTROL_NOISE_FOLLOWING = ControlParams(
     slip=SlipParams(enabled=True, force_rate=10.0, f_limit=5.0, noise_speed=1.5, noise_common=1.0)
 )
-#: :data:`FIG5_CONTROL` with the passive forces planned inside friction cones of mu 0.2 about
-#: the measured normals, every normal force at least 1 N times the grip (``SlipParams.cone_mu``,
-#: issue 25's option for low friction; docs/robustness.md, issue 25, the cone plan)
-FIG5_CONTROL_CONE = ControlParams(slip=SlipParams(enabled=True, force_rate=10.0, cone_mu=0.2))
+#: :data:`FIG5_CONTROL` for low friction (issue 25's option, not the default): the passive
+#: forces planned inside friction cones about the measured normals (``SlipParams.cone_mu`` 0.3,
+#: lowered online to 0.7 of the ratio a contact held with when it starts to slip, to 0.15 at
+#: least; every normal force at least 1 N times the grip), and eq. (1)'s position gain 8 /s
+#: without damping (the default 32 /s pushes the contacts' friction to its limit). mu 0.5 0 ->
+#: 6 of 20 (seeds 0-19), mu 0.3 still 0; the held conditions lose turns (docs/robustness.md,
+#: issue 25, the cone plan)
+FIG5_CONTROL_CONE = ControlParams(
+    kp_position=8.0,
+    kd_position=0.0,
+    slip=SlipParams(
+        enabled=True, force_rate=10.0, cone_mu=0.3, cone_mu_from_slip=0.7, cone_mu_min=0.15
+    ),
+)
 #: approach gap: the fingers start this far off the object and close onto it [m]
 PREGRASP_GAP = 0.003
 OBJECTS = ("sphere", "ellipsoid", "cylinder", "superquadric")

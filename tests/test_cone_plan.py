@@ -35,7 +35,7 @@ def test_every_passive_force_lies_in_its_cone_and_the_plan_balances_the_load():
     """Random 3-5 contact sphere grasps, loads up to 1 N, grips 1-3: every planned force is
     within the cone of ``cone_mu`` about its normal (the 8-face pyramid is inscribed in it), the
     forces sum to ``-f_ext``, the torque about the contacts' centroid is zero, and every normal
-    force is at least ``grip * cone_floor``."""
+    force is at least ``grip * cone_floor`` (rounded down to the planners' 0.05 N step)."""
     rng = np.random.default_rng(3)
     mu, floor = 0.2, 0.6
     cone = ConePlan(SlipParams(cone_mu=mu, cone_floor=floor), f_limit=50.0)
@@ -55,40 +55,38 @@ def test_every_passive_force_lies_in_its_cone_and_the_plan_balances_the_load():
         f = f_planned[:, None] * directions
         ratio, fn = _cone_ratio(f, n)
         assert np.all(ratio <= mu + 1e-7)
-        assert np.all(fn >= grip * floor - 1e-7)
-        np.testing.assert_allclose(f.sum(axis=0), -f_ext, atol=1e-7)
+        assert cone.grip == pytest.approx(grip)  # the floor was not lowered (optimal)
+        assert np.all(fn >= grip * floor - 0.05 - 1e-7)
+        # to the planner's residual_tol (1e-6 N, N m)
+        np.testing.assert_allclose(f.sum(axis=0), -f_ext, atol=1e-6)
         torque = np.cross(p - p.mean(axis=0), f).sum(axis=0)
-        np.testing.assert_allclose(torque, 0.0, atol=1e-8)
+        np.testing.assert_allclose(torque, 0.0, atol=1e-6)
     assert planned >= 40
 
 
-def test_the_force_limit_lowers_the_grip_and_keeps_the_cones():
-    """A grip whose plan asks more than ``f_limit`` of a contact is lowered until it fits: no
-    magnitude above the limit, every force still in its cone, the load still nearly balanced
-    (the last re-plan's scaling), the grip between 1 and the monitor's; a limit below even the
-    grip-1 plan scales that plan down as a whole (its directions kept)."""
+def test_the_force_limit_bounds_every_force_and_lowers_the_floor_where_it_must():
+    """No planned force exceeds ``f_limit`` (the normal bound ``f_limit / sqrt(1 + mu^2)``);
+    where the grip's floor leaves no balance under that bound, the floor is halved (the
+    effective grip ``ConePlan.grip`` below the monitor's) and the plan is again balanced inside
+    the cones."""
     rng = np.random.default_rng(5)
     p, n = _sphere_grasp(rng, 4)
     f_ext = np.array([0.0, 0.0, -0.5])
     free = ConePlan(SlipParams(cone_mu=0.25), f_limit=100.0)
     f0, d0 = np.zeros(4), np.zeros((4, 3))
     assert free.plan(p, n, np.arange(4), f_ext, 3.0, f0, d0)
-    assert free.grip == 3.0
-    one = free.forces(p, n, np.arange(4), f_ext, 1.0)
-    limit = 0.5 * (f0.max() + np.linalg.norm(one, axis=1).max())  # between grips 1 and 3
+    assert free.grip == 3.0 and free.status == "optimal"
+    limit = 0.8 * f0.max()  # the grip-3 floor asks more of one contact than this
     capped = ConePlan(SlipParams(cone_mu=0.25), f_limit=limit)
     f1, d1 = np.zeros(4), np.zeros((4, 3))
     assert capped.plan(p, n, np.arange(4), f_ext, 3.0, f1, d1)
-    assert f1.max() <= limit + 1e-9 and 1.0 < capped.grip < 3.0
+    assert f1.max() <= limit + 1e-7
+    assert capped.status == "optimal" and capped.grip < 3.0
     f = f1[:, None] * d1
-    ratio, _ = _cone_ratio(f, n)
+    ratio, fn = _cone_ratio(f, n)
     assert np.all(ratio <= 0.25 + 1e-7)
-    np.testing.assert_allclose(f.sum(axis=0), -f_ext, atol=0.05)
-    low = ConePlan(SlipParams(cone_mu=0.25), f_limit=0.5)
-    f2, d2 = np.zeros(4), np.zeros((4, 3))
-    assert low.plan(p, n, np.arange(4), f_ext, 3.0, f2, d2)
-    assert low.grip == 1.0 and f2.max() == pytest.approx(0.5)
-    np.testing.assert_allclose(d2, one / np.linalg.norm(one, axis=1)[:, None], atol=1e-9)
+    assert np.all(fn >= capped.grip * 1.0 - 0.05 - 1e-7)
+    np.testing.assert_allclose(f.sum(axis=0), -f_ext, atol=1e-7)
 
 
 def test_the_handoff_blends_inside_the_cones_and_balances():

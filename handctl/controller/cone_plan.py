@@ -68,11 +68,7 @@ class ConePlan:
         if planner is None:
             planner = self._planners[key] = FrictionConePlanner(
                 FrictionConeParams(
-                    mu=key[0],
-                    n_faces=8,
-                    f_n_min=min(key[1], key[2]),
-                    f_n_max=key[2],
-                    objective=__import__("os").environ.get("CONE_OBJ", "min-norm"),
+                    mu=key[0], n_faces=8, f_n_min=min(key[1], key[2]), f_n_max=key[2]
                 )
             )
         return planner
