@@ -36,17 +36,21 @@ def cell(results: list) -> str:
     return f"{held}/{len(results)}" + (f" ({drops} dr.)" if drops else "")
 
 
-after = sys.argv[1]
-heads = [f"{s} {'Prescott' if k else 'native'}" for s, k in COLUMNS]
-print("| condition | " + " | ".join(heads) + " | all four |")
-print("|---|" + "---:|" * (len(COLUMNS) + 1))
-for condition in ORDER:
-    cells, before_all, after_all = [], [], []
-    for s, k in COLUMNS:
-        before = load(f"old-{s}{k}").get(condition, [])
-        now = load(f"{after}-{s}{k}").get(condition, [])
-        cells.append(f"{cell(before)} → {cell(now)}")
-        before_all += before
-        after_all += now
-    row = " | ".join(cells)
-    print(f"| {condition} | {row} | {cell(before_all)} → {cell(after_all)} |")
+def main(after: str) -> None:
+    heads = [f"{s} {'Prescott' if k else 'native'}" for s, k in COLUMNS]
+    print("| condition | " + " | ".join(heads) + " | all four |")
+    print("|---|" + "---:|" * (len(COLUMNS) + 1))
+    for condition in ORDER:
+        cells, before_all, after_all = [], [], []
+        for s, k in COLUMNS:
+            before = load(f"old-{s}{k}").get(condition, [])
+            now = load(f"{after}-{s}{k}").get(condition, [])
+            cells.append(f"{cell(before)} → {cell(now)}")
+            before_all += before
+            after_all += now
+        row = " | ".join(cells)
+        print(f"| {condition} | {row} | {cell(before_all)} → {cell(after_all)} |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
