@@ -164,9 +164,9 @@ def test_the_cone_plan_holds_a_low_friction_sphere_longer():
     cone plan (``FIG5_CONTROL_CONE``) the sphere stays in the hand at least 0.5 s longer than
     with the centroid plan and its slip answer (``FIG5_CONTROL``).
 
-    Measured (native kernel, seed 0): dropped at 1.78 s with the cone plan, during the ring
-    finger's release (1.2-2.2 s); without it at 0.86 s, 0.36 s after the object is released.
-    Neither holds the turn (docs/robustness.md, issue 25)."""
+    Measured (native kernel, seed 0): dropped at 2.975 s with the cone plan, in the turn
+    (2.2-3.2 s); without it at 0.95 s, 0.45 s after the object is released. Neither holds
+    the turn (docs/robustness.md, issue 25, the cone plan)."""
     from handctl.benchmarks.exp_fig5 import run_fig5
     from handctl.benchmarks.harness import FIG5_CONTROL_CONE, Setup
 
