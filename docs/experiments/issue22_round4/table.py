@@ -1,9 +1,10 @@
-"""Issue 22, round 4: one line per condition of a sweep's ``results.jsonl`` (the gait trials).
+"""Issue 22, rounds 4 and 5: one line per condition of a sweep's ``results.jsonl`` (the gait trials).
 
     python docs/experiments/issue22_round4/table.py DIR [DIR ...]
 
 reached (>= 90 % of the goal, no drop) / drops (simulator truth) / rotation median (min-max) /
-rate median / drift after the first cycle (median over runs with one) / thumb explored / ends.
+rate median / drift after the first cycle (median over runs with one) / slides and lifts
+(medians per run) / the gait + controller budget (median) / thumb explored / ends.
 """
 
 import collections
@@ -31,6 +32,11 @@ def main() -> None:
             drift = [
                 r["drift_after_first_median_m"] for r in rs if r.get("drift_after_first_median_m")
             ]
+            slides = np.median([r.get("slides", 0) for r in rs])
+            lifts = np.median([r.get("lifts", 0) for r in rs])
+            budget = [
+                r["timing"]["schedule_and_controller_per_plant"] for r in rs if r.get("timing")
+            ]
             thumb = sum(1 for r in rs if r["explorations_per_finger"].get("th", 0) > 0)
             ends = collections.Counter(
                 "drop" if r["dropped"] else (r.get("gait_failure") or r["gait_end"] or "")[:28]
@@ -41,6 +47,8 @@ def main() -> None:
                 f"drops {sum(bool(r['dropped']) for r in rs)}, rotation median {np.median(deg):.1f} "
                 f"({deg.min():.1f}-{deg.max():.1f}) deg, rate {rate:.3f} rad/s, drift "
                 f"{1e3 * np.median(drift) if drift else float('nan'):.1f} mm ({len(drift)} runs), "
+                f"slides {slides:.0f}, lifts {lifts:.0f}, budget "
+                f"{np.median(budget) if budget else float('nan'):.2f}, "
                 f"thumb explored {thumb}/{len(rs)}, cycles median "
                 f"{np.median([r['cycles_completed'] for r in rs]):.0f}, ends {dict(ends)}"
             )
