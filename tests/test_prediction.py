@@ -281,12 +281,14 @@ def _predict_with_pinocchio(hand, finger, q, p_contact, targets, iterations=2, d
     return np.array(out_q), np.array(out_r), np.array(out_m)
 
 
-@pytest.mark.parametrize("name", ["shadow", "shadow-coupled", "allegro"])
+@pytest.mark.parametrize("name", ["shadow", "shadow-mounted", "shadow-coupled", "allegro"])
 def test_compiled_hold_path_equals_pinocchio_kinematics(name):
     from handctl.model.hand import allegro_hand, shadow_hand
+    from handctl.sim.scene import mounted_hand
 
     hand = {
         "shadow": shadow_hand,
+        "shadow-mounted": lambda: mounted_hand("shadow"),  # the gait's, fingers down
         "shadow-coupled": lambda: shadow_hand(coupled=True),
         "allegro": allegro_hand,
     }[name]()

@@ -130,10 +130,12 @@ class HoldPredictor:
             chain = self._chains[finger] = _FingerChain(hand, finger)
         idx = chain.idx
         qk = np.array(q, dtype=float)
-        cfg.update(qk)
+        cfg.update(qk)  # the root's pose and the contact's material point, from Pinocchio
         T_tip = cfg.tip_pose(finger)
-        p_tip = T_tip[:3, :3].T @ (np.asarray(p_world_contact, float) - T_tip[:3, 3])
+        R_tip, t_tip = T_tip[:3, :3], T_tip[:3, 3]
         root = cfg.data.oMi[chain.root_joint]
+        root_R, root_t = np.ascontiguousarray(root.rotation), root.translation.copy()
+        p_tip = R_tip.T @ (np.asarray(p_world_contact, float) - t_tip)
         targets = np.ascontiguousarray(np.atleast_2d(np.asarray(p_world_targets, float)))
         K = targets.shape[0]
         if hand.coupled:  # the actuated coordinates nearest q; the joints on the coupling
@@ -145,8 +147,8 @@ class HoldPredictor:
             base = qk
         q_f, resid, manips = np.empty((K, len(idx))), np.empty(K), np.empty(K)
         kernels.hold_path(
-            np.ascontiguousarray(root.rotation),
-            root.translation.copy(),
+            root_R,
+            root_t,
             chain.R_plc,
             chain.t_plc,
             chain.axes,
