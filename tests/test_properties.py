@@ -50,6 +50,7 @@ from handctl.model import grasp as gr
 from handctl.model.hand import FingerSpec, HandModel, shadow_description
 from handctl.model.synthesis import GraspSynthesisParams, synthesize_sphere_grasp
 from handctl.planning.exploration import ExplorationParams, StabilityObjective, SurfaceExplorer
+from handctl.planning.gait import GaitParams
 from handctl.plant import Command, Observation, check_command
 from handctl.sim import (
     Dropout,
@@ -1328,3 +1329,22 @@ def test_grasp_synthesis_rejects_bad_arguments(shadow, radius, fingers, q_rest, 
     )
     assume(not good)  # a valid call starts a search of seconds
     assert_raises(synthesize_sphere_grasp, shadow, radius, fingers, q_rest, seed=seed, cache=False)
+
+
+@FAST
+@given(
+    field=st.sampled_from(_fields_of(GaitParams)),
+    value=st.one_of(
+        bad_scalar,
+        st.floats(1e3, 1e300),
+        st.booleans(),
+        st.text(max_size=3),
+        st.tuples(st.text(max_size=2)),
+        st.lists(st.floats(allow_nan=True), max_size=2),
+        st.dictionaries(st.text(max_size=1), st.integers(), max_size=1),
+    ),
+)
+def test_gait_params_work_or_raise_parameter_error(field, value):
+    # every field of the finger gait's parameters, any value: the parameters, or a
+    # ParameterError that names the field
+    call(GaitParams, **{field: value}, name=field, errors=ParameterError)

@@ -242,10 +242,24 @@ class GaitParams:
                 raise ParameterError(
                     f"GaitParams.{name} must be a tuple, got {getattr(self, name)!r}"
                 )
+        for entry in self.touch_forces:
+            if not (isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[0], str)):
+                raise ParameterError(
+                    "GaitParams.touch_forces must be (finger, force [N]) pairs, got "
+                    f"{self.touch_forces!r}"
+                )
+            check.number(owner, "touch_forces", entry[1], strict=True)
+        for name in ("order", "grasp_fingers", "still"):
+            if not all(isinstance(f, str) for f in getattr(self, name)):
+                raise ParameterError(
+                    f"GaitParams.{name} must name fingers, got {getattr(self, name)!r}"
+                )
         named = self.order + self.still + tuple(f for f, _ in self.touch_forces)
         if not self.order or any(f not in self.grasp_fingers for f in named):
             raise ParameterError(
-                f"gait order {self.order} must name fingers of the grasp {self.grasp_fingers}"
+                f"GaitParams.order {self.order}, still {self.still} and touch_forces "
+                f"{self.touch_forces} must name fingers of GaitParams.grasp_fingers "
+                f"{self.grasp_fingers}"
             )
         for name in ("release_time", "move_time", "regrasp_time", "explore_time"):
             check.number(owner, name, getattr(self, name), strict=True)
@@ -275,7 +289,7 @@ class GaitParams:
             "abort_distance",
         ):
             check.number(owner, name, getattr(self, name), strict=True)
-        check.number(owner, "step_angle", abs(self.step_angle))
+        check.number(owner, "step_angle", self.step_angle, minimum=-np.inf)  # either sense
         check.integer(owner, "hold_steps", self.hold_steps)
         check.integer(owner, "max_repairs", self.max_repairs)
         check.integer(owner, "max_aborts", self.max_aborts)
@@ -301,6 +315,7 @@ class GaitParams:
         if (
             not isinstance(fr, tuple)
             or not fr
+            or any(isinstance(f, bool) or not isinstance(f, int | float) for f in fr)
             or any(not (0.0 < f <= 1.0) for f in fr)
             or list(fr) != sorted(fr, reverse=True)
         ):
