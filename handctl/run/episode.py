@@ -163,7 +163,7 @@ class Episode:
         self.sim_time_s = float(self.log["t"][-1] + plant.control_dt) if len(self.log) else 0.0
         return self.log
 
-    def timing(self) -> dict[str, float]:
+    def timing(self) -> dict[str, float | None]:
         """The loop's parts' wall times [s] so far (``plant_s``, ``controller_s``,
         ``schedule_s``) and the ratio the gait's budget is judged by,
         ``schedule_and_controller_per_plant``: (schedule + controller) / plant, measured in
