@@ -145,6 +145,20 @@ bad_scalar = st.one_of(
     not_a_number,
 )
 
+#: any value a parameter field may be given: bad scalars, large and small numbers, flags, text,
+#: tuples, lists and dicts (the parameters' property tests draw from it)
+any_field_value = st.one_of(
+    bad_scalar,
+    st.floats(1e3, 1e300),
+    st.floats(0.0, 2.0),
+    st.booleans(),
+    st.integers(-3, 3),
+    st.text(max_size=3),
+    st.tuples(st.text(max_size=2)),
+    st.lists(st.floats(allow_nan=True), max_size=2),
+    st.dictionaries(st.text(max_size=1), st.integers(), max_size=1),
+)
+
 
 def shapes(max_dims: int = 3, max_side: int = 6):
     return hnp.array_shapes(min_dims=0, max_dims=max_dims, min_side=0, max_side=max_side)
@@ -1137,14 +1151,7 @@ def test_params_reject_values_that_are_not_numbers(cls):
 @FAST
 @given(
     field=st.sampled_from(_fields_of(SlipParams)),
-    value=st.one_of(
-        bad_scalar,
-        st.floats(1e3, 1e300),
-        st.floats(0.0, 2.0),
-        st.booleans(),
-        st.integers(-3, 3),
-        st.text(max_size=3),
-    ),
+    value=any_field_value,
     cone=st.booleans(),
 )
 def test_slip_params_work_or_raise_parameter_error(field, value, cone):
@@ -1334,15 +1341,7 @@ def test_grasp_synthesis_rejects_bad_arguments(shadow, radius, fingers, q_rest, 
 @FAST
 @given(
     field=st.sampled_from(_fields_of(GaitParams)),
-    value=st.one_of(
-        bad_scalar,
-        st.floats(1e3, 1e300),
-        st.booleans(),
-        st.text(max_size=3),
-        st.tuples(st.text(max_size=2)),
-        st.lists(st.floats(allow_nan=True), max_size=2),
-        st.dictionaries(st.text(max_size=1), st.integers(), max_size=1),
-    ),
+    value=any_field_value,
 )
 def test_gait_params_work_or_raise_parameter_error(field, value):
     # every field of the finger gait's parameters, any value: the parameters, or a

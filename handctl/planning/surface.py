@@ -188,23 +188,20 @@ def _fit_in_frame(
     R = _frame(n)
     u, v, h = ((near - origin) @ R).T
     A = np.column_stack([u * u, u * v, v * v, u, v, np.ones_like(u)])
-    if not ridge_weight:
-        sw = np.sqrt(w)
-        coeffs, *_ = np.linalg.lstsq(A * sw[:, None], h * sw, rcond=None)
-        res = A @ coeffs - h
-        rms = float(np.sqrt(w @ res**2 / w.sum()))
-        return SurfacePatch(np.asarray(origin, float), R, coeffs, rms, len(near), float(radius))
-    sigma = 0.5 * radius
-    scale = np.array([sigma**2, sigma**2, sigma**2, sigma, sigma, 1.0])
     sw = np.sqrt(w)
-    ridge = np.sqrt(ridge_weight * w.sum()) * np.diag([1.0, 1.0, 1.0, 1.0, 1.0, 0.0])
-    prior = np.array([-0.5 * k_prior, 0.0, -0.5 * k_prior, 0.0, 0.0, 0.0]) * scale
-    scaled, *_ = np.linalg.lstsq(
-        np.vstack([A / scale * sw[:, None], ridge]),
-        np.concatenate([h * sw, ridge @ prior]),
-        rcond=None,
-    )
-    coeffs = scaled / scale
+    if ridge_weight:
+        sigma = 0.5 * radius
+        scale = np.array([sigma**2, sigma**2, sigma**2, sigma, sigma, 1.0])
+        ridge = np.sqrt(ridge_weight * w.sum()) * np.diag([1.0, 1.0, 1.0, 1.0, 1.0, 0.0])
+        prior = np.array([-0.5 * k_prior, 0.0, -0.5 * k_prior, 0.0, 0.0, 0.0]) * scale
+        scaled, *_ = np.linalg.lstsq(
+            np.vstack([A / scale * sw[:, None], ridge]),
+            np.concatenate([h * sw, ridge @ prior]),
+            rcond=None,
+        )
+        coeffs = scaled / scale
+    else:
+        coeffs, *_ = np.linalg.lstsq(A * sw[:, None], h * sw, rcond=None)
     res = A @ coeffs - h
     rms = float(np.sqrt(w @ res**2 / w.sum()))
     return SurfacePatch(np.asarray(origin, float), R, coeffs, rms, len(near), float(radius))
