@@ -25,8 +25,8 @@ import numpy as np
 import pinocchio as pin
 
 from handctl import validation as check
+from handctl.controller.kernels.chain import hold_path
 from handctl.errors import HandModelError
-from handctl.model import kernels
 from handctl.model.hand import HandConfiguration, HandModel
 
 
@@ -121,7 +121,7 @@ class HoldPredictor:
         ``width`` unless ``knee`` is None.
 
         The steps run in a compiled kernel over the finger's chain
-        (:func:`handctl.model.kernels.hold_path`; its placements and axes read from the
+        (:func:`handctl.controller.kernels.chain.hold_path`; its placements and axes read from the
         Pinocchio model, :class:`_FingerChain`): Pinocchio computes the chain's root and the
         contact's material point at the measured q."""
         hand, cfg = self.hand, self.cfg
@@ -146,7 +146,7 @@ class HoldPredictor:
             qa_start = qk[idx]
             base = qk
         q_f, resid, manips = np.empty((K, len(idx))), np.empty(K), np.empty(K)
-        kernels.hold_path(
+        hold_path(
             root_R,
             root_t,
             chain.R_plc,

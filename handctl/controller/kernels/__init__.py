@@ -25,7 +25,10 @@ One module a stage of the cycle (the package re-exports every kernel under
 ``handctl.controller.kernels``): :mod:`.checks` (the observation's), :mod:`.contacts` (contact
 estimation and who holds), :mod:`.pose` (pose tracking), :mod:`.plan` (the force plan's
 set-points, the handoff), :mod:`.law` (the composite position/force law), :mod:`.ik` (the
-inverse kinematics); :mod:`.linalg` holds the small algebra they share.
+inverse kinematics); :mod:`.linalg` holds the small algebra they share. Beside the cycle,
+:mod:`.chain` holds the finger gait's hold prediction (a finger chain's kinematics and IK
+steps along a path), which shares that algebra; it is imported from there, not re-exported
+here, so the controller does not load it.
 """
 
 from __future__ import annotations
