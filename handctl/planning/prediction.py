@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import daqp
 import numpy as np
 import pinocchio as pin
 
@@ -338,8 +339,6 @@ class _NeedWorkspace:
         self.bu[self._b] = self.bl[self._b] = -np.concatenate([load, moment])
 
     def feasible(self, mu: float) -> bool:
-        import daqp
-
         self.A[self._mu_at] = -mu
         # DAQP writes its working set into sense: a fresh copy keeps every solve cold, so a
         # verdict depends only on the problem (not on the solves before it)
