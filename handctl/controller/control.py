@@ -374,7 +374,9 @@ class LocalManipulationController:
         t2 = clock()
 
         # force planning: the passive contacts' forces, the handoff, the slip answer
-        status = self.force_plan.update(sets, est, T_obj, self.roles, self.active_force)
+        status = self.force_plan.update(
+            sets, est, T_obj, self.roles, self.active_force, self.T_target
+        )
         t3 = clock()
 
         # the composite position/force law: the effective contact displacements
