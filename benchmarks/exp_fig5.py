@@ -156,7 +156,6 @@ def summarise(log, episode, ctrl, schedule, setup, seed) -> dict:
         "force_plan_status": dict(ctrl.stats["plan_status"]),
         "slip_cycles": int(ctrl.slip.events),
         "grip_factor": float(ctrl.slip.grip),
-        "mass_compensated_kg": float(ctrl.force_plan.mass),
         "slip_speed_max_m_s": float(ctrl.slip.max_speed),
         "slip_common_speed_max_m_s": float(ctrl.slip.max_common_speed),
         "sim_time_s": episode.sim_time_s,

@@ -53,10 +53,6 @@ FIG5_CONTROL_CONE = ControlParams(
         enabled=True, force_rate=10.0, cone_mu=0.3, cone_mu_from_slip=0.7, cone_mu_min=0.15
     ),
 )
-#: :data:`FIG5_CONTROL` with the mass the planner compensates corrected online from the tracked
-#: pose's sag along gravity (``ControlParams.sag_gain`` 30 kg/(m s) beyond 1 mm; issue 25's
-#: option for the cylinder across the fingers, docs/robustness.md, issue 25, the sag)
-FIG5_CONTROL_SAG = ControlParams(sag_gain=30.0, slip=SlipParams(enabled=True, force_rate=10.0))
 #: approach gap: the fingers start this far off the object and close onto it [m]
 PREGRASP_GAP = 0.003
 OBJECTS = ("sphere", "ellipsoid", "cylinder", "superquadric")

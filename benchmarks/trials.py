@@ -96,14 +96,6 @@ def fig5_trial_cone(condition: dict, seed: int) -> dict:
     return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_CONE))
 
 
-def fig5_trial_sag(condition: dict, seed: int) -> dict:
-    """:func:`fig5_trial` with the compensated mass corrected from the tracked pose's sag
-    (:data:`~handctl.benchmarks.harness.FIG5_CONTROL_SAG`, issue 25's option)."""
-    from handctl.benchmarks.harness import FIG5_CONTROL_SAG
-
-    return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_SAG))
-
-
 def fig5_trial_noise_following(condition: dict, seed: int) -> dict:
     """:func:`fig5_trial` with slip thresholds that follow the measured noise
     (:data:`~handctl.benchmarks.harness.FIG5_CONTROL_NOISE_FOLLOWING`)."""

@@ -374,9 +374,7 @@ class LocalManipulationController:
         t2 = clock()
 
         # force planning: the passive contacts' forces, the handoff, the slip answer
-        status = self.force_plan.update(
-            sets, est, T_obj, self.roles, self.active_force, self.T_target
-        )
+        status = self.force_plan.update(sets, est, T_obj, self.roles, self.active_force)
         t3 = clock()
 
         # the composite position/force law: the effective contact displacements

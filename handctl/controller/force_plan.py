@@ -43,23 +43,16 @@ class ForcePlan:
     def __init__(self, planner, params: ControlParams, nf: int, dt: float):
         self.params = params
         self.planner = planner
-        self.dt = float(dt)
         self.handoff_planner = copy.deepcopy(planner)  # its own workspace for m + 1 contacts
         self.handoff: tuple[int, float] | None = None
         self.slip = SlipMonitor(nf, dt, params.slip)
-        self.gravity = np.asarray(params.gravity_world, float)
-        g = float(np.linalg.norm(self.gravity))
-        self._down = self.gravity / g if g > 0 else np.zeros(3)
-        self.mass = params.mass_estimate  # [kg] the mass compensated (corrected by the sag)
-        self.f_ext = self.mass * self.gravity
+        self.f_ext = params.mass_estimate * np.asarray(params.gravity_world, float)
         self.status_counts: dict[str, int] = {}
         self.f_limit = params.f_max if params.slip.f_limit is None else params.slip.f_limit
         self.cone = None if params.slip.cone_mu is None else ConePlan(params.slip, self.f_limit)
 
     def reset(self) -> None:
         self.slip.reset()
-        self.mass = self.params.mass_estimate
-        self.f_ext = self.mass * self.gravity
         if self.cone is not None:
             self.cone.reset()
 
@@ -70,18 +63,14 @@ class ForcePlan:
         T_object: np.ndarray,
         roles: np.ndarray,
         active_force: float,
-        T_target: np.ndarray | None = None,
     ) -> str:
         """Plan the passive contacts of ``sets`` (at least two) and answer slip; returns the
-        planner's status (``"none"`` if it did not run). ``T_target``: the object's target
-        pose (the sag's reference, ``ControlParams.sag_gain``)."""
+        planner's status (``"none"`` if it did not run)."""
         p = self.params
         f_planned, directions = sets.f_planned, sets.directions
         status = "none"
         m = sets.m
         passive = sets.passive[:m]
-        if p.sag_gain > 0 and m >= 2 and T_target is not None:
-            self._observe_sag(T_object, T_target)
         if self._cone_applies(m):
             return self._plan_in_cones(T_object, est, roles, passive, sets, active_force)
         if m >= 2:
@@ -117,18 +106,6 @@ class ForcePlan:
         if p.slip.enabled:
             self._answer_slip(T_object, est, roles, passive if m >= 2 else (), sets)
         return status
-
-    def _observe_sag(self, T_object: np.ndarray, T_target: np.ndarray) -> None:
-        """Correct the compensated mass by the tracked object's sag along gravity beyond the
-        deadband (an integral action; the correction within 0 .. ``sag_max``)."""
-        p = self.params
-        sag = float((T_object[:3, 3] - T_target[:3, 3]) @ self._down)
-        excess = np.sign(sag) * max(abs(sag) - p.sag_deadband, 0.0)
-        if excess == 0.0:
-            return
-        low, high = 0.0, p.mass_estimate + p.sag_max
-        self.mass = min(max(self.mass + p.sag_gain * excess * self.dt, low), high)
-        self.f_ext = self.mass * self.gravity
 
     def _cone_applies(self, m: int) -> bool:
         """The cone plan replaces the centroid plan: on (``cone_mu``), the centroid law (its

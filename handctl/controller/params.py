@@ -36,15 +36,6 @@ class ControlParams:
     max_force_rate: largest change of a force set-point [N/s] (smooth role changes).
     f_active: normal force of the active (exploring) finger [N] (paper: 0.1).
     mass_estimate: the object mass the force planner compensates [kg] (an estimate, small).
-    sag_gain: the mass estimate is corrected online from the tracked pose's sag: while at
-        least two passive contacts hold, the mass the planner compensates grows by this times
-        the tracked object's displacement from its target along gravity, beyond
-        ``sag_deadband`` [kg/(m s)] (an integral action on the sag: the weight the grip must
-        carry is the one the fingers let sink; shrinks as well when the object rises, never
-        below 0). 0: off, the estimate stays ``mass_estimate``.
-    sag_deadband: the sag along gravity below which the estimate is left alone [m] (the
-        tracked pose's noise).
-    sag_max: the largest mass correction [kg].
     gravity_world: gravity (3,) [m/s^2] in the world frame (known from the hand's mount).
     force_direction: ``"centroid"`` (the paper: towards the contacts' centroid) or
         ``"normal"`` (along the estimated contact normal).
@@ -79,9 +70,6 @@ class ControlParams:
     f_max: float = 3.0
     f_active: float = 0.1
     mass_estimate: float = 0.01
-    sag_gain: float = 0.0
-    sag_deadband: float = 0.001
-    sag_max: float = 0.5
     gravity_world: tuple[float, float, float] = (0.0, 0.0, -9.81)
     force_direction: str = "centroid"
     ik_damping: float = 0.005
@@ -106,9 +94,6 @@ class ControlParams:
             "ki_force",
             "f_active",
             "mass_estimate",
-            "sag_gain",
-            "sag_deadband",
-            "sag_max",
             "ik_damping",
             "posture_gain",
             "contact_compliance",

@@ -38,6 +38,5 @@ for seed in range(first, last + 1):
     at = f" at={s['dropped_at_s']:.2f}s" if s["dropped"] else ""
     print(
         f"seed {seed}: ok={ok} dropped={s['dropped']}{at} turn={turn:.2f} slip={s['slip_cycles']}"
-        f" mass={1e3 * s['mass_compensated_kg']:.0f}g"
     )
 print(f"{args.condition} {held}/{last - first + 1} slip={args.slip} control={args.control}")
