@@ -87,6 +87,14 @@ def fig5_trial_grip_5n(condition: dict, seed: int) -> dict:
     return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_GRIP_5N))
 
 
+def fig5_trial_grip_5n_100g(condition: dict, seed: int) -> dict:
+    """:func:`fig5_trial` with the raised grip up to 5 N and the planner compensating 100 g
+    (:data:`~handctl.benchmarks.harness.FIG5_CONTROL_GRIP_5N_100G`, issue 25's option)."""
+    from handctl.benchmarks.harness import FIG5_CONTROL_GRIP_5N_100G
+
+    return fig5_trial(condition, seed, Setup(control=FIG5_CONTROL_GRIP_5N_100G))
+
+
 def fig5_trial_cone(condition: dict, seed: int) -> dict:
     """:func:`fig5_trial` with the passive forces planned inside friction cones about the
     measured normals (:data:`~handctl.benchmarks.harness.FIG5_CONTROL_CONE`, issue 25's

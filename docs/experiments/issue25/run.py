@@ -24,11 +24,15 @@ parser.add_argument("condition")
 parser.add_argument("seeds", help="FIRST-LAST")
 parser.add_argument("--slip", default="{}", help="SlipParams fields (JSON)")
 parser.add_argument("--control", default="{}", help="ControlParams fields (JSON)")
+parser.add_argument("--closing", default="{}", help="ClosingParams fields (JSON)")
+parser.add_argument("--setup", default="{}", help="Setup fields (JSON)")
 args = parser.parse_args()
 first, last = map(int, args.seeds.split("-"))
 slip = dataclasses.replace(FIG5_CONTROL.slip, **json.loads(args.slip))
 control = dataclasses.replace(FIG5_CONTROL, slip=slip, **json.loads(args.control))
-setup = dataclasses.replace(setup_of(CONDITIONS[args.condition]), control=control)
+setup = setup_of(CONDITIONS[args.condition])
+closing = dataclasses.replace(setup.closing, **json.loads(args.closing))
+setup = dataclasses.replace(setup, control=control, closing=closing, **json.loads(args.setup))
 held = 0
 for seed in range(first, last + 1):
     s = run_fig5(seed, setup, Fig5Params(angle=np.deg2rad(5.0)))
@@ -39,4 +43,7 @@ for seed in range(first, last + 1):
     print(
         f"seed {seed}: ok={ok} dropped={s['dropped']}{at} turn={turn:.2f} slip={s['slip_cycles']}"
     )
-print(f"{args.condition} {held}/{last - first + 1} slip={args.slip} control={args.control}")
+print(
+    f"{args.condition} {held}/{last - first + 1} slip={args.slip} control={args.control}"
+    f" closing={args.closing}"
+)
