@@ -61,11 +61,18 @@ EXPLORE_FORCE = 0.3
 #: (``shrink``), runs its N_max cycles (ε = 0) and ends at the best point it found
 #: (``return_to_best``: until within 0.2 mm of it, at most 190 cycles at 10 /s; the phase has
 #: room for 200 after N_max), that point the centroid of the 30 where its fit's φ was highest
-#: (``best_points``, issue 25)
+#: (``best_points``, issue 25). Its climb (issue 25, second part): line 11's gain η raised
+#: fourfold (0.05 -> 0.2 m/s per unit gradient) with the speed capped at 8 mm/s
+#: (``max_speed``), so that the shallow end of the climb, along the edge of the reach to its
+#: corner, no longer crawls at 2-3 mm/s; and φ paired with the finger of 10 cycles before
+#: (``value_delay``), against the contact estimate's lag
 OPTIONS: dict[str, dict] = {
     "algorithm1": {},
     "algorithm1-corrected": {},
     "lsq": {
+        "gain": 0.2,
+        "max_speed": 0.008,
+        "value_delay": 10,
         "limit_aware": True,
         "limit_margin": 0.003,
         "slope_point": "pad",
@@ -231,7 +238,9 @@ def aggregate(rows: list[dict]) -> dict:
         "dropped": int(sum(r["dropped"] for r in rows)),
         "contacts_lost": int(sum(r["contacts_lost"] for r in rows)),
         "trials_with_lost_contacts": int(sum(r["contacts_lost"] > 0 for r in rows)),
-        "gain_m_per_s": GAINS[rows[0]["estimator"]],
+        "gain_m_per_s": OPTIONS.get(rows[0]["estimator"], {}).get(
+            "gain", GAINS[rows[0]["estimator"]]
+        ),
     }
 
 

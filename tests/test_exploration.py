@@ -295,3 +295,91 @@ def test_return_goes_to_the_centroid_of_the_best_points(k):
     assert np.linalg.norm(off) <= params.return_tolerance < d0
     with pytest.raises(ParameterError, match="best_points"):
         ExplorationParams(best_points=0)
+
+
+def test_speed_cap_bounds_the_motion_and_leaves_slower_motion_alone():
+    """``max_speed`` caps line 11's contact speed (with a gain that would exceed it), keeps its
+    direction, and leaves a motion slower than the cap as ``η ∇̃φ``; the capped finger still
+    climbs."""
+    cap = 0.01
+    params = ExplorationParams(gain=0.3, max_cycles=400, epsilon=0.0, max_speed=cap)
+    free = ExplorationParams(gain=0.3, max_cycles=400, epsilon=0.0)
+    obj = KnownObjective(params.length_scale)
+    capped = SurfaceExplorer(obj, params, "lsq", np.random.default_rng(5))
+    uncapped = SurfaceExplorer(obj, free, "lsq", np.random.default_rng(5))
+    c0 = start_point()
+    c = c0.copy()
+    below = 0
+    for _ in range(params.max_cycles):
+        n = c / np.linalg.norm(c)
+        state = ExplorationState(None, c[None], n[None], np.array([True]), 0, np.array([], int))
+        v, v_free = capped.step(state), uncapped.step(state)  # the same estimate: same samples
+        speed, free_speed = np.linalg.norm(v), np.linalg.norm(v_free)
+        assert speed <= cap * (1 + 1e-12)
+        if free_speed > cap:
+            np.testing.assert_allclose(v, v_free * cap / free_speed, rtol=1e-12, atol=1e-15)
+        else:
+            below += 1
+            np.testing.assert_allclose(v, v_free, rtol=0, atol=1e-15)
+        c = c + v * DT
+        c *= R / np.linalg.norm(c)
+    assert below > 0  # both branches were met
+    phi = lambda x: np.exp(A @ x / params.length_scale)  # noqa: E731
+    assert phi(c) > 1.1 * phi(c0)
+    for bad in (-0.01, float("nan"), "fast", None):
+        with pytest.raises(ParameterError, match="max_speed"):
+            ExplorationParams(max_speed=bad)
+
+
+def test_value_delay_pairs_the_reading_with_the_finger_of_then(shadow):
+    """``value_delay`` d: the objective sees the joints of d cycles ago, with the active
+    finger's contact at the direction on the pad it has now, placed on the pad of then; the
+    fit's slope point is the pad centre of then. Without it the objective sees the state as it
+    is."""
+    hand = shadow
+    i = hand.finger_index("rf")
+    idx = hand.finger_joint_indices("rf")
+    seen = []
+
+    class Recording(Objective):
+        def value(self, state):
+            seen.append((state.cfg.q.copy(), state.p_world_contact[i].copy()))
+            return 1.0, "recording"
+
+    d = 4
+    for delay in (0, d):
+        seen.clear()
+        params = ExplorationParams(value_delay=delay, slope_point="pad", epsilon=0.0)
+        explorer = SurfaceExplorer(Recording(), params, "lsq", np.random.default_rng(0))
+        slope_points = []
+        update = explorer.estimator.update
+
+        def recording(c, phi, R_world_contact, update=update, slope_points=slope_points):
+            slope_points.append(c.copy())
+            update(c, phi, R_world_contact)
+
+        explorer.estimator.update = recording
+        qs, pads, tips = [], [], []
+        for k in range(12):
+            q = hand.neutral()
+            q[idx] += 0.01 * k * np.array([1.0, 0.5, 0.8, 0.3])
+            cfg = hand.configuration(q)
+            T = cfg.tip_pose("rf")
+            on_pad = np.array([0.0, -1.0, 1.0 + 0.05 * k])  # the contact rolls on the pad
+            on_pad *= hand.finger("rf").tip_radius / np.linalg.norm(on_pad)
+            p = np.full((len(hand.finger_names), 3), np.nan)
+            p[i] = T[:3, 3] + T[:3, :3] @ on_pad
+            n = np.zeros_like(p)
+            n[i] = (T[:3, 3] - p[i]) / np.linalg.norm(T[:3, 3] - p[i])
+            explorer.step(ExplorationState(cfg, p, n, np.isfinite(p[:, 0]), i, np.array([0])))
+            qs.append(q)
+            pads.append(on_pad)
+            tips.append(T.copy())
+        for k, ((q_seen, p_seen), c) in enumerate(zip(seen, slope_points, strict=True)):
+            j = max(0, k - delay)  # the cycle the reading is paired with
+            np.testing.assert_allclose(q_seen, qs[j], atol=1e-15)
+            placed = tips[j][:3, 3] + tips[j][:3, :3] @ pads[k]  # the direction of now
+            np.testing.assert_allclose(p_seen, placed, atol=1e-12)
+            np.testing.assert_allclose(c, tips[j][:3, 3], atol=1e-15)
+    with pytest.raises(ParameterError, match="value_delay"):
+        ExplorationParams(value_delay=-1)

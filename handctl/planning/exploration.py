@@ -17,6 +17,7 @@ estimate ∇̃φ lives. ``P = diag(1, 1, 0)`` projects onto the tangent plane.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,6 +69,23 @@ class ExplorationParams:
         default: the single best one). Near the maximum the finger wanders over a plateau on
         which the smoothed φ differs by its noise; the maximum of those values is the noisiest
         pick, the centroid of the highest ones is not (beyond the paper).
+    max_speed: the commanded contact speed of line 11 is at most this [m/s] (0, the default:
+        no cap, line 11's ``η`` times the gradient). With a cap, ``gain`` can be raised so that
+        the shallow last part of the climb (the slope falls to a few per cent per centimetre
+        near a maximum on the edge of the reach) goes at a useful speed, while the steep start
+        goes no faster than the cap (beyond the paper).
+    value_delay: φ is paired with the finger's configuration this many control cycles ago
+        [cycles] (0, the default: the current one). The contact estimator low-passes the
+        contact's direction on the pad (in the tip frame, time constant
+        ``EstimatorParams.contact_tau``, 0.1 s = 20 cycles of 5 ms), so while the finger slides
+        and rolls the estimate trails the contact by about that time constant (~0.6 mm at
+        8 mm/s on the 5 cm sphere, which moves the manipulability by ~2 %: the measured φ
+        rises where the finger slows down, whichever way it goes, and the fit takes that for
+        a slope). With a delay d > 0 the active finger's φ is evaluated at the joints of d
+        cycles ago and at the estimated direction on the pad now, placed on the pad of d cycles
+        ago, and the slope point of the fit (and the path points of ``return_to_best``) is that
+        of d cycles ago: a reading matched with where the finger was when the contact was
+        there (beyond the paper). The other fingers' contacts stay the current estimates.
 
     Line 6 as printed divides one change of φ by each displacement component. Moving along a
     unit direction u it returns ``(g·u) (1/u_x, 1/u_y)``: its component along the motion has the
@@ -95,6 +113,8 @@ class ExplorationParams:
     return_cycles: int = 100
     return_tolerance: float = 0.0002
     best_points: int = 1
+    max_speed: float = 0.0
+    value_delay: int = 0
 
     def __post_init__(self):
         owner = "ExplorationParams"
@@ -103,7 +123,15 @@ class ExplorationParams:
         for name in ("update_every", "max_cycles"):
             check.integer(owner, name, getattr(self, name), minimum=1)
         check.integer(owner, "min_cycles", self.min_cycles)
-        for name in ("sigma_init", "gain", "grad_max", "epsilon", "min_step", "limit_margin"):
+        for name in (
+            "sigma_init",
+            "gain",
+            "grad_max",
+            "epsilon",
+            "min_step",
+            "limit_margin",
+            "max_speed",
+        ):
             check.number(owner, name, getattr(self, name))
         check.flag(owner, "limit_aware", self.limit_aware)
         check.flag(owner, "return_to_best", self.return_to_best)
@@ -111,6 +139,7 @@ class ExplorationParams:
         check.integer(owner, "return_cycles", self.return_cycles)
         check.number(owner, "return_tolerance", self.return_tolerance)
         check.integer(owner, "best_points", self.best_points, minimum=1)
+        check.integer(owner, "value_delay", self.value_delay)
         if self.slope_point not in ("contact", "pad"):
             raise ParameterError(
                 f"slope_point must be 'contact' or 'pad', got {self.slope_point!r}"
@@ -694,6 +723,8 @@ class SurfaceExplorer:
         self.best: tuple[float, np.ndarray] | None = None  # (smoothed φ, where) on the path
         self.returning = 0  # cycles spent returning to the best point (return_to_best)
         self._path: list[tuple[float, np.ndarray]] = []  # (smoothed φ, where) (best_points)
+        self._past: list[tuple] = []  # (q, T_world_tip, slope point) of the last cycles
+        self._cfg_past = None  # the configuration at the delayed joints (value_delay)
 
     def step(self, state: ExplorationState) -> np.ndarray:
         """One cycle: returns the commanded tangential contact velocity (3,) [m/s], world frame."""
@@ -709,7 +740,10 @@ class SurfaceExplorer:
         )
         if self.returning:
             return self._return(state, c)
-        raw, mode = self.objective.value(state)
+        value_state = state
+        if p.value_delay > 0:
+            value_state, c = self._delayed(state, c)
+        raw, mode = self.objective.value(value_state)
         if self.phi0 is None or mode != self.mode:
             self.phi0 = max(raw, 1e-12)
             if self.mode is not None:
@@ -741,7 +775,36 @@ class SurfaceExplorer:
                 self.done, self.returning = False, 1
                 return self._return(state, c)
             return np.zeros(3)
-        return p.gain * g_t
+        v = p.gain * g_t
+        if p.max_speed > 0:
+            speed = float(np.linalg.norm(v))
+            if speed > p.max_speed:
+                v = v * (p.max_speed / speed)
+        return v
+
+    def _delayed(
+        self, state: ExplorationState, c: np.ndarray
+    ) -> tuple[ExplorationState, np.ndarray]:
+        """The state φ is evaluated on and the slope point, ``value_delay`` cycles back (see
+        :class:`ExplorationParams`; fewer while the exploration is younger than that)."""
+        p = self.params
+        i = state.active
+        T = state.cfg.tip_pose(state.cfg.hand.finger_names[i])
+        self._past.append((state.cfg.q.copy(), T.copy(), c.copy()))
+        if len(self._past) > p.value_delay + 1:
+            del self._past[0]
+        if len(self._past) == 1:
+            return state, c
+        q0, T0, c0 = self._past[0]
+        on_pad = T[:3, :3].T @ (state.p_world_contact[i] - T[:3, 3])  # tip frame, now
+        if self._cfg_past is None:
+            self._cfg_past = state.cfg.hand.configuration(q0)
+        else:
+            self._cfg_past.update(q0)
+        contacts = state.p_world_contact.copy()
+        contacts[i] = T0[:3, 3] + T0[:3, :3] @ on_pad
+        delayed = dataclasses.replace(state, cfg=self._cfg_past, p_world_contact=contacts)
+        return delayed, (contacts[i].copy() if p.slope_point == "contact" else c0)
 
     def _best_of_path(self, k: int) -> tuple[float, np.ndarray]:
         """(the k-th highest smoothed φ, the mean position of the k points of the path where
