@@ -1,6 +1,7 @@
 """Side-by-side lsq variants on a seed range: one oracle per seed, every variant on it.
 
-``python variants.py VARIANTS.py FIRST END OUT``: seeds FIRST .. END-1; VARIANTS.py defines
+``python variants.py VARIANTS.py FIRST END OUT``: seeds FIRST .. END-1 (or FIRST a list
+``S1,S2,...`` and END ignored); VARIANTS.py defines
 ``VARIANTS``, a dict name -> options made by ``variant(**changes)`` (the trials' lsq OPTIONS
 with the changes). Prints a line per run and a summary per variant; writes OUT.json (the
 judged rows, as ``handctl experiment trials`` gives them, with ``variant``) and OUT.npz (the
@@ -38,7 +39,10 @@ def variant(**kw):
 
 VARIANTS = {}
 exec(open(sys.argv[1]).read())  # defines VARIANTS
-seeds = range(int(sys.argv[2]), int(sys.argv[3]))
+if "," in sys.argv[2]:
+    seeds = [int(x) for x in sys.argv[2].split(",")]
+else:
+    seeds = range(int(sys.argv[2]), int(sys.argv[3]))
 out = sys.argv[4]
 rows = []
 traces = {}
