@@ -106,3 +106,29 @@ def test_trials_summary_has_the_three_estimators(tmp_path):
     for row in summary["trials"]:
         assert row["phi_star"] >= row["phi_end"] and row["regret"] >= 0
         assert row["phi_end_over_phi0"] == pytest.approx(row["measured_end_over_start"], rel=0.03)
+
+
+def test_trials_lsq_climbs_to_the_corner_of_the_reach_on_a_tuning_seed(monkeypatch):
+    """The trials' ``lsq`` (issue 25's fourth round: η 0.2 with the speed capped at 8 mm/s, φ
+    paired with the finger of 10 cycles before) on tuning seed 3, where the setting before
+    crawled along the edge of the reach and ended 0.85 of the way, never at 95 %: the oracle
+    sees it reach 95 % of the way and end past 0.9, no contact lost; no command exceeded the
+    cap."""
+    from handctl.benchmarks import exp_trials
+    from handctl.planning import exploration
+
+    speeds = []
+    step = exploration.SurfaceExplorer.step
+
+    def recording(self, state):
+        v = step(self, state)
+        if not self.returning:
+            speeds.append(float(np.linalg.norm(v)))
+        return v
+
+    monkeypatch.setattr(exploration.SurfaceExplorer, "step", recording)
+    (row,) = exp_trials.trial_group(3, estimators=("lsq",))
+    assert row["success"] and row["cycles_to_95"] is not None, row
+    assert row["fraction_of_way"] > 0.9 and row["contacts_lost"] == 0
+    cap = exp_trials.OPTIONS["lsq"]["max_speed"]
+    assert max(speeds) <= cap * (1 + 1e-12) and max(speeds) > 0.9 * cap
