@@ -451,3 +451,28 @@ def test_the_force_slew_limit_is_raised_only_while_a_contact_slips(mounted):
     assert plain.law.gains(plain.slip)[0] == pytest.approx(params.max_force_rate * 0.005)
     with pytest.raises(Exception, match="force_rate"):
         SlipParams(force_rate=0.0)
+
+
+def test_the_5n_grip_with_a_100g_prior_holds_the_200g_sphere_the_default_drops():
+    """Issue 25, second round: the 200 g sphere (four times the paper's) on tuning seeds 1-4,
+    where the default controller lets it turn 3-5 times the command out of the hold and drop
+    in the turn (3.2-3.65 s, native kernel and OPENBLAS_CORETYPE=Prescott alike); the raised
+    grip up to 5 N with the planner compensating 100 g held all four within 0.95-0.99 of the
+    turn. The property asked: it holds at least three, the default at most one."""
+    from handctl.benchmarks.exp_fig5 import run_fig5
+    from handctl.benchmarks.harness import FIG5_CONTROL, FIG5_CONTROL_GRIP_5N_100G
+    from handctl.benchmarks.trials import SUCCESS_FRACTION, setup_of
+    from handctl.run.sweep import CONDITIONS
+
+    def held(control) -> int:
+        setup = dataclasses.replace(setup_of(CONDITIONS["mass_200g"]), control=control)
+        count = 0
+        for seed in (1, 2, 3, 4):
+            s = run_fig5(seed, setup, Fig5Params(angle=np.deg2rad(5.0)))
+            count += (not s["dropped"]) and s["rotation_rad"] >= SUCCESS_FRACTION * s["angle_rad"]
+        return count
+
+    assert FIG5_CONTROL_GRIP_5N_100G.mass_estimate == 0.1
+    assert FIG5_CONTROL_GRIP_5N_100G.slip.f_limit == 5.0
+    assert held(FIG5_CONTROL_GRIP_5N_100G) >= 3
+    assert held(FIG5_CONTROL) <= 1
