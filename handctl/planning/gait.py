@@ -428,7 +428,6 @@ class FingerGait:
         self._next_active: str | None = None  # the finger after the one exploring
         self._t_explore = 0.0  # when the exploration started [s]
         self._t_prev = 0.0
-        self._t_now = 0.0
         self._load = None
         self._few_since: float | None = None
         self._still_turn = False
@@ -603,7 +602,6 @@ class FingerGait:
 
     def __call__(self, t: float, obs: Observation, ctrl: LocalManipulationController) -> str:
         p = self.params
-        self._t_now = t
         if self.state == "start":
             ctrl.set_roles(passive=p.grasp_fingers)
             self.plant.freeze_object()
@@ -790,13 +788,13 @@ class FingerGait:
             self.angle = self.angle_start + s * self._turn_step(finger)
             ctrl.set_target(self._target(self.angle))
             if p.overlap:
-                self._explore_step(ctrl, finger, paused)
+                self._explore_step(t, ctrl, finger, paused)
             if self.move_clock >= p.move_time:
                 if not p.overlap:
                     self._start_explorer(t, finger, ctrl)
                 self._enter(t, "S_X", "explore", finger)
         elif self.step == "explore":
-            self._explore_step(ctrl, finger, paused)
+            self._explore_step(t, ctrl, finger, paused)
             if (self.explorer.done and not self._sliding) or t - self._t_explore >= p.explore_time:
                 self._end_exploration(t, ctrl, self.explorer.reason or "time")
         elif self.step == "regrasp":
@@ -815,9 +813,9 @@ class FingerGait:
             elif dt >= p.regrasp_time + p.regrasp_timeout:
                 self._stop(t, ctrl, f"regrasp of {finger} found no contact", failed=True)
 
-    def _explore_step(self, ctrl, finger, paused: bool) -> None:
+    def _explore_step(self, t: float, ctrl, finger, paused: bool) -> None:
         if self._lift is not None:
-            if self._lift.step(self, ctrl, self._t_now):
+            if self._lift.step(self, ctrl, t):
                 self._lift = None  # touched down: the exploration refines from here
                 p = self.params
                 self.explorer = SurfaceExplorer(
@@ -1211,9 +1209,10 @@ def _cloud_curvature(cloud: np.ndarray) -> float:
 def _planned_phase(phase: str, fingers, A: np.ndarray, j: int, still) -> float:
     """The rotation from now [rad] at which ``fingers[j]``'s planned point is to be at its
     contact of the gait's start (hand frame): its regrasp (``"regrasp"``, ``A_(j+1)``); its
-    next turn (``"turn"``, ``A_n + A_j``); or the start of the next still state after its
-    regrasp (``"still"``: the fingers that hold alone while a still finger explores are then
-    all where the grasp had them; a still finger, or an order without one, as ``"regrasp"``)."""
+    next turn (``"turn"``, ``A_n + A_j``); half way between the two (``"mid"``); or the start
+    of the next still state after its regrasp (``"still"``: the fingers that hold alone while a
+    still finger explores are then all where the grasp had them; a still finger, or an order
+    without one, as ``"regrasp"``)."""
     n = len(fingers)
     if phase == "turn":
         return float(A[-1] + A[j])
