@@ -7,7 +7,7 @@ assumes "desired grasp points are known"). Nothing of the object crosses to the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -37,9 +37,7 @@ FIG5_CONTROL_GRIP_5N = ControlParams(slip=SlipParams(enabled=True, force_rate=10
 #: :data:`FIG5_CONTROL_GRIP_5N` with the planner compensating a 100 g object (``mass_estimate``
 #: 0.1 kg, the default's 10 g): issue 25's second round, for the 200 g sphere and the cylinders
 #: (docs/robustness.md, issue 25, second round)
-FIG5_CONTROL_GRIP_5N_100G = ControlParams(
-    mass_estimate=0.1, slip=SlipParams(enabled=True, force_rate=10.0, f_limit=5.0)
-)
+FIG5_CONTROL_GRIP_5N_100G = replace(FIG5_CONTROL_GRIP_5N, mass_estimate=0.1)
 #: :data:`FIG5_CONTROL_GRIP_5N` with slip thresholds that follow the measured noise of the
 #: readings (issue 25's option; at 3x the paper's noise it loses runs the fixed thresholds keep)
 FIG5_CONTROL_NOISE_FOLLOWING = ControlParams(
